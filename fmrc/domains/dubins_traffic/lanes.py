@@ -1,0 +1,298 @@
+"""Lane geometry of a road network for a vehicle width w, and the labels of poses.
+
+Rules 7.1 widen every edge to 4w; here each road is two lanes of 2w with
+right-hand traffic: travelling along a segment from (x0, y0) to (x1, y1), the
+right lane is the one on the right of that direction ("right" side below),
+and the other lane ("left" side) carries the opposite direction.  Each
+intersection is a square of side 4w centred on its grid point and aligned
+with the grid; a segment's road runs 2w past each endpoint, so it covers the
+squares at its ends exactly.  Between the two squares is the segment's
+"body", the only place where lanes (and wrong-lane driving) are defined.
+
+The reference road, 1.2 m wide with 0.6 m lanes extending 0.6 m past each
+end, is w = 0.3.  All queries use true point-to-segment distances (the
+reference used segment midpoints).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from fmrc.domains.dubins_traffic.dynamics import step
+from fmrc.domains.dubins_traffic.roads import RoadNetwork, Segment, Vertex, intersection_name, segment_name
+
+Side = Literal["right", "left"]
+
+_LABEL = re.compile(r"^(?P<car>.+)_(?:s((?:_-?\d+){4})|t((?:_-?\d+){2}))$")
+
+
+def point_segment_distance(points: Any, a: Any, b: Any) -> np.ndarray:
+    """True Euclidean distance from point(s) (..., 2) to the closed segment a-b."""
+    p = np.asarray(points, dtype=float)
+    a = np.asarray(a, dtype=float)
+    ab = np.asarray(b, dtype=float) - a
+    denom = float(ab @ ab)
+    t = np.zeros(p.shape[:-1]) if denom == 0 else np.clip((p - a) @ ab / denom, 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def parse_label(label: str) -> tuple[str, str, tuple[int, ...]]:
+    """Split `<car>_s_x0_y0_x1_y1` or `<car>_t_x_y` into (car, "s" | "t", coordinates)."""
+    m = _LABEL.match(label)
+    if m is None:
+        raise ValueError(f"{label!r} is neither '<car>_s_x0_y0_x1_y1' nor '<car>_t_x_y'")
+    kind, coords = ("s", m.group(2)) if m.group(2) else ("t", m.group(3))
+    return m.group("car"), kind, tuple(int(v) for v in coords[1:].split("_"))
+
+
+@dataclass(frozen=True)
+class Arc:
+    """A path of constant curvature: straight (curvature 0) or a circular arc.
+
+    `start` is a world pose (x, y, heading); positive curvature turns left.  A
+    unicycle at speed v follows it exactly with omega = v * curvature.
+    """
+
+    start: tuple[float, float, float]
+    curvature: float
+    length: float
+
+    def pose_at(self, s: Any) -> np.ndarray:
+        """Pose(s) at arc length s (scalar -> (3,), array -> (n, 3))."""
+        s = np.asarray(s, dtype=float)
+        start = np.broadcast_to(np.asarray(self.start, dtype=float), s.shape + (3,))
+        return step(start, s, self.curvature * s, 1.0)
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.pose_at(self.length)
+
+    def sample(self, count: int = 16) -> np.ndarray:
+        """`count` >= 2 poses evenly spaced along the path, both ends included."""
+        return self.pose_at(np.linspace(0.0, self.length, max(count, 2)))
+
+
+@dataclass(frozen=True)
+class Location:
+    """Where a pose is on the network.
+
+    `segment` is the nearest (by true distance) segment whose road contains
+    the point; `intersection` the square containing it; `side` is the lane
+    relative to the segment's own direction, only in the segment's body;
+    `wrong_lane` means that lane carries traffic against the pose's heading.
+    """
+
+    on_road: bool
+    segment: Segment | None
+    intersection: Vertex | None
+    side: Side | None
+    wrong_lane: bool
+
+
+class LaneGeometry:
+    """Roads, lanes and intersection squares of `network` for vehicle width w."""
+
+    def __init__(self, network: RoadNetwork, vehicle_width: float) -> None:
+        if not math.isfinite(vehicle_width) or vehicle_width <= 0:
+            raise ValueError(f"vehicle width must be a finite number > 0, got {vehicle_width!r}")
+        if network.length <= 4 * vehicle_width:
+            raise ValueError(
+                f"grid length {network.length} m must exceed the road width 4w = {4 * vehicle_width} m, "
+                "or intersection squares would overlap"
+            )
+        self.network = network
+        self.vehicle_width = float(vehicle_width)
+        self.lane_width = 2 * self.vehicle_width
+        self.road_width = 4 * self.vehicle_width
+        self.half_width = 2 * self.vehicle_width
+        segs = np.array(network.segments, dtype=float)
+        self._start = network.to_world(segs[:, :2])
+        end = network.to_world(segs[:, 2:])
+        delta = end - self._start
+        self._seg_length = np.linalg.norm(delta, axis=1)
+        self._dir = delta / self._seg_length[:, None]
+        self._heading = np.arctan2(self._dir[:, 1], self._dir[:, 0])
+        self._vertices = network.intersections
+        self._vertex_world = network.to_world(np.array(self._vertices, dtype=float))
+        self._vertex_local = network.length * np.array(self._vertices, dtype=float)
+        self._segment_index = {s: k for k, s in enumerate(network.segments)}
+
+    # -- elementary queries ----------------------------------------------------
+
+    def _local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Along-segment s and left-positive lateral offset of points (N, 2) for every segment: (N, M)."""
+        rel = points[:, None, :] - self._start[None, :, :]
+        s = rel[..., 0] * self._dir[:, 0] + rel[..., 1] * self._dir[:, 1]
+        lat = self._dir[:, 0] * rel[..., 1] - self._dir[:, 1] * rel[..., 0]
+        return s, lat
+
+    def _network_frame(self, points: np.ndarray) -> np.ndarray:
+        """Points in the un-rotated, un-translated network frame, in metres."""
+        return (points - np.array(self.network.transform[:2])) @ self.network.rotation
+
+    def distances(self, points: Any) -> np.ndarray:
+        """True distances (N, M) from points (N, 2) to every segment centreline."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        s, lat = self._local(p)
+        return np.hypot(s - np.clip(s, 0.0, self._seg_length), lat)
+
+    def _in_roads(self, points: np.ndarray) -> np.ndarray:
+        s, lat = self._local(points)
+        h = self.half_width
+        return (s >= -h) & (s <= self._seg_length + h) & (np.abs(lat) <= h)
+
+    def on_road(self, points: Any) -> np.ndarray:
+        """Whether each point (N, 2) lies on some road (intersection squares included)."""
+        return self._in_roads(np.asarray(points, dtype=float).reshape(-1, 2)).any(axis=1)
+
+    def segments_containing(self, point: Any) -> list[Segment]:
+        """Every segment whose road (including its end squares) contains the point."""
+        inside = self._in_roads(np.asarray(point, dtype=float).reshape(1, 2))[0]
+        return [self.network.segments[k] for k in np.flatnonzero(inside)]
+
+    def nearest_segment(self, point: Any) -> tuple[Segment, float]:
+        """The segment nearest to the point by true distance, and that distance."""
+        d = self.distances(point)[0]
+        k = int(np.argmin(d))
+        return self.network.segments[k], float(d[k])
+
+    def intersection_at(self, point: Any) -> Vertex | None:
+        """The intersection whose square contains the point, if any."""
+        k = self._square_index(np.asarray(point, dtype=float).reshape(1, 2))[0]
+        return None if k < 0 else self._vertices[k]
+
+    def _square_index(self, points: np.ndarray) -> np.ndarray:
+        """Index of the square containing each point, -1 for none (squares are disjoint)."""
+        q = self._network_frame(points)
+        inside = np.max(np.abs(q[:, None, :] - self._vertex_local[None, :, :]), axis=2) <= self.half_width
+        return np.where(inside.any(axis=1), np.argmax(inside, axis=1), -1)
+
+    def lane_side(self, point: Any, segment: Segment) -> Side:
+        """Lane of the point relative to the segment's direction (the centreline counts as right)."""
+        k = self._index(segment)
+        _, lat = self._local(np.asarray(point, dtype=float).reshape(1, 2))
+        return "right" if lat[0, k] <= 0 else "left"
+
+    def travels_forward(self, heading: float, segment: Segment) -> bool:
+        """Whether a heading points along the segment's direction rather than against it."""
+        return math.cos(heading - self._heading[self._index(segment)]) >= 0
+
+    def in_wrong_lane(self, pose: Any, segment: Segment) -> bool:
+        """Whether the pose is in the lane of `segment` whose traffic runs against its heading."""
+        x, y, theta = (float(v) for v in pose)
+        return (self.lane_side((x, y), segment) == "right") != self.travels_forward(theta, segment)
+
+    # -- per-car summaries ----------------------------------------------------
+
+    def locate_many(self, poses: Any) -> list[Location]:
+        """`Location` of each pose (N, 3), vectorised over cars."""
+        p = np.asarray(poses, dtype=float).reshape(-1, 3)
+        xy = p[:, :2]
+        s, lat = self._local(xy)
+        h = self.half_width
+        inside = (s >= -h) & (s <= self._seg_length + h) & (np.abs(lat) <= h)
+        dist = np.where(inside, np.hypot(s - np.clip(s, 0.0, self._seg_length), lat), np.inf)
+        nearest = np.argmin(dist, axis=1)
+        rows = np.arange(len(p))
+        on_road = inside.any(axis=1)
+        square = self._square_index(xy)
+        right = lat[rows, nearest] <= 0
+        forward = np.cos(p[:, 2] - self._heading[nearest]) >= 0
+        out = []
+        for i in range(len(p)):
+            if not on_road[i]:
+                out.append(Location(False, None, None, None, False))
+                continue
+            in_body = square[i] < 0
+            out.append(
+                Location(
+                    on_road=True,
+                    segment=self.network.segments[nearest[i]],
+                    intersection=None if in_body else self._vertices[square[i]],
+                    side=("right" if right[i] else "left") if in_body else None,
+                    wrong_lane=bool(in_body and right[i] != forward[i]),
+                )
+            )
+        return out
+
+    def locate(self, pose: Any) -> Location:
+        return self.locate_many(np.asarray(pose, dtype=float).reshape(1, 3))[0]
+
+    def labels_many(self, cars: Sequence[str], poses: Any, intersection_radius: float) -> list[str]:
+        """Labels of all cars: `<car>_s_x0_y0_x1_y1` for the segment it is on (when on a road)
+        and `<car>_t_x_y` for each intersection within `intersection_radius` (world distance)."""
+        p = np.asarray(poses, dtype=float).reshape(-1, 3)
+        if len(cars) != len(p):
+            raise ValueError(f"{len(cars)} car names for {len(p)} poses")
+        near = np.linalg.norm(p[:, None, :2] - self._vertex_world[None, :, :], axis=2) <= intersection_radius
+        labels: list[str] = []
+        for i, (car, loc) in enumerate(zip(cars, self.locate_many(p))):
+            if loc.segment is not None:
+                labels.append(f"{car}_{segment_name(loc.segment)}")
+            labels.extend(f"{car}_{intersection_name(self._vertices[k])}" for k in np.flatnonzero(near[i]))
+        return labels
+
+    def labels(self, car: str, pose: Any, intersection_radius: float) -> list[str]:
+        return self.labels_many([car], pose, intersection_radius)
+
+    # -- paths ---------------------------------------------------------------------
+
+    def right_lane(self, segment: Segment, forward: bool = True) -> Arc:
+        """Centreline of the right lane for travel along (or, if not `forward`, against)
+        the segment, from the edge of one intersection square to the next."""
+        k = self._index(segment)
+        a = (segment[0], segment[1]) if forward else (segment[2], segment[3])
+        b = (segment[2], segment[3]) if forward else (segment[0], segment[1])
+        d = _unit(a, b)
+        start = self.network.length * np.array(a, dtype=float) + self.half_width * d + self.vehicle_width * _right(d)
+        return Arc(self._world_pose(start, d), 0.0, float(self._seg_length[k] - 2 * self.half_width))
+
+    def turn(self, previous: Sequence[int], at: Sequence[int], following: Sequence[int]) -> Arc:
+        """Path across the square of `at` from the right lane coming from `previous`
+        to the right lane going to `following`: straight (4w), right quarter circle
+        (radius w), left quarter circle (radius 3w), or a U-turn half circle (radius w)
+        when `following` is `previous`."""
+        prev, here, nxt = (tuple(int(c) for c in v) for v in (previous, at, following))
+        for a, b in ((prev, here), (here, nxt)):
+            if self.network.segment_between(a, b) is None:
+                raise ValueError(f"no segment joins {list(a)} and {list(b)}")
+        d_in, d_out = _unit(prev, here), _unit(here, nxt)
+        w, h = self.vehicle_width, self.half_width
+        entry = self.network.length * np.array(here, dtype=float) - h * d_in + w * _right(d_in)
+        cross = d_in[0] * d_out[1] - d_in[1] * d_out[0]
+        if cross > 0:
+            curvature, length = 1 / (h + w), math.pi / 2 * (h + w)
+        elif cross < 0:
+            curvature, length = -1 / (h - w), math.pi / 2 * (h - w)
+        elif d_in @ d_out > 0:
+            curvature, length = 0.0, 2 * h
+        else:
+            curvature, length = 1 / w, math.pi * w
+        return Arc(self._world_pose(entry, d_in), curvature, length)
+
+    def _world_pose(self, local: np.ndarray, direction: np.ndarray) -> tuple[float, float, float]:
+        x, y = local @ self.network.rotation.T + np.array(self.network.transform[:2])
+        heading = math.atan2(direction[1], direction[0]) + self.network.transform[2]
+        return (float(x), float(y), float((heading + math.pi) % (2 * math.pi) - math.pi))
+
+    def _index(self, segment: Segment) -> int:
+        try:
+            return self._segment_index[tuple(segment)]
+        except KeyError:
+            raise ValueError(f"{list(segment)} is not a segment of this road network") from None
+
+
+def _unit(a: Sequence[int], b: Sequence[int]) -> np.ndarray:
+    d = np.array(b, dtype=float) - np.array(a, dtype=float)
+    return d / np.linalg.norm(d)
+
+
+def _right(d: np.ndarray) -> np.ndarray:
+    """Right-hand normal of a direction."""
+    return np.array([d[1], -d[0]])
