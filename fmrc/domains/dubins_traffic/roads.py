@@ -190,12 +190,12 @@ class RoadNetwork:
                 raise ValueError(f"RND is missing the key '{key}'")
         if "shape" not in data and "segments" not in data:
             raise ValueError("RND needs 'shape', 'segments' or both")
-        version = _as_int(data["version"], "RND version")
-        length = _as_number(data["length"], "RND length")
+        version = as_int(data["version"], "RND version")
+        length = as_number(data["length"], "RND length")
         transform = _number_list(data["transform"], 3, "RND transform [x, y, theta]")
         shape: tuple[int, int] | None = None
         if "shape" in data:
-            rows, cols = (_as_int(v, "RND shape entry") for v in _sized_list(data["shape"], 2, "RND shape [rows, cols]"))
+            rows, cols = (as_int(v, "RND shape entry") for v in _sized_list(data["shape"], 2, "RND shape [rows, cols]"))
             if rows < 1 or cols < 1:
                 raise ValueError(f"RND shape entries must be >= 1, got {[rows, cols]}")
             shape = (rows, cols)
@@ -425,7 +425,8 @@ def _plain_number(value: float) -> int | float:
     return int(value) if float(value).is_integer() and abs(value) < 2**53 else float(value)
 
 
-def _as_number(value: Any, what: str) -> float:
+def as_number(value: Any, what: str) -> float:
+    """A finite JSON number (bools excluded) as float, or a ValueError naming `what`."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{what} must be a number, got {value!r}")
     if not math.isfinite(value):
@@ -433,8 +434,9 @@ def _as_number(value: Any, what: str) -> float:
     return float(value)
 
 
-def _as_int(value: Any, what: str) -> int:
-    number = _as_number(value, what)
+def as_int(value: Any, what: str) -> int:
+    """An integral JSON number (2 or 2.0) as int, or a ValueError naming `what`."""
+    number = as_number(value, what)
     if not number.is_integer():
         raise ValueError(f"{what} must be an integer, got {value!r}")
     return int(number)
@@ -447,7 +449,7 @@ def _sized_list(value: Any, size: int, what: str) -> Sequence[Any]:
 
 
 def _number_list(value: Any, size: int, what: str) -> tuple[float, ...]:
-    return tuple(_as_number(v, what) for v in _sized_list(value, size, what))
+    return tuple(as_number(v, what) for v in _sized_list(value, size, what))
 
 
 def _transform_tuple(transform: Sequence[float]) -> tuple[float, float, float]:
