@@ -29,6 +29,8 @@ from fmrc.domains.dubins_traffic.roads import RoadNetwork, Segment, Vertex, inte
 
 Side = Literal["right", "left"]
 
+_TIE = 1e-9  # metres: distances closer than this count as equal
+
 _LABEL = re.compile(r"^(?P<car>.+)_(?:s((?:_-?\d+){4})|t((?:_-?\d+){2}))$")
 
 
@@ -83,7 +85,7 @@ class Location:
     """Where a pose is on the network.
 
     `segment` is the nearest (by true distance) segment whose road contains
-    the point; `intersection` the square containing it; `side` is the lane
+    the point, the first in network order on a tie; `intersection` the square containing it; `side` is the lane
     relative to the segment's own direction, only in the segment's body;
     `wrong_lane` means that lane carries traffic against the pose's heading.
     """
@@ -157,9 +159,9 @@ class LaneGeometry:
         return [self.network.segments[k] for k in np.flatnonzero(inside)]
 
     def nearest_segment(self, point: Any) -> tuple[Segment, float]:
-        """The segment nearest to the point by true distance, and that distance."""
+        """The segment nearest to the point by true distance (first on a tie), and that distance."""
         d = self.distances(point)[0]
-        k = int(np.argmin(d))
+        k = int(np.argmax(d <= d.min() + _TIE))
         return self.network.segments[k], float(d[k])
 
     def intersection_at(self, point: Any) -> Vertex | None:
@@ -198,7 +200,9 @@ class LaneGeometry:
         h = self.half_width
         inside = (s >= -h) & (s <= self._seg_length + h) & (np.abs(lat) <= h)
         dist = np.where(inside, np.hypot(s - np.clip(s, 0.0, self._seg_length), lat), np.inf)
-        nearest = np.argmin(dist, axis=1)
+        # Beyond the ends of several roads a point is equally far from all of them;
+        # take the first in network order so that the choice survives rounding.
+        nearest = np.argmax(dist <= dist.min(axis=1, keepdims=True) + _TIE, axis=1)
         rows = np.arange(len(p))
         on_road = inside.any(axis=1)
         square = self._square_index(xy)
