@@ -21,12 +21,15 @@ def angle_diff(a, b):
 
 
 @pytest.mark.parametrize(
-    "u, omega", [(1.0, 0.0), (0.5, 1e-9), (0.7, 1e-5), (1.0, 2.0), (-0.5, -3.0), (0.0, 1.0), (0.3, -0.01), (2.0, 25.0)]
+    "u, omega",
+    [(1.0, 0.0), (0.5, 1e-9), (0.7, 1e-5), (1.0, 2.0), (-0.5, -3.0), (0.0, 1.0), (0.3, -0.01), (2.0, 25.0)],
 )
 @pytest.mark.parametrize("dt", [0.05, 0.7, 3.0])
 def test_step_matches_numerical_integration(u, omega, dt):
     start = np.array([1.5, -2.0, 2.9])
-    ref = solve_ivp(unicycle, (0.0, dt), start, args=(u, omega), method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    ref = solve_ivp(unicycle, (0.0, dt), start, args=(u, omega), method="DOP853", rtol=1e-12, atol=1e-12).y[
+        :, -1
+    ]
     got = step(start, u, omega, dt)
     np.testing.assert_allclose(got[:2], ref[:2], rtol=0, atol=1e-9)
     assert angle_diff(got[2], ref[2]) < 1e-9
@@ -44,7 +47,7 @@ def test_step_is_vectorised_and_composes():
         np.testing.assert_allclose(together[i], step(poses[i], u[i], omega[i], 0.4), atol=1e-14)
     halves = step(step(poses, u, omega, 0.2), u, omega, 0.2)
     np.testing.assert_allclose(halves[:, :2], together[:, :2], atol=1e-12)
-    assert max(angle_diff(a, b) for a, b in zip(halves[:, 2], together[:, 2])) < 1e-12
+    assert max(angle_diff(a, b) for a, b in zip(halves[:, 2], together[:, 2], strict=True)) < 1e-12
 
 
 def test_tiny_omega_is_continuous_with_zero():
@@ -64,7 +67,9 @@ def test_step_rejects_bad_dt():
 
 
 def test_wrap_angle():
-    np.testing.assert_allclose(wrap_angle([math.pi, -math.pi, 3 * math.pi / 2, 0.1]), [-math.pi, -math.pi, -math.pi / 2, 0.1])
+    np.testing.assert_allclose(
+        wrap_angle([math.pi, -math.pi, 3 * math.pi / 2, 0.1]), [-math.pi, -math.pi, -math.pi / 2, 0.1]
+    )
 
 
 def test_clamp_inputs_reports_clamps():
@@ -80,7 +85,9 @@ def test_clamp_inputs_reports_clamps():
         clamp_inputs([0.0], [math.inf], 1.0, 1.0)
 
 
-@pytest.mark.parametrize("body", [CarBody.rectangle(0.5, 0.3), CarBody.circle(0.3), CarBody.rectangle(1.0, 0.3)])
+@pytest.mark.parametrize(
+    "body", [CarBody.rectangle(0.5, 0.3), CarBody.circle(0.3), CarBody.rectangle(1.0, 0.3)]
+)
 @pytest.mark.parametrize("seed", range(8))
 def test_spawn_poses_are_apart_in_right_lanes(body, seed):
     net = RoadNetwork.grid(3, 4, 3.0, (2.0, -1.0, 0.6))
@@ -89,9 +96,11 @@ def test_spawn_poses_are_apart_in_right_lanes(body, seed):
     poses = spawn_poses(geometry, body, count, seed)
     assert poses.shape == (count, 3)
     assert colliding_pairs(poses, body) == []
-    for pose, loc in zip(poses, geometry.locate_many(poses)):
+    for pose, loc in zip(poses, geometry.locate_many(poses), strict=True):
         assert loc.on_road and loc.intersection is None and loc.side is not None and not loc.wrong_lane
-        assert math.cos(pose[2] - net.segment_heading(loc.segment)) == pytest.approx(1.0 if loc.side == "right" else -1.0)
+        assert math.cos(pose[2] - net.segment_heading(loc.segment)) == pytest.approx(
+            1.0 if loc.side == "right" else -1.0
+        )
         # the whole body is in the car's lane, not across the centreline or in a square
         for corner in body.outline(pose, samples=16):
             corner_loc = geometry.locate(np.append(corner, pose[2]))

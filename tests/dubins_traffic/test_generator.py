@@ -22,7 +22,9 @@ from fmrc.domains.dubins_traffic.generator import (
 )
 from fmrc.domains.dubins_traffic.roads import RoadNetwork, grid_segments
 
-FIXTURES = Path(os.environ.get("FMRC_FIXTURES", Path(__file__).resolve().parents[3] / "shared/fixtures/fmrbenchmark"))
+FIXTURES = Path(
+    os.environ.get("FMRC_FIXTURES", Path(__file__).resolve().parents[3] / "shared/fixtures/fmrbenchmark")
+)
 TRIALCONF = "dubins_traffic-trialconf-mc-small-4grid-agents2.json"
 
 
@@ -37,7 +39,9 @@ def fixture(name: str) -> Path:
 
 
 def _orient(a, b, c):
-    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+        c[..., 0] - a[..., 0]
+    )
 
 
 def _point_segment(p, a, b):
@@ -57,12 +61,16 @@ def assert_planar(p0, p1, eps):
     a, b, c, d = p0[i], p1[i], p0[j], p1[j]
     crossing = (_orient(a, b, c) * _orient(a, b, d) < -eps) & (_orient(c, d, a) * _orient(c, d, b) < -eps)
     assert not crossing.any(), "two roads cross"
-    ends = np.stack([_point_segment(a, c, d), _point_segment(b, c, d), _point_segment(c, a, b), _point_segment(d, a, b)])
+    ends = np.stack(
+        [_point_segment(a, c, d), _point_segment(b, c, d), _point_segment(c, a, b), _point_segment(d, a, b)]
+    )
     shared = (np.linalg.norm(a - c, axis=1) < eps) | (np.linalg.norm(a - d, axis=1) < eps)
     shared |= (np.linalg.norm(b - c, axis=1) < eps) | (np.linalg.norm(b - d, axis=1) < eps)
     touching = (ends < eps).sum(axis=0)
     # disjoint roads touch nowhere; roads sharing one endpoint touch exactly there (counted twice)
-    assert np.all(np.where(shared, touching == 2, touching == 0)), "two roads overlap or touch off their endpoints"
+    assert np.all(np.where(shared, touching == 2, touching == 0)), (
+        "two roads overlap or touch off their endpoints"
+    )
 
 
 def components(net: RoadNetwork) -> int:
@@ -91,7 +99,9 @@ def test_random_networks_are_connected_planar_and_of_degree_at_most_4(keep):
         assert len(net.intersections) == rows * cols and net.shape == (rows, cols)
         n_grid, n_tree = len(grid_segments(rows, cols)), rows * cols - 1
         assert len(net.segments) == n_tree + round(keep * (n_grid - n_tree))
-        lengths = np.linalg.norm(np.subtract(*(net.to_world(np.array(net.segments)[:, k]) for k in ((2, 3), (0, 1)))), axis=1)
+        lengths = np.linalg.norm(
+            np.subtract(*(net.to_world(np.array(net.segments)[:, k]) for k in ((2, 3), (0, 1)))), axis=1
+        )
         np.testing.assert_allclose(lengths, net.length)
 
 
@@ -220,8 +230,12 @@ def test_the_rules_example_instance_parses_with_defaults():
     ],
 )
 def test_bad_instances_are_rejected(change, message):
-    base = {"version": 0, "goals": [[0, 0]], "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 2]},
-            "intersection_radius": 1}  # fmt: skip
+    base = {
+        "version": 0,
+        "goals": [[0, 0]],
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 2]},
+        "intersection_radius": 1,
+    }
     with pytest.raises(ValueError, match=message):
         ProblemInstance.from_dict({**base, **change})
     missing = dict(base)
@@ -234,11 +248,20 @@ def test_bad_instances_are_rejected(change, message):
 def test_rnd_given_as_a_path_relative_to_the_conf(tmp_path, suffix):
     shutil.copy(fixture(f"dubins_traffic-rnd-square{suffix}"), tmp_path / f"square{suffix}")
     (tmp_path / "conf.json").write_text(
-        json.dumps({"version": 0, "problem_domain": "dubins_traffic", "rnd": f"square{suffix}", "e-agents": []})
+        json.dumps(
+            {"version": 0, "problem_domain": "dubins_traffic", "rnd": f"square{suffix}", "e-agents": []}
+        )
     )
     conf = load_trialconf(tmp_path / "conf.json")
-    assert conf.rnd.length == 5.0 and conf.rnd.segments == ((0, 0, 0, 1), (0, 1, 1, 1), (1, 1, 1, 0), (1, 0, 0, 0))
-    assert conf.duration_bounds == (30, 90) and conf.number_goals_bounds == (1, 4) and conf.number_trials is None
+    assert conf.rnd.length == 5.0 and conf.rnd.segments == (
+        (0, 0, 0, 1),
+        (0, 1, 1, 1),
+        (1, 1, 1, 0),
+        (1, 0, 0, 0),
+    )
+    assert (
+        conf.duration_bounds == (30, 90) and conf.number_goals_bounds == (1, 4) and conf.number_trials is None
+    )
     inst = random_instance(conf, 0)
     assert 1 <= len(inst.goals) <= 4
 
@@ -248,7 +271,12 @@ def test_added_keys_and_random_networks():
         {
             "version": 0,
             "problem_domain": "dubins_traffic",
-            "road_network": {"rows_bounds": [2, 4], "cols_bounds": [3, 5], "keep_fraction": [0.0, 1.0], "length": 2.5},
+            "road_network": {
+                "rows_bounds": [2, 4],
+                "cols_bounds": [3, 5],
+                "keep_fraction": [0.0, 1.0],
+                "length": 2.5,
+            },
             "e-agents": [
                 {"type": "wander/wander", "name": "agent0"},
                 {"type": "fmrc/blocker", "name": "agent1", "params": {"violation_rate": 0.1}},
@@ -283,9 +311,13 @@ def test_added_keys_and_random_networks():
 
 def test_goal_count_is_clipped_to_the_intersections():
     conf = TrialsConfig.from_dict(
-        {"version": 0, "problem_domain": "dubins_traffic", "number_goals_bounds": [3, 4],
-         "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "segments": [[0, 0, 1, 0]]}}
-    )  # fmt: skip
+        {
+            "version": 0,
+            "problem_domain": "dubins_traffic",
+            "number_goals_bounds": [3, 4],
+            "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "segments": [[0, 0, 1, 0]]},
+        }
+    )
     assert all(len(random_instance(conf, s).goals) == 2 for s in range(10))
 
 
@@ -296,7 +328,11 @@ def test_road_network_params_defaults():
     assert 3 <= net.shape[0] <= 5 and 3 <= net.shape[1] <= 5 and net == params.draw(5)
 
 
-BASE_CONF = {"version": 0, "problem_domain": "dubins_traffic", "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [3, 4]}}
+BASE_CONF = {
+    "version": 0,
+    "problem_domain": "dubins_traffic",
+    "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [3, 4]},
+}
 
 
 @pytest.mark.parametrize(

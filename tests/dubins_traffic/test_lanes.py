@@ -150,7 +150,12 @@ def test_turns_connect_lanes_through_the_square():
                 int(d_in[0] * d_out[1] - d_in[1] * d_out[0])
             ]
             radii[kind] = math.inf if arc.curvature == 0 else 1 / arc.curvature
-    assert radii == {"straight": math.inf, "left": pytest.approx(3 * W), "right": pytest.approx(-W), "u-turn": pytest.approx(W)}
+    assert radii == {
+        "straight": math.inf,
+        "left": pytest.approx(3 * W),
+        "right": pytest.approx(-W),
+        "u-turn": pytest.approx(W),
+    }
     with pytest.raises(ValueError, match="no segment"):
         g.turn((0, 0), (1, 1), (2, 1))
 

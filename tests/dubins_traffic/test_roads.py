@@ -17,7 +17,9 @@ from fmrc.domains.dubins_traffic.roads import (
     segment_name,
 )
 
-FIXTURES = Path(os.environ.get("FMRC_FIXTURES", Path(__file__).resolve().parents[3] / "shared/fixtures/fmrbenchmark"))
+FIXTURES = Path(
+    os.environ.get("FMRC_FIXTURES", Path(__file__).resolve().parents[3] / "shared/fixtures/fmrbenchmark")
+)
 
 
 def fixture(name: str) -> Path:
@@ -49,7 +51,9 @@ def test_round_trip_both_containers(name):
     via_json = RoadNetwork.from_json_text(net.to_json_text())
     via_text = RoadNetwork.from_rnd_text(net.to_rnd_text())
     assert via_json == net and via_text == net
-    assert RoadNetwork.from_rnd_text(via_json.to_rnd_text()) == RoadNetwork.from_json_text(via_text.to_json_text())
+    assert RoadNetwork.from_rnd_text(via_json.to_rnd_text()) == RoadNetwork.from_json_text(
+        via_text.to_json_text()
+    )
     # order and direction of segments survive, not just the set of roads
     assert via_text.segments == net.segments
 
@@ -78,7 +82,12 @@ def test_plaintext_parser_reads_comments_and_trailing_segments():
     1 0 1 1   # another
     """
     data = parse_rnd_text(text)
-    assert data == {"version": 0, "length": 1.5, "transform": [3, 4, -0.5], "segments": [[0, 0, 1, 0], [1, 0, 1, 1]]}
+    assert data == {
+        "version": 0,
+        "length": 1.5,
+        "transform": [3, 4, -0.5],
+        "segments": [[0, 0, 1, 0], [1, 0, 1, 1]],
+    }
     assert RoadNetwork.from_rnd_text(text).shape == (2, 2)
 
 
@@ -95,12 +104,19 @@ def test_grid_count_and_coverage(rows, cols):
     assert len(segs) == rows * (cols - 1) + cols * (rows - 1)
     assert len(set(segs)) == len(segs)
     for x0, y0, x1, y1 in segs:
-        assert abs(x1 - x0) + abs(y1 - y0) == 1 and 0 <= min(x0, x1) and max(x0, x1) < cols and max(y0, y1) < rows
+        assert (
+            abs(x1 - x0) + abs(y1 - y0) == 1
+            and min(x0, x1) >= 0
+            and max(x0, x1) < cols
+            and max(y0, y1) < rows
+        )
 
 
 def test_segments_are_honoured_with_shape():
     rows = [[0, 0, 1, 0], [1, 1, 1, 0], [2, 1, 1, 1]]
-    net = RoadNetwork.from_dict({"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 3], "segments": rows})
+    net = RoadNetwork.from_dict(
+        {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 3], "segments": rows}
+    )
     assert [list(s) for s in net.segments] == rows
     assert len(net.segments) != len(grid_segments(2, 3))
 
@@ -110,7 +126,9 @@ def test_shape_is_derived_and_checked_against_segments():
     net = RoadNetwork.from_dict({"version": 0, "length": 1, "transform": [0, 0, 0], "segments": rows})
     assert net.shape == (3, 2)
     with pytest.raises(ValueError, match="inconsistent"):
-        RoadNetwork.from_dict({"version": 0, "length": 1, "transform": [0, 0, 0], "shape": [2, 3], "segments": rows})
+        RoadNetwork.from_dict(
+            {"version": 0, "length": 1, "transform": [0, 0, 0], "shape": [2, 3], "segments": rows}
+        )
 
 
 def test_float_length_is_not_truncated():

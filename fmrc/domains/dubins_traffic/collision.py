@@ -35,7 +35,12 @@ class CarBody:
             raise ValueError(f"vehicle shape must be 'rectangle' or 'circle', got {self.shape!r}")
         for name in ("width", "length"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+                or value <= 0
+            ):
                 raise ValueError(f"vehicle {name} must be a finite number > 0, got {value!r}")
             object.__setattr__(self, name, float(value))
         if self.shape == "circle" and self.length != self.width:

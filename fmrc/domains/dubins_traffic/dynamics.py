@@ -49,7 +49,9 @@ def step(poses: Any, u: Any, omega: Any, dt: float) -> np.ndarray:
     return np.stack([x1, y1, theta1], axis=-1)
 
 
-def clamp_inputs(u: Any, omega: Any, umax: float, omega_max: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def clamp_inputs(
+    u: Any, omega: Any, umax: float, omega_max: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Clip to |u| <= umax, |omega| <= omega_max; also say which entries were clipped.
 
     Non-finite inputs are rejected rather than clipped: they are malformed

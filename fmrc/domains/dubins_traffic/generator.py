@@ -129,7 +129,8 @@ def random_road_network(
     kept = sorted(tree + others[: round(keep_fraction * len(others))])
     flips = rng.random(len(kept)) < 0.5
     segments = [
-        (edges[k][2], edges[k][3], edges[k][0], edges[k][1]) if flip else edges[k] for k, flip in zip(kept, flips)
+        (edges[k][2], edges[k][3], edges[k][0], edges[k][1]) if flip else edges[k]
+        for k, flip in zip(kept, flips, strict=True)
     ]
     if transform is None:
         tx, ty = rng.uniform(-max_translation, max_translation, size=2)
@@ -156,7 +157,9 @@ class RoadNetworkParams:
         cols = _int_bounds(data.get("cols_bounds", defaults.cols_bounds), "road_network cols_bounds", 1)
         if rows[0] * cols[0] < 2:
             raise ValueError("road_network bounds allow a 1 x 1 grid, which has no road")
-        keep = _number_bounds(data.get("keep_fraction", defaults.keep_fraction), "road_network keep_fraction", 0.0)
+        keep = _number_bounds(
+            data.get("keep_fraction", defaults.keep_fraction), "road_network keep_fraction", 0.0
+        )
         if keep[1] > 1:
             raise ValueError(f"road_network keep_fraction must be in [0, 1], got {list(keep)}")
         length = as_number(data.get("length", defaults.length), "road_network length")
@@ -167,7 +170,9 @@ class RoadNetworkParams:
             if not isinstance(transform, (list, tuple)) or len(transform) != 3:
                 raise ValueError(f"road_network transform must be [x, y, theta] or null, got {transform!r}")
             transform = tuple(as_number(v, "road_network transform") for v in transform)
-        max_translation = as_number(data.get("max_translation", defaults.max_translation), "road_network max_translation")
+        max_translation = as_number(
+            data.get("max_translation", defaults.max_translation), "road_network max_translation"
+        )
         if max_translation < 0:
             raise ValueError(f"road_network max_translation must be >= 0, got {max_translation}")
         return cls(rows, cols, keep, length, transform, max_translation)
@@ -187,7 +192,13 @@ class RoadNetworkParams:
         rows = int(rng.integers(self.rows_bounds[0], self.rows_bounds[1] + 1))
         cols = int(rng.integers(self.cols_bounds[0], self.cols_bounds[1] + 1))
         return random_road_network(
-            rng, rows, cols, float(rng.uniform(*self.keep_fraction)), self.length, self.transform, self.max_translation
+            rng,
+            rows,
+            cols,
+            float(rng.uniform(*self.keep_fraction)),
+            self.length,
+            self.transform,
+            self.max_translation,
         )
 
 
@@ -284,7 +295,17 @@ class ProblemInstance:
             raise ValueError(f"a problem instance must be an object, got {type(data).__name__}")
         _check_keys(
             data,
-            {"version", "goals", "rnd", "intersection_radius", "umax", "omega_max", "vehicle", "sensing_radius", "e-agents"},
+            {
+                "version",
+                "goals",
+                "rnd",
+                "intersection_radius",
+                "umax",
+                "omega_max",
+                "vehicle",
+                "sensing_radius",
+                "e-agents",
+            },
             "problem instance",
         )
         for key in ("version", "goals", "rnd", "intersection_radius"):
@@ -394,11 +415,15 @@ class TrialsConfig:
             road_network=road_network,
             e_agents=_e_agents(data.get("e-agents", [])),
             number_trials=number_trials,
-            duration_bounds=_int_bounds(data.get("duration_bounds", DEFAULT_DURATION_BOUNDS), "duration_bounds", 1),
+            duration_bounds=_int_bounds(
+                data.get("duration_bounds", DEFAULT_DURATION_BOUNDS), "duration_bounds", 1
+            ),
             number_goals_bounds=_int_bounds(
                 data.get("number_goals_bounds", DEFAULT_NUMBER_GOALS_BOUNDS), "number_goals_bounds", 1
             ),
-            intersection_radius=_positive(data.get("intersection_radius", DEFAULT_INTERSECTION_RADIUS), "intersection_radius"),
+            intersection_radius=_positive(
+                data.get("intersection_radius", DEFAULT_INTERSECTION_RADIUS), "intersection_radius"
+            ),
             umax=_number_bounds(data.get("umax", DEFAULT_UMAX), "umax", 0.0, strict=True),
             omega_max=_number_bounds(data.get("omega_max", DEFAULT_OMEGA_MAX), "omega_max", 0.0, strict=True),
             vehicle=CarBody.from_dict(data["vehicle"]) if "vehicle" in data else DEFAULT_VEHICLE,
@@ -519,7 +544,9 @@ def _number_bounds(value: Any, what: str, minimum: float, strict: bool = False) 
         lo = hi = as_number(value, what)
     if lo < minimum or (strict and lo == minimum) or lo > hi:
         bound = ">" if strict else ">="
-        raise ValueError(f"{what} must be a number or [lo, hi] with lo <= hi and lo {bound} {minimum}, got {value!r}")
+        raise ValueError(
+            f"{what} must be a number or [lo, hi] with lo <= hi and lo {bound} {minimum}, got {value!r}"
+        )
     return (lo, hi)
 
 

@@ -85,9 +85,10 @@ class Location:
     """Where a pose is on the network.
 
     `segment` is the nearest (by true distance) segment whose road contains
-    the point, the first in network order on a tie; `intersection` the square containing it; `side` is the lane
-    relative to the segment's own direction, only in the segment's body;
-    `wrong_lane` means that lane carries traffic against the pose's heading.
+    the point, the first in network order on a tie; `intersection` the
+    square containing it; `side` is the lane relative to the segment's own
+    direction, only in the segment's body; `wrong_lane` means that lane
+    carries traffic against the pose's heading.
     """
 
     on_road: bool
@@ -236,7 +237,7 @@ class LaneGeometry:
             raise ValueError(f"{len(cars)} car names for {len(p)} poses")
         near = np.linalg.norm(p[:, None, :2] - self._vertex_world[None, :, :], axis=2) <= intersection_radius
         labels: list[str] = []
-        for i, (car, loc) in enumerate(zip(cars, self.locate_many(p))):
+        for i, (car, loc) in enumerate(zip(cars, self.locate_many(p), strict=True)):
             if loc.segment is not None:
                 labels.append(f"{car}_{segment_name(loc.segment)}")
             labels.extend(f"{car}_{intersection_name(self._vertices[k])}" for k in np.flatnonzero(near[i]))
@@ -254,7 +255,11 @@ class LaneGeometry:
         a = (segment[0], segment[1]) if forward else (segment[2], segment[3])
         b = (segment[2], segment[3]) if forward else (segment[0], segment[1])
         d = _unit(a, b)
-        start = self.network.length * np.array(a, dtype=float) + self.half_width * d + self.vehicle_width * _right(d)
+        start = (
+            self.network.length * np.array(a, dtype=float)
+            + self.half_width * d
+            + self.vehicle_width * _right(d)
+        )
         return Arc(self._world_pose(start, d), 0.0, float(self._seg_length[k] - 2 * self.half_width))
 
     def turn(self, previous: Sequence[int], at: Sequence[int], following: Sequence[int]) -> Arc:

@@ -128,9 +128,7 @@ class RoadNetwork:
     shape: tuple[int, int]
     version: int = RND_VERSION
     explicit_segments: bool = field(default=True, compare=False)
-    _adjacency: dict[Vertex, tuple[Vertex, ...]] = field(
-        init=False, repr=False, compare=False, hash=False
-    )
+    _adjacency: dict[Vertex, tuple[Vertex, ...]] = field(init=False, repr=False, compare=False, hash=False)
 
     def __post_init__(self) -> None:
         if self.version != RND_VERSION:
@@ -155,7 +153,9 @@ class RoadNetwork:
     # -- construction -------------------------------------------------------
 
     @classmethod
-    def grid(cls, rows: int, cols: int, length: float, transform: Sequence[float] = (0.0, 0.0, 0.0)) -> RoadNetwork:
+    def grid(
+        cls, rows: int, cols: int, length: float, transform: Sequence[float] = (0.0, 0.0, 0.0)
+    ) -> RoadNetwork:
         """The complete grid that `shape` alone denotes."""
         return cls(
             length=float(length),
@@ -195,7 +195,9 @@ class RoadNetwork:
         transform = _number_list(data["transform"], 3, "RND transform [x, y, theta]")
         shape: tuple[int, int] | None = None
         if "shape" in data:
-            rows, cols = (as_int(v, "RND shape entry") for v in _sized_list(data["shape"], 2, "RND shape [rows, cols]"))
+            rows, cols = (
+                as_int(v, "RND shape entry") for v in _sized_list(data["shape"], 2, "RND shape [rows, cols]")
+            )
             if rows < 1 or cols < 1:
                 raise ValueError(f"RND shape entries must be >= 1, got {[rows, cols]}")
             shape = (rows, cols)
@@ -211,7 +213,9 @@ class RoadNetwork:
             )
         raw = data["segments"]
         if not isinstance(raw, (list, tuple)):
-            raise ValueError(f"RND segments must be a list of [x0, y0, x1, y1] rows, got {type(raw).__name__}")
+            raise ValueError(
+                f"RND segments must be a list of [x0, y0, x1, y1] rows, got {type(raw).__name__}"
+            )
         segments = tuple(_segment_tuple(row, i) for i, row in enumerate(raw))
         if not segments:
             raise ValueError("RND segments is empty; a road network needs at least one segment")
@@ -354,10 +358,14 @@ def parse_rnd_text(text: str) -> dict[str, Any]:
             continue
         if segments is not None:
             if ":" in line:
-                raise ValueError(f"RND line {lineno}: 'segments:' must be the last key, found {line!r} after it")
+                raise ValueError(
+                    f"RND line {lineno}: 'segments:' must be the last key, found {line!r} after it"
+                )
             row = [_parse_number(tok, lineno) for tok in line.split()]
             if len(row) != 4:
-                raise ValueError(f"RND line {lineno}: a segment row needs 4 numbers x0 y0 x1 y1, got {line!r}")
+                raise ValueError(
+                    f"RND line {lineno}: a segment row needs 4 numbers x0 y0 x1 y1, got {line!r}"
+                )
             segments.append(row)
             continue
         key, sep, value = line.partition(":")
