@@ -114,3 +114,5 @@ def test_spawn_poses_refuse_when_lanes_are_full():
     assert len(spawn_poses(geometry, body, 4, 0)) == 4  # 1.8 m lane / 0.8 m pitch = 2 slots per lane
     with pytest.raises(ValueError, match="cannot place 5 cars"):
         spawn_poses(geometry, body, 5, 0)
+    with pytest.raises(ValueError, match="does not fit"):
+        spawn_poses(geometry, CarBody.circle(0.7), 1, 0)

@@ -5,6 +5,9 @@ long side along the heading, or a circle whose diameter is the width; its pose
 (x, y, theta) is the body's centre.  Bodies are checked as thin 3-D slabs at
 z = 0 so that fcl's narrow phase decides planar overlap; a cheap
 bounding-circle test first discards pairs that cannot touch.
+
+python-fcl is the optional `sim` extra, so it is imported only where
+collisions are checked: `CarBody` is needed by every reader of an instance.
 """
 
 from __future__ import annotations
@@ -12,10 +15,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-import fcl
 import numpy as np
+
+if TYPE_CHECKING:
+    import fcl
 
 BodyShape = Literal["rectangle", "circle"]
 
@@ -85,6 +90,8 @@ class CarBody:
         return math.hypot(self.length, self.width) / 2
 
     def geometry(self) -> fcl.CollisionGeometry:
+        import fcl
+
         if self.shape == "circle":
             return fcl.Cylinder(self.width / 2, _SLAB)
         return fcl.Box(self.length, self.width, _SLAB)
@@ -106,12 +113,16 @@ class CollisionChecker:
     """Reusable fcl objects for a fixed number of cars sharing one body."""
 
     def __init__(self, body: CarBody, count: int) -> None:
+        import fcl
+
         self.body = body
         self._objects = [fcl.CollisionObject(body.geometry(), fcl.Transform()) for _ in range(count)]
         self._request = fcl.CollisionRequest()
 
     def colliding_pairs(self, poses: Any) -> list[tuple[int, int]]:
         """Index pairs (i < j) of cars whose bodies overlap or touch at `poses` (N, 3)."""
+        import fcl
+
         p = np.asarray(poses, dtype=float).reshape(-1, 3)
         if len(p) != len(self._objects):
             raise ValueError(f"expected {len(self._objects)} poses, got {len(p)}")
@@ -128,7 +139,7 @@ class CollisionChecker:
             obj.setQuatRotation(np.array([math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)]))
         pairs = []
         for i, j in candidates:
-            if fcl.collide(self._objects[i], self._objects[j], self._request, fcl.CollisionResult()) > 0:
+            if fcl.collide(self._objects[i], self._objects[j], self._request, fcl.CollisionResult()):
                 pairs.append((int(i), int(j)))
         return pairs
 

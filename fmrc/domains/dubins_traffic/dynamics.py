@@ -85,6 +85,8 @@ def spawn_poses(
     """
     if count < 0:
         raise ValueError(f"count must be >= 0, got {count}")
+    if body.width > geometry.lane_width:
+        raise ValueError(f"a car {body.width} m wide does not fit a {geometry.lane_width} m lane")
     gap = body.width if gap is None else gap
     if gap < 0:
         raise ValueError(f"gap must be >= 0, got {gap}")

@@ -131,12 +131,14 @@ class RoadNetwork:
     _adjacency: dict[Vertex, tuple[Vertex, ...]] = field(init=False, repr=False, compare=False, hash=False)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "length", as_number(self.length, "RND length"))
+        object.__setattr__(self, "transform", _transform_tuple(self.transform))
+        object.__setattr__(self, "segments", tuple(_segment_tuple(s, i) for i, s in enumerate(self.segments)))
+        object.__setattr__(self, "shape", tuple(self.shape))
         if self.version != RND_VERSION:
             raise ValueError(f"RND version must be {RND_VERSION}, got {self.version!r}")
-        if not math.isfinite(self.length) or self.length <= 0:
+        if self.length <= 0:
             raise ValueError(f"RND length must be a finite number > 0, got {self.length!r}")
-        if len(self.transform) != 3 or not all(math.isfinite(v) for v in self.transform):
-            raise ValueError(f"RND transform must be 3 finite numbers [x, y, theta], got {self.transform!r}")
         _check_segments(self.segments)
         derived = shape_of(self.segments)
         if tuple(self.shape) != derived:
@@ -158,8 +160,8 @@ class RoadNetwork:
     ) -> RoadNetwork:
         """The complete grid that `shape` alone denotes."""
         return cls(
-            length=float(length),
-            transform=_transform_tuple(transform),
+            length=length,
+            transform=tuple(transform),
             segments=tuple(grid_segments(rows, cols)),
             shape=(rows, cols),
             explicit_segments=False,
@@ -171,8 +173,8 @@ class RoadNetwork:
     ) -> RoadNetwork:
         segs = tuple(_segment_tuple(s, i) for i, s in enumerate(segments))
         return cls(
-            length=float(length),
-            transform=_transform_tuple(transform),
+            length=length,
+            transform=tuple(transform),
             segments=segs,
             shape=shape_of(segs),
         )
