@@ -1,0 +1,116 @@
+"""How a node joins the bus.
+
+Zenoh's own defaults listen on every interface and scout by multicast; fmrc never
+uses them silently.  The embedded default is: a router (``fmrc router``, started
+by ``fmrc run``) listening on ``tcp/127.0.0.1:7447``, every node a client of it,
+multicast scouting off.  ``--listen``/``--connect`` and a Zenoh JSON5 file cover
+multi-machine set-ups.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+_MODES = ("peer", "client", "router")
+
+
+class BusError(RuntimeError):
+    """The bus could not be configured, joined or used."""
+
+
+@dataclass
+class BusConfig:
+    """Where a node listens and connects, plus an optional Zenoh config file.
+
+    ``mode`` None picks ``peer`` when the node listens and ``client`` otherwise.
+    With neither ``listen`` nor ``connect`` the node connects to DEFAULT_ENDPOINT.
+    """
+
+    listen: list[str] = field(default_factory=list)
+    connect: list[str] = field(default_factory=list)
+    mode: str | None = None
+    config_file: str | None = None
+    namespace: str = ""
+
+    def resolved_mode(self) -> str:
+        if self.mode is not None:
+            if self.mode not in _MODES:
+                raise BusError(f"unknown Zenoh mode {self.mode!r}; expected one of {', '.join(_MODES)}")
+            return self.mode
+        return "peer" if self.listen else "client"
+
+    def to_zenoh(self) -> zenoh.Config:
+        for ep in self.listen + self.connect:
+            _check_endpoint(ep)
+        if self.config_file:
+            path = Path(self.config_file)
+            if not path.is_file():
+                raise BusError(f"Zenoh config file {path} does not exist")
+            try:
+                conf = zenoh.Config.from_file(str(path))
+            except Exception as exc:  # zenoh raises its own ZError with the parser's message
+                raise BusError(f"Zenoh config file {path} is invalid: {exc}") from None
+            if self.mode:
+                conf.insert_json5("mode", json.dumps(self.resolved_mode()))
+            if self.listen:
+                conf.insert_json5("listen/endpoints", json.dumps(self.listen))
+            if self.connect:
+                conf.insert_json5("connect/endpoints", json.dumps(self.connect))
+            return conf
+        mode = self.resolved_mode()
+        connect = self.connect or ([] if self.listen or mode == "router" else [DEFAULT_ENDPOINT])
+        listen = self.listen or ([DEFAULT_ENDPOINT] if mode == "router" else [])
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(mode))
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        return conf
+
+
+def _check_endpoint(ep: str) -> None:
+    proto, sep, rest = ep.partition("/")
+    if not sep or not proto or not rest:
+        raise BusError(f"endpoint {ep!r} is not of the form PROTO/ADDRESS, e.g. {DEFAULT_ENDPOINT}")
+
+
+def tcp_host_port(ep: str) -> tuple[str, int] | None:
+    """(host, port) of a ``tcp/HOST:PORT`` endpoint, else None."""
+    proto, _, rest = ep.partition("/")
+    if proto != "tcp":
+        return None
+    host, _, port = rest.split("#")[0].rpartition(":")
+    try:
+        return host.strip("[]"), int(port)
+    except ValueError:
+        return None
+
+
+def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
+    """A loopback endpoint on a port that is free now (for tests and private runs)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return f"tcp/{host}:{s.getsockname()[1]}"
+
+
+def wait_for_endpoint(ep: str, timeout: float = 10.0) -> bool:
+    """Wait until something accepts TCP connections on ``ep`` (a router being started)."""
+    import time
+
+    hp = tcp_host_port(ep)
+    if hp is None:
+        return True
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(hp, timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False

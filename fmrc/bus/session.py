@@ -1,0 +1,248 @@
+"""A node's connection to the bus: typed publish/subscribe, services, liveliness.
+
+Every payload is the JSON of a msgspec Struct (Zenoh encoding application/json).
+Trial data is sent reliably with congestion control BLOCK: DROP would lose
+messages under load.  Latched topics (the reference latched the problem
+instance, the state and the labels) keep their last message and answer a Zenoh
+``get`` on their key, so late joiners can read them.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+from dataclasses import dataclass
+from typing import Any, Callable, Generic, TypeVar
+
+import zenoh
+
+from . import codec
+from .config import BusConfig, BusError
+from .names import ros_to_key
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+log = logging.getLogger("fmrc.bus")
+
+NODES_PREFIX = "fmrc/nodes"
+_JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+@dataclass(frozen=True)
+class BadMessage:
+    """A payload that arrived but could not be decoded; kept for the record."""
+
+    key: str
+    payload: bytes
+    reason: str
+
+
+class Publisher(Generic[T]):
+    def __init__(self, bus: "Bus", key: str, latched: bool):
+        self.key = key
+        self._pub = bus._session.declare_publisher(
+            key,
+            encoding=_JSON,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
+            express=True,  # no batching: latency matters more than throughput here
+        )
+        self._last: bytes | None = None
+        self._queryable = bus._session.declare_queryable(key, self._answer) if latched else None
+
+    def put(self, msg: T) -> None:
+        self.put_bytes(codec.encode(msg))
+
+    def put_bytes(self, data: bytes) -> None:
+        if self._queryable is not None:
+            self._last = data
+        self._pub.put(data)
+
+    def _answer(self, query: "zenoh.Query") -> None:
+        last = self._last
+        if last is not None:
+            query.reply(self.key, last, encoding=_JSON)
+
+    def close(self) -> None:
+        if self._queryable is not None:
+            self._queryable.undeclare()
+        self._pub.undeclare()
+
+
+class Bus:
+    """One Zenoh session of one node, with names resolved in the node's namespace."""
+
+    def __init__(self, config: BusConfig, node: str):
+        self.config = config
+        self.namespace = config.namespace
+        self.node = ros_to_key(node, config.namespace)
+        try:
+            self._session = zenoh.open(config.to_zenoh())
+        except BusError:
+            raise
+        except Exception as exc:
+            raise BusError(f"cannot join the bus ({_describe(config)}): {exc}") from None
+        self._closed = False
+        self._lock = threading.Lock()
+        self._entities: list[Any] = []
+        token_key = f"{NODES_PREFIX}/{self.node}/{os.getpid()}@{_hostname()}"
+        self._token = self._session.liveliness().declare_token(token_key)
+
+    # -- names -------------------------------------------------------------
+    def key(self, name: str) -> str:
+        return ros_to_key(name, self.namespace)
+
+    # -- topics ------------------------------------------------------------
+    def publisher(self, name: str, latched: bool = False) -> Publisher:
+        pub = Publisher(self, self.key(name), latched)
+        self._keep(pub)
+        return pub
+
+    def subscribe(
+        self,
+        name: str,
+        type_: type[T],
+        on_message: Callable[[T], None],
+        on_error: Callable[[BadMessage], None] | None = None,
+    ) -> None:
+        """Call ``on_message`` with each decoded message; undecodable ones go to ``on_error``."""
+        key = self.key(name)
+
+        def callback(sample: "zenoh.Sample") -> None:
+            data = sample.payload.to_bytes()
+            try:
+                msg = codec.decode(data, type_)
+            except codec.DecodeError as exc:
+                bad = BadMessage(str(sample.key_expr), data, str(exc))
+                if on_error is not None:
+                    _guard(on_error, bad)
+                else:
+                    log.warning("%s: dropped bad message on %s: %s", self.node, key, exc)
+                return
+            _guard(on_message, msg)
+
+        self._keep(self._session.declare_subscriber(key, callback))
+
+    def subscribe_raw(self, name: str, on_bytes: Callable[[bytes], None]) -> None:
+        """Subscribe without decoding (tools that print or relay payloads)."""
+        self._keep(self._session.declare_subscriber(self.key(name), lambda s: _guard(on_bytes, s.payload.to_bytes())))
+
+    def get_latched(self, name: str, type_: type[T], timeout: float = 2.0) -> T | None:
+        """The last message of a latched topic, or None if nobody holds one."""
+        for reply in self._session.get(self.key(name), timeout=timeout):
+            if reply.ok is not None:
+                try:
+                    return codec.decode(reply.ok.payload.to_bytes(), type_)
+                except codec.DecodeError as exc:
+                    log.warning("%s: bad latched message on %s: %s", self.node, name, exc)
+        return None
+
+    # -- services ----------------------------------------------------------
+    def serve(
+        self,
+        name: str,
+        request_type: type[T],
+        handler: Callable[[T], Any],
+        on_error: Callable[[BadMessage], None] | None = None,
+    ) -> None:
+        """A service: each query's payload is a request; the handler's Struct is the reply."""
+        key = self.key(name)
+
+        def callback(query: "zenoh.Query") -> None:
+            data = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                request = codec.decode(data, request_type)
+            except codec.DecodeError as exc:
+                if on_error is not None:
+                    _guard(on_error, BadMessage(key, data, str(exc)))
+                query.reply_err(codec.encode({"error": str(exc)}), encoding=_JSON)
+                return
+            try:
+                reply = handler(request)
+            except Exception as exc:  # a handler bug must not kill the queryable
+                log.exception("%s: service %s failed", self.node, key)
+                query.reply_err(codec.encode({"error": f"service failed: {exc}"}), encoding=_JSON)
+                return
+            query.reply(key, codec.encode(reply), encoding=_JSON)
+
+        self._keep(self._session.declare_queryable(key, callback))
+
+    def call(self, name: str, request: Any, reply_type: type[R], timeout: float = 2.0) -> R:
+        """Call a service; raise BusError when nobody answers or the answer is an error."""
+        key = self.key(name)
+        errors = []
+        for reply in self._session.get(key, payload=codec.encode(request), timeout=timeout):
+            if reply.ok is not None:
+                return codec.decode(reply.ok.payload.to_bytes(), reply_type)
+            errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
+        if errors:
+            raise BusError(f"service {key} refused the request: {'; '.join(errors)}")
+        raise BusError(f"no answer from service {key} within {timeout} s")
+
+    # -- liveliness --------------------------------------------------------
+    def alive_nodes(self, timeout: float = 1.0) -> list[str]:
+        """Liveliness tokens of every node on the bus: ``name/pid@host``."""
+        found = []
+        for reply in self._session.liveliness().get(f"{NODES_PREFIX}/**", timeout=timeout):
+            if reply.ok is not None:
+                found.append(str(reply.ok.key_expr)[len(NODES_PREFIX) + 1:])
+        return sorted(found)
+
+    def is_alive(self, node: str, timeout: float = 1.0) -> bool:
+        prefix = ros_to_key(node, self.namespace) + "/"
+        return any(n.startswith(prefix) for n in self.alive_nodes(timeout))
+
+    # -- lifetime ----------------------------------------------------------
+    def _keep(self, entity: Any) -> None:
+        with self._lock:
+            self._entities.append(entity)
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (an unclosed session can hang exit)."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            entities, self._entities = self._entities, []
+        for entity in reversed(entities):
+            try:
+                (entity.close if isinstance(entity, Publisher) else entity.undeclare)()
+            except Exception:
+                pass
+        try:
+            self._token.undeclare()
+        except Exception:
+            pass
+        self._session.close()
+
+    def __enter__(self) -> "Bus":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _guard(fn: Callable[[Any], None], arg: Any) -> None:
+    # an exception escaping a Zenoh callback is printed by Zenoh and lost; log it instead
+    try:
+        fn(arg)
+    except Exception:
+        log.exception("callback %s failed", getattr(fn, "__qualname__", fn))
+
+
+def _hostname() -> str:
+    return socket.gethostname().replace("/", "_").replace("*", "_") or "host"
+
+
+def _describe(config: BusConfig) -> str:
+    parts = [f"mode {config.resolved_mode()}"]
+    if config.listen:
+        parts.append("listen " + ",".join(config.listen))
+    if config.connect:
+        parts.append("connect " + ",".join(config.connect))
+    if config.config_file:
+        parts.append("config " + config.config_file)
+    return "; ".join(parts)

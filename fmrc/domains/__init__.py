@@ -1,0 +1,1 @@
+"""Problem domains of the challenge. Domains never import each other."""

@@ -1,0 +1,101 @@
+"""Convex polytopes {y : H y <= K}, as the reference writes them (``{"H": [[...]], "K": [...]}``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# closed sets: a point on the boundary is inside, up to rounding of the file's decimals
+TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Polytope:
+    H: np.ndarray  # (rows, dim)
+    K: np.ndarray  # (rows,)
+
+    def __post_init__(self) -> None:
+        H = np.asarray(self.H, dtype=float)
+        K = np.asarray(self.K, dtype=float).reshape(-1)
+        if H.ndim != 2:
+            raise ValueError(f"H must be a matrix (list of rows), got shape {H.shape}")
+        if H.shape[0] != K.shape[0]:
+            raise ValueError(f"H has {H.shape[0]} rows but K has {K.shape[0]} entries")
+        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(K))):
+            raise ValueError("H and K must be finite numbers")
+        object.__setattr__(self, "H", H)
+        object.__setattr__(self, "K", K)
+
+    @property
+    def dim(self) -> int:
+        return int(self.H.shape[1])
+
+    @classmethod
+    def box(cls, lower: np.ndarray | list[float], upper: np.ndarray | list[float]) -> "Polytope":
+        """The reference's row order: for each axis j, -y_j <= -lower_j then y_j <= upper_j."""
+        lo = np.asarray(lower, dtype=float)
+        hi = np.asarray(upper, dtype=float)
+        d = lo.size
+        H = np.zeros((2 * d, d))
+        K = np.zeros(2 * d)
+        for j in range(d):
+            H[2 * j, j], K[2 * j] = -1.0, -lo[j]
+            H[2 * j + 1, j], K[2 * j + 1] = 1.0, hi[j]
+        return cls(H, K)
+
+    @classmethod
+    def from_json(cls, obj: object, what: str = "polytope") -> "Polytope":
+        if not isinstance(obj, dict) or "H" not in obj or "K" not in obj:
+            raise ValueError(f"{what} must be an object with keys H and K")
+        H, K = obj["H"], obj["K"]
+        if not isinstance(H, list) or not all(isinstance(r, list) for r in H):
+            raise ValueError(f"{what}: H must be a list of rows")
+        if len({len(r) for r in H}) > 1:
+            raise ValueError(f"{what}: rows of H have different lengths")
+        try:
+            return cls(np.array(H, dtype=float), np.array(K, dtype=float))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{what}: {exc}") from None
+
+    def to_json(self) -> dict:
+        return {"H": self.H.tolist(), "K": self.K.tolist()}
+
+    def contains(self, y: np.ndarray, tol: float = TOLERANCE) -> bool:
+        return bool(np.all(self.H @ np.asarray(y, dtype=float) <= self.K + tol))
+
+    def box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lower, upper) if every row is ±e_j (an axis-aligned box), else None."""
+        d = self.dim
+        lo = np.full(d, -math.inf)
+        hi = np.full(d, math.inf)
+        for row, k in zip(self.H, self.K):
+            nz = np.flatnonzero(row)
+            if nz.size != 1:
+                return None
+            j = nz[0]
+            if row[j] > 0:
+                hi[j] = min(hi[j], k / row[j])
+            else:
+                lo[j] = max(lo[j], k / row[j])
+        return lo, hi
+
+    def pull_inside(self, u: np.ndarray) -> np.ndarray:
+        """A point of the polytope near ``u``: clipped per axis for a box, else scaled toward 0.
+
+        Scaling needs 0 inside (true of every input set U the rules use); if it is
+        not, the point is returned unchanged and the caller still records the violation.
+        """
+        u = np.asarray(u, dtype=float)
+        bounds = self.box_bounds()
+        if bounds is not None:
+            return np.clip(u, *bounds)
+        if not self.contains(np.zeros(self.dim)):
+            return u
+        Hu = self.H @ u
+        over = Hu > self.K
+        if not np.any(over):
+            return u
+        scale = float(np.min(np.where(over, self.K / np.where(Hu == 0, 1, Hu), 1.0)))
+        return u * max(0.0, min(1.0, scale))

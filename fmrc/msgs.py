@@ -1,0 +1,90 @@
+"""Message types shared by every domain.
+
+Field names are those of the ROS 2 messages they mirror (`builtin_interfaces/Time`
+is ``{"sec", "nanosec"}``), so the ROS 2 bridge maps them one to one.  Each type
+is defined once here; its JSON Schema is generated from it (`fmrc schema`).
+"""
+
+from __future__ import annotations
+
+import time as _time
+
+import msgspec
+
+
+class Time(msgspec.Struct, frozen=True):
+    """A point in time: seconds and nanoseconds (builtin_interfaces/Time)."""
+
+    sec: int
+    nanosec: int
+
+    @classmethod
+    def from_ns(cls, ns: int) -> "Time":
+        return cls(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    @classmethod
+    def from_seconds(cls, t: float) -> "Time":
+        return cls.from_ns(round(t * 1e9))
+
+    @classmethod
+    def now(cls) -> "Time":
+        return cls.from_ns(_time.time_ns())
+
+    def to_ns(self) -> int:
+        return self.sec * 1_000_000_000 + self.nanosec
+
+    def to_seconds(self) -> float:
+        return self.sec + self.nanosec * 1e-9
+
+    def as_pair(self) -> list[int]:
+        """The reference results files write times as ``[sec, nsec]``."""
+        return [self.sec, self.nanosec]
+
+
+ZERO_TIME = Time(0, 0)
+
+
+class Header(msgspec.Struct, frozen=True):
+    """std_msgs/Header."""
+
+    stamp: Time
+    frame_id: str = "map"
+
+
+class LabelStamped(msgspec.Struct, frozen=True):
+    """Labels of the regions that contain the output, stamped like the state they label."""
+
+    header: Header
+    label: list[str]
+
+
+class ProblemInstanceJSON(msgspec.Struct, frozen=True):
+    """A problem instance as a JSON string; its stamp is the start of the trial."""
+
+    stamp: Time
+    problemjson: str
+
+
+class ModeRequest(msgspec.Struct, frozen=True):
+    """Request of the runner's mode service (DMMode / MMode in the reference)."""
+
+    mode: int
+
+
+class ModeReply(msgspec.Struct, frozen=True):
+    result: bool
+
+
+class Clock(msgspec.Struct, frozen=True):
+    """Simulated time in lockstep mode (rosgraph_msgs/Clock)."""
+
+    clock: Time
+
+
+class TrialSummary(msgspec.Struct, frozen=True):
+    """What a runner announces when a trial has been written to the results file."""
+
+    trial: int
+    number_trials: int | None
+    end_reason: str
+    results_file: str
