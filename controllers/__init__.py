@@ -1,0 +1,1 @@
+"""Reference and example controllers for every domain."""

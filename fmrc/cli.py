@@ -1,0 +1,165 @@
+"""The `fmrc` command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+
+from . import __version__
+from .bus import DEFAULT_ENDPOINT, BusConfig, BusError
+
+
+def _bus_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("bus")
+    g.add_argument("--listen", action="append", default=[], metavar="EP",
+                   help=f"Zenoh endpoint to listen on (repeatable), e.g. {DEFAULT_ENDPOINT}")
+    g.add_argument("--connect", action="append", default=[], metavar="EP",
+                   help="Zenoh endpoint to connect to (repeatable)")
+    g.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 configuration file")
+    g.add_argument("--namespace", default="", help="prefix of every key, e.g. team1")
+
+
+def _bus_config(args: argparse.Namespace, mode: str | None = None) -> BusConfig:
+    return BusConfig(listen=args.listen, connect=args.connect, mode=mode, config_file=args.zenoh_config,
+                     namespace=args.namespace)
+
+
+def _setup_logging(verbose: bool = False) -> None:
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .domains.integrator_chains import app as ic
+
+    parser = argparse.ArgumentParser(prog="fmrc", description="Formal Methods for Robotics Challenge framework")
+    parser.add_argument("--version", action="version", version=f"fmrc {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a whole session: router, runner, controller; print the trial table")
+    run_sub = run.add_subparsers(dest="domain", required=True)
+    ic_run = run_sub.add_parser("integrator-chains", help="scaling chains of integrators")
+    ic.add_trial_args(ic_run)
+    ic_run.add_argument("--controller", default=ic.DEFAULT_CONTROLLER, choices=[*ic.CONTROLLERS, "none"],
+                        help="controller to start; 'none' waits for an external one")
+    _bus_args(ic_run)
+
+    node = sub.add_parser("node", help="run one node (for multi-machine set-ups)")
+    node_sub = node.add_subparsers(dest="node", required=True)
+    dm = node_sub.add_parser("dynamaestro", help="the integrator-chains trial runner")
+    ic.add_trial_args(dm)
+    _bus_args(dm)
+
+    router = sub.add_parser("router", help="run a Zenoh router for nodes to meet at")
+    router.add_argument("--listen", action="append", default=[], metavar="EP",
+                        help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
+    router.add_argument("--connect", action="append", default=[], metavar="EP", help="other routers to join")
+    router.add_argument("--zenoh-config", metavar="FILE")
+
+    nodes = sub.add_parser("nodes", help="list the nodes alive on the bus")
+    _bus_args(nodes)
+
+    echo = sub.add_parser("echo", help="print every message on a key (like `ros2 topic echo`)")
+    echo.add_argument("name", help="ROS name or key, e.g. /state")
+    echo.add_argument("--count", type=int, help="stop after this many messages")
+    _bus_args(echo)
+
+    sub.add_parser("schema", help="print the JSON Schema of every message")
+
+    mend = sub.add_parser("mend", help="cut a results file torn by a crash back to its last whole trial")
+    mend.add_argument("file")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return _dispatch(args)
+    except (BusError, ValueError, OSError) as exc:
+        print(f"fmrc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "run":
+        from .domains.integrator_chains import app as ic
+
+        return ic.run_session(args, _bus_config(args))
+    if args.command == "node":
+        _setup_logging()
+        from .domains.integrator_chains import app as ic
+
+        return ic.serve_runner(args, _bus_config(args))
+    if args.command == "router":
+        from .bus.router import run_router
+
+        _setup_logging()
+        logging.getLogger("fmrc.router").info("router on %s", ", ".join(args.listen or [DEFAULT_ENDPOINT]))
+        run_router(BusConfig(listen=args.listen, connect=args.connect, config_file=args.zenoh_config))
+        return 0
+    if args.command == "nodes":
+        from .bus import Bus
+
+        with Bus(_bus_config(args), "fmrc_nodes_cli") as bus:
+            time.sleep(0.3)  # let the session learn the tokens already declared
+            me = f"{bus.node}/{os.getpid()}@"
+            for name in bus.alive_nodes():
+                if not name.startswith(me):
+                    print(name)
+        return 0
+    if args.command == "echo":
+        return _echo(args)
+    if args.command == "schema":
+        from .domains.integrator_chains.protocol import PROTOCOL
+        from .bus import schema
+
+        out = {}
+        for key, kind, msg, reply, what in PROTOCOL:
+            entry = {"kind": kind, "description": what, "message": schema(msg)}
+            if reply is not None:
+                entry["reply"] = schema(reply)
+            out[key] = entry
+        print(json.dumps({"integrator_chains": out}, indent=2))
+        return 0
+    if args.command == "mend":
+        from .results import mend
+
+        kept, dropped = mend(args.file)
+        print(f"{args.file}: kept {kept} whole trials, dropped {dropped} bytes of a torn tail")
+        return 0
+    raise AssertionError(args.command)
+
+
+def _echo(args: argparse.Namespace) -> int:
+    import threading
+
+    from .bus import Bus
+
+    count = [0]
+    done = threading.Event()
+
+    def show(data: bytes) -> None:
+        sys.stdout.write(data.decode("utf-8", "replace") + "\n")
+        sys.stdout.flush()
+        count[0] += 1
+        if args.count is not None and count[0] >= args.count:
+            done.set()
+
+    with Bus(_bus_config(args), "fmrc_echo") as bus:
+        bus.subscribe_raw(args.name, show)
+        try:
+            done.wait()
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

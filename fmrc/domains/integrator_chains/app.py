@@ -1,0 +1,178 @@
+"""Command-line entry points of integrator chains: the runner node and a whole session."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import secrets
+import signal
+import sys
+import threading
+import time
+from datetime import datetime
+from pathlib import Path
+
+from ... import __version__
+from ...bus import DEFAULT_ENDPOINT, Bus, BusConfig, BusError, wait_for_endpoint
+from ...launch import Launcher, wait_any
+from ...msgs import TrialSummary
+from ...results import ResultsError, ResultsWriter, load
+from .instance import ProblemInstance, TrialsConfig
+from .node import DynamaestroNode
+from .protocol import SUMMARY
+from .runner import DynamaestroCore, InputPolicy, generated_source, listed_source
+
+log = logging.getLogger("fmrc.dynamaestro")
+
+CONTROLLERS = {
+    "honest": "controllers.integrator_chains.honest",
+    "example": "controllers.example_zenoh_json",
+}
+DEFAULT_CONTROLLER = "honest"
+
+
+def add_trial_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trialconf", help="trials configuration (JSON, reference version 0); default: the reference's defaults")
+    p.add_argument("--trials", type=int, help="number of trials (overrides number_trials)")
+    p.add_argument("--seed", type=int, help="seed of the instance generator (default: random, recorded)")
+    p.add_argument("--instances", help="run these instances in order: a JSON list of instances or a results file")
+    p.add_argument("--clock", choices=["realtime", "lockstep"], default="realtime")
+    p.add_argument("--step-budget", type=float, default=0.2,
+                   help="lockstep: seconds to wait for the controller's input after each state (default 0.2)")
+    p.add_argument("--input-policy", choices=[p.value for p in InputPolicy], default="apply",
+                   help="what to do with an input outside U (always recorded as a violation)")
+    p.add_argument("--results", help="results file (default results/integrator_chains-<date>.json)")
+
+
+def default_results_path() -> str:
+    return f"results/integrator_chains-{datetime.now().strftime('%Y%m%d-%H%M%S')}.json"
+
+
+def load_instances(path: str) -> list[ProblemInstance]:
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read instances from {path}: {exc}") from None
+    if isinstance(data, dict) and "trials" in data:
+        data = [t["problem_instance"] for t in data["trials"]]
+    if not isinstance(data, list) or not data:
+        raise ValueError(f"{path}: expected a non-empty JSON list of instances or a results file")
+    return [ProblemInstance.from_json(obj) for obj in data]
+
+
+def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    """`fmrc node dynamaestro`: serve trials until the last is recorded or a signal arrives."""
+    conf = TrialsConfig.load(args.trialconf) if args.trialconf else TrialsConfig()
+    if args.trials is not None:
+        if args.trials < 0:
+            raise ValueError("--trials must be >= 0")
+        conf.number_trials = args.trials
+    seed = args.seed if args.seed is not None else secrets.randbits(32)
+    if args.instances:
+        instances = load_instances(args.instances)
+        source = listed_source(instances, conf, seed)
+        if conf.number_trials is None:
+            conf.number_trials = len(instances)
+    else:
+        source = generated_source(conf, seed)
+    core = DynamaestroCore(source, conf.number_trials, args.clock, InputPolicy(args.input_policy))
+    header = {"trialconf": conf.to_json(), "seed": seed, "clock": args.clock,
+              "input_policy": args.input_policy, "generator": "fmrc " + __version__}
+    if args.clock == "lockstep":
+        header["step_budget"] = args.step_budget
+    writer = ResultsWriter(args.results or default_results_path(), header)
+    bus = Bus(bus_config, "dynamaestro")
+    try:
+        node = DynamaestroNode(bus, core, writer, args.step_budget)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: node.stop_event.set())
+        log.info("dynamaestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
+        node.run()
+        time.sleep(0.2)  # let the last empty state reach subscribers before the session goes
+    finally:
+        bus.close()
+    log.info("dynamaestro done: %d trials recorded in %s", writer.count, writer.path)
+    return 0
+
+
+def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    """`fmrc run integrator-chains`: router, runner and controller as processes; a table at the end."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .summary import results_table
+
+    console = Console(stderr=True)
+    results = args.results or default_results_path()
+    if Path(results).exists():
+        raise ResultsError(f"results file {results} exists; choose another --results or remove it")
+    log_dir = str(Path(results).with_suffix("")) + ".logs"
+    launcher = Launcher(log_dir=log_dir)
+    common = (["--namespace", bus_config.namespace] if bus_config.namespace else [])
+    if bus_config.config_file:
+        common += ["--zenoh-config", bus_config.config_file]
+    if bus_config.connect:  # an external router or peer: join it
+        endpoint_args = [a for ep in bus_config.connect for a in ("--connect", ep)]
+        hub = bus_config.connect[0]
+    else:
+        hub = (bus_config.listen or [DEFAULT_ENDPOINT])[0]
+        launcher.python("router", "fmrc", ["router", "--listen", hub])
+        if not wait_for_endpoint(hub, timeout=10):
+            launcher.stop_all()
+            raise BusError(f"the router did not come up on {hub}; see {log_dir}/router.log")
+        endpoint_args = ["--connect", hub]
+    runner_args = ["node", "dynamaestro", *endpoint_args, *common, "--results", results, "--clock", args.clock,
+                   "--step-budget", str(args.step_budget), "--input-policy", args.input_policy]
+    for opt in ("trialconf", "trials", "seed", "instances"):
+        if getattr(args, opt) is not None:
+            runner_args += [f"--{opt}", str(getattr(args, opt))]
+    stopping = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stopping.set())
+    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
+    runner = launcher.python("dynamaestro", "fmrc", runner_args)
+    controller = None
+    if args.controller != "none":
+        controller = launcher.python("controller", CONTROLLERS[args.controller], [*endpoint_args, *common])
+    else:
+        console.print(f"waiting for an external controller on {hub} (namespace '{bus_config.namespace}')")
+
+    number = args.trials
+    if number is None and args.trialconf:
+        number = TrialsConfig.load(args.trialconf).number_trials
+    if number is None and args.instances:
+        number = len(load_instances(args.instances))
+    done = threading.Event()
+    progress = Progress(TextColumn("[bold]trials"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                        TextColumn("{task.description}"), console=console, transient=False)
+    task = progress.add_task("", total=number)
+    watcher = Bus(BusConfig(connect=[hub], namespace=bus_config.namespace, config_file=bus_config.config_file),
+                  "fmrc_run")
+
+    def on_summary(s: TrialSummary) -> None:
+        progress.update(task, completed=s.trial + 1, description=f"last: {s.end_reason}")
+
+    watcher.subscribe(SUMMARY, TrialSummary, on_summary)
+    exit_code = 0
+    try:
+        with progress:
+            while not stopping.is_set():
+                ended = wait_any([runner] + ([controller] if controller else []), timeout=0.2)
+                if ended is runner:
+                    break
+                if ended is controller and controller is not None:
+                    console.print(f"[red]the controller exited (code {controller.proc.returncode}); "
+                                  f"see {log_dir}/controller.log")
+                    exit_code = 1
+                    break
+    finally:
+        watcher.close()
+        launcher.stop_all()
+    if runner.proc.returncode not in (0, None) and exit_code == 0:
+        console.print(f"[red]the runner failed (code {runner.proc.returncode}); see {log_dir}/dynamaestro.log")
+        exit_code = 1
+    if Path(results).exists():
+        data = load(results)
+        Console(width=None if sys.stdout.isatty() else 140).print(results_table(data, title=f"integrator chains: {results}"))
+        print(f"results: {results}\nlogs:    {log_dir}/")
+    return exit_code if not stopping.is_set() else 130

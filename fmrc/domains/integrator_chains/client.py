@@ -1,0 +1,109 @@
+"""The controller's side of the protocol, for controllers written with fmrc.
+
+A controller supplies a policy (decide once per trial, then one input per
+state); ``ChainsClient`` does the rest: READY/START, receiving the instance,
+answering every state with an input stamped like that state (which lockstep
+mode needs), and noticing the end of each trial (an empty state).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Protocol
+
+import numpy as np
+
+from ...bus import Bus, BusError
+from ...msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON
+from .instance import ProblemInstance
+from .messages import Vector, VectorStamped
+from .protocol import INPUT, INSTANCE, MODE, STATE
+from .runner import Mode
+
+log = logging.getLogger("fmrc.controller")
+
+
+class Policy(Protocol):
+    def decide(self, instance: ProblemInstance) -> bool:
+        """True: realizable (inputs follow); False: declare unrealizable."""
+
+    def act(self, x: np.ndarray) -> np.ndarray:
+        """The input to hold over the next period, given the state just published."""
+
+
+class ChainsClient:
+    def __init__(self, bus: Bus, policy: Policy, give_up_after: float = 5.0):
+        self.bus, self.policy = bus, policy
+        self.give_up_after = give_up_after
+        self.trials_done = 0
+        self._instance: ProblemInstanceJSON | None = None
+        self._got_instance = threading.Event()
+        self._trial_over = threading.Event()
+        self._lock = threading.Lock()
+        self._deciding = True
+        self._input = bus.publisher(INPUT)
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
+        bus.subscribe(STATE, VectorStamped, self._on_state)
+
+    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
+        self._instance = msg
+        self._got_instance.set()
+
+    def _on_state(self, msg: VectorStamped) -> None:
+        with self._lock:
+            if not msg.v.point:  # the trial is over (possibly before we decided)
+                self._deciding = True
+                self._trial_over.set()
+                return
+            if self._deciding:
+                return  # the initial state: the decision answers it
+            u = self.policy.act(np.asarray(msg.v.point))
+            self._input.put(VectorStamped(Header(msg.header.stamp), Vector(np.asarray(u, dtype=float).tolist())))
+
+    def _mode(self, mode: Mode) -> bool:
+        return self.bus.call(MODE, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
+
+    def run(self, max_trials: int | None = None) -> int:
+        """Play trials until the runner stops answering; returns the number played."""
+        while max_trials is None or self.trials_done < max_trials:
+            if not self._wait_ready():
+                break
+            self._got_instance.clear()
+            self._trial_over.clear()
+            if not self._mode(Mode.START):
+                continue
+            if not self._got_instance.wait(5.0):
+                latched = self.bus.get_latched(INSTANCE, ProblemInstanceJSON)
+                if latched is None:
+                    log.warning("START accepted but no problem instance arrived")
+                    continue
+                self._instance = latched
+            instance = ProblemInstance.from_json(self._instance.problemjson)
+            stamp = self._instance.stamp
+            realizable = self.policy.decide(instance)
+            with self._lock:
+                if realizable:
+                    u = self.policy.act(instance.Xinit.copy())
+                    self._deciding = False
+                    self._input.put(VectorStamped(Header(stamp), Vector(np.asarray(u, dtype=float).tolist())))
+                else:
+                    self._input.put(VectorStamped(Header(stamp), Vector([])))
+            if realizable:
+                self._trial_over.wait()
+            self.trials_done += 1
+        return self.trials_done
+
+    def _wait_ready(self) -> bool:
+        silent_since = time.monotonic()
+        while True:
+            try:
+                if self._mode(Mode.READY):
+                    return True
+                silent_since = time.monotonic()  # it answers, just not ready yet
+            except BusError as exc:
+                if time.monotonic() - silent_since > self.give_up_after:
+                    log.info("runner gone (%s); stopping", exc)
+                    return False
+            time.sleep(0.02)

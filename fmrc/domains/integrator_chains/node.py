@@ -1,0 +1,122 @@
+"""The runner node: binds DynamaestroCore to the bus and to a clock.
+
+Zenoh callbacks (inputs, mode requests) and the stepping loop share one lock,
+so the core sees one event at a time and messages leave in the order the core
+produced them (instance before the initial state, state before its labels).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+from ...bus import BadMessage, Bus
+from ...bus.clock import RealClock
+from ...msgs import Clock, ModeReply, ModeRequest, Time, TrialSummary
+from ...results import ResultsWriter
+from .messages import VectorStamped
+from .protocol import CLOCK, INPUT, INSTANCE, LABELS, MODE, STATE, SUMMARY
+from .runner import DynamaestroCore, Log, Phase, Publish, TrialDone
+
+log = logging.getLogger("fmrc.dynamaestro")
+
+
+
+class DynamaestroNode:
+    def __init__(self, bus: Bus, core: DynamaestroCore, writer: ResultsWriter, step_budget: float = 0.2):
+        self.bus, self.core, self.writer = bus, core, writer
+        self.step_budget_ns = round(step_budget * 1e9)
+        self.clock = RealClock()
+        self.stop_event = threading.Event()
+        self._cv = threading.Condition(threading.RLock())
+        self._pubs = {
+            STATE: bus.publisher(STATE, latched=True),
+            INSTANCE: bus.publisher(INSTANCE, latched=True),
+            LABELS: bus.publisher(LABELS, latched=True),
+            SUMMARY: bus.publisher(SUMMARY),
+        }
+        if core.clock == "lockstep":
+            self._pubs[CLOCK] = bus.publisher(CLOCK, latched=True)
+        bus.subscribe(INPUT, VectorStamped, self._on_input, on_error=self._on_bad_input)
+        bus.serve(MODE, ModeRequest, self._on_mode, on_error=self._on_bad_mode)
+
+    # -- callbacks (Zenoh threads) ---------------------------------------
+    def _on_input(self, msg: VectorStamped) -> None:
+        with self._cv:
+            self._dispatch(self.core.handle_input(msg, self.clock.now_ns()))
+            self._cv.notify_all()
+
+    def _on_bad_input(self, bad: BadMessage) -> None:
+        with self._cv:
+            self._dispatch(self.core.reject(self.clock.now_ns(), "malformed", bad.reason, bad.payload))
+
+    def _on_bad_mode(self, bad: BadMessage) -> None:
+        log.warning("bad request on %s: %s", MODE, bad.reason)
+
+    def _on_mode(self, req: ModeRequest) -> ModeReply:
+        with self._cv:
+            ok, events = self.core.handle_mode(req.mode, self.clock.now_ns())
+            self._dispatch(events)
+            self._cv.notify_all()
+        return ModeReply(ok)
+
+    # -- events --------------------------------------------------------------
+    def _dispatch(self, events: list) -> None:
+        for ev in events:
+            if isinstance(ev, Publish):
+                if ev.name == STATE and CLOCK in self._pubs and ev.msg.v.point:
+                    self._pubs[CLOCK].put(Clock(ev.msg.header.stamp))
+                self._pubs[ev.name].put(ev.msg)
+            elif isinstance(ev, TrialDone):
+                self.writer.append(ev.record)
+                self._pubs[SUMMARY].put(TrialSummary(
+                    trial=self.writer.count - 1, number_trials=self.core.number_trials,
+                    end_reason=ev.record["end_reason"], results_file=str(self.writer.path)))
+            elif isinstance(ev, Log):
+                getattr(log, ev.level)(ev.text)
+
+    # -- main loop -----------------------------------------------------------
+    def run(self) -> None:
+        """Serve trials until the last one is recorded or ``stop_event`` is set."""
+        lockstep = self.core.clock == "lockstep"
+        with self._cv:
+            while not self.stop_event.is_set() and self.core.phase is not Phase.FINISHED:
+                phase = self.core.phase
+                if phase is Phase.RUNNING:
+                    if lockstep:
+                        self._lockstep_step()
+                    else:
+                        self._realtime_step()
+                elif phase is Phase.WAITING:
+                    deadline = self.core.wait_deadline_ns()
+                    remaining = (deadline - self.clock.now_ns()) / 1e9
+                    if remaining <= 0:
+                        self._dispatch(self.core.expire(self.clock.now_ns()))
+                    else:
+                        self._cv.wait(min(remaining, 0.1))
+                else:  # ready or paused: nothing happens until a request arrives
+                    self._cv.wait(0.1)
+            if self.core.phase is not Phase.FINISHED:
+                self._dispatch(self.core.stop(self.clock.now_ns()))
+
+    def _realtime_step(self) -> None:
+        target = self.core.next_step_ns()
+        # sleep without the lock so that inputs and requests are taken meanwhile
+        self._cv.release()
+        try:
+            woke = self.clock.sleep_until(target)
+        finally:
+            self._cv.acquire()
+        if self.core.next_step_ns() == target:  # not paused/restarted while asleep
+            self._dispatch(self.core.step(actual_ns=woke))
+
+    def _lockstep_step(self) -> None:
+        deadline = time.monotonic() + self.step_budget_ns / 1e9
+        while not self.core.has_pending_input and not self.stop_event.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or self.core.phase is not Phase.RUNNING:
+                break
+            self._cv.wait(remaining)
+        if self.core.phase is Phase.RUNNING:
+            self._dispatch(self.core.step(budget_expired=not self.core.has_pending_input))

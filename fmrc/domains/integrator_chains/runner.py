@@ -1,0 +1,446 @@
+"""The trial runner ("dynamaestro") as a pure state machine: no I/O, no clock.
+
+Times are epoch nanoseconds handed in by the shell (``node.py``); what the core
+wants published comes back as ``Publish`` events, finished trials as
+``TrialDone`` events.  The same core runs in a unit test, in one process, or as
+its own node on the bus.
+
+Phases: ``ready`` (instance drawn, waiting for START), ``waiting`` (instance and
+initial state published, waiting for the decision), ``running``, ``paused``,
+``finished``.  RESET and RESTART are instantaneous: both end the trial in
+progress (recorded with its end reason) and go to ``ready``, RESET with a new
+instance, RESTART with the same one.  A RESTART does not count toward
+``number_trials``; every other ended trial does.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from ...msgs import Header, LabelStamped, ProblemInstanceJSON, Time
+from .dynamics import Chain
+from .instance import ProblemInstance, TrialsConfig
+from .labeler import Labeler
+from .messages import Vector, VectorStamped
+from .protocol import INSTANCE, LABELS, STATE
+
+
+# at most this many rejected inputs / violations are kept in full per trial; all are counted
+MAX_LOGGED = 1000
+
+
+class Mode(enum.IntEnum):
+    RESET = 0
+    RESTART = 1
+    PAUSE = 2
+    UNPAUSE = 3
+    READY = 4
+    START = 5
+
+
+class Phase(str, enum.Enum):
+    READY = "ready"
+    WAITING = "waiting"
+    RUNNING = "running"
+    PAUSED = "paused"
+    FINISHED = "finished"
+
+
+class InputPolicy(str, enum.Enum):
+    """What is done with an input outside U; it is recorded as a violation in every case."""
+
+    APPLY = "apply"  # apply it as sent
+    CLIP = "clip"  # apply the nearest point of U (per-axis clip for a box)
+    ZERO = "zero"  # apply zero input instead
+
+
+@dataclass
+class Publish:
+    name: str
+    msg: Any
+
+
+@dataclass
+class TrialDone:
+    record: dict
+
+
+@dataclass
+class Log:
+    level: str  # "debug" | "info" | "warning"
+    text: str
+
+
+Event = Publish | TrialDone | Log
+
+
+@dataclass
+class TrialSource:
+    """Where instances come from: drawn by the generator, or a given list (same trials for all)."""
+
+    draw: Callable[[int], tuple[ProblemInstance, int, dict]]  # trial number -> (instance, duration s, extra record keys)
+
+
+@dataclass
+class _Trial:
+    number: int
+    instance: ProblemInstance
+    duration: int
+    extra: dict
+    chain: Chain
+    labeler: Labeler
+    x: np.ndarray
+    start_ns: int = 0
+    decision_ns: int | None = None
+    realizable: bool | None = None
+    grid_origin_ns: int = 0  # nominal time of step k is grid_origin + k * period
+    steps: int = 0
+    last_state_ns: int = 0
+    pending: np.ndarray | None = None
+    rows: list[list[float]] = field(default_factory=list)
+    rejected: list[dict] = field(default_factory=list)
+    rejected_counts: Counter = field(default_factory=Counter)
+    violations: list[dict] = field(default_factory=list)
+    violation_counts: Counter = field(default_factory=Counter)
+    lateness_ns: list[int] = field(default_factory=list)
+    pauses: list[list[list[int]]] = field(default_factory=list)
+    paused_at: int | None = None
+    budget_expired: int = 0
+
+    @property
+    def period_ns(self) -> int:
+        return round(self.instance.period * 1e9)
+
+    @property
+    def end_ns(self) -> int:
+        return self.start_ns + self.duration * 1_000_000_000
+
+    def nominal_ns(self, k: int) -> int:
+        return self.grid_origin_ns + k * self.period_ns
+
+
+class DynamaestroCore:
+    def __init__(
+        self,
+        source: TrialSource,
+        number_trials: int | None,
+        clock: str = "realtime",
+        input_policy: InputPolicy = InputPolicy.APPLY,
+    ):
+        if clock not in ("realtime", "lockstep"):
+            raise ValueError(f"clock must be realtime or lockstep, got {clock!r}")
+        self.source = source
+        self.number_trials = number_trials
+        self.clock = clock
+        self.input_policy = InputPolicy(input_policy)
+        self.completed = 0  # trials that count toward number_trials
+        self._drawn = 0
+        self.phase = Phase.READY
+        self.trial: _Trial | None = None
+        self._last_end_ns: int | None = None
+        self._late_window_ns = 0
+        if number_trials == 0:
+            self.phase = Phase.FINISHED
+        else:
+            self._new_trial()
+
+    # -- trials ------------------------------------------------------------
+    def _new_trial(self, same: _Trial | None = None) -> None:
+        if same is not None:
+            inst, duration, extra, number = same.instance, same.duration, same.extra, same.number
+        else:
+            number = self._drawn
+            inst, duration, extra = self.source.draw(number)
+            self._drawn += 1
+        self.trial = _Trial(
+            number=number, instance=inst, duration=duration, extra=extra,
+            chain=Chain(inst.n, inst.m, inst.period), labeler=Labeler(inst), x=inst.Xinit.copy(),
+        )
+        self.phase = Phase.READY
+
+    def _state_events(self, stamp_ns: int, x: np.ndarray) -> list[Event]:
+        header = Header(Time.from_ns(stamp_ns))
+        t = self.trial
+        return [
+            Publish(STATE, VectorStamped(header, Vector(x.tolist()))),
+            Publish(LABELS, LabelStamped(header, t.labeler.labels(x))),
+        ]
+
+    def _end_trial(self, now_ns: int, reason: str) -> list[Event]:
+        t = self.trial
+        events: list[Event] = [Publish(STATE, VectorStamped(Header(Time.from_ns(now_ns)), Vector([])))]
+        if t.paused_at is not None:
+            t.pauses.append([Time.from_ns(t.paused_at).as_pair(), Time.from_ns(now_ns).as_pair()])
+        events.append(TrialDone(self._record(t, reason)))
+        events.append(Log("info", f"trial {t.number} ended: {reason}"))
+        if reason != "restart":
+            self.completed += 1
+        self._last_end_ns = now_ns
+        self._late_window_ns = max(2 * t.period_ns, 200_000_000)
+        if self.number_trials is not None and self.completed >= self.number_trials:
+            self.phase = Phase.FINISHED
+            self.trial = None
+        else:
+            self._new_trial(same=t if reason == "restart" else None)
+        return events
+
+    def stop(self, now_ns: int) -> list[Event]:
+        """The run is being stopped: record the trial in progress, if one was started."""
+        if self.phase in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+            events = self._end_trial(now_ns, "stopped")
+        else:
+            events = []
+        self.phase = Phase.FINISHED
+        return events
+
+    # -- mode service -----------------------------------------------------
+    def handle_mode(self, mode: int, now_ns: int) -> tuple[bool, list[Event]]:
+        try:
+            mode = Mode(mode)
+        except ValueError:
+            return False, [Log("warning", f"mode request {mode!r} is not one of {[m.value for m in Mode]}")]
+        p, t = self.phase, self.trial
+        if mode is Mode.READY:
+            return p is Phase.READY, []
+        if mode is Mode.START:
+            if p is not Phase.READY:
+                return False, [Log("warning", f"START refused in phase {p.value}")]
+            t.start_ns = now_ns
+            self.phase = Phase.WAITING
+            stamp = Time.from_ns(now_ns)
+            events: list[Event] = [Publish(INSTANCE, ProblemInstanceJSON(stamp, t.instance.dumps()))]
+            return True, events + self._state_events(now_ns, t.x) + [
+                Log("info", f"trial {t.number} started: n={t.instance.n} m={t.instance.m} "
+                            f"{len(t.instance.goals)} goals, {len(t.instance.obstacles)} obstacles")]
+        if mode is Mode.PAUSE:
+            if p is not Phase.RUNNING:
+                return False, []
+            self.phase, t.paused_at = Phase.PAUSED, now_ns
+            return True, [Log("info", f"trial {t.number} paused")]
+        if mode is Mode.UNPAUSE:
+            if p is not Phase.PAUSED:
+                return False, []
+            t.pauses.append([Time.from_ns(t.paused_at).as_pair(), Time.from_ns(now_ns).as_pair()])
+            t.paused_at = None
+            # the next step is one period from now: no burst of catch-up steps
+            t.grid_origin_ns = now_ns - t.steps * t.period_ns
+            self.phase = Phase.RUNNING
+            return True, [Log("info", f"trial {t.number} unpaused")]
+        if mode is Mode.RESTART:
+            if p not in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+                return False, []
+            return True, self._end_trial(now_ns, "restart")
+        # RESET
+        if p is Phase.FINISHED:
+            return False, []
+        if p is Phase.READY:  # the instance was never shown: draw another
+            self._new_trial()
+            return True, [Log("info", "reset: a new instance was drawn")]
+        return True, self._end_trial(now_ns, "reset")
+
+    # -- inputs ------------------------------------------------------------
+    def reject(self, now_ns: int, reason: str, detail: str, payload: bytes | None = None) -> list[Event]:
+        """Record a rejected input in the trial it belongs to (the next one between trials)."""
+        t = self.trial
+        text = f"input rejected ({reason}): {detail}"
+        if t is None:
+            return [Log("warning", text + " [no trial left to record it in]")]
+        t.rejected_counts[reason] += 1
+        if len(t.rejected) < MAX_LOGGED:
+            entry = {"time": Time.from_ns(now_ns).as_pair(), "reason": reason, "detail": detail}
+            if payload is not None:
+                entry["payload"] = payload[:512].decode("utf-8", "replace")
+            t.rejected.append(entry)
+        return [Log("warning", text)]
+
+    def handle_input(self, msg: VectorStamped, now_ns: int) -> list[Event]:
+        p, t = self.phase, self.trial
+        if p is Phase.FINISHED:
+            return [Log("warning", "input ignored: the run has finished")]
+        if p is Phase.READY:
+            if self._last_end_ns is not None and now_ns - self._last_end_ns < self._late_window_ns:
+                # the answer to the last state of the trial that just ended: nothing to apply it to
+                return [Log("debug", "input after the end of the previous trial ignored")]
+            return self.reject(now_ns, "before_start", "an input arrived before START")
+        if p is Phase.PAUSED:
+            return self.reject(now_ns, "paused", "an input arrived while paused")
+        point = msg.v.point
+        if p is Phase.WAITING:
+            if not point:
+                t.decision_ns, t.realizable = now_ns, False
+                return [Log("info", f"trial {t.number}: controller declared unrealizable")] + \
+                    self._end_trial(now_ns, "unrealizable")
+            u = self._valid_input(point, now_ns)
+            if u is None:
+                return self.reject(now_ns, *self._last_problem)
+            t.decision_ns, t.realizable = now_ns, True
+            t.grid_origin_ns = now_ns
+            t.last_state_ns = now_ns
+            self.phase = Phase.RUNNING
+            t.pending = u
+            return [Log("info", f"trial {t.number}: controller declared realizable after "
+                                f"{(now_ns - t.start_ns) / 1e9:.3f} s")]
+        # RUNNING
+        if not point:
+            return self.reject(now_ns, "empty_after_decision",
+                               "an empty input after the decision is not a decision; ignored")
+        if self.clock == "lockstep":
+            stamp = msg.header.stamp.to_ns()
+            if stamp and stamp < t.last_state_ns:
+                return self.reject(now_ns, "late", f"input stamped {stamp} answers a state older than "
+                                                   f"the latest ({t.last_state_ns})")
+        u = self._valid_input(point, now_ns)
+        if u is None:
+            return self.reject(now_ns, *self._last_problem)
+        t.pending = u
+        return []
+
+    def _valid_input(self, point: list[float], now_ns: int) -> np.ndarray | None:
+        n = self.trial.instance.n
+        if len(point) != n:
+            self._last_problem = ("wrong_length", f"expected {n} numbers (the output dimension), got {len(point)}")
+            return None
+        u = np.asarray(point, dtype=float)
+        if not np.all(np.isfinite(u)):
+            self._last_problem = ("not_finite", f"input {point} holds NaN or infinity")
+            return None
+        return u
+
+    @property
+    def has_pending_input(self) -> bool:
+        return self.trial is not None and self.trial.pending is not None
+
+    # -- time ----------------------------------------------------------------
+    def next_step_ns(self) -> int | None:
+        """Nominal time of the next step while running, else None."""
+        if self.phase is not Phase.RUNNING:
+            return None
+        return self.trial.nominal_ns(self.trial.steps + 1)
+
+    def wait_deadline_ns(self) -> int | None:
+        """While waiting for a decision, the time at which the trial ends without one."""
+        return self.trial.end_ns if self.phase is Phase.WAITING else None
+
+    def expire(self, now_ns: int) -> list[Event]:
+        """Called when ``wait_deadline_ns`` has passed with no decision."""
+        if self.phase is not Phase.WAITING or now_ns < self.trial.end_ns:
+            return []
+        return [Log("warning", f"trial {self.trial.number}: no decision within the trial duration")] + \
+            self._end_trial(now_ns, "no_decision")
+
+    def step(self, actual_ns: int | None = None, budget_expired: bool = False) -> list[Event]:
+        """Apply the held input over one period and publish the new state.
+
+        ``actual_ns`` is the wall time the step happened (real-time clock), used
+        for timing statistics; stamps are the nominal step times in both clocks.
+        """
+        if self.phase is not Phase.RUNNING:
+            return []
+        t = self.trial
+        k = t.steps + 1
+        stamp_ns = t.nominal_ns(k)
+        n = t.instance.n
+        u = t.pending if t.pending is not None else np.zeros(n)
+        t.pending = None
+        if budget_expired:
+            t.budget_expired += 1
+        events: list[Event] = []
+        U = t.instance.U
+        if U is not None and not U.contains(u):
+            applied = {InputPolicy.APPLY: u, InputPolicy.CLIP: U.pull_inside(u),
+                       InputPolicy.ZERO: np.zeros(n)}[self.input_policy]
+            events += self._violation(t, stamp_ns, "input_outside_U", u, applied)
+            u = applied
+        t.x = t.chain.step(t.x, u)
+        t.steps = k
+        t.last_state_ns = stamp_ns
+        stamp = Time.from_ns(stamp_ns)
+        t.rows.append([stamp.sec, stamp.nanosec, *u.tolist(), *t.x.tolist()])
+        if actual_ns is not None:
+            t.lateness_ns.append(actual_ns - stamp_ns)
+        events += self._state_events(stamp_ns, t.x)
+        if t.nominal_ns(k + 1) > t.end_ns:
+            events += self._end_trial(stamp_ns, "duration")
+        return events
+
+    def _violation(self, t: _Trial, stamp_ns: int, kind: str, value: np.ndarray, applied: np.ndarray) -> list[Event]:
+        t.violation_counts[kind] += 1
+        if len(t.violations) < MAX_LOGGED:
+            t.violations.append({"kind": kind, "time": Time.from_ns(stamp_ns).as_pair(), "value": value.tolist(),
+                                 "applied": applied.tolist(), "policy": self.input_policy.value})
+        if t.violation_counts[kind] == 1:
+            return [Log("warning", f"trial {t.number}: input {value.tolist()} outside U "
+                                   f"({self.input_policy.value}); recorded as a violation")]
+        return []
+
+    # -- record ------------------------------------------------------------
+    def _record(self, t: _Trial, reason: str) -> dict:
+        rec: dict[str, Any] = {
+            "duration": t.duration,
+            "start_time": Time.from_ns(t.start_ns).as_pair(),
+            "problem_instance": t.instance.to_json(),
+        }
+        if t.decision_ns is not None:
+            rec["decision_time"] = Time.from_ns(t.decision_ns).as_pair()
+            rec["realizable"] = t.realizable
+            if t.realizable:
+                rec["trajectory"] = t.rows
+        rec.update(t.extra)
+        rec["instance_number"] = t.number
+        rec["clock"] = self.clock
+        rec["end_reason"] = reason
+        rec["input_policy"] = self.input_policy.value
+        rec["steps"] = t.steps
+        rec["rejected_inputs"] = t.rejected
+        rec["rejected_input_counts"] = dict(t.rejected_counts)
+        rec["violations"] = t.violations
+        rec["violation_counts"] = dict(t.violation_counts)
+        if t.pauses:
+            rec["pauses"] = t.pauses
+        if self.clock == "lockstep":
+            rec["step_budget_expired"] = t.budget_expired
+        if t.lateness_ns:
+            rec["step_timing"] = timing_stats(t.lateness_ns, t.period_ns)
+        return rec
+
+
+def timing_stats(lateness_ns: list[int], period_ns: int) -> dict:
+    """|actual - nominal| percentiles (ms) and the drift of the last step."""
+    err = np.abs(np.asarray(lateness_ns, dtype=float)) / 1e6
+    return {
+        "steps": len(lateness_ns),
+        "abs_error_ms_p50": float(np.percentile(err, 50)),
+        "abs_error_ms_p99": float(np.percentile(err, 99)),
+        "abs_error_ms_max": float(err.max()),
+        "drift_ms": lateness_ns[-1] / 1e6,
+        "period_ms": period_ns / 1e6,
+    }
+
+
+def generated_source(conf: TrialsConfig, seed: int) -> TrialSource:
+    """Instances drawn by the generator from (trials configuration, seed, trial number)."""
+    from .generator import draw_duration, generate_instance, trial_rng
+
+    def draw(k: int) -> tuple[ProblemInstance, int, dict]:
+        rng = trial_rng(seed, k)
+        inst = generate_instance(conf, rng)
+        return inst, draw_duration(conf, rng), {"seed": seed}
+
+    return TrialSource(draw)
+
+
+def listed_source(instances: list[ProblemInstance], conf: TrialsConfig, seed: int) -> TrialSource:
+    """The given instances in order (section 9.3: the same trials for every team);
+    durations still come from the trials configuration and the seed."""
+    from .generator import draw_duration, trial_rng
+
+    def draw(k: int) -> tuple[ProblemInstance, int, dict]:
+        return instances[k % len(instances)], draw_duration(conf, trial_rng(seed, k)), {"seed": seed}
+
+    return TrialSource(draw)
