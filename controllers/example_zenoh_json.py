@@ -1,0 +1,146 @@
+"""An integrator-chains controller that needs nothing but `zenoh` and `json`.
+
+It is the proof that any language with a Zenoh binding can compete: everything
+it does is spelled out in docs/protocol.md, and a port to C, Rust or Java is a
+line-for-line translation.  It always attempts the instance (it says so: it
+has no way to decide realizability) and drives the output to each goal's box
+centre in turn with a per-axis linear law, clipped to U's box.
+
+    python controllers/example_zenoh_json.py --connect tcp/127.0.0.1:7447
+"""
+
+import argparse
+import json
+import math
+import sys
+import threading
+import time
+
+import zenoh
+
+RESET, RESTART, PAUSE, UNPAUSE, READY, START = range(6)
+
+
+def box(poly, n):
+    """(lower, upper) per axis of an axis-aligned H-polytope {y: H y <= K}."""
+    lo, hi = [-math.inf] * n, [math.inf] * n
+    for row, k in zip(poly["H"], poly["K"]):
+        for j, h in enumerate(row):
+            if h > 0:
+                hi[j] = min(hi[j], k / h)
+            elif h < 0:
+                lo[j] = max(lo[j], k / h)
+    return lo, hi
+
+
+class Controller:
+    def __init__(self, session, ns):
+        self.session, self.ns = session, ns
+        self.pub = session.declare_publisher(self.key("input"), encoding=zenoh.Encoding.APPLICATION_JSON,
+                                             congestion_control=zenoh.CongestionControl.BLOCK)
+        self.instance = None
+        self.got_instance = threading.Event()
+        self.trial_over = threading.Event()
+        self.active = False
+        self.lock = threading.Lock()
+        session.declare_subscriber(self.key("dynamaestro/probleminstance_JSON"), self.on_instance)
+        session.declare_subscriber(self.key("state"), self.on_state)
+
+    def key(self, name):
+        return f"{self.ns}/{name}" if self.ns else name
+
+    def mode(self, mode):
+        for reply in self.session.get(self.key("dynamaestro/mode"), payload=json.dumps({"mode": mode}), timeout=2.0):
+            if reply.ok is not None:
+                return json.loads(reply.ok.payload.to_bytes())["result"]
+        return None  # nobody answered
+
+    def on_instance(self, sample):
+        self.instance = json.loads(sample.payload.to_bytes())
+        self.got_instance.set()
+
+    def on_state(self, sample):
+        msg = json.loads(sample.payload.to_bytes())
+        with self.lock:
+            if not msg["v"]["point"]:
+                self.active = False
+                self.trial_over.set()
+            elif self.active:
+                self.send(msg["header"]["stamp"], self.act(msg["v"]["point"]))
+
+    def send(self, stamp, point):
+        self.pub.put(json.dumps({"header": {"stamp": stamp, "frame_id": "map"}, "v": {"point": point}}))
+
+    def prepare(self, problem):
+        self.n = len(problem["Y"]["H"][0])
+        self.m = len(problem["Xinit"]) // self.n
+        self.goals = [box(g, self.n) for g in problem["goals"]]
+        self.umax = box(problem["U"], self.n) if problem.get("U") else ([-1.0] * self.n, [1.0] * self.n)
+        self.goal = 0
+        self.a = 0.3 if self.m > 1 else 1.0  # slow poles keep the linear law inside U on the default boxes
+
+    def act(self, x):
+        n, m = self.n, self.m
+        lo, hi = self.goals[self.goal]
+        if all(lo[j] <= x[j] <= hi[j] for j in range(n)):
+            self.goal = (self.goal + 1) % len(self.goals)
+            lo, hi = self.goals[self.goal]
+        u = []
+        for j in range(n):
+            target = (lo[j] + hi[j]) / 2
+            v = -math.comb(m, 0) * self.a ** m * (x[j] - target)
+            for i in range(1, m):
+                v -= math.comb(m, i) * self.a ** (m - i) * x[i * n + j]
+            u.append(min(max(v, self.umax[0][j]), self.umax[1][j]))
+        return u
+
+    def play(self, trials):
+        played = 0
+        last_answer = time.monotonic()
+        while trials is None or played < trials:
+            ready = self.mode(READY)
+            if ready is None:  # no runner (yet, or any more): give up after 5 s of silence
+                if time.monotonic() - last_answer > 5.0:
+                    return played
+                time.sleep(0.05)
+                continue
+            last_answer = time.monotonic()
+            if not ready:
+                time.sleep(0.05)
+                continue
+            self.got_instance.clear()
+            self.trial_over.clear()
+            if not self.mode(START) or not self.got_instance.wait(5.0):
+                continue
+            problem = json.loads(self.instance["problemjson"])
+            self.prepare(problem)
+            with self.lock:  # the first input is the decision: non-empty means "realizable"
+                self.active = True
+                self.send(self.instance["stamp"], self.act(problem["Xinit"]))
+            self.trial_over.wait()
+            played += 1
+        return played
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--connect", action="append", default=[])
+    p.add_argument("--namespace", default="")
+    p.add_argument("--trials", type=int)
+    args, _ = p.parse_known_args()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps(args.connect or ["tcp/127.0.0.1:7447"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    try:
+        played = Controller(session, args.namespace).play(args.trials)
+        print(f"played {played} trials", file=sys.stderr)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        session.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,58 @@
+"""Shared test fixtures: real processes on loopback, each test on its own free port."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fmrc.bus import Bus, BusConfig, free_tcp_endpoint, wait_for_endpoint
+from fmrc.launch import stop_process
+
+REPO = Path(__file__).resolve().parents[1]
+FIXTURES = Path(os.environ.get("FMRC_FIXTURES", REPO.parent / "shared" / "fixtures" / "fmrbenchmark"))
+
+
+def fixture_path(name: str) -> Path:
+    path = FIXTURES / name
+    if not path.exists():
+        pytest.skip(f"reference fixture {path} not available")
+    return path
+
+
+def start(argv: list[str], log: Path | None = None) -> subprocess.Popen:
+    out = open(log, "ab") if log else subprocess.DEVNULL
+    return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out, cwd=REPO,
+                            start_new_session=True)
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return free_tcp_endpoint()
+
+
+@pytest.fixture
+def router(endpoint, tmp_path):
+    """A `fmrc router` process on a free loopback port, stopped by its PID afterwards."""
+    proc = start([sys.executable, "-m", "fmrc", "router", "--listen", endpoint], tmp_path / "router.log")
+    assert wait_for_endpoint(endpoint, timeout=15), (tmp_path / "router.log").read_text()
+    yield endpoint
+    stop_process(proc, grace=5)
+
+
+@pytest.fixture
+def bus_factory(router):
+    """Open client sessions on the router; all are closed at the end of the test."""
+    opened: list[Bus] = []
+
+    def make(node: str, namespace: str = "") -> Bus:
+        bus = Bus(BusConfig(connect=[router], namespace=namespace), node)
+        opened.append(bus)
+        return bus
+
+    yield make
+    for bus in opened:
+        bus.close()

@@ -1,0 +1,215 @@
+"""The runner's state machine, driven by hand with explicit times (no bus, no clock)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fmrc.domains.integrator_chains.instance import ProblemInstance, Region
+from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
+from fmrc.domains.integrator_chains.polytope import Polytope
+from fmrc.domains.integrator_chains.runner import (
+    DynamaestroCore, InputPolicy, Log, Mode, Phase, Publish, TrialDone, TrialSource,
+)
+from fmrc.msgs import Header, Time
+
+S = 1_000_000_000
+T0 = 1_800_000_000 * S
+
+
+def instance(period=0.1) -> ProblemInstance:
+    return ProblemInstance(
+        Xinit=np.array([0.0, 0.0]), goals=[Region("goal_0", Polytope.box([2], [3]))],
+        obstacles=[Region("obstacle_0", Polytope.box([-3], [-2]))],
+        Y=Polytope.box([-10], [10]), U=Polytope.box([-1], [1]), period=period)
+
+
+def core(trials=2, duration=2, clock="realtime", policy=InputPolicy.APPLY) -> DynamaestroCore:
+    drawn = []
+
+    def draw(k):
+        drawn.append(k)
+        return instance(), duration, {"seed": 42}
+
+    c = DynamaestroCore(TrialSource(draw), trials, clock, policy)
+    c.drawn = drawn
+    return c
+
+
+def inp(*point, stamp=0) -> VectorStamped:
+    return VectorStamped(Header(Time.from_ns(stamp)), Vector(list(point)))
+
+
+def published(events, name):
+    return [e.msg for e in events if isinstance(e, Publish) and e.name == name]
+
+
+def done(events):
+    return [e.record for e in events if isinstance(e, TrialDone)]
+
+
+def start(c, now=T0):
+    ok, events = c.handle_mode(Mode.START, now)
+    assert ok
+    return events
+
+
+def test_start_publishes_instance_then_initial_state_and_labels():
+    c = core()
+    assert c.handle_mode(Mode.READY, T0) == (True, [])
+    events = start(c)
+    names = [e.name for e in events if isinstance(e, Publish)]
+    assert names == ["dynamaestro/probleminstance_JSON", "state", "dynamaestro/loutput"]
+    inst_msg = published(events, "dynamaestro/probleminstance_JSON")[0]
+    assert inst_msg.stamp == Time.from_ns(T0)
+    assert ProblemInstance.from_json(inst_msg.problemjson).n == 1
+    assert c.phase is Phase.WAITING
+    assert c.handle_mode(Mode.READY, T0)[0] is False
+    assert c.handle_mode(Mode.START, T0)[0] is False  # no double start
+
+
+def test_steps_follow_the_exact_zoh_and_end_after_the_hidden_duration():
+    c = core(trials=1, duration=2)
+    start(c)
+    c.handle_input(inp(1.0), T0 + S // 2)  # decision after 0.5 s
+    assert c.phase is Phase.RUNNING
+    states, rows_end = [], None
+    while c.phase is Phase.RUNNING:
+        t = c.next_step_ns()
+        events = c.step(actual_ns=t + 1000)
+        states += published(events, "state")
+        if done(events):
+            rows_end = done(events)[0]
+    # steps at 0.6, 0.7, ..., 2.0 s after start: 15 steps, then the empty state
+    assert len(rows_end["trajectory"]) == 15
+    assert states[-1].v.point == []
+    first = rows_end["trajectory"][0]
+    assert first[:2] == Time.from_ns(T0 + 6 * S // 10).as_pair()
+    assert first[2] == 1.0 and first[3] == pytest.approx(0.1 ** 2 / 2) and first[4] == pytest.approx(0.1)
+    second = rows_end["trajectory"][1]
+    assert second[2] == 0.0  # no input arrived in that period: zero input
+    assert rows_end["decision_time"] == Time.from_ns(T0 + S // 2).as_pair()
+    assert rows_end["realizable"] is True and rows_end["end_reason"] == "duration"
+    assert rows_end["step_timing"]["abs_error_ms_max"] == pytest.approx(0.001)
+    assert c.phase is Phase.FINISHED
+
+
+def test_empty_first_input_declares_unrealizable_and_ends_the_trial():
+    c = core(trials=2)
+    start(c)
+    events = c.handle_input(inp(), T0 + S // 10)
+    rec = done(events)[0]
+    assert rec["realizable"] is False and "trajectory" not in rec and rec["end_reason"] == "unrealizable"
+    assert published(events, "state")[-1].v.point == []
+    assert c.phase is Phase.READY and c.drawn == [0, 1]
+
+
+def test_no_decision_within_the_duration_is_recorded_without_decision_keys():
+    c = core(trials=1, duration=1)
+    start(c)
+    assert c.expire(T0 + S // 2) == []
+    rec = done(c.expire(T0 + S + 1))[0]
+    assert rec["end_reason"] == "no_decision" and "decision_time" not in rec and "realizable" not in rec
+
+
+@pytest.mark.parametrize("msg, reason", [
+    (inp(1.0, 2.0), "wrong_length"),
+    (inp(float("nan")), "not_finite"),
+    (inp(float("inf")), "not_finite"),
+])
+def test_bad_decisions_are_rejected_and_are_not_decisions(msg, reason):
+    c = core()
+    start(c)
+    events = c.handle_input(msg, T0 + 1)
+    assert any(isinstance(e, Log) and reason in e.text for e in events)
+    assert c.phase is Phase.WAITING
+    c.handle_input(inp(0.5), T0 + 2)
+    assert c.phase is Phase.RUNNING
+    rec = done(c.handle_mode(Mode.RESET, T0 + 3)[1])[0]
+    assert rec["rejected_input_counts"] == {reason: 1}
+    assert rec["rejected_inputs"][0]["reason"] == reason
+
+
+def test_input_before_start_and_empty_input_mid_trial_are_recorded_not_fatal():
+    c = core()
+    c.handle_input(inp(1.0), T0 - S)
+    start(c)
+    c.handle_input(inp(1.0), T0 + 1)
+    c.handle_input(inp(), T0 + 2)  # empty mid-trial: ignored, recorded
+    assert c.phase is Phase.RUNNING
+    c.reject(T0 + 3, "malformed", "malformed JSON: ...", b"{bad")
+    rec = done(c.handle_mode(Mode.RESET, T0 + 4)[1])[0]
+    assert rec["rejected_input_counts"] == {"before_start": 1, "empty_after_decision": 1, "malformed": 1}
+    assert rec["rejected_inputs"][2]["payload"] == "{bad"
+
+
+@pytest.mark.parametrize("policy, applied", [(InputPolicy.APPLY, 5.0), (InputPolicy.CLIP, 1.0),
+                                             (InputPolicy.ZERO, 0.0)])
+def test_input_outside_U_follows_the_policy_and_is_always_a_violation(policy, applied):
+    c = core(policy=policy)
+    start(c)
+    c.handle_input(inp(5.0), T0 + 1)
+    c.step()
+    rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
+    assert rec["trajectory"][0][2] == applied
+    assert rec["violation_counts"] == {"input_outside_U": 1}
+    v = rec["violations"][0]
+    assert v["value"] == [5.0] and v["applied"] == [applied] and v["policy"] == policy.value
+
+
+def test_pause_stops_steps_and_unpause_resumes_one_period_later():
+    c = core(duration=60)
+    start(c)
+    c.handle_input(inp(0.0), T0)
+    c.step()
+    assert c.handle_mode(Mode.PAUSE, T0 + S)[0]
+    assert c.next_step_ns() is None and c.step() == []
+    assert any("paused" in e.text for e in c.handle_input(inp(1.0), T0 + 2 * S) if isinstance(e, Log))
+    assert c.handle_mode(Mode.PAUSE, T0 + 2 * S)[0] is False
+    assert c.handle_mode(Mode.UNPAUSE, T0 + 5 * S)[0]
+    assert c.next_step_ns() == T0 + 5 * S + S // 10
+    rec = done(c.handle_mode(Mode.RESET, T0 + 6 * S)[1])[0]
+    assert rec["pauses"] == [[Time.from_ns(T0 + S).as_pair(), Time.from_ns(T0 + 5 * S).as_pair()]]
+    assert rec["rejected_input_counts"] == {"paused": 1}
+
+
+def test_restart_keeps_the_instance_and_does_not_count_reset_draws_a_new_one():
+    c = core(trials=2)
+    start(c)
+    ok, events = c.handle_mode(Mode.RESTART, T0 + S)
+    assert ok and done(events)[0]["end_reason"] == "restart"
+    assert c.phase is Phase.READY and c.drawn == [0] and c.completed == 0
+    start(c, T0 + 2 * S)
+    ok, events = c.handle_mode(Mode.RESET, T0 + 3 * S)
+    assert ok and done(events)[0]["end_reason"] == "reset" and c.drawn == [0, 1] and c.completed == 1
+    assert c.handle_mode(Mode.RESTART, T0 + 4 * S)[0] is False  # nothing to restart in ready
+    assert c.handle_mode(Mode.RESET, T0 + 4 * S)[0] is True and c.drawn == [0, 1, 2]
+
+
+def test_unknown_mode_is_refused():
+    ok, events = core().handle_mode(17, T0)
+    assert ok is False and "not one of" in events[0].text
+
+
+def test_lockstep_rejects_late_inputs_but_accepts_unstamped_ones():
+    c = core(clock="lockstep")
+    start(c)
+    c.handle_input(inp(0.0), T0)
+    state = published(c.step(), "state")[0]
+    stale = state.header.stamp.to_ns() - 1
+    assert any("late" in e.text for e in c.handle_input(inp(0.3, stamp=stale), T0 + 1) if isinstance(e, Log))
+    assert not c.has_pending_input
+    c.handle_input(inp(0.3), T0 + 2)
+    assert c.has_pending_input
+    c.step(budget_expired=False)
+    c.step(budget_expired=True)
+    rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
+    assert rec["step_budget_expired"] == 1 and rec["clock"] == "lockstep"
+    assert [r[2] for r in rec["trajectory"]] == [0.0, 0.3, 0.0]
+
+
+def test_stop_records_the_trial_in_progress():
+    c = core()
+    start(c)
+    rec = done(c.stop(T0 + S))[0]
+    assert rec["end_reason"] == "stopped" and c.phase is Phase.FINISHED

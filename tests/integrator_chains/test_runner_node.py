@@ -1,0 +1,141 @@
+"""The runner as its own process on a real bus: the protocol, and every bad input of the issue."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import pytest
+
+from fmrc.bus import BusError
+from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
+from fmrc.domains.integrator_chains.protocol import INPUT, INSTANCE, LABELS, MODE, STATE
+from fmrc.domains.integrator_chains.runner import Mode
+from fmrc.launch import stop_process
+from fmrc.msgs import Header, LabelStamped, ModeReply, ModeRequest, ProblemInstanceJSON, Time
+from fmrc.results import load
+
+from ..conftest import start
+from ..test_bus import wait_until
+
+
+@pytest.fixture
+def runner(router, tmp_path):
+    """A dynamaestro process with short trials; yields (results path, endpoint)."""
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({"version": 0, "problem_domain": "integrator_chains", "duration_bounds": [3, 3],
+                                "output_dim_bounds": [2, 2], "period_bounds": [0.02, 0.02]}))
+    results = tmp_path / "results.json"
+    proc = start([sys.executable, "-m", "fmrc", "node", "dynamaestro", "--connect", router, "--trials", "2",
+                  "--seed", "11", "--trialconf", str(conf), "--results", str(results)], tmp_path / "runner.log")
+    yield results, router, proc, tmp_path / "runner.log"
+    stop_process(proc, grace=5)
+
+
+def mode(bus, m):
+    return bus.call(MODE, ModeRequest(int(m)), ModeReply, timeout=3.0).result
+
+
+def vec(point, stamp=Time(0, 0)):
+    return VectorStamped(Header(stamp), Vector(point))
+
+
+def test_a_trial_through_the_protocol_with_every_bad_input(runner, bus_factory):
+    results, _, proc, log = runner
+    ctl = bus_factory("test_controller")
+    instances, states, labels = [], [], []
+    ctl.subscribe(INSTANCE, ProblemInstanceJSON, instances.append)
+    ctl.subscribe(STATE, VectorStamped, states.append)
+    ctl.subscribe(LABELS, LabelStamped, labels.append)
+    raw = ctl.publisher(INPUT)
+    assert wait_until(lambda: _ready(ctl), timeout=20), log.read_text()
+
+    raw.put(vec([0.1, 0.1]))  # before START
+    time.sleep(0.3)
+    assert mode(ctl, Mode.START) is True
+    assert mode(ctl, Mode.START) is False
+    assert wait_until(lambda: instances and states)
+    problem = json.loads(instances[0].problemjson)
+    assert len(problem["Y"]["H"][0]) == 2
+    assert states[0].v.point == problem["Xinit"] and states[0].header.stamp == instances[0].stamp
+    # late joiners read the latched instance and state
+    late = bus_factory("late_joiner")
+    assert late.get_latched(INSTANCE, ProblemInstanceJSON) == instances[0]
+
+    bad_payloads = [
+        b"this is not json",
+        b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "map"}, "v": {"point": [NaN, 0]}}',
+        b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "map"}, "v": {"point": [null, 0]}}',
+        b'{"v": {"point": [0, 0]}}',
+    ]
+    for payload in bad_payloads:
+        raw.put_bytes(payload)
+    raw.put_bytes(b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "map"}, "v": {"point": [1e999, 0]}}')
+    raw.put(vec([0.1, 0.2, 0.3]))  # wrong length
+    time.sleep(0.3)
+    assert len(states) == 1  # none of them was a decision
+    raw.put(vec([0.5, -0.5]))  # the decision
+    assert wait_until(lambda: len(states) > 3)
+    raw.put(vec([]))  # empty mid-trial
+    raw.put(vec([7.0, 0.0]))  # outside U
+    assert mode(ctl, Mode.PAUSE) is True
+    time.sleep(0.2)
+    n_paused = len(states)
+    time.sleep(0.3)
+    assert len(states) == n_paused  # nothing steps while paused
+    assert mode(ctl, Mode.UNPAUSE) is True
+    assert wait_until(lambda: states[-1].v.point == [], timeout=10)
+    assert proc.poll() is None  # nothing above crashed the runner
+
+    data = load(results)
+    trial = data["trials"][0]
+    assert trial["end_reason"] == "duration" and trial["realizable"] is True
+    counts = trial["rejected_input_counts"]
+    assert counts == {"before_start": 1, "malformed": 5, "wrong_length": 1, "empty_after_decision": 1}, counts
+    assert trial["violation_counts"] == {"input_outside_U": 1}
+    assert trial["violations"][0]["value"] == [7.0, 0.0]
+    assert len(trial["pauses"]) == 1
+    reasons = " ".join(r["detail"] for r in trial["rejected_inputs"])
+    assert "malformed JSON" in reasons and "expected 2 numbers" in reasons
+    assert data["seed"] == 11 and trial["seed"] == 11
+    # labels carry the same stamp as the state they describe
+    assert wait_until(lambda: any(lb.header.stamp == states[1].header.stamp for lb in labels))
+    # each row: [sec, nsec, u1, u2, x...] with nominal stamps one period apart
+    rows = trial["trajectory"]
+    assert len(rows[0]) == 2 + 2 + len(problem["Xinit"])
+    dt = [(b[0] - a[0]) + (b[1] - a[1]) * 1e-9 for a, b in zip(rows, rows[1:])]
+    off_grid = [d for d in dt if abs(d - problem["period"]) > 1e-6]
+    assert len(off_grid) == 1 and off_grid[0] > 0.3  # the grid moves only across the pause
+    log_text = log.read_text()
+    assert "input rejected (malformed)" in log_text and "input rejected (wrong_length)" in log_text
+
+    # second trial: declare unrealizable; then the runner finishes and exits by itself
+    assert wait_until(lambda: _ready(ctl), timeout=10)
+    instances.clear()
+    assert mode(ctl, Mode.START)
+    assert wait_until(lambda: instances)
+    raw.put(vec([]))
+    proc.wait(timeout=20)
+    assert proc.returncode == 0
+    data = load(results)
+    assert [t["end_reason"] for t in data["trials"]] == ["duration", "unrealizable"]
+
+
+def test_bad_mode_requests_do_not_crash_the_runner(runner, bus_factory):
+    results, _, proc, log = runner
+    ctl = bus_factory("prober")
+    assert wait_until(lambda: _ready(ctl), timeout=20), log.read_text()
+    assert mode(ctl, 42) is False
+    for m in (Mode.PAUSE, Mode.UNPAUSE, Mode.RESTART):
+        assert mode(ctl, m) is False  # nothing running
+    with pytest.raises(BusError, match="refused"):
+        ctl.call(MODE, {"mode": "start"}, ModeReply)
+    assert proc.poll() is None and _ready(ctl)
+
+
+def _ready(bus) -> bool:
+    try:
+        return mode(bus, Mode.READY)
+    except BusError:
+        return False

@@ -1,0 +1,180 @@
+"""The bus over real Zenoh sessions on loopback: names, codec, topics, services, liveliness."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import threading
+import time
+
+import msgspec
+import numpy as np
+import pytest
+
+from fmrc.bus import BusConfig, BusError, DecodeError, decode, encode, key_to_ros, ros_to_key
+from fmrc.bus.names import NameError_
+from fmrc.msgs import Header, ModeReply, ModeRequest, Time
+from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
+
+from .conftest import REPO
+
+
+def wait_until(pred, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
+
+
+# -- names and codec (no session needed) ---------------------------------------------
+def test_ros_names_map_to_keys_with_namespace():
+    assert ros_to_key("/dynamaestro/state") == "dynamaestro/state"
+    assert ros_to_key("/dynamaestro/state", "team1") == "team1/dynamaestro/state"
+    assert ros_to_key("state", "/a/b/") == "a/b/state"
+    assert key_to_ros("team1/dynamaestro/state", "team1") == "/dynamaestro/state"
+    for bad in ("/a//b", "/a/*", "/a/$x", "", "/", "a b"):
+        with pytest.raises(NameError_):
+            ros_to_key(bad)
+    with pytest.raises(NameError_):
+        key_to_ros("team2/state", "team1")
+
+
+def test_codec_round_trip_and_numpy_values():
+    msg = VectorStamped(Header(Time(1, 2)), Vector(list(np.array([1.5, -2.0]))))
+    data = encode(msg)
+    assert json.loads(data) == {"header": {"stamp": {"sec": 1, "nanosec": 2}, "frame_id": "map"},
+                                "v": {"point": [1.5, -2.0]}}
+    assert decode(data, VectorStamped) == msg
+
+
+@pytest.mark.parametrize("payload, reason", [
+    (b"not json", "malformed JSON"),
+    (b'{"header": {"stamp": {"sec": 0, "nanosec": 0}}, "v": {"point": [NaN]}}', "malformed JSON"),
+    (b'{"header": {"stamp": {"sec": 0, "nanosec": 0}}, "v": {"point": [null]}}', "invalid VectorStamped"),
+    (b'{"header": {"stamp": {"sec": 0, "nanosec": 0}}, "v": {"point": "1,2"}}', "invalid VectorStamped"),
+    (b'{"v": {"point": [1]}}', "invalid VectorStamped"),
+])
+def test_codec_rejects_bad_payloads_with_a_reason(payload, reason):
+    with pytest.raises(DecodeError, match=reason):
+        decode(payload, VectorStamped)
+
+
+def test_encoded_nan_becomes_null_and_is_then_rejected():
+    # msgspec writes NaN as null: a receiver must see it as invalid, never as a number
+    data = encode(VectorStamped(Header(Time(0, 0)), Vector([math.nan])))
+    with pytest.raises(DecodeError):
+        decode(data, VectorStamped)
+
+
+def test_default_config_is_loopback_client_without_multicast():
+    conf = BusConfig().to_zenoh()
+    text = str(conf)
+    assert BusConfig().resolved_mode() == "client"
+    assert BusConfig(listen=["tcp/127.0.0.1:1"]).resolved_mode() == "peer"
+    assert "127.0.0.1:7447" in text
+    with pytest.raises(BusError, match="PROTO/ADDRESS"):
+        BusConfig(connect=["127.0.0.1:7447"]).to_zenoh()
+    with pytest.raises(BusError, match="does not exist"):
+        BusConfig(config_file="/nonexistent/zenoh.json5").to_zenoh()
+
+
+def test_config_file_is_used(tmp_path, router):
+    conf = tmp_path / "z.json5"
+    conf.write_text('{ mode: "client", connect: { endpoints: ["%s"] }, scouting: { multicast: { enabled: false } } }'
+                    % router)
+    from fmrc.bus import Bus
+
+    with Bus(BusConfig(config_file=str(conf)), "from_file") as bus:
+        assert any(n.startswith("from_file/") for n in bus.alive_nodes())
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(BusError, match="invalid"):
+        BusConfig(config_file=str(bad)).to_zenoh()
+
+
+# -- sessions ------------------------------------------------------------------
+def test_publish_subscribe_typed_and_bad_messages_reported(bus_factory):
+    a, b = bus_factory("a"), bus_factory("b")
+    got, bad = [], []
+    b.subscribe("/state", VectorStamped, got.append, on_error=bad.append)
+    time.sleep(0.3)
+    pub = a.publisher("/state")
+    for i in range(50):
+        pub.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
+    raw = a.publisher("/state")
+    raw.put_bytes(b"{garbage")
+    assert wait_until(lambda: len(got) == 50 and len(bad) == 1)
+    assert [m.header.stamp.sec for m in got] == list(range(50))  # reliable and in order
+    assert "malformed JSON" in bad[0].reason and bad[0].payload == b"{garbage"
+
+
+def test_namespaces_keep_trials_apart(bus_factory):
+    pub1, pub2 = bus_factory("r", "team1"), bus_factory("r", "team2")
+    sub1 = bus_factory("c", "team1")
+    got = []
+    sub1.subscribe("/state", VectorStamped, got.append)
+    time.sleep(0.3)
+    pub2.publisher("/state").put(VectorStamped(Header(Time(2, 0)), Vector([2.0])))
+    pub1.publisher("/state").put(VectorStamped(Header(Time(1, 0)), Vector([1.0])))
+    assert wait_until(lambda: got)
+    time.sleep(0.2)
+    assert [m.header.stamp.sec for m in got] == [1]
+
+
+def test_latched_topic_answers_late_joiners(bus_factory):
+    a = bus_factory("a")
+    pub = a.publisher("/dynamaestro/probleminstance_JSON", latched=True)
+    from fmrc.msgs import ProblemInstanceJSON
+
+    pub.put(ProblemInstanceJSON(Time(5, 6), '{"version": 0}'))
+    late = bus_factory("late")
+    msg = late.get_latched("/dynamaestro/probleminstance_JSON", ProblemInstanceJSON)
+    assert msg == ProblemInstanceJSON(Time(5, 6), '{"version": 0}')
+    assert late.get_latched("/nothing/here", ProblemInstanceJSON, timeout=0.5) is None
+
+
+def test_service_typed_request_reply_and_errors(bus_factory):
+    server, client = bus_factory("server"), bus_factory("client")
+    seen, bad = [], []
+
+    def handler(req: ModeRequest) -> ModeReply:
+        seen.append(req.mode)
+        if req.mode == 99:
+            raise RuntimeError("boom")
+        return ModeReply(req.mode == 4)
+
+    server.serve("/dynamaestro/mode", ModeRequest, handler, on_error=bad.append)
+    time.sleep(0.3)
+    assert client.call("/dynamaestro/mode", ModeRequest(4), ModeReply).result is True
+    assert client.call("/dynamaestro/mode", ModeRequest(5), ModeReply).result is False
+    with pytest.raises(BusError, match="service failed: boom"):
+        client.call("/dynamaestro/mode", ModeRequest(99), ModeReply)
+    with pytest.raises(BusError, match="refused"):
+        client.call("/dynamaestro/mode", {"mode": "four"}, ModeReply)
+    assert bad and "invalid ModeRequest" in bad[0].reason
+    with pytest.raises(BusError, match="no answer"):
+        client.call("/nobody/home", ModeRequest(4), ModeReply, timeout=0.5)
+    assert seen == [4, 5, 99]
+
+
+def test_liveliness_lists_nodes_and_fmrc_nodes_cli(bus_factory, router):
+    runner = bus_factory("dynamaestro", "team1")
+    observer = bus_factory("observer")
+    assert wait_until(lambda: observer.is_alive("team1/dynamaestro"))
+    out = subprocess.run([sys.executable, "-m", "fmrc", "nodes", "--connect", router], capture_output=True,
+                         text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    assert any(line.startswith("team1/dynamaestro/") for line in out.stdout.splitlines())
+    runner.close()
+    assert wait_until(lambda: not observer.is_alive("team1/dynamaestro"))
+
+
+def test_join_failure_is_a_clear_error(endpoint):
+    from fmrc.bus import Bus
+
+    with pytest.raises(BusError, match="cannot join the bus"):
+        Bus(BusConfig(connect=[endpoint]), "lonely")  # nobody listens on this free port
