@@ -445,7 +445,7 @@ def check_motion(instance: ProblemInstance, *, decision: float | None, times: np
     moved = realizable is True
     if moved:
         for gv in goals:
-            if gv.first_visit is None and gv.deadline_met is None:
+            if gv.first_visit is None and gv.deadline is None:
                 violations.append(Violation(GOAL_NEVER_REACHED, horizon, gv.label))
 
     violations.sort(key=lambda v: (v.time, v.kind, v.region or ""))
