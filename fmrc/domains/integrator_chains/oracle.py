@@ -628,6 +628,29 @@ def rest_to_rest_width(m: int, delta: np.ndarray, u_abs: np.ndarray, period: flo
     return math.ceil(w / period - 1e-9) * period
 
 
+def witness_inputs(instance: ProblemInstance, witness: Witness, laps: int = 1) -> np.ndarray:
+    """ZOH inputs (one row per period) flying the witness: prefix, then ``laps`` loops.
+
+    Each straight segment is the rest-to-rest B-spline move of the module
+    docstring, so the exact output stays on the segment and every input is in U.
+    """
+    n, m, h = instance.n, instance.m, instance.period
+    ub = _u_bounds(instance)
+    u_abs = np.full(n, 1.0) if ub is None else np.minimum(-ub[0], ub[1])
+    pts = [np.asarray(p, float) for p in witness.waypoints]
+    path = pts + pts[witness.loop_start + 1:] * (laps - 1)
+    rows: list[np.ndarray] = []
+    for a, b in zip(path[:-1], path[1:]):
+        w = rest_to_rest_width(m, b - a, u_abs, h)
+        if w == 0.0:
+            continue
+        steps = int(round(w / h))
+        for k in range(m):
+            value = (b - a) * ((-1) ** k) * comb(m - 1, k) / w**m
+            rows.extend([value] * steps)
+    return np.array(rows).reshape(len(rows), n)
+
+
 def _timed(instance: ProblemInstance, spec: Spec, answer: Realizable) -> Answer:
     """Earliest-deadline-first tour with rest-to-rest segments; Realizable if every deadline holds."""
     n, m = instance.n, instance.m
