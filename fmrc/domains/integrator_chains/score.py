@@ -1,0 +1,364 @@
+"""Scoring integrator-chains results files: the organisers' 2016 rule and the seed's weighted criteria.
+
+Every trial is first put in an outcome category, independent of the rules:
+
+* ``skipped``: no decision (no ``decision_time``);
+* ``correct_unrealizable`` / ``incorrect_unrealizable``: declared unrealizable and
+  the oracle (``oracle.decide``) proves the instance unrealizable / realizable;
+* ``unknown_realizability``: declared unrealizable, the oracle cannot tell;
+* ``satisfied``: declared realizable and the exact checker finds the finite
+  prefix satisfies the spec;
+* ``violated``: declared realizable and the checker found violations; the
+  reasons are violation groups (``obstacle``, ``outside_Y``,
+  ``input_outside_U``, ``goal_never_reached``, ``deadline``, ``malformed``).
+
+``answer_correct`` also records a "realizable" declaration on an instance the
+oracle proves unrealizable (its trajectory is then violated as well).
+
+(a) Organisers' final 2016 rule, per trial: 0 if skipped; −1 if a violation in
+``organisers_2016.violations`` (default: hitting an obstacle, a goal never
+reached — the rule's literal text) or a wrong realizability answer; otherwise
+n·m / decision time (s, from the instance stamp to the first input, floored at
+``min_decision_time``).  A declared-unrealizable trial the oracle cannot
+decide scores ``unknown_unrealizable`` (default 0: no guessing).  A
+controller's score is the sum over its trials; a team's is its best
+controller's.
+
+(b) The seed's weighted criteria (section 6.4), per trial:
+  skipped → 0;  wrong realizability answer → −wrong_answer;
+  violation (groups in ``weighted.violations``) → −violation;
+  otherwise correct_answer + decision_time · size · τ / (τ + t)
+            + cycle_time · τc / (τc + mean cycle time)   [criterion 5, weight 0 by default]
+  with size = m^integrators_exponent · n^dims_exponent
+              · max(1, #goals)^goals_exponent · (1 + #obstacles)^obstacles_exponent
+  (criteria 4a, 4b; 4c, 4d were not used in 2016: exponents 0 by default).
+Because wrong_answer and violation must be > 0 and every reward is ≥ 0, a wrong
+answer always scores below no answer and any violation below not trying,
+whatever the weights — the orderings of the seed.
+
+Rules file (JSON; every key optional, defaults in ``DEFAULT_RULES``)::
+
+    {"primary": "organisers_2016" | "weighted",
+     "organisers_2016": {"violations": ["obstacle", "goal_never_reached"],
+                         "min_decision_time": 0.001, "unknown_unrealizable": 0.0},
+     "weighted": {"correct_answer": 1.0, "wrong_answer": 2.0, "violation": 1.0,
+                  "decision_time": 1.0, "time_scale": 1.0,
+                  "integrators_exponent": 1.0, "dims_exponent": 1.0,
+                  "goals_exponent": 0.0, "obstacles_exponent": 0.0,
+                  "cycle_time": 0.0, "cycle_time_scale": 10.0,
+                  "violations": ["obstacle", "outside_Y", "input_outside_U",
+                                 "goal_never_reached", "deadline", "malformed"],
+                  "unknown_unrealizable": 0.0}}
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import json
+import math
+import statistics
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import msgspec
+
+from . import checker as ck
+from .instance import ProblemInstance
+from .oracle import Answer, Unrealizable, decide, is_realizable
+from .spec import spec_of
+
+DOMAIN = "integrator_chains"
+CATEGORIES = ("skipped", "correct_unrealizable", "incorrect_unrealizable", "unknown_realizability",
+              "satisfied", "violated")
+GROUPS = {
+    ck.START_IN_OBSTACLE: "obstacle", ck.OBSTACLE: "obstacle",
+    ck.START_OUTSIDE_Y: "outside_Y", ck.OUTSIDE_Y: "outside_Y",
+    ck.INPUT_OUTSIDE_U: "input_outside_U", ck.GOAL_NEVER_REACHED: "goal_never_reached",
+    ck.DEADLINE: "deadline", ck.MALFORMED: "malformed",
+}
+ALL_GROUPS = frozenset(GROUPS.values())
+
+DEFAULT_RULES: dict[str, Any] = {
+    "primary": "organisers_2016",
+    "organisers_2016": {"violations": ["obstacle", "goal_never_reached"], "min_decision_time": 0.001,
+                        "unknown_unrealizable": 0.0},
+    "weighted": {"correct_answer": 1.0, "wrong_answer": 2.0, "violation": 1.0,
+                 "decision_time": 1.0, "time_scale": 1.0,
+                 "integrators_exponent": 1.0, "dims_exponent": 1.0,
+                 "goals_exponent": 0.0, "obstacles_exponent": 0.0,
+                 "cycle_time": 0.0, "cycle_time_scale": 10.0,
+                 "violations": ["obstacle", "outside_Y", "input_outside_U", "goal_never_reached",
+                                "deadline", "malformed"],
+                 "unknown_unrealizable": 0.0},
+}
+
+
+def load_rules(rules: str | Path | Mapping[str, Any] | None) -> dict[str, Any]:
+    """Defaults overlaid by a rules dict or JSON file; unknown keys and orderings-breaking
+    weights are errors."""
+    out = copy.deepcopy(DEFAULT_RULES)
+    if rules is None:
+        return out
+    if not isinstance(rules, Mapping):
+        try:
+            rules = json.loads(Path(rules).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"cannot read rules file {rules}: {exc}") from None
+    if not isinstance(rules, Mapping):
+        raise ValueError("rules must be a JSON object")
+    for key, value in rules.items():
+        if key not in out:
+            raise ValueError(f"unknown rules key {key!r}")
+        if key == "primary":
+            if value not in ("organisers_2016", "weighted"):
+                raise ValueError("primary must be 'organisers_2016' or 'weighted'")
+            out[key] = value
+            continue
+        if not isinstance(value, Mapping):
+            raise ValueError(f"rules[{key!r}] must be an object")
+        for k, v in value.items():
+            if k not in out[key]:
+                raise ValueError(f"unknown rules key {key}.{k}")
+            if k == "violations":
+                if not (isinstance(v, list) and set(v) <= ALL_GROUPS):
+                    raise ValueError(f"{key}.violations must be a list drawn from {sorted(ALL_GROUPS)}")
+            elif not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
+                raise ValueError(f"{key}.{k} must be a number")
+            out[key][k] = v
+    w = out["weighted"]
+    for k in ("wrong_answer", "violation", "time_scale", "cycle_time_scale"):
+        if w[k] <= 0:
+            raise ValueError(f"weighted.{k} must be > 0 (it keeps the seed's orderings)")
+    for k in ("correct_answer", "decision_time", "cycle_time"):
+        if w[k] < 0:
+            raise ValueError(f"weighted.{k} must be >= 0 (it keeps the seed's orderings)")
+    if w["unknown_unrealizable"] > w["correct_answer"] or w["unknown_unrealizable"] < -w["wrong_answer"]:
+        raise ValueError("weighted.unknown_unrealizable must lie between -wrong_answer and correct_answer")
+    if out["organisers_2016"]["min_decision_time"] <= 0:
+        raise ValueError("organisers_2016.min_decision_time must be > 0")
+    return out
+
+
+# -- outcomes ----------------------------------------------------------------------------
+class TrialOutcome(msgspec.Struct):
+    team: str
+    controller: str
+    source: str
+    index: int
+    n: int
+    m: int
+    goals: int
+    obstacles: int
+    category: str
+    reasons: list[str]  # violation groups (violated), or the oracle's reason / why
+    declared: bool | None  # realizable? None: no answer
+    truth: bool | None  # the oracle's: None = unknown
+    answer_correct: bool | None
+    decision_time: float | None
+    score_2016: float
+    score_weighted: float
+    cycles: int = 0
+    shortest_cycle: float | None = None
+    longest_cycle: float | None = None
+    violations: list[dict] = []
+
+
+class ControllerRow(msgspec.Struct):
+    team: str
+    controller: str
+    trials: int
+    counts: dict[str, int]
+    score_2016: float
+    score_weighted: float
+    median_decision_time: float | None
+    decision_time_by_size: dict[str, float]  # "n=2,m=3" -> median decision time of correct answers
+
+
+class TeamRow(msgspec.Struct):
+    team: str
+    best_controller: str
+    score: float  # under the primary rule
+
+
+class Report(msgspec.Struct):
+    domain: str
+    primary: str
+    rules: dict
+    trials: list[TrialOutcome]
+    controllers: list[ControllerRow]
+    teams: list[TeamRow]
+
+
+def classify(trial: Mapping[str, Any], answer: Answer | None = None,
+             check: ck.TrialCheck | None = None) -> tuple[str, list[str], bool | None, bool | None, ck.TrialCheck]:
+    """(category, reasons, truth, answer_correct, check) of one results-file trial."""
+    check = check or ck.check_trial(trial)
+    if not check.answered:
+        return "skipped", [], None, None, check
+    inst = ProblemInstance.from_json(trial["problem_instance"])
+    answer = answer or decide(inst, spec_of(inst))
+    truth = is_realizable(answer)
+    declared = bool(check.realizable)
+    correct = None if truth is None else declared == truth
+    if not declared:
+        if truth is None:
+            return "unknown_realizability", [answer.why], truth, correct, check
+        return ("correct_unrealizable" if truth is False else "incorrect_unrealizable"), \
+            ([answer.reason.kind] if isinstance(answer, Unrealizable) else []), truth, correct, check
+    groups = sorted({GROUPS.get(v.kind, v.kind) for v in check.violations})
+    if groups or not check.satisfied:
+        return "violated", groups or ["not_satisfied"], truth, correct, check
+    return "satisfied", [], truth, correct, check
+
+
+def score_trial(trial: Mapping[str, Any], rules: Mapping[str, Any], *, team: str = "", controller: str = "",
+                source: str = "", index: int = 0, answer: Answer | None = None) -> TrialOutcome:
+    category, reasons, truth, correct, check = classify(trial, answer)
+    inst = ProblemInstance.from_json(trial["problem_instance"])
+    n, m = inst.n, inst.m
+    groups = {GROUPS.get(v.kind, v.kind) for v in check.violations}
+    t = check.decision_time
+    r16, rw = rules["organisers_2016"], rules["weighted"]
+
+    if category == "skipped":
+        s16 = sw = 0.0
+    elif category == "unknown_realizability":
+        s16, sw = float(r16["unknown_unrealizable"]), float(rw["unknown_unrealizable"])
+    elif correct is False:
+        s16, sw = -1.0, -float(rw["wrong_answer"])
+    else:
+        bad16 = category == "violated" and bool(groups & set(r16["violations"]))
+        badw = category == "violated" and bool(groups & set(rw["violations"]))
+        s16 = -1.0 if bad16 else n * m / max(t or 0.0, r16["min_decision_time"])
+        if badw:
+            sw = -float(rw["violation"])
+        else:
+            size = (m ** rw["integrators_exponent"] * n ** rw["dims_exponent"]
+                    * max(1, len(inst.goals)) ** rw["goals_exponent"]
+                    * (1 + len(inst.obstacles)) ** rw["obstacles_exponent"])
+            tau = rw["time_scale"]
+            sw = rw["correct_answer"] + rw["decision_time"] * size * tau / (tau + max(t or 0.0, 0.0))
+            if rw["cycle_time"] > 0 and check.cycles.count:
+                mean_cycle = check.cycles.ends[-1] / check.cycles.count
+                tc = rw["cycle_time_scale"]
+                sw += rw["cycle_time"] * tc / (tc + mean_cycle)
+    return TrialOutcome(team, controller, source, index, n, m, len(inst.goals), len(inst.obstacles), category,
+                        reasons, check.realizable if check.answered else None, truth, correct, t,
+                        float(s16), float(sw), check.cycles.count, check.cycles.shortest, check.cycles.longest,
+                        check.violations_json())
+
+
+# -- files, tables, leaderboard -------------------------------------------------------------
+def parse_label(spec: str | Path) -> tuple[str | None, str | None, Path]:
+    """``TEAM/CONTROLLER=PATH``, ``TEAM=PATH`` or a plain path."""
+    text = str(spec)
+    if "=" in text and not Path(text).exists():
+        label, path = text.split("=", 1)
+        team, _, controller = label.partition("/")
+        return team or None, controller or None, Path(path)
+    return None, None, Path(text)
+
+
+def score_results(data: Mapping[str, Any], team: str, controller: str, rules: Mapping[str, Any] | None = None,
+                  source: str = "", cache: dict[str, Answer] | None = None) -> list[TrialOutcome]:
+    rules = load_rules(rules) if rules is None or "weighted" not in rules else rules
+    domain = (data.get("trialconf") or {}).get("problem_domain", DOMAIN)
+    if domain != DOMAIN:
+        raise ValueError(f"{source or 'results'} is for problem domain {domain!r}, not {DOMAIN}")
+    cache = {} if cache is None else cache
+    out = []
+    for i, trial in enumerate(data.get("trials") or []):
+        key = json.dumps(trial.get("problem_instance"), sort_keys=True)
+        if key not in cache:
+            inst = ProblemInstance.from_json(trial["problem_instance"])
+            cache[key] = decide(inst, spec_of(inst))
+        out.append(score_trial(trial, rules, team=team, controller=controller, source=source, index=i,
+                               answer=cache[key]))
+    return out
+
+
+def score_files(paths: Sequence[str | Path], rules: str | Path | Mapping[str, Any] | None = None) -> Report:
+    """Score results files, each labelled ``TEAM/CONTROLLER=PATH`` (or carrying top-level
+    ``team``/``controller`` keys, else named after the file)."""
+    rules = load_rules(rules)
+    cache: dict[str, Answer] = {}
+    trials: list[TrialOutcome] = []
+    for spec in paths:
+        team, controller, path = parse_label(spec)
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"cannot read results file {path}: {exc}") from None
+        if not isinstance(data, dict) or not isinstance(data.get("trials"), list):
+            raise ValueError(f"results file {path} has no list of trials")
+        team = team or str(data.get("team") or path.stem)
+        controller = controller or str(data.get("controller") or path.stem)
+        trials += score_results(data, team, controller, rules, str(path), cache)
+    return build_report(trials, rules)
+
+
+def build_report(trials: list[TrialOutcome], rules: Mapping[str, Any]) -> Report:
+    primary = rules["primary"]
+    rows: list[ControllerRow] = []
+    keys = list(dict.fromkeys((t.team, t.controller) for t in trials))
+    for team, controller in keys:
+        mine = [t for t in trials if (t.team, t.controller) == (team, controller)]
+        counts = {c: sum(t.category == c for t in mine) for c in CATEGORIES}
+        good = [t for t in mine if t.answer_correct and t.category in ("satisfied", "correct_unrealizable")]
+        by_size: dict[str, list[float]] = {}
+        for t in good:
+            by_size.setdefault(f"n={t.n},m={t.m}", []).append(t.decision_time or 0.0)
+        times = [t.decision_time for t in mine if t.decision_time is not None]
+        rows.append(ControllerRow(team, controller, len(mine), counts,
+                                  sum(t.score_2016 for t in mine), sum(t.score_weighted for t in mine),
+                                  statistics.median(times) if times else None,
+                                  {k: statistics.median(v) for k, v in sorted(by_size.items())}))
+    key = (lambda r: r.score_2016) if primary == "organisers_2016" else (lambda r: r.score_weighted)
+    rows.sort(key=lambda r: (-key(r), r.team, r.controller))
+    teams: list[TeamRow] = []
+    for row in rows:
+        if all(t.team != row.team for t in teams):
+            teams.append(TeamRow(row.team, row.controller, key(row)))
+    return Report(DOMAIN, primary, dict(rules), trials, rows, teams)
+
+
+def render_table(report: Report, trials: bool = False) -> str:
+    """Plain-text tables: per controller, the leaderboard, and optionally every trial."""
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    buf = io.StringIO()
+    console = Console(file=buf, width=140, color_system=None, force_terminal=False)
+    ctab = Table(title=f"{report.domain}: controllers (primary rule: {report.primary})", box=box.ASCII)
+    for col in ("team", "controller", "trials", "skip", "ok-unr", "bad-unr", "unk", "sat", "viol",
+                "2016", "weighted", "median t_dec"):
+        ctab.add_column(col, justify="left" if col in ("team", "controller") else "right")
+    for r in report.controllers:
+        c = r.counts
+        ctab.add_row(r.team, r.controller, str(r.trials), str(c["skipped"]), str(c["correct_unrealizable"]),
+                     str(c["incorrect_unrealizable"]), str(c["unknown_realizability"]), str(c["satisfied"]),
+                     str(c["violated"]), f"{r.score_2016:.3f}", f"{r.score_weighted:.3f}",
+                     "-" if r.median_decision_time is None else f"{r.median_decision_time:.4f}")
+    console.print(ctab)
+    ltab = Table(title="leaderboard (a team scores its best controller)", box=box.ASCII)
+    for col in ("rank", "team", "best controller", "score"):
+        ltab.add_column(col)
+    for i, t in enumerate(report.teams, 1):
+        ltab.add_row(str(i), t.team, t.best_controller, f"{t.score:.3f}")
+    console.print(ltab)
+    if trials:
+        ttab = Table(title="trials", box=box.ASCII)
+        for col in ("team/controller", "#", "n", "m", "category", "reasons", "t_dec", "2016", "weighted"):
+            ttab.add_column(col)
+        for t in report.trials:
+            ttab.add_row(f"{t.team}/{t.controller}", str(t.index), str(t.n), str(t.m), t.category,
+                         ", ".join(t.reasons), "-" if t.decision_time is None else f"{t.decision_time:.4f}",
+                         f"{t.score_2016:.3f}", f"{t.score_weighted:.3f}")
+        console.print(ttab)
+    return buf.getvalue()
+
+
+def report_json(report: Report) -> bytes:
+    return msgspec.json.encode(report)
