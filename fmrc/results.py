@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
+import numpy as np
 
 _TAIL = b"\n]}\n"
 _TRIALS_OPEN = b'"trials": ['
@@ -25,6 +26,57 @@ _encoder = msgspec.json.Encoder()
 
 class ResultsError(ValueError):
     pass
+
+
+class Trajectory:
+    """Rows ``[sec, nsec, *values]`` of a trial, kept compact while the trial runs.
+
+    A Python list of floats costs 32 bytes a number and is tracked by the garbage
+    collector, whose passes over long trials show up as step-timing spikes; here
+    a row is one float array (8 bytes a number, not tracked).  Rows are turned
+    into lists only when read or written.
+    """
+
+    def __init__(self) -> None:
+        self._stamps: list[tuple[int, int]] = []
+        self._values: list[np.ndarray] = []
+
+    def append(self, sec: int, nsec: int, values: np.ndarray) -> None:
+        self._stamps.append((sec, nsec))
+        self._values.append(np.array(values, dtype=float))
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def __getitem__(self, i: int) -> list:
+        sec, nsec = self._stamps[i]
+        return [sec, nsec, *self._values[i].tolist()]
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+    def __eq__(self, other: object) -> bool:
+        return list(self) == list(other) if isinstance(other, (list, Trajectory)) else NotImplemented
+
+    def encode_chunks(self, rows_per_chunk: int = 256):
+        """The JSON list of rows, in pieces, so a long trial is never one huge bytes object."""
+        yield b"["
+        for start in range(0, len(self), rows_per_chunk):
+            rows = (self[i] for i in range(start, min(start + rows_per_chunk, len(self))))
+            yield (b",\n" if start else b"") + b",\n".join(_encoder.encode(r) for r in rows)
+        yield b"]"
+
+
+def _encode_trial(trial: dict[str, Any]):
+    """JSON of a trial in pieces; Trajectory values are written a few rows at a time."""
+    lazy = {k: v for k, v in trial.items() if isinstance(v, Trajectory)}
+    plain = {k: (f"\0{k}\0" if k in lazy else v) for k, v in trial.items()}
+    data = _encoder.encode(plain)
+    for k, traj in lazy.items():
+        before, _, data = data.partition(_encoder.encode(f"\0{k}\0"))
+        yield before
+        yield from traj.encode_chunks()
+    yield data
 
 
 def utc_date() -> str:
@@ -52,10 +104,12 @@ class ResultsWriter:
         _fsync_dir(self.path.parent)
 
     def append(self, trial: dict[str, Any]) -> None:
-        data = _encoder.encode(trial)
         with open(self.path, "r+b") as f:
             f.seek(-len(_TAIL), os.SEEK_END)
-            f.write((b",\n" if self.count else b"\n") + data + _TAIL)
+            f.write(b",\n" if self.count else b"\n")
+            for chunk in _encode_trial(trial):
+                f.write(chunk)
+            f.write(_TAIL)
             f.truncate()
             f.flush()
             os.fsync(f.fileno())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import secrets
@@ -88,6 +89,9 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: node.stop_event.set())
         log.info("dynamaestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
+        # what exists now lives for the whole run: keep the collector's full passes from walking it
+        gc.collect()
+        gc.freeze()
         node.run()
         time.sleep(0.2)  # let the last empty state reach subscribers before the session goes
     finally:

@@ -29,6 +29,8 @@ class DynamaestroNode:
         self.step_budget_ns = round(step_budget * 1e9)
         self.clock = RealClock()
         self.stop_event = threading.Event()
+        self._lockstep = core.clock == "lockstep"
+        self._last_step = time.monotonic()  # lockstep: the main thread times the step budget from it
         self._cv = threading.Condition(threading.RLock())
         self._pubs = {
             STATE: bus.publisher(STATE, latched=True),
@@ -45,7 +47,12 @@ class DynamaestroNode:
     def _on_input(self, msg: VectorStamped) -> None:
         with self._cv:
             self._dispatch(self.core.handle_input(msg, self.clock.now_ns()))
-            self._cv.notify_all()
+            if self._lockstep and self.core.has_pending_input:
+                # step right here: handing over to the main thread would cost a thread wake-up per
+                # step; the main thread only watches the step budget and needs no notification
+                self._lockstep_now(budget_expired=False)
+            else:
+                self._cv.notify_all()
 
     def _on_bad_input(self, bad: BadMessage) -> None:
         with self._cv:
@@ -57,6 +64,7 @@ class DynamaestroNode:
     def _on_mode(self, req: ModeRequest) -> ModeReply:
         with self._cv:
             ok, events = self.core.handle_mode(req.mode, self.clock.now_ns())
+            self._last_step = time.monotonic()  # a mode change (e.g. UNPAUSE) restarts the step budget
             self._dispatch(events)
             self._cv.notify_all()
         return ModeReply(ok)
@@ -111,12 +119,14 @@ class DynamaestroNode:
         if self.core.next_step_ns() == target:  # not paused/restarted while asleep
             self._dispatch(self.core.step(actual_ns=woke))
 
+    def _lockstep_now(self, budget_expired: bool) -> None:
+        self._last_step = time.monotonic()
+        self._dispatch(self.core.step(budget_expired=budget_expired, wall_ns=self.clock.now_ns()))
+
     def _lockstep_step(self) -> None:
-        deadline = time.monotonic() + self.step_budget_ns / 1e9
-        while not self.core.has_pending_input and not self.stop_event.is_set():
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 or self.core.phase is not Phase.RUNNING:
-                break
+        """Inputs step the simulation from the input callback; here only the budget runs out."""
+        remaining = self._last_step + self.step_budget_ns / 1e9 - time.monotonic()
+        if remaining <= 0:
+            self._lockstep_now(budget_expired=True)
+        else:
             self._cv.wait(remaining)
-        if self.core.phase is Phase.RUNNING:
-            self._dispatch(self.core.step(budget_expired=not self.core.has_pending_input))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -67,6 +68,10 @@ class Polytope:
 
     def box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(lower, upper) if every row is ±e_j (an axis-aligned box), else None."""
+        return self._box_bounds
+
+    @cached_property
+    def _box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         d = self.dim
         lo = np.full(d, -math.inf)
         hi = np.full(d, math.inf)

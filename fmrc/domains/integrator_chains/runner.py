@@ -24,6 +24,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from ...msgs import Header, LabelStamped, ProblemInstanceJSON, Time
+from ...results import Trajectory
 from .dynamics import Chain
 from .instance import ProblemInstance, TrialsConfig
 from .labeler import Labeler
@@ -103,7 +104,7 @@ class _Trial:
     steps: int = 0
     last_state_ns: int = 0
     pending: np.ndarray | None = None
-    rows: list[list[float]] = field(default_factory=list)
+    rows: Trajectory = field(default_factory=Trajectory)
     rejected: list[dict] = field(default_factory=list)
     rejected_counts: Counter = field(default_factory=Counter)
     violations: list[dict] = field(default_factory=list)
@@ -112,6 +113,7 @@ class _Trial:
     pauses: list[list[list[int]]] = field(default_factory=list)
     paused_at: int | None = None
     budget_expired: int = 0
+    last_wall_ns: int | None = None
 
     @property
     def period_ns(self) -> int:
@@ -334,11 +336,13 @@ class DynamaestroCore:
         return [Log("warning", f"trial {self.trial.number}: no decision within the trial duration")] + \
             self._end_trial(now_ns, "no_decision")
 
-    def step(self, actual_ns: int | None = None, budget_expired: bool = False) -> list[Event]:
+    def step(self, actual_ns: int | None = None, budget_expired: bool = False,
+             wall_ns: int | None = None) -> list[Event]:
         """Apply the held input over one period and publish the new state.
 
         ``actual_ns`` is the wall time the step happened (real-time clock), used
         for timing statistics; stamps are the nominal step times in both clocks.
+        ``wall_ns`` (lockstep) is the wall time of the step, for the stepping rate.
         """
         if self.phase is not Phase.RUNNING:
             return []
@@ -361,9 +365,10 @@ class DynamaestroCore:
         t.steps = k
         t.last_state_ns = stamp_ns
         stamp = Time.from_ns(stamp_ns)
-        t.rows.append([stamp.sec, stamp.nanosec, *u.tolist(), *t.x.tolist()])
+        t.rows.append(stamp.sec, stamp.nanosec, np.concatenate([u, t.x]))
         if actual_ns is not None:
             t.lateness_ns.append(actual_ns - stamp_ns)
+        t.last_wall_ns = actual_ns if actual_ns is not None else wall_ns
         events += self._state_events(stamp_ns, t.x)
         if t.nominal_ns(k + 1) > t.end_ns:
             events += self._end_trial(stamp_ns, "duration")
@@ -407,6 +412,11 @@ class DynamaestroCore:
             rec["step_budget_expired"] = t.budget_expired
         if t.lateness_ns:
             rec["step_timing"] = timing_stats(t.lateness_ns, t.period_ns)
+        if t.last_wall_ns is not None and t.decision_ns is not None and t.steps:
+            wall = (t.last_wall_ns - t.decision_ns) / 1e9
+            rec["stepping_wall_time_s"] = wall
+            if self.clock == "lockstep" and wall > 0:
+                rec["lockstep_steps_per_s"] = t.steps / wall
         return rec
 
 
