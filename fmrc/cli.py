@@ -33,26 +33,28 @@ def _setup_logging(verbose: bool = False) -> None:
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
 
 
+# Each domain's app module registers its own subcommands (run, node, ...) through
+# register_cli(commands, bus_args); adding a domain is one line here.
+DOMAIN_APPS = [
+    "fmrc.domains.integrator_chains.app",
+]
+
+
 def build_parser() -> argparse.ArgumentParser:
-    from .domains.integrator_chains import app as ic
+    import importlib
 
     parser = argparse.ArgumentParser(prog="fmrc", description="Formal Methods for Robotics Challenge framework")
     parser.add_argument("--version", action="version", version=f"fmrc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a whole session: router, runner, controller; print the trial table")
-    run_sub = run.add_subparsers(dest="domain", required=True)
-    ic_run = run_sub.add_parser("integrator-chains", help="scaling chains of integrators")
-    ic.add_trial_args(ic_run)
-    ic_run.add_argument("--controller", default=ic.DEFAULT_CONTROLLER, choices=[*ic.CONTROLLERS, "none"],
-                        help="controller to start; 'none' waits for an external one")
-    _bus_args(ic_run)
-
     node = sub.add_parser("node", help="run one node (for multi-machine set-ups)")
-    node_sub = node.add_subparsers(dest="node", required=True)
-    dm = node_sub.add_parser("dynamaestro", help="the integrator-chains trial runner")
-    ic.add_trial_args(dm)
-    _bus_args(dm)
+    commands = {
+        "run": run.add_subparsers(dest="domain", required=True),
+        "node": node.add_subparsers(dest="node", required=True),
+    }
+    for module in DOMAIN_APPS:
+        importlib.import_module(module).register_cli(commands, _bus_args)
 
     router = sub.add_parser("router", help="run a Zenoh router for nodes to meet at")
     router.add_argument("--listen", action="append", default=[], metavar="EP",
@@ -88,15 +90,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
-    if args.command == "run":
-        from .domains.integrator_chains import app as ic
-
-        return ic.run_session(args, _bus_config(args))
-    if args.command == "node":
-        _setup_logging()
-        from .domains.integrator_chains import app as ic
-
-        return ic.serve_runner(args, _bus_config(args))
+    if args.command in ("run", "node"):
+        if args.command == "node":
+            _setup_logging()
+        return args.func(args, _bus_config(args))
     if args.command == "router":
         from .bus.router import run_router
 
@@ -117,16 +114,21 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "echo":
         return _echo(args)
     if args.command == "schema":
-        from .domains.integrator_chains.protocol import PROTOCOL
+        import importlib
+
         from .bus import schema
 
         out = {}
-        for key, kind, msg, reply, what in PROTOCOL:
-            entry = {"kind": kind, "description": what, "message": schema(msg)}
-            if reply is not None:
-                entry["reply"] = schema(reply)
-            out[key] = entry
-        print(json.dumps({"integrator_chains": out}, indent=2))
+        for module in DOMAIN_APPS:
+            app = importlib.import_module(module)
+            keys = {}
+            for key, kind, msg, reply, what in app.PROTOCOL:
+                entry = {"kind": kind, "description": what, "message": schema(msg)}
+                if reply is not None:
+                    entry["reply"] = schema(reply)
+                keys[key] = entry
+            out[app.DOMAIN] = keys
+        print(json.dumps(out, indent=2))
         return 0
     if args.command == "mend":
         from .results import mend

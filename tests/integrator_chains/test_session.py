@@ -114,3 +114,23 @@ def _alive(pid: int) -> bool:
         return False
     stat = open(f"/proc/{pid}/stat").read().split()[2] if os.path.exists(f"/proc/{pid}/stat") else "X"
     return stat not in ("Z", "X")
+
+
+def test_controller_none_waits_for_an_external_controller_started_as_a_node(tmp_path):
+    results = tmp_path / "results.json"
+    ep = free_tcp_endpoint()
+    session = start([sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", ep, "--results",
+                     str(results), "--trials", "2", "--seed", "4", "--clock", "lockstep", "--controller", "none"],
+                    tmp_path / "run.log")
+    time.sleep(2)
+    assert session.poll() is None  # still waiting: nobody has started a trial
+    external = start([sys.executable, "-m", "fmrc", "node", "ic-controller", "example", "--connect", ep],
+                     tmp_path / "external.log")
+    try:
+        session.wait(timeout=120)
+    finally:
+        from fmrc.launch import stop_process
+
+        stop_process(external)
+    assert session.returncode == 0, (tmp_path / "run.log").read_text()
+    assert len(load(results)["trials"]) == 2

@@ -21,10 +21,12 @@ from ...msgs import TrialSummary
 from ...results import ResultsError, ResultsWriter, load
 from .instance import ProblemInstance, TrialsConfig
 from .node import DynamaestroNode
-from .protocol import SUMMARY
+from .protocol import PROTOCOL, SUMMARY  # noqa: F401  (PROTOCOL: for `fmrc schema`)
 from .runner import DynamaestroCore, InputPolicy, generated_source, listed_source
 
 log = logging.getLogger("fmrc.dynamaestro")
+
+DOMAIN = "integrator_chains"
 
 CONTROLLERS = {
     "honest": "controllers.integrator_chains.honest",
@@ -180,3 +182,33 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         Console(width=None if sys.stdout.isatty() else 140).print(results_table(data, title=f"integrator chains: {results}"))
         print(f"results: {results}\nlogs:    {log_dir}/")
     return exit_code if not stopping.is_set() else 130
+
+
+def serve_controller(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    """`fmrc node ic-controller NAME`: run one of the bundled controllers in this process."""
+    import runpy
+
+    argv = [a for ep in bus_config.connect for a in ("--connect", ep)]
+    argv += ["--namespace", bus_config.namespace] if bus_config.namespace else []
+    sys.argv = [CONTROLLERS[args.name], *argv]
+    runpy.run_module(CONTROLLERS[args.name], run_name="__main__")
+    return 0
+
+
+def register_cli(commands: dict, bus_args) -> None:
+    run = commands["run"].add_parser("integrator-chains", help="scaling chains of integrators")
+    add_trial_args(run)
+    run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none"],
+                     help="controller to start; 'none' waits for an external one")
+    bus_args(run)
+    run.set_defaults(func=run_session)
+
+    node = commands["node"].add_parser("dynamaestro", help="the integrator-chains trial runner")
+    add_trial_args(node)
+    bus_args(node)
+    node.set_defaults(func=serve_runner)
+
+    ctl = commands["node"].add_parser("ic-controller", help="a bundled integrator-chains controller")
+    ctl.add_argument("name", choices=list(CONTROLLERS))
+    bus_args(ctl)
+    ctl.set_defaults(func=serve_controller)
