@@ -39,27 +39,27 @@ meets the connected component C of F that contains y0:
 
 Box obstacles and goals (every generated instance): exact cell decomposition
 -----------------------------------------------------------------------------
-Per axis, all box faces (Y, obstacles, goals) give breakpoints b_0 < … < b_p.
+Per axis, the faces of Y and of the obstacles give breakpoints b_0 < … < b_p.
 The "doubled" grid has one cell per breakpoint (a point) and one per open gap
 between consecutive breakpoints; products of these are relatively open cells,
-each wholly inside or outside every box, so F is a union of cells, lower
+each wholly inside or outside every obstacle, so F is a union of cells, lower
 dimensional ones included (a slit between two boxes that almost touch is a
 full cell; a face they share is an obstacle cell).  Two free cells are adjacent
 when one lies in the other's closure; because obstacles are closed, every cell
 between a face and a cell it bounds is free too, so face adjacency in the
 doubled grid (scipy.ndimage.label, connectivity 1) gives F's components
-exactly.  A goal is reachable iff some free cell inside it (a box of cells) is
-in the start's component.  Breakpoints closer than 2·tol are merged, matching
-the checker's "within tol of a face is inside".
+exactly.  A goal box is reachable iff it meets a free cell of the start's
+component (per axis: the points and gaps its closed interval meets); the
+witness goes to a point of goal ∩ cell, which is convex.  Breakpoints closer
+than 2·tol are merged, matching the checker's "within tol of a face is inside".
 
-Size: the grid has Π_j (2 p_j − 1) cells, p_j ≤ 2(1 + #obstacles + #goals).
-For the reference's defaults (n ≤ 3, ≤ 10 goals, ≤ 4 obstacles) that is at
-most 59³ ≈ 2·10⁵ cells: a few ms.  Goals only add breakpoints inside their
-own box, so cost grows as (4·#obstacles + 4·#goals + 3)^n; the oracle stays
-exact up to ``max_cells`` (default 4·10⁶: n = 3 with ~40 regions, n = 4 with
-~10, n = 6 with ~3 obstacles and 1 goal) and above that first tries a direct
-polyline witness (any n), then answers Unknown.  Unrealizable reasons from the
-start state and from goals covered by a single obstacle are found in any n.
+Size: the grid has Π_j (2 p_j − 1) <= (4·#obstacles + 3)^n cells; goals add
+none.  For the reference's defaults (n <= 3, <= 10 goals, <= 4 obstacles) that
+is at most 19³ = 6859 cells: median 0.5 ms, p95 3 ms, worst (n = 3, 10 goals,
+4 obstacles) median 5 ms.  It stays exact up to ``max_cells`` (default 4·10⁶:
+n = 3 with ~40 obstacles, n = 4 with ~10 (about 2 s), n = 5 with ~4, n = 6 with 2); above
+that it tries a direct polyline witness (any n), then answers Unknown.  The
+unrealizable reasons from the start state are found in any n.
 
 General H-polytopes
 -------------------
