@@ -22,7 +22,6 @@ from .runner import DynamaestroCore, Log, Phase, Publish, TrialDone
 log = logging.getLogger("fmrc.dynamaestro")
 
 
-
 class DynamaestroNode:
     def __init__(self, bus: Bus, core: DynamaestroCore, writer: ResultsWriter, step_budget: float = 0.2):
         self.bus, self.core, self.writer = bus, core, writer
@@ -38,7 +37,7 @@ class DynamaestroNode:
             LABELS: bus.publisher(LABELS, latched=True),
             SUMMARY: bus.publisher(SUMMARY),
         }
-        if core.clock == "lockstep":
+        if self._lockstep:
             self._pubs[CLOCK] = bus.publisher(CLOCK, latched=True)
         bus.subscribe(INPUT, VectorStamped, self._on_input, on_error=self._on_bad_input)
         bus.serve(MODE, ModeRequest, self._on_mode, on_error=self._on_bad_mode)
@@ -87,12 +86,11 @@ class DynamaestroNode:
     # -- main loop -----------------------------------------------------------
     def run(self) -> None:
         """Serve trials until the last one is recorded or ``stop_event`` is set."""
-        lockstep = self.core.clock == "lockstep"
         with self._cv:
             while not self.stop_event.is_set() and self.core.phase is not Phase.FINISHED:
                 phase = self.core.phase
                 if phase is Phase.RUNNING:
-                    if lockstep:
+                    if self._lockstep:
                         self._lockstep_step()
                     else:
                         self._realtime_step()
