@@ -213,3 +213,27 @@ def test_stop_records_the_trial_in_progress():
     start(c)
     rec = done(c.stop(T0 + S))[0]
     assert rec["end_reason"] == "stopped" and c.phase is Phase.FINISHED
+
+
+def test_declared_minimum_execution_time_lengthens_the_trial_up_to_the_cap():
+    drawn = 2
+    c = DynamaestroCore(TrialSource(lambda k: (instance(), drawn, {})), 2, "realtime",
+                        max_execution_time=4.0)
+    assert any("outside a trial" in e.text for e in c.handle_min_execution_time(5.0, T0) if isinstance(e, Log))
+    start(c)
+    c.handle_min_execution_time(float("nan"), T0 + 1)
+    c.handle_min_execution_time(9.0, T0 + 2)
+    c.handle_input(inp(0.0), T0 + 3)
+    rec = None
+    while rec is None:
+        rec = (done(c.step()) or [None])[0]
+    assert rec["duration"] == 4 and rec["drawn_duration"] == 2 and rec["declared_min_execution_time"] == 9.0
+    assert rec["rejected_input_counts"] == {"min_execution_time_outside_trial": 1, "bad_min_execution_time": 1}
+
+
+def test_a_submitted_lasso_is_kept_with_the_trial():
+    c = core()
+    start(c)
+    c.handle_lasso({"prefix": [], "loop": [[0.1, 0.0, 0.0, 0.0]], "tolerance": 0.01}, T0 + 5)
+    rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
+    assert rec["lasso"]["loop"] == [[0.1, 0.0, 0.0, 0.0]] and rec["lasso"]["time"] == Time.from_ns(T0 + 5).as_pair()

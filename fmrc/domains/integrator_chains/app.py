@@ -79,7 +79,11 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
             conf.number_trials = len(instances)
     else:
         source = generated_source(conf, seed)
-    core = DynamaestroCore(source, conf.number_trials, args.clock, InputPolicy(args.input_policy))
+    cap = conf.raw.get("max_execution_time")
+    if cap is not None and (not isinstance(cap, (int, float)) or cap <= 0):
+        raise ValueError(f"max_execution_time must be a positive number of seconds, got {cap!r}")
+    core = DynamaestroCore(source, conf.number_trials, args.clock, InputPolicy(args.input_policy),
+                           max_execution_time=cap)
     header = {"trialconf": conf.to_json(), "seed": seed, "clock": args.clock,
               "input_policy": args.input_policy, "generator": "fmrc " + __version__}
     if args.clock == "lockstep":

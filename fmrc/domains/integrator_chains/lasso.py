@@ -43,14 +43,14 @@ class Lasso(msgspec.Struct, frozen=True, kw_only=True):
 
 
 class LassoStamped(msgspec.Struct, frozen=True):
-    """A controller's lasso for the current trial (topic ``lasso``)."""
+    """A controller's lasso for the current trial (topic ``dynamaestro/lasso``)."""
 
     header: Header
     lasso: Lasso
 
 
 class MinimumExecutionTime(msgspec.Struct, frozen=True):
-    """A controller's declared minimum execution time, in seconds (topic ``min_execution_time``)."""
+    """A controller's declared minimum execution time, in seconds (topic ``dynamaestro/min_execution_time``)."""
 
     header: Header
     seconds: float

@@ -16,7 +16,8 @@ from ...bus.clock import RealClock
 from ...msgs import Clock, ModeReply, ModeRequest, Time, TrialSummary
 from ...results import ResultsWriter
 from .messages import VectorStamped
-from .protocol import CLOCK, INPUT, INSTANCE, LABELS, MODE, STATE, SUMMARY
+from .lasso import LassoStamped, MinimumExecutionTime
+from .protocol import CLOCK, INPUT, INSTANCE, LABELS, LASSO, MIN_EXECUTION_TIME, MODE, STATE, SUMMARY
 from .runner import DynamaestroCore, Log, Phase, Publish, TrialDone
 
 log = logging.getLogger("fmrc.dynamaestro")
@@ -41,6 +42,9 @@ class DynamaestroNode:
             self._pubs[CLOCK] = bus.publisher(CLOCK, latched=True)
         bus.subscribe(INPUT, VectorStamped, self._on_input, on_error=self._on_bad_input)
         bus.serve(MODE, ModeRequest, self._on_mode, on_error=self._on_bad_mode)
+        bus.subscribe(LASSO, LassoStamped, self._on_lasso, on_error=self._on_bad_declaration)
+        bus.subscribe(MIN_EXECUTION_TIME, MinimumExecutionTime, self._on_min_time,
+                      on_error=self._on_bad_declaration)
 
     # -- callbacks (Zenoh threads) ---------------------------------------
     def _on_input(self, msg: VectorStamped) -> None:
@@ -56,6 +60,20 @@ class DynamaestroNode:
     def _on_bad_input(self, bad: BadMessage) -> None:
         with self._cv:
             self._dispatch(self.core.reject(self.clock.now_ns(), "malformed", bad.reason, bad.payload))
+
+    def _on_lasso(self, msg: LassoStamped) -> None:
+        import msgspec
+
+        with self._cv:
+            self._dispatch(self.core.handle_lasso(msgspec.to_builtins(msg.lasso), self.clock.now_ns()))
+
+    def _on_min_time(self, msg: MinimumExecutionTime) -> None:
+        with self._cv:
+            self._dispatch(self.core.handle_min_execution_time(msg.seconds, self.clock.now_ns()))
+
+    def _on_bad_declaration(self, bad: BadMessage) -> None:
+        with self._cv:
+            self._dispatch(self.core.reject(self.clock.now_ns(), "malformed_declaration", bad.reason, bad.payload))
 
     def _on_bad_mode(self, bad: BadMessage) -> None:
         log.warning("bad request on %s: %s", MODE, bad.reason)

@@ -8,6 +8,7 @@ are generated from / checked against it.
 from __future__ import annotations
 
 from ...msgs import Clock, LabelStamped, ModeReply, ModeRequest, ProblemInstanceJSON, TrialSummary
+from .lasso import LassoStamped, MinimumExecutionTime
 from .messages import VectorStamped
 
 INSTANCE = "dynamaestro/probleminstance_JSON"
@@ -17,6 +18,8 @@ LABELS = "dynamaestro/loutput"
 MODE = "dynamaestro/mode"
 CLOCK = "clock"
 SUMMARY = "dynamaestro/trial_summary"
+LASSO = "dynamaestro/lasso"
+MIN_EXECUTION_TIME = "dynamaestro/min_execution_time"
 
 # (key, kind, message type, reply type or None, what it is)
 PROTOCOL = [
@@ -27,4 +30,7 @@ PROTOCOL = [
     (MODE, "service", ModeRequest, ModeReply, "RESET=0 RESTART=1 PAUSE=2 UNPAUSE=3 READY=4 START=5"),
     (CLOCK, "topic, latched (lockstep only)", Clock, None, "simulated time of the state that follows"),
     (SUMMARY, "topic", TrialSummary, None, "a trial has been written to the results file"),
+    (LASSO, "topic (controller -> runner)", LassoStamped, None, "a lasso-form trajectory (section 9.2)"),
+    (MIN_EXECUTION_TIME, "topic (controller -> runner)", MinimumExecutionTime, None,
+     "a declared minimum execution time (section 9.2)"),
 ]

@@ -114,6 +114,9 @@ class _Trial:
     paused_at: int | None = None
     budget_expired: int = 0
     last_wall_ns: int | None = None
+    drawn_duration: int = 0
+    declared_min_s: float | None = None
+    lasso: dict | None = None
 
     @property
     def period_ns(self) -> int:
@@ -134,6 +137,7 @@ class DynamaestroCore:
         number_trials: int | None,
         clock: str = "realtime",
         input_policy: InputPolicy = InputPolicy.APPLY,
+        max_execution_time: float | None = None,
     ):
         if clock not in ("realtime", "lockstep"):
             raise ValueError(f"clock must be realtime or lockstep, got {clock!r}")
@@ -141,6 +145,7 @@ class DynamaestroCore:
         self.number_trials = number_trials
         self.clock = clock
         self.input_policy = InputPolicy(input_policy)
+        self.max_execution_time = max_execution_time  # cap on declared minimum execution times
         self.completed = 0  # trials that count toward number_trials
         self._drawn = 0
         self.phase = Phase.READY
@@ -155,7 +160,7 @@ class DynamaestroCore:
     # -- trials ------------------------------------------------------------
     def _new_trial(self, same: _Trial | None = None) -> None:
         if same is not None:
-            inst, duration, extra, number = same.instance, same.duration, same.extra, same.number
+            inst, duration, extra, number = same.instance, same.drawn_duration, same.extra, same.number
         else:
             number = self._drawn
             inst, duration, extra = self.source.draw(number)
@@ -163,6 +168,7 @@ class DynamaestroCore:
         self.trial = _Trial(
             number=number, instance=inst, duration=duration, extra=extra,
             chain=Chain(inst.n, inst.m, inst.period), labeler=Labeler(inst), x=inst.Xinit.copy(),
+            drawn_duration=duration,
         )
         self.phase = Phase.READY
 
@@ -314,6 +320,30 @@ class DynamaestroCore:
             return None
         return u
 
+    # -- section 9.2: proofs of liveness ------------------------------------
+    def handle_min_execution_time(self, seconds: float, now_ns: int) -> list[Event]:
+        """A declared minimum execution time lengthens the trial (up to the organiser's cap)."""
+        from .lasso import required_duration
+
+        t = self.trial
+        if self.phase not in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+            return self.reject(now_ns, "min_execution_time_outside_trial",
+                               "a minimum execution time was declared outside a trial")
+        if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
+            return self.reject(now_ns, "bad_min_execution_time", f"{seconds!r} is not a positive number of seconds")
+        t.declared_min_s = float(seconds)
+        t.duration = required_duration(t.drawn_duration, seconds, self.max_execution_time)
+        return [Log("info", f"trial {t.number}: minimum execution time {seconds} s declared; "
+                            f"the trial lasts {t.duration} s")]
+
+    def handle_lasso(self, lasso: dict, now_ns: int) -> list[Event]:
+        """Keep the submitted lasso with the trial; `fmrc stat` and the checker verify it."""
+        if self.phase not in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+            return self.reject(now_ns, "lasso_outside_trial", "a lasso was submitted outside a trial")
+        self.trial.lasso = {"time": Time.from_ns(now_ns).as_pair(), **lasso}
+        return [Log("info", f"trial {self.trial.number}: lasso received ({len(lasso.get('prefix', []))} prefix "
+                            f"rows, {len(lasso.get('loop', []))} loop rows)")]
+
     @property
     def has_pending_input(self) -> bool:
         return self.trial is not None and self.trial.pending is not None
@@ -408,6 +438,11 @@ class DynamaestroCore:
         rec["violation_counts"] = dict(t.violation_counts)
         if t.pauses:
             rec["pauses"] = t.pauses
+        if t.declared_min_s is not None:
+            rec["declared_min_execution_time"] = t.declared_min_s
+            rec["drawn_duration"] = t.drawn_duration
+        if t.lasso is not None:
+            rec["lasso"] = t.lasso
         if self.clock == "lockstep":
             rec["step_budget_expired"] = t.budget_expired
         if t.lateness_ns:
