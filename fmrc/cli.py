@@ -11,6 +11,7 @@ import time
 
 from . import __version__
 from .bus import DEFAULT_ENDPOINT, BusConfig, BusError
+from .results import ResultsError
 
 
 def _bus_args(p: argparse.ArgumentParser) -> None:
@@ -72,6 +73,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("schema", help="print the JSON Schema of every message")
 
+    score = sub.add_parser("score", help="score results files: per-trial outcomes, tables, a leaderboard")
+    score.add_argument("files", nargs="+", metavar="[TEAM/CONTROLLER=]RESULTS")
+    score.add_argument("--rules", metavar="FILE", help="scoring rules (JSON); default: the organisers' 2016 rule")
+    score.add_argument("--trials", action="store_true", help="also print every trial's outcome")
+    score.add_argument("--json", action="store_true", help="print the report as JSON")
+
+    from .domains.integrator_chains import stat as ic_stat
+
+    stat = sub.add_parser("stat", help="inspect an integrator-chains results file (tdstat's options), "
+                                       "check it exactly, plot it, record a rerun replay")
+    ic_stat.add_arguments(stat)
+
     mend = sub.add_parser("mend", help="cut a results file torn by a crash back to its last whole trial")
     mend.add_argument("file")
     return parser
@@ -82,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return _dispatch(args)
-    except (BusError, ValueError, OSError) as exc:
+    except (BusError, ValueError, OSError, ResultsError) as exc:
         print(f"fmrc {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -130,6 +143,12 @@ def _dispatch(args: argparse.Namespace) -> int:
             out[app.DOMAIN] = keys
         print(json.dumps(out, indent=2))
         return 0
+    if args.command == "score":
+        return _score(args)
+    if args.command == "stat":
+        from .domains.integrator_chains import stat as ic_stat
+
+        return ic_stat.run(args)
     if args.command == "mend":
         from .results import mend
 
@@ -137,6 +156,31 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"{args.file}: kept {kept} whole trials, dropped {dropped} bytes of a torn tail")
         return 0
     raise AssertionError(args.command)
+
+
+def _score(args: argparse.Namespace) -> int:
+    """Group the files by problem domain and let each domain score its own."""
+    import importlib
+
+    from .results import load
+
+    apps = {app.DOMAIN: app for app in map(importlib.import_module, DOMAIN_APPS)}
+    groups: dict[str, list[str]] = {}
+    for spec in args.files:
+        path = spec.split("=", 1)[1] if "=" in spec and not os.path.exists(spec) else spec
+        domain = (load(path).get("trialconf") or {}).get("problem_domain", "integrator_chains")
+        if domain not in apps or not hasattr(apps[domain], "score_files"):
+            raise ValueError(f"{path}: no scorer for problem domain {domain!r}")
+        groups.setdefault(domain, []).append(spec)
+    for domain, specs in groups.items():
+        app = apps[domain]
+        report = app.score_files(specs, args.rules)
+        if args.json:
+            print(app.report_json(report).decode())
+        else:
+            print(f"== {domain}")
+            print(app.render_score(report, trials=args.trials))
+    return 0
 
 
 def _echo(args: argparse.Namespace) -> int:

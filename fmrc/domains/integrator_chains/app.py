@@ -28,6 +28,24 @@ log = logging.getLogger("fmrc.dynamaestro")
 
 DOMAIN = "integrator_chains"
 
+
+def score_files(paths, rules=None):
+    from .score import score_files as score
+
+    return score(paths, rules)
+
+
+def render_score(report, trials: bool = False) -> str:
+    from .score import render_table
+
+    return render_table(report, trials=trials)
+
+
+def report_json(report) -> bytes:
+    from .score import report_json as as_json
+
+    return as_json(report)
+
 CONTROLLERS = {
     "honest": "controllers.integrator_chains.honest",
     "example": "controllers.example_zenoh_json",
