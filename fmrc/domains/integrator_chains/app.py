@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import json
 import logging
 import secrets
@@ -64,6 +65,8 @@ def add_trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--input-policy", choices=[p.value for p in InputPolicy], default="apply",
                    help="what to do with an input outside U (always recorded as a violation)")
     p.add_argument("--results", help="results file (default results/integrator_chains-<date>.json)")
+    p.add_argument("--no-rt-priority", dest="rt_priority", action="store_false",
+                   help="real-time clock: do not ask for the SCHED_FIFO scheduler for the stepping thread")
 
 
 def default_results_path() -> str:
@@ -80,6 +83,18 @@ def load_instances(path: str) -> list[ProblemInstance]:
     if not isinstance(data, list) or not data:
         raise ValueError(f"{path}: expected a non-empty JSON list of instances or a results file")
     return [ProblemInstance.from_json(obj) for obj in data]
+
+
+def _realtime_priority() -> str:
+    """Ask Linux to run the stepping (main) thread under SCHED_FIFO, so that other processes on a
+    busy machine cannot delay a step by a time slice.  Zenoh's threads keep the normal scheduler.
+    Without the privilege (not root, no CAP_SYS_NICE) the run goes on with the normal one."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return "SCHED_FIFO"
+    except (AttributeError, PermissionError, OSError) as exc:
+        log.info("stepping under the normal scheduler (SCHED_FIFO not granted: %s)", exc)
+        return "normal"
 
 
 def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
@@ -106,6 +121,8 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
               "input_policy": args.input_policy, "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
         header["step_budget"] = args.step_budget
+    if args.clock == "realtime":
+        header["scheduler"] = _realtime_priority() if args.rt_priority else "normal"
     writer = ResultsWriter(args.results or default_results_path(), header)
     bus = Bus(bus_config, "dynamaestro")
     try:
@@ -152,6 +169,8 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         endpoint_args = ["--connect", hub]
     runner_args = ["node", "dynamaestro", *endpoint_args, *common, "--results", results, "--clock", args.clock,
                    "--step-budget", str(args.step_budget), "--input-policy", args.input_policy]
+    if not args.rt_priority:
+        runner_args.append("--no-rt-priority")
     for opt in ("trialconf", "trials", "seed", "instances"):
         if getattr(args, opt) is not None:
             runner_args += [f"--{opt}", str(getattr(args, opt))]
