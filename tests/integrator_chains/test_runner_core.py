@@ -237,3 +237,34 @@ def test_a_submitted_lasso_is_kept_with_the_trial():
     c.handle_lasso({"prefix": [], "loop": [[0.1, 0.0, 0.0, 0.0]], "tolerance": 0.01}, T0 + 5)
     rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
     assert rec["lasso"]["loop"] == [[0.1, 0.0, 0.0, 0.0]] and rec["lasso"]["time"] == Time.from_ns(T0 + 5).as_pair()
+
+
+def test_generated_source_known_realizability_and_deadlines_are_reproducible():
+    from fmrc.domains.integrator_chains.instance import TrialsConfig
+    from fmrc.domains.integrator_chains.oracle import Realizable, Unrealizable, decide
+    from fmrc.domains.integrator_chains.runner import generated_source
+    from fmrc.domains.integrator_chains.spec import spec_of
+
+    plain = generated_source(TrialsConfig(), 5)
+    conf = TrialsConfig.from_json({"version": 0, "unrealizable_ratio": 0.5, "spec_forms": [8],
+                                   "deadline_bounds": [20, 40]})
+    known = generated_source(conf, 5)
+    kinds = set()
+    for source, form in ((generated_source(TrialsConfig.from_json({"version": 0, "unrealizable_ratio": 0.5}), 5), 7),
+                         (known, 8)):
+        for k in range(12):
+            inst, duration, extra = source.draw(k)
+            assert spec_of(inst).form == form
+            if form == 8:
+                assert set(spec_of(inst).deadlines) == {g.label for g in inst.goals}
+            if "known_realizable" in extra:
+                answer = decide(inst, spec_of(inst))
+                assert isinstance(answer, Realizable if extra["known_realizable"] else Unrealizable), extra
+                kinds.add((form, extra["known_realizable"]))
+            assert source.draw(k)[0].to_json() == inst.to_json()
+    assert {(7, True), (7, False), (8, False)} <= kinds
+    # deadlines come from their own stream: without them, the same seed gives the same instances
+    conf7 = TrialsConfig.from_json({"version": 0})
+    assert generated_source(conf7, 5).draw(3)[0].to_json() == plain.draw(3)[0].to_json()
+    with pytest.raises(ValueError, match="unrealizable_ratio"):
+        generated_source(TrialsConfig.from_json({"version": 0, "unrealizable_ratio": 2}), 1)

@@ -469,13 +469,47 @@ def timing_stats(lateness_ns: list[int], period_ns: int) -> dict:
 
 
 def generated_source(conf: TrialsConfig, seed: int) -> TrialSource:
-    """Instances drawn by the generator from (trials configuration, seed, trial number)."""
+    """Instances drawn by the generator from (trials configuration, seed, trial number).
+
+    Optional trials-configuration keys: ``unrealizable_ratio`` (and
+    ``hard_realizable_fraction``) draw instances of KNOWN realizability, hard
+    unrealizable constructions included, recorded as ``known_realizable`` and
+    ``known_kind``; ``spec_forms`` / ``deadline_bounds`` / ... give form (8)
+    deadlines (see spec.py).  The spec is drawn from its own stream, so adding
+    deadlines does not change the instances of a seed.
+    """
     from .generator import draw_duration, generate_instance, trial_rng
+    from .hardcases import generate_known
+    from .spec import SpecConfig, draw_spec, with_spec
+
+    spec_conf = SpecConfig.from_trialconf(conf.raw)
+    ratio = conf.raw.get("unrealizable_ratio")
+    if ratio is not None and not (isinstance(ratio, (int, float)) and 0 <= ratio <= 1):
+        raise ValueError(f"unrealizable_ratio must be a number in [0, 1], got {ratio!r}")
+    hard_fraction = conf.raw.get("hard_realizable_fraction", 0.5)
 
     def draw(k: int) -> tuple[ProblemInstance, int, dict]:
         rng = trial_rng(seed, k)
-        inst = generate_instance(conf, rng)
-        return inst, draw_duration(conf, rng), {"seed": seed}
+        extra: dict[str, Any] = {"seed": seed}
+        if ratio is None:
+            inst = generate_instance(conf, rng)
+        else:
+            known = generate_known(conf, rng, unrealizable_ratio=ratio, hard_realizable_fraction=hard_fraction)
+            inst = known.instance
+            extra.update(known_realizable=known.realizable, known_kind=known.kind)
+        spec_rng = np.random.default_rng(np.random.SeedSequence([seed, k, 1]))
+        spec = draw_spec(spec_conf, inst, spec_rng)
+        inst = with_spec(inst, spec)
+        if ratio is not None and spec.form == 8:
+            # the construction's answer is for form (7); deadlines can only make it harder
+            from .oracle import Realizable, Unrealizable, decide
+
+            answer = decide(inst, spec)
+            if isinstance(answer, (Realizable, Unrealizable)):
+                extra["known_realizable"] = isinstance(answer, Realizable)
+            else:
+                del extra["known_realizable"]
+        return inst, draw_duration(conf, rng), extra
 
     return TrialSource(draw)
 
