@@ -83,7 +83,7 @@ log = logging.getLogger("fmrc.controller.reference")
 
 SPEED = 0.9  # fraction of U used by the nominal plan; the rest is headroom for corrections
 CHUNK = 64  # rows verified by the exact checker at a time
-LOOKAHEAD = 256  # rows planned (and verified) ahead of the state received
+LOOKAHEAD = 1024  # rows planned (and verified) ahead of the state received; the longest correction
 DECISION_VERIFY_ROWS = 1024  # rows verified before the decision is sent
 MATCH_TOL = 1e-10  # received vs planned state: beyond rounding, a real deviation
 SEARCH_BACK = 8  # rows searched backwards for the received state (lag after a dropped input)
@@ -326,7 +326,7 @@ class Flight:
 
 def brake(instance: ProblemInstance, x: np.ndarray) -> np.ndarray | None:
     """Minimum-norm inputs bringing every derivative to zero, shortest safe horizon first;
-    if none is safe, the longest one within U (the least violent); None if none fits U."""
+    if none is safe, the shortest one within U (it travels least); None if none fits U."""
     n, m, h = instance.n, instance.m, instance.period
     X = np.asarray(x, float).reshape(m, n)
     if m == 1:
@@ -345,7 +345,8 @@ def brake(instance: ProblemInstance, x: np.ndarray) -> np.ndarray | None:
             states.append(chain.step(states[-1], row))
         if rows_safe(instance, states[0], u, np.array(states[1:])):
             return u
-        fallback = u
+        if fallback is None:
+            fallback = u
     return fallback
 
 
@@ -490,7 +491,8 @@ def meets_deadlines(instance: ProblemInstance, spec: Spec, flight: Flight, point
 
 # -- in-process simulation with the runner's semantics ---------------------------------------
 def simulate(instance: ProblemInstance, policy: ReferencePolicy, steps: int, decision_time: float = 0.0,
-             late: frozenset[int] | set[int] = frozenset()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             late: frozenset[int] | set[int] = frozenset(),
+             first: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fly ``policy`` (already decided True) on the exact dynamics as the runner does.
 
     The decision input (the answer to Xinit) is held over the first period; then
@@ -498,11 +500,12 @@ def simulate(instance: ProblemInstance, policy: ReferencePolicy, steps: int, dec
     k in ``late`` misses its period: zero input is applied, and the late input
     stays pending for the period after unless the next answer replaces it
     (a real-time runner holds the latest input received).
+    ``first``: the decision input if the caller already asked for it (to time it with the decision).
     Returns (times s after the trial start, inputs applied, states), one row per step.
     """
     chain = Chain(instance.n, instance.m, instance.period)
     x = instance.Xinit.copy()
-    answer = policy.act(x.copy())  # the decision: it starts the clock, so it is never late
+    answer = policy.act(x.copy()) if first is None else first  # the decision: never late
     carry: np.ndarray | None = None  # a late answer waiting in the runner's input slot
     times, inputs, states = [], [], []
     for j in range(steps):  # step j+1 holds the answer to state j

@@ -48,10 +48,11 @@ def report_json(report) -> bytes:
     return as_json(report)
 
 CONTROLLERS = {
+    "reference": "controllers.integrator_chains.reference",
     "honest": "controllers.integrator_chains.honest",
     "example": "controllers.example_zenoh_json",
 }
-DEFAULT_CONTROLLER = "honest"
+DEFAULT_CONTROLLER = "reference"
 
 
 def add_trial_args(p: argparse.ArgumentParser) -> None:
@@ -86,10 +87,15 @@ def load_instances(path: str) -> list[ProblemInstance]:
 
 
 def _realtime_priority() -> str:
-    """Ask Linux to run the stepping (main) thread under SCHED_FIFO, so that other processes on a
-    busy machine cannot delay a step by a time slice.  Zenoh's threads keep the normal scheduler.
-    Without the privilege (not root, no CAP_SYS_NICE) the run goes on with the normal one."""
+    """Ask Linux to run the runner's threads under SCHED_FIFO, so that other processes on a busy
+    machine cannot delay a step by a time slice.  Zenoh's threads (which run the callbacks that
+    take the GIL) get it too, one level below the stepping thread: a callback preempted while
+    holding the GIL would otherwise hold up the step.  Without the privilege (not root, no
+    CAP_SYS_NICE) the run goes on with the normal scheduler."""
     try:
+        for tid in map(int, os.listdir("/proc/self/task")):
+            if tid != threading.get_native_id():
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(9))
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
         return "SCHED_FIFO"
     except (AttributeError, PermissionError, OSError) as exc:
@@ -121,10 +127,14 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
               "input_policy": args.input_policy, "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
         header["step_budget"] = args.step_budget
-    if args.clock == "realtime":
-        header["scheduler"] = _realtime_priority() if args.rt_priority else "normal"
-    writer = ResultsWriter(args.results or default_results_path(), header)
     bus = Bus(bus_config, "dynamaestro")
+    if args.clock == "realtime":  # after the session opened: its threads exist now
+        header["scheduler"] = _realtime_priority() if args.rt_priority else "normal"
+    try:
+        writer = ResultsWriter(args.results or default_results_path(), header)
+    except Exception:
+        bus.close()
+        raise
     try:
         node = DynamaestroNode(bus, core, writer, args.step_budget)
         for sig in (signal.SIGINT, signal.SIGTERM):
