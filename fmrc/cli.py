@@ -38,6 +38,7 @@ def _setup_logging(verbose: bool = False) -> None:
 # register_cli(commands, bus_args); adding a domain is one line here.
 DOMAIN_APPS = [
     "fmrc.domains.integrator_chains.app",
+    "fmrc.domains.dubins_traffic.app",
 ]
 
 

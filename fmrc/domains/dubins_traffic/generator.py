@@ -23,6 +23,8 @@ Keys added by fmrc for what rules 7.1-7.2 vary (readers default them when absent
 - ``e-agents``: the adversaries of this trial, ``[{"name", "type", "strategy",
   "params"}, ...]``; ``strategy`` defaults to the executable part of ``type``
   ("wander/wander" -> "wander"), ``params`` (an object, default {}) is passed to it.
+- ``spawn``: ``{"<car>": [x, y, theta], ...}``, the world pose of every car at the
+  start of the trial (the ego car is ``ego``); set by the trial runner, optional.
 
 Trials configuration (JSON object).  Keys of the reference: ``version`` (0),
 ``problem_domain`` ("dubins_traffic"), ``rnd`` (an RND object, or a path to a
@@ -251,6 +253,18 @@ def _e_agents(value: Any) -> tuple[EAgentSpec, ...]:
     return agents
 
 
+def _spawn(value: Any) -> dict[str, tuple[float, float, float]]:
+    if not isinstance(value, Mapping):
+        raise ValueError(f"spawn must be an object {{car: [x, y, theta]}}, got {value!r}")
+    out = {}
+    for name, pose in value.items():
+        if not isinstance(pose, (list, tuple)) or len(pose) != 3:
+            raise ValueError(f"spawn pose of {name!r} must be [x, y, theta], got {pose!r}")
+        x, y, t = (as_number(v, f"spawn pose of {name!r}") for v in pose)
+        out[str(name)] = (x, y, t)
+    return out
+
+
 def _check_fits(network_length: float, vehicle: CarBody) -> None:
     if network_length <= 4 * vehicle.width:
         raise ValueError(
@@ -272,10 +286,13 @@ class ProblemInstance:
     sensing_radius: float = DEFAULT_SENSING_RADIUS
     e_agents: tuple[EAgentSpec, ...] = ()
     version: int = 0
+    spawn: Mapping[str, tuple[float, float, float]] | None = None
 
     def __post_init__(self) -> None:
         if self.version != 0:
             raise ValueError(f"problem instance version must be 0, got {self.version!r}")
+        if self.spawn is not None:
+            object.__setattr__(self, "spawn", _spawn(self.spawn))
         if not self.goals:
             raise ValueError("a problem instance needs at least one goal")
         intersections = set(self.rnd.intersections)
@@ -305,6 +322,7 @@ class ProblemInstance:
                 "vehicle",
                 "sensing_radius",
                 "e-agents",
+                "spawn",
             },
             "problem instance",
         )
@@ -329,6 +347,7 @@ class ProblemInstance:
             sensing_radius=as_number(data.get("sensing_radius", DEFAULT_SENSING_RADIUS), "sensing_radius"),
             e_agents=_e_agents(data.get("e-agents", [])),
             version=as_int(data["version"], "problem instance version"),
+            spawn=data.get("spawn"),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -342,6 +361,7 @@ class ProblemInstance:
             "vehicle": self.vehicle.to_dict(),
             "sensing_radius": self.sensing_radius,
             "e-agents": [a.to_dict() for a in self.e_agents],
+            **({"spawn": {k: list(v) for k, v in self.spawn.items()}} if self.spawn is not None else {}),
         }
 
 

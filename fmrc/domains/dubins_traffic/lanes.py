@@ -135,6 +135,13 @@ class LaneGeometry:
         lat = self._dir[:, 0] * rel[..., 1] - self._dir[:, 1] * rel[..., 0]
         return s, lat
 
+    def local_coordinates(self, points: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Along-segment distance and left-positive lateral offset (N, M) of points (N, 2) for every segment."""
+        return self._local(np.asarray(points, dtype=float).reshape(-1, 2))
+
+    def segment_index(self, segment: Segment) -> int:
+        return self._index(segment)
+
     def _network_frame(self, points: np.ndarray) -> np.ndarray:
         """Points in the un-rotated, un-translated network frame, in metres."""
         return (points - np.array(self.network.transform[:2])) @ self.network.rotation

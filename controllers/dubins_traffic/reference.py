@@ -1,0 +1,200 @@
+"""Reference controller of Dubins traffic: visits the goals again and again, lawfully, without collisions.
+
+Route: the goals in the instance's order, cyclically; at each intersection the
+next segment is the first step of a shortest path (in hops) to the current
+goal, a U-turn costing two extra hops, so it reverses only at dead ends or when
+that is really shorter.  Motion: the right lane of each segment and arcs across
+intersections (`fmrc.domains.dubins_traffic.paths.LaneDriver`).  Safety: it
+slows and stops for any sensed car on its path ahead (pose tracker, within the
+sensing radius).  Overtaking: only when a car stands still in its own lane
+ahead for `WAIT_BEFORE_OVERTAKE` seconds, the overtake can end before the
+lane does, and nobody is in the other lane ahead; it moves into the other
+lane, passes, and moves back.
+
+It uses nothing but the public protocol: the instance, `ego/odom` (its own
+pose; one command per odometry message, which is what lockstep needs), the
+pose tracker's key for other cars, the mode service, and its velocity key.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import threading
+import time
+
+import numpy as np
+
+from fmrc.bus import Bus, BusConfig, BusError
+from fmrc.domains.dubins_traffic.generator import EGO, ProblemInstance
+from fmrc.domains.dubins_traffic.lanes import LaneGeometry
+from fmrc.domains.dubins_traffic.maestro import Mode
+from fmrc.domains.dubins_traffic.messages import Odometry, TrackedPoses, twist
+from fmrc.domains.dubins_traffic.paths import LaneDriver, free_distance, graph_distances, project
+from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, TRACKED, odom_key, velocity_key
+from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
+
+log = logging.getLogger("fmrc.controller.dubins_reference")
+
+WAIT_BEFORE_OVERTAKE = 1.5  # s a car must stand in our lane before we pass it
+STANDING = 0.03  # m/s
+
+
+class ReferencePolicy:
+    """Pure policy: (time, own pose, sensed cars) -> (u, omega)."""
+
+    def __init__(self, instance: ProblemInstance, cruise: float = 0.5) -> None:
+        self.instance = instance
+        self.geometry = LaneGeometry(instance.rnd, instance.vehicle.width)
+        self.body = instance.vehicle
+        self.goals = list(instance.goals)
+        self.target = 0
+        self._dist = {g: graph_distances(self.geometry, g) for g in self.goals}
+        self.driver = LaneDriver(self.geometry, instance.umax, instance.omega_max, self._choose,
+                                 cruise=min(cruise, 0.9 * instance.umax))
+        self._started = False
+        self._seen: dict[str, tuple[float, np.ndarray]] = {}  # name -> (time it last moved, pose then)
+        self._overtaking: tuple[int, float] | None = None  # (lane arc id, arc length past which we return)
+
+    def _choose(self, prev, at):
+        if at == self.goals[self.target]:
+            self.target = (self.target + 1) % len(self.goals)
+        dist = self._dist[self.goals[self.target]]
+        options = self.geometry.network.neighbours(at)
+        return min(options, key=lambda o: 1 + dist[o] + (2 if o == prev and len(options) > 1 else 0))
+
+    def act(self, t: float, pose: np.ndarray, others: dict[str, np.ndarray]) -> tuple[float, float]:
+        if not self._started:
+            self.driver.reset(pose)
+            self._started = True
+        self.driver.advance(pose)
+        names = sorted(others)
+        xy = np.array([others[n][:2] for n in names]).reshape(-1, 2)
+        self._track_standing(t, others)
+        self._maybe_overtake(t, names, xy)
+        clearance = self.body.width + 0.15
+        free, _ = free_distance(self.driver.ahead(self.body.length + 1.5), xy, clearance)
+        u_wanted = max(0.0, 2.0 * (free - (clearance + 0.3 - self.body.width / 2)))
+        return self.driver.steer(pose, u_wanted)
+
+    def _track_standing(self, t: float, others: dict[str, np.ndarray]) -> None:
+        for n, p in others.items():
+            last = self._seen.get(n)
+            if last is None or np.hypot(*(p[:2] - last[1][:2])) > STANDING * 0.5 + 0.02:
+                self._seen[n] = (t, p.copy())
+
+    def _maybe_overtake(self, t: float, names: list[str], xy: np.ndarray) -> None:
+        d = self.driver
+        arc, lane = d.arcs[0]
+        lane_w = self.geometry.lane_width
+        if self._overtaking is not None:
+            arc_id, back_at = self._overtaking
+            if arc_id != id(arc) or d.s >= back_at:
+                self._overtaking, d.offset = None, 0.0
+            return
+        if not lane or not len(names):
+            return
+        free, k = free_distance(d.ahead(self.body.length + 1.0, offset=0.0), xy, self.body.width + 0.15)
+        if k < 0 or free > 1.0:
+            return
+        name = names[k]
+        since, _ = self._seen.get(name, (t, None))
+        if t - since < WAIT_BEFORE_OVERTAKE:
+            return
+        s_b, lat_b, _ = project(arc, xy[k])
+        back_at = s_b + self.body.length + 0.3
+        if abs(lat_b) > lane_w / 2 or back_at + 0.25 > arc.length:
+            return  # not in our lane, or no room to get back before the lane ends
+        others = np.delete(xy, k, axis=0)
+        clear, _ = free_distance(d.ahead(arc.length - d.s + 1.0, offset=lane_w), others, self.body.width + 0.3)
+        if math.isinf(clear):
+            self._overtaking, d.offset = (id(arc), back_at), lane_w
+            log.info("overtaking %s standing in our lane", name)
+
+
+class ReferenceController:
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self._lock = threading.Lock()
+        self._policy: ReferencePolicy | None = None
+        self._instance: ProblemInstanceJSON | None = None
+        self._new_instance = threading.Event()
+        self._others: dict[str, np.ndarray] = {}
+        self._pub = bus.publisher(velocity_key(EGO))
+        self.trials = 0
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
+        bus.subscribe(odom_key(EGO), Odometry, self._on_odom)
+        bus.subscribe(TRACKED, TrackedPoses, self._on_tracked)
+
+    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
+        with self._lock:
+            self._policy = None
+            self._others = {}
+            if msg.problemjson:
+                self._instance = msg
+                self._new_instance.set()
+
+    def _on_tracked(self, msg: TrackedPoses) -> None:
+        with self._lock:
+            self._others = {n: np.array(p.xytheta()) for n, p in zip(msg.name, msg.pose, strict=True) if n != EGO}
+
+    def _on_odom(self, msg: Odometry) -> None:
+        with self._lock:
+            if self._policy is None:
+                return
+            pose = np.array(msg.pose.pose.xytheta())
+            u, omega = self._policy.act(msg.header.stamp.to_seconds(), pose, self._others)
+        self._pub.put(twist(u, omega))
+
+    def _mode(self, mode: Mode) -> bool:
+        return self.bus.call(MODE, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
+
+    def run(self, give_up_after: float = 10.0) -> int:
+        silent_since = time.monotonic()
+        while True:
+            try:
+                ready = self._mode(Mode.READY)
+                silent_since = time.monotonic()
+            except BusError:
+                if time.monotonic() - silent_since > give_up_after:
+                    return self.trials
+                time.sleep(0.1)
+                continue
+            if not ready:
+                time.sleep(0.02)
+                continue
+            if not self._new_instance.wait(0.5):
+                latched = self.bus.get_latched(INSTANCE, ProblemInstanceJSON)
+                if latched is None or not latched.problemjson:
+                    continue
+                self._on_instance(latched)
+            with self._lock:
+                self._new_instance.clear()
+                inst = ProblemInstance.from_dict(json.loads(self._instance.problemjson))
+                self._policy = ReferencePolicy(inst)
+            if self._mode(Mode.START):
+                self.trials += 1
+                log.info("trial %d started: %d goals", self.trials, len(inst.goals))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--connect", action="append", default=[])
+    p.add_argument("--namespace", default="")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    bus = Bus(BusConfig(connect=args.connect, namespace=args.namespace), "dubins_reference_controller")
+    try:
+        ReferenceController(bus).run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bus.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

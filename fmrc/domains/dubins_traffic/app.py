@@ -1,0 +1,337 @@
+"""Command-line entry points of Dubins traffic: every node, a whole session, plotting and scoring.
+
+`fmrc run dubins-traffic` starts a router, the maestro, the monitor, the pose
+tracker, one process per e-agent of the trials configuration and the
+controller, shows a progress bar, and prints the per-trial score table.
+`fmrc node dubins-maestro|dubins-monitor|dubins-tracker|dubins-eagent NAME|
+dubins-controller NAME` runs one of them (for multi-machine set-ups).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import logging
+import secrets
+import signal
+import sys
+import threading
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from ... import __version__
+from ...bus import DEFAULT_ENDPOINT, Bus, BusConfig, BusError, wait_for_endpoint
+from ...launch import Launcher, wait_any
+from ...msgs import ProblemInstanceJSON, TrialSummary
+from ...results import ResultsError, ResultsWriter, load
+from .generator import EGO, TrialsConfig, load_trialconf
+from .protocol import INSTANCE, PROTOCOL, SUMMARY  # noqa: F401  (PROTOCOL: for `fmrc schema`)
+
+log = logging.getLogger("fmrc.dubins_traffic")
+
+DOMAIN = "dubins_traffic"
+
+CONTROLLERS = {"reference": "controllers.dubins_traffic.reference"}
+DEFAULT_CONTROLLER = "reference"
+
+DEFAULT_TRIALCONF: dict[str, Any] = {
+    "version": 0, "problem_domain": "dubins_traffic",
+    "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [3, 4]},
+    "e-agents": [{"type": "fmrc/wander", "name": "agent0"}, {"type": "fmrc/blocker", "name": "agent1"}],
+    "duration_bounds": [30, 60], "number_goals_bounds": [1, 3],
+}
+
+
+def trialconf_from(args: argparse.Namespace) -> TrialsConfig:
+    conf = load_trialconf(args.trialconf) if args.trialconf else TrialsConfig.from_dict(DEFAULT_TRIALCONF)
+    if args.trials is not None:
+        if args.trials < 0:
+            raise ValueError("--trials must be >= 0")
+        from dataclasses import replace
+
+        conf = replace(conf, number_trials=args.trials)
+    return conf
+
+
+def add_trial_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trialconf", help="trials configuration (JSON; the reference's keys plus fmrc's)")
+    p.add_argument("--trials", type=int, help="number of trials (overrides number_trials)")
+    p.add_argument("--seed", type=int, help="seed of every draw (default: random, recorded)")
+    p.add_argument("--clock", choices=["realtime", "lockstep"], default="realtime")
+    p.add_argument("--period", type=float, default=0.05, help="simulation step in seconds (default 0.05: 20 Hz)")
+    p.add_argument("--step-budget", type=float, default=0.2,
+                   help="lockstep: wall seconds to wait for every car's command after each state")
+    p.add_argument("--command-timeout", type=float, default=0.5,
+                   help="simulated seconds after which a car's last command decays to zero")
+    p.add_argument("--results", help="results file (default results/dubins_traffic-<date>.json)")
+
+
+def add_tracker_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("pose tracker")
+    g.add_argument("--tracker-rate", type=float, default=20.0, help="measurements per simulated second")
+    g.add_argument("--tracker-noise-xy", type=float, default=0.0, help="position noise (m, std dev)")
+    g.add_argument("--tracker-noise-theta", type=float, default=0.0, help="heading noise (rad, std dev)")
+    g.add_argument("--tracker-latency", type=float, default=0.0, help="simulated seconds before a measurement arrives")
+    g.add_argument("--tracker-dropout", type=float, default=0.0, help="probability that a measurement is lost")
+
+
+def default_results_path() -> str:
+    return f"results/dubins_traffic-{datetime.now().strftime('%Y%m%d-%H%M%S')}.json"
+
+
+def _serve(bus: Bus, stop: threading.Event) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        while not stop.wait(0.2):
+            pass
+    finally:
+        bus.close()
+
+
+def _catch_up(bus: Bus, on_instance) -> None:
+    """Nodes started after the maestro read its latched instance (handlers ignore repeats)."""
+    latched = bus.get_latched(INSTANCE, ProblemInstanceJSON, timeout=1.0)
+    if latched is not None:
+        on_instance(latched)
+
+
+def _once_per_stamp(handler):
+    seen: set[tuple[int, int, bool]] = set()
+    lock = threading.Lock()
+
+    def wrapped(msg: ProblemInstanceJSON) -> None:
+        key = (msg.stamp.sec, msg.stamp.nanosec, bool(msg.problemjson))
+        with lock:
+            if key in seen:
+                return
+            seen.add(key)
+        handler(msg)
+
+    return wrapped
+
+
+def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    """`fmrc node dubins-maestro`: serve trials until the last is recorded or a signal arrives."""
+    from .maestro import MaestroCore
+    from .node import MaestroNode
+
+    conf = trialconf_from(args)
+    seed = args.seed if args.seed is not None else secrets.randbits(32)
+    core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout)
+    header = {"problem_domain": DOMAIN, "trialconf": conf.to_dict(), "seed": seed, "clock": args.clock,
+              "period": args.period, "command_timeout": args.command_timeout, "generator": "fmrc " + __version__}
+    if args.clock == "lockstep":
+        header["step_budget"] = args.step_budget
+    writer = ResultsWriter(args.results or default_results_path(), header)
+    cars = [EGO] + [a.name for a in conf.e_agents]
+    bus = Bus(bus_config, "dubins_traffic_maestro")
+    try:
+        node = MaestroNode(bus, core, writer, cars, args.step_budget, monitor_wait=args.monitor_wait)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: node.stop_event.set())
+        log.info("maestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
+        gc.collect()
+        gc.freeze()
+        node.run()
+        time.sleep(0.2)
+    finally:
+        bus.close()
+    log.info("maestro done: %d trials recorded in %s", writer.count, writer.path)
+    return 0
+
+
+def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    from .monitor import MonitorNode
+
+    bus = Bus(bus_config, "dubins_traffic_monitor")
+    node = MonitorNode(bus)
+    _catch_up(bus, node._on_instance)
+    log.info("monitor ready")
+    _serve(bus, threading.Event())
+    return 0
+
+
+def serve_tracker(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    from .tracker import TrackerConfig, TrackerNode
+
+    config = TrackerConfig(args.tracker_rate, args.tracker_noise_xy, args.tracker_noise_theta,
+                           args.tracker_latency, args.tracker_dropout)
+    bus = Bus(bus_config, "dubins_traffic_tracker")
+    node = TrackerNode(bus, config)
+    _catch_up(bus, node._on_instance)
+    log.info("tracker ready: %s", config)
+    _serve(bus, threading.Event())
+    return 0
+
+
+def serve_eagent(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    from .eagents import EAgentNode
+
+    bus = Bus(bus_config, f"dubins_eagent_{args.name}")
+    node = EAgentNode(bus, args.name)
+    _catch_up(bus, node._on_instance)
+    log.info("e-agent %s ready", args.name)
+    _serve(bus, threading.Event())
+    return 0
+
+
+def serve_controller(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    """`fmrc node dubins-controller NAME`: run one of the bundled controllers in this process."""
+    import runpy
+
+    argv = [a for ep in bus_config.connect for a in ("--connect", ep)]
+    argv += ["--namespace", bus_config.namespace] if bus_config.namespace else []
+    sys.argv = [CONTROLLERS[args.name], *argv]
+    runpy.run_module(CONTROLLERS[args.name], run_name="__main__")
+    return 0
+
+
+def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    """`fmrc run dubins-traffic`: every node as a process; the score table at the end."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .summary import results_table
+
+    console = Console(stderr=True)
+    conf = trialconf_from(args)
+    results = args.results or default_results_path()
+    if Path(results).exists():
+        raise ResultsError(f"results file {results} exists; choose another --results or remove it")
+    log_dir = str(Path(results).with_suffix("")) + ".logs"
+    launcher = Launcher(log_dir=log_dir)
+    common = ["--namespace", bus_config.namespace] if bus_config.namespace else []
+    if bus_config.config_file:
+        common += ["--zenoh-config", bus_config.config_file]
+    if bus_config.connect:
+        endpoint_args = [a for ep in bus_config.connect for a in ("--connect", ep)]
+        hub = bus_config.connect[0]
+    else:
+        hub = (bus_config.listen or [DEFAULT_ENDPOINT])[0]
+        launcher.python("router", "fmrc", ["router", "--listen", hub])
+        if not wait_for_endpoint(hub, timeout=10):
+            launcher.stop_all()
+            raise BusError(f"the router did not come up on {hub}; see {log_dir}/router.log")
+        endpoint_args = ["--connect", hub]
+    stopping = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stopping.set())
+    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
+    bus_argv = [*endpoint_args, *common]
+    tracker_argv = [f"--tracker-{k}={getattr(args, 'tracker_' + k.replace('-', '_'))}"
+                    for k in ("rate", "noise-xy", "noise-theta", "latency", "dropout")]
+    watcher = Bus(BusConfig(connect=[hub], namespace=bus_config.namespace, config_file=bus_config.config_file),
+                  "fmrc_run")
+    helpers = [launcher.python("monitor", "fmrc", ["node", "dubins-monitor", *bus_argv]),
+               launcher.python("tracker", "fmrc", ["node", "dubins-tracker", *bus_argv, *tracker_argv])]
+    for agent in conf.e_agents:
+        helpers.append(launcher.python(f"eagent-{agent.name}", "fmrc", ["node", "dubins-eagent", agent.name, *bus_argv]))
+    expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [f"dubins_eagent_{a.name}" for a in conf.e_agents]
+    maestro_argv = ["node", "dubins-maestro", *bus_argv, "--results", results, "--clock", args.clock,
+                    "--period", str(args.period), "--step-budget", str(args.step_budget),
+                    "--command-timeout", str(args.command_timeout)]
+    for opt in ("trialconf", "trials", "seed"):
+        if getattr(args, opt) is not None:
+            maestro_argv += [f"--{opt}", str(getattr(args, opt))]
+    exit_code = 0
+    progress = Progress(TextColumn("[bold]trials"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                        TextColumn("{task.description}"), console=console, transient=False)
+    task = progress.add_task("", total=conf.number_trials)
+    watcher.subscribe(SUMMARY, TrialSummary,
+                      lambda s: progress.update(task, completed=s.trial + 1, description=f"last: {s.end_reason}"))
+    try:
+        if not _wait_alive(watcher, expected, timeout=60, stopping=stopping):
+            console.print(f"[yellow]not every helper node came up; see {log_dir}/")
+        maestro = launcher.python("maestro", "fmrc", maestro_argv)
+        controller = None
+        if args.controller != "none":
+            controller = launcher.python("controller", CONTROLLERS[args.controller], bus_argv)
+        else:
+            console.print(f"waiting for an external controller on {hub} (namespace '{bus_config.namespace}')")
+        with progress:
+            while not stopping.is_set():
+                ended = wait_any([maestro] + ([controller] if controller else []), timeout=0.2)
+                if ended is maestro:
+                    break
+                if ended is controller and controller is not None:
+                    console.print(f"[red]the controller exited (code {controller.proc.returncode}); "
+                                  f"see {log_dir}/controller.log")
+                    exit_code = 1
+                    break
+    finally:
+        watcher.close()
+        launcher.stop_all()
+    if maestro.proc.returncode not in (0, None) and exit_code == 0:
+        console.print(f"[red]the maestro failed (code {maestro.proc.returncode}); see {log_dir}/maestro.log")
+        exit_code = 1
+    if Path(results).exists():
+        from rich.console import Console as _C
+
+        _C(width=None if sys.stdout.isatty() else 160).print(results_table(load(results), title=f"dubins traffic: {results}"))
+        print(f"results: {results}\nlogs:    {log_dir}/")
+    return exit_code if not stopping.is_set() else 130
+
+
+def _wait_alive(bus: Bus, nodes: list[str], timeout: float, stopping: threading.Event) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not stopping.is_set():
+        alive = {a.rsplit("/", 1)[0] for a in bus.alive_nodes(0.5)}
+        if all(bus.key(n) in alive for n in nodes):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+# -- plotting and scoring (wired to generic commands by the CLI) ------------------
+
+def plot_file(path: str | Path, out: str | Path) -> Path:
+    """PNG of an RND (.json / .rnd), a problem instance, or the first trial of a results file."""
+    from .plot import plot_path
+
+    return plot_path(path, out)
+
+
+def score_files(paths: list[str | Path], rules: dict | None = None) -> dict:
+    """Scores of results files: per trial, totals, and curves over #e-agents and road size."""
+    from .score import score_results
+
+    return score_results([load(p) for p in paths], rules)
+
+
+def register_cli(commands: dict, bus_args) -> None:
+    run = commands["run"].add_parser("dubins-traffic", help="traffic network of Dubins cars")
+    add_trial_args(run)
+    add_tracker_args(run)
+    run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none"],
+                     help="controller to start; 'none' waits for an external one")
+    bus_args(run)
+    run.set_defaults(func=run_session)
+
+    node = commands["node"].add_parser("dubins-maestro", help="the Dubins-traffic simulator and trial runner")
+    add_trial_args(node)
+    node.add_argument("--monitor-wait", type=float, default=5.0,
+                      help="seconds to wait for the monitor's report of a trial before writing it")
+    bus_args(node)
+    node.set_defaults(func=serve_maestro)
+
+    mon = commands["node"].add_parser("dubins-monitor", help="labels and infractions of every car")
+    bus_args(mon)
+    mon.set_defaults(func=serve_monitor)
+
+    trk = commands["node"].add_parser("dubins-tracker", help="pose tracker emulator for the ego controller")
+    add_tracker_args(trk)
+    bus_args(trk)
+    trk.set_defaults(func=serve_tracker)
+
+    agent = commands["node"].add_parser("dubins-eagent", help="one e-agent (its strategy comes from the instance)")
+    agent.add_argument("name")
+    bus_args(agent)
+    agent.set_defaults(func=serve_eagent)
+
+    ctl = commands["node"].add_parser("dubins-controller", help="a bundled Dubins-traffic controller")
+    ctl.add_argument("name", choices=list(CONTROLLERS))
+    bus_args(ctl)
+    ctl.set_defaults(func=serve_controller)

@@ -1,0 +1,189 @@
+"""Adversaries ("e-agents"): the policies, and the node that runs one of them as its own process.
+
+Every e-agent drives like a car of the rules: same body, same unicycle, same
+bounds, following the right lane of a segment and turning along arcs across
+intersections (`paths.LaneDriver`), and it slows and stops for any car on its
+path ahead (it never rams a car in front of it).  Strategies, chosen per
+e-agent in the trials configuration (`strategy`, `params`):
+
+- ``wander``: at each intersection a random next segment (reversing only at a
+  dead end), as the reference's wander meant to do.
+- ``blocker``: wanders, and on entering a lane stops in its middle with
+  probability ``stop_probability`` (default 0.5) for a time drawn from
+  ``stop_bounds`` (default [3, 8] s), forcing the ego car to wait or overtake.
+  It never stops within ``intersection_radius`` of a goal and always drives on
+  again, so the fairness assumption []<> free(goal_i) of rule 7.2 holds.
+- ``follower``: at each intersection takes the way toward the ego car.
+
+Common params: ``speed`` (cruise speed, default 0.5 m/s, capped by umax),
+``gap`` (distance kept to the car ahead, default 0.25 m between bodies), and
+``rule_breaking`` (default 0): the probability that a lane is driven in the
+wrong lane instead, while nobody comes the other way (rules 7.2 allow
+violations by other cars).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import zlib
+from typing import Any
+
+import numpy as np
+
+from ...bus import Bus
+from ...msgs import ProblemInstanceJSON
+from .generator import EGO, ProblemInstance
+from .lanes import LaneGeometry
+from .messages import ModelStates, twist
+from .paths import LaneDriver, free_distance, graph_distances
+from .protocol import INSTANCE, MODEL_STATES, velocity_key
+
+log = logging.getLogger("fmrc.dubins_traffic.eagent")
+
+STRATEGIES = ("wander", "blocker", "follower")
+
+
+class EAgent:
+    """One e-agent's policy: (simulated time, every car's pose and speed) -> (u, omega)."""
+
+    def __init__(self, name: str, instance: ProblemInstance, strategy: str, params: dict[str, Any],
+                 seed: int, geometry: LaneGeometry | None = None) -> None:
+        if strategy not in STRATEGIES:
+            raise ValueError(f"unknown e-agent strategy {strategy!r}; known: {', '.join(STRATEGIES)}")
+        known = {"speed", "gap", "rule_breaking", "stop_probability", "stop_bounds"}
+        unknown = sorted(set(params) - known)
+        if unknown:
+            raise ValueError(f"e-agent {name!r}: unknown params {unknown}; known: {sorted(known)}")
+        self.name, self.instance, self.strategy = name, instance, strategy
+        self.geometry = geometry or LaneGeometry(instance.rnd, instance.vehicle.width)
+        self.rng = np.random.default_rng(seed)
+        self.body = instance.vehicle
+        self.gap = float(params.get("gap", 0.25))
+        self.rule_breaking = float(params.get("rule_breaking", 0.0))
+        self.stop_probability = float(params.get("stop_probability", 0.5))
+        lo, hi = params.get("stop_bounds", [3.0, 8.0])
+        self.stop_bounds = (float(lo), float(hi))
+        self.driver = LaneDriver(self.geometry, instance.umax, instance.omega_max, self._choose,
+                                 cruise=float(params.get("speed", 0.5)))
+        self._ego_xy: np.ndarray | None = None
+        self._lane_id: int | None = None
+        self._stop_at: float | None = None  # arc length of the planned stop on the current lane
+        self._stopped_until: float | None = None
+        self._breaking = False
+        self._started = False
+
+    # -- route choice ----------------------------------------------------------
+    def _choose(self, prev: Any, at: Any) -> Any:
+        net = self.geometry.network
+        options = [n for n in net.neighbours(at) if n != prev] or [prev]
+        if self.strategy == "follower" and self._ego_xy is not None:
+            grid = self.geometry.network.to_grid(self._ego_xy)
+            target = min(net.intersections, key=lambda v: (v[0] - grid[0]) ** 2 + (v[1] - grid[1]) ** 2)
+            dist = graph_distances(self.geometry, target)
+            best = min(dist[o] for o in options)
+            options = [o for o in options if dist[o] == best]
+        return options[int(self.rng.integers(len(options)))]
+
+    # -- control -----------------------------------------------------------------
+    def act(self, t: float, names: list[str], poses: np.ndarray, speeds: np.ndarray) -> tuple[float, float]:
+        me = names.index(self.name)
+        pose = poses[me]
+        if EGO in names:
+            self._ego_xy = poses[names.index(EGO), :2]
+        if not self._started:
+            self.driver.reset(pose)
+            self._started = True
+        self.driver.advance(pose)
+        others = np.delete(poses[:, :2], me, axis=0)
+        self._on_new_lane(t)
+        self._choose_lane(others)
+        clearance = self.body.width + 0.1
+        look = self.body.length + self.gap + 1.0
+        free, _ = free_distance(self.driver.ahead(look), others, clearance)
+        margin = clearance + self.gap - self.body.width / 2
+        u_wanted = max(0.0, 2.0 * (free - margin))
+        u_wanted = min(u_wanted, self._blocker_speed(t))
+        return self.driver.steer(pose, u_wanted)
+
+    def _on_new_lane(self, t: float) -> None:
+        arc, lane = self.driver.arcs[0]
+        if not lane or id(arc) == self._lane_id:
+            return
+        self._lane_id = id(arc)
+        self._stop_at = None
+        self._breaking = self.rule_breaking > 0 and self.rng.random() < self.rule_breaking
+        if self.strategy == "blocker" and self.rng.random() < self.stop_probability:
+            stop = arc.pose_at(arc.length / 2)[:2]
+            goals = self.geometry.network.to_world(np.array(self.instance.goals, dtype=float))
+            far = np.hypot(*(goals - stop).T).min() > self.instance.intersection_radius + self.body.length
+            if far:
+                self._stop_at = arc.length / 2
+
+    def _choose_lane(self, others: np.ndarray) -> None:
+        """Rule breakers drive against the traffic only while nobody comes the other way."""
+        if not self._breaking or not self.driver.on_lane:
+            self.driver.offset = 0.0
+            return
+        wrong = self.geometry.lane_width
+        clear, _ = free_distance(self.driver.ahead(3.0, offset=wrong), others, self.body.width + 0.3)
+        self.driver.offset = wrong if math.isinf(clear) else 0.0
+
+    def _blocker_speed(self, t: float) -> float:
+        if self._stopped_until is not None:
+            if t < self._stopped_until:
+                return 0.0
+            self._stopped_until = None
+            self._stop_at = None
+        if self._stop_at is not None and self.driver.on_lane:
+            remaining = self._stop_at - self.driver.s
+            if remaining <= 0.02:
+                self._stopped_until = t + float(self.rng.uniform(*self.stop_bounds))
+                self._stop_at = None
+                return 0.0
+            return 2.0 * remaining
+        return math.inf
+
+
+def agent_seed(name: str, problemjson: str) -> int:
+    """A seed fixed by the instance and the agent's name, so a trial replays identically."""
+    return zlib.crc32(f"{name}\0{problemjson}".encode())
+
+
+class EAgentNode:
+    """Plays e-agent `name` in every trial whose instance lists it; idles otherwise."""
+
+    def __init__(self, bus: Bus, name: str) -> None:
+        self.bus, self.name = bus, name
+        self._lock = threading.Lock()
+        self._agent: EAgent | None = None
+        self._pub = bus.publisher(velocity_key(name))
+        self.trials = 0
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
+        bus.subscribe(MODEL_STATES, ModelStates, self._on_states)
+
+    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
+        with self._lock:
+            self._agent = None
+            if not msg.problemjson:
+                return
+            inst = ProblemInstance.from_dict(__import__("json").loads(msg.problemjson))
+            spec = next((a for a in inst.e_agents if a.name == self.name), None)
+            if spec is None:
+                return
+            try:
+                self._agent = EAgent(self.name, inst, spec.strategy, spec.params, agent_seed(self.name, msg.problemjson))
+                self.trials += 1
+            except ValueError as exc:
+                log.error("%s cannot play this trial: %s", self.name, exc)
+
+    def _on_states(self, msg: ModelStates) -> None:
+        with self._lock:
+            agent = self._agent
+            if agent is None or self.name not in msg.name:
+                return
+            poses = np.array([p.xytheta() for p in msg.pose])
+            speeds = np.array([tw.linear.x for tw in msg.twist])
+            u, omega = agent.act(msg.header.stamp.to_seconds(), msg.name, poses, speeds)
+            self._pub.put(twist(u, omega))

@@ -1,0 +1,395 @@
+"""The simulator and trial runner ("maestro") as a pure state machine: no I/O, no clock.
+
+Times are epoch nanoseconds handed in by the shell (``node.py``); what the core
+wants published comes back as ``Publish`` events, finished trials as
+``TrialDone`` events, so the same core runs in a test, a benchmark, or a node.
+
+A trial: the core draws (instance, hidden duration, spawn poses) from the
+trials configuration and the seed, and publishes the instance at once (phase
+``ready``), so the controller's time to begin (instance stamp -> START) is
+measurable.  START publishes the initial state (``gazebo/model_states`` and
+every ``<car>/odom``) and play begins (``running``): every ``period`` every
+car's held command is applied for exactly one period with the closed-form
+unicycle solution, and the new state is published.  A command older than
+``command_timeout`` (simulated seconds) decays to zero, like a Kobuki's.  When
+the hidden duration has elapsed, an EMPTY problemjson on the instance key ends
+the trial, the record is handed out, and the next instance is published.
+
+RESET ends a trial in progress (it counts) and draws a new one; in ``ready`` it
+redraws the unseen one.  RESTART ends the trial in progress without counting
+it and offers the same instance and spawn poses again.
+
+Every bad command is rejected with a reason (malformed, not_finite,
+before_start, not_in_trial) or, when it is a command but breaks a rule, applied
+clipped and recorded as a violation (input_bounds: |u| > umax or |omega| >
+omega_max; ignored_components: non-zero linear.y/z or angular.x/y).
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ...msgs import Header, ProblemInstanceJSON, Time
+from ...results import Trajectory
+from .dynamics import clamp_inputs, spawn_poses, step
+from .generator import EGO, ProblemInstance, TrialsConfig, draw_trial
+from .lanes import LaneGeometry
+from .messages import ModelStates, Odometry, PoseWithCovariance, Twist, TwistWithCovariance, pose_msgs, twist
+from .protocol import INSTANCE, MODEL_STATES, odom_key
+
+MAX_LOGGED = 1000  # rejected commands / violations kept in full per trial; all are counted
+CAR_COLUMNS = ("u", "omega", "x", "y", "theta")
+
+
+class Mode(enum.IntEnum):
+    RESET = 0
+    RESTART = 1
+    READY = 4
+    START = 5
+
+
+class Phase(str, enum.Enum):
+    READY = "ready"
+    RUNNING = "running"
+    FINISHED = "finished"
+
+
+@dataclass
+class Publish:
+    name: str
+    msg: Any
+
+
+@dataclass
+class TrialDone:
+    record: dict
+    instance_stamp: Time
+
+
+@dataclass
+class Log:
+    level: str
+    text: str
+
+
+Event = Publish | TrialDone | Log
+
+
+def trial_seed(seed: int, number: int) -> int:
+    """The integer seed of trial `number` of a run seeded with `seed` (recorded per trial)."""
+    return int(np.random.SeedSequence([seed, number]).generate_state(1)[0])
+
+
+@dataclass
+class _Trial:
+    number: int
+    seed: int
+    instance: ProblemInstance
+    duration: int
+    cars: list[str]
+    poses: np.ndarray
+    instance_ns: int
+    start_ns: int | None = None
+    steps: int = 0
+    u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    omega: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    last_cmd_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    answered: set[str] = field(default_factory=set)
+    rows: Trajectory = field(default_factory=Trajectory)
+    rejected: list[dict] = field(default_factory=list)
+    rejected_counts: Counter = field(default_factory=Counter)
+    violations: list[dict] = field(default_factory=list)
+    violation_counts: Counter = field(default_factory=Counter)
+    lateness_ns: list[int] = field(default_factory=list)
+    budget_expired: int = 0
+    first_wall_ns: int | None = None
+    last_wall_ns: int | None = None
+
+    def index(self, car: str) -> int | None:
+        try:
+            return self.cars.index(car)
+        except ValueError:
+            return None
+
+
+class MaestroCore:
+    def __init__(
+        self,
+        conf: TrialsConfig,
+        seed: int,
+        number_trials: int | None = None,
+        clock: str = "realtime",
+        period: float = 0.05,
+        command_timeout: float = 0.5,
+    ) -> None:
+        if clock not in ("realtime", "lockstep"):
+            raise ValueError(f"clock must be realtime or lockstep, got {clock!r}")
+        if not 0 < period <= 1:
+            raise ValueError(f"period must be in (0, 1] s, got {period!r}")
+        self.conf, self.seed, self.clock = conf, int(seed), clock
+        self.number_trials = conf.number_trials if number_trials is None else number_trials
+        self.period_ns = round(period * 1e9)
+        self.command_timeout_ns = round(command_timeout * 1e9)
+        self.completed = 0
+        self._drawn = 0
+        self.phase = Phase.READY
+        self.trial: _Trial | None = None
+        self.geometry: LaneGeometry | None = None
+        self._last_end_ns: int | None = None
+
+    # -- trials ------------------------------------------------------------------
+    def begin(self, now_ns: int) -> list[Event]:
+        """Draw the first trial and publish its instance (or finish at once for 0 trials)."""
+        if self.number_trials == 0:
+            self.phase = Phase.FINISHED
+            return []
+        return self._new_trial(now_ns)
+
+    def _new_trial(self, now_ns: int, same: _Trial | None = None) -> list[Event]:
+        if same is None:
+            number = self._drawn
+            self._drawn += 1
+            tseed = trial_seed(self.seed, number)
+            draw = draw_trial(self.conf, tseed)
+            inst, duration = draw.instance, draw.duration
+            cars = [EGO] + [a.name for a in inst.e_agents]
+            self.geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
+            poses = spawn_poses(self.geometry, inst.vehicle, len(cars), np.random.default_rng([tseed, 1]))
+            inst = replace(inst, spawn={c: tuple(float(v) for v in p) for c, p in zip(cars, poses, strict=True)})
+        else:
+            number, tseed, inst, duration, cars = same.number, same.seed, same.instance, same.duration, same.cars
+            poses = np.array([inst.spawn[c] for c in cars], dtype=float)
+        n = len(cars)
+        self.trial = _Trial(
+            number=number, seed=tseed, instance=inst, duration=duration, cars=cars, poses=poses,
+            instance_ns=now_ns, u=np.zeros(n), omega=np.zeros(n), last_cmd_ns=np.full(n, -(2**62), dtype=np.int64),
+        )
+        self.phase = Phase.READY
+        return [
+            Publish(INSTANCE, ProblemInstanceJSON(Time.from_ns(now_ns), self.instance_json())),
+            Log("info", f"trial {number} ready: {inst.rnd.shape[0]}x{inst.rnd.shape[1]} network, "
+                        f"{len(inst.goals)} goals, {n - 1} e-agents"),
+        ]
+
+    def instance_json(self) -> str:
+        import json
+
+        return json.dumps(self.trial.instance.to_dict())
+
+    def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None) -> list[Event]:
+        """End the trial at (simulated) `now_ns`; the next instance is stamped with wall time."""
+        t = self.trial
+        events: list[Event] = [
+            Publish(INSTANCE, ProblemInstanceJSON(Time.from_ns(now_ns), "")),
+            TrialDone(self._record(t, reason), Time.from_ns(t.instance_ns)),
+            Log("info", f"trial {t.number} ended: {reason} after {t.steps} steps"),
+        ]
+        if reason != "restart":
+            self.completed += 1
+        self._last_end_ns = now_ns
+        if self.number_trials is not None and self.completed >= self.number_trials:
+            self.phase, self.trial = Phase.FINISHED, None
+            return events
+        return events + self._new_trial(now_ns if wall_ns is None else wall_ns,
+                                        same=t if reason == "restart" else None)
+
+    def stop(self, now_ns: int) -> list[Event]:
+        """The run is being stopped: record the trial in progress, if it was started."""
+        events = self._end_trial(now_ns, "stopped") if self.phase is Phase.RUNNING else []
+        self.phase, self.trial = Phase.FINISHED, None
+        return events
+
+    # -- mode service -------------------------------------------------------------
+    def handle_mode(self, mode: int, now_ns: int) -> tuple[bool, list[Event]]:
+        try:
+            mode = Mode(mode)
+        except ValueError:
+            return False, [Log("warning", f"mode request {mode!r} is not one of {[m.value for m in Mode]}")]
+        p, t = self.phase, self.trial
+        if mode is Mode.READY:
+            return p is Phase.READY, []
+        if mode is Mode.START:
+            if p is not Phase.READY:
+                return False, [Log("warning", f"START refused in phase {p.value}")]
+            t.start_ns = now_ns
+            self.phase = Phase.RUNNING
+            t.rows.append(*Time.from_ns(now_ns).as_pair(), self._row(t))
+            return True, [Log("info", f"trial {t.number} started {(now_ns - t.instance_ns) / 1e9:.3f} s "
+                                      "after its instance")] + self._state_events(now_ns)
+        if mode is Mode.RESTART:
+            if p is not Phase.RUNNING:
+                return False, []
+            return True, self._end_trial(now_ns, "restart")
+        if p is Phase.FINISHED:  # RESET
+            return False, []
+        if p is Phase.READY:
+            self.trial = None
+            return True, [Log("info", "reset: a new instance was drawn")] + self._new_trial(now_ns)
+        return True, self._end_trial(now_ns, "reset")
+
+    # -- commands ----------------------------------------------------------------
+    def reject(self, car: str, now_ns: int, reason: str, detail: str, payload: bytes | None = None) -> list[Event]:
+        """Record a rejected command in the trial it arrived in (the next one between trials)."""
+        t = self.trial
+        text = f"command of {car} rejected ({reason}): {detail}"
+        if t is None:
+            return [Log("warning", text + " [no trial left to record it in]")]
+        t.rejected_counts[reason] += 1
+        if len(t.rejected) < MAX_LOGGED:
+            entry: dict[str, Any] = {"time": Time.from_ns(now_ns).as_pair(), "car": car, "reason": reason,
+                                     "detail": detail}
+            if payload is not None:
+                entry["payload"] = payload[:512].decode("utf-8", "replace")
+            t.rejected.append(entry)
+        return [Log("warning", text)]
+
+    def handle_velocity(self, car: str, cmd: Twist, now_ns: int) -> list[Event]:
+        p, t = self.phase, self.trial
+        if p is Phase.FINISHED:
+            return [Log("debug", f"command of {car} ignored: the run has finished")]
+        if t.index(car) is None:
+            return self.reject(car, now_ns, "not_in_trial", f"{car!r} is not a car of this trial {t.cars}")
+        if p is Phase.READY:
+            if self._last_end_ns is not None and now_ns - self._last_end_ns < max(4 * self.period_ns, 500_000_000):
+                return [Log("debug", f"command of {car} answering the previous trial's last state ignored")]
+            return self.reject(car, now_ns, "before_start", "a command arrived before START")
+        values = [cmd.linear.x, cmd.linear.y, cmd.linear.z, cmd.angular.x, cmd.angular.y, cmd.angular.z]
+        if not all(np.isfinite(values)):
+            return self.reject(car, now_ns, "not_finite", f"command {values} holds NaN or infinity")
+        k = t.index(car)
+        inst = t.instance
+        sim_ns = self._sim_now(now_ns)
+        u, omega, clipped = clamp_inputs(cmd.linear.x, cmd.angular.z, inst.umax, inst.omega_max)
+        if bool(clipped):
+            self._violation(t, car, sim_ns, "input_bounds", [cmd.linear.x, cmd.angular.z],
+                            [float(u), float(omega)], f"|u| <= {inst.umax}, |omega| <= {inst.omega_max}")
+        if any(values[i] != 0 for i in (1, 2, 3, 4)):
+            self._violation(t, car, sim_ns, "ignored_components", values, [float(u), float(omega)],
+                            "a unicycle has only linear.x and angular.z")
+        t.u[k], t.omega[k], t.last_cmd_ns[k] = float(u), float(omega), sim_ns
+        t.answered.add(car)
+        return []
+
+    def _violation(self, t: _Trial, car: str, sim_ns: int, kind: str, value: list, applied: list, rule: str) -> None:
+        t.violation_counts[kind] += 1
+        if len(t.violations) < MAX_LOGGED:
+            t.violations.append({"kind": kind, "car": car, "time": Time.from_ns(sim_ns).as_pair(),
+                                 "value": value, "applied": applied, "rule": rule})
+
+    def _sim_now(self, now_ns: int) -> int:
+        """Simulated time a command takes effect: wall time in real time, the last state's stamp in lockstep."""
+        t = self.trial
+        if self.clock == "lockstep" or t.start_ns is None:
+            return (t.start_ns or now_ns) + t.steps * self.period_ns
+        return now_ns
+
+    @property
+    def all_answered(self) -> bool:
+        """Lockstep: every car has sent a command since the last state."""
+        t = self.trial
+        return self.phase is Phase.RUNNING and len(t.answered) == len(t.cars)
+
+    # -- time --------------------------------------------------------------------
+    def next_step_ns(self) -> int | None:
+        if self.phase is not Phase.RUNNING:
+            return None
+        return self.trial.start_ns + (self.trial.steps + 1) * self.period_ns
+
+    def step(self, actual_ns: int | None = None, wall_ns: int | None = None, budget_expired: bool = False) -> list[Event]:
+        """Apply every car's held command over one period and publish the new state."""
+        if self.phase is not Phase.RUNNING:
+            return []
+        t = self.trial
+        k = t.steps + 1
+        stamp_ns = t.start_ns + k * self.period_ns
+        fresh = (stamp_ns - self.period_ns) - t.last_cmd_ns <= self.command_timeout_ns
+        u = np.where(fresh, t.u, 0.0)
+        omega = np.where(fresh, t.omega, 0.0)
+        t.poses = step(t.poses, u, omega, self.period_ns / 1e9)
+        t.u, t.omega = np.where(fresh, t.u, 0.0), np.where(fresh, t.omega, 0.0)
+        t.steps = k
+        t.answered = set()
+        if budget_expired:
+            t.budget_expired += 1
+        if actual_ns is not None:
+            t.lateness_ns.append(actual_ns - stamp_ns)
+        wall = actual_ns if actual_ns is not None else wall_ns
+        if wall is not None:
+            t.first_wall_ns = wall if t.first_wall_ns is None else t.first_wall_ns
+            t.last_wall_ns = wall
+        t.rows.append(*Time.from_ns(stamp_ns).as_pair(), self._row(t, u, omega))
+        events = self._state_events(stamp_ns, u, omega)
+        if k * self.period_ns >= t.duration * 1_000_000_000:
+            events += self._end_trial(stamp_ns, "duration", wall_ns=wall)
+        return events
+
+    def _row(self, t: _Trial, u: np.ndarray | None = None, omega: np.ndarray | None = None) -> np.ndarray:
+        n = len(t.cars)
+        u = np.zeros(n) if u is None else u
+        omega = np.zeros(n) if omega is None else omega
+        return np.column_stack([u, omega, t.poses]).ravel()
+
+    def _state_events(self, stamp_ns: int, u: np.ndarray | None = None, omega: np.ndarray | None = None) -> list[Event]:
+        t = self.trial
+        n = len(t.cars)
+        u = np.zeros(n) if u is None else u
+        omega = np.zeros(n) if omega is None else omega
+        header = Header(Time.from_ns(stamp_ns))
+        poses = pose_msgs(t.poses)
+        twists = [twist(a, b) for a, b in zip(u.tolist(), omega.tolist(), strict=True)]
+        events: list[Event] = [Publish(MODEL_STATES, ModelStates(header, list(t.cars), poses, twists))]
+        for car, pose, tw in zip(t.cars, poses, twists, strict=True):
+            events.append(Publish(odom_key(car), Odometry(Header(header.stamp, "odom"), f"{car}/base_footprint",
+                                                          PoseWithCovariance(pose), TwistWithCovariance(tw))))
+        return events
+
+    # -- record ------------------------------------------------------------------
+    def _record(self, t: _Trial, reason: str) -> dict:
+        rec: dict[str, Any] = {
+            "duration": t.duration,
+            "instance_time": Time.from_ns(t.instance_ns).as_pair(),
+            "problem_instance": t.instance.to_dict(),
+            "seed": self.seed,
+            "trial_seed": t.seed,
+            "instance_number": t.number,
+            "clock": self.clock,
+            "period": self.period_ns / 1e9,
+            "cars": list(t.cars),
+            "trajectory_columns": ["sec", "nanosec"] + [f"{c}.{v}" for c in t.cars for v in CAR_COLUMNS],
+        }
+        if t.start_ns is not None:
+            rec["start_time"] = Time.from_ns(t.start_ns).as_pair()
+            rec["time_to_begin_s"] = (t.start_ns - t.instance_ns) / 1e9
+            rec["trajectory"] = t.rows
+        rec.update(
+            end_reason=reason,
+            steps=t.steps,
+            rejected_inputs=t.rejected,
+            rejected_input_counts=dict(t.rejected_counts),
+            violations=t.violations,
+            violation_counts=dict(t.violation_counts),
+        )
+        if self.clock == "lockstep":
+            rec["step_budget_expired"] = t.budget_expired
+            if t.first_wall_ns is not None and t.last_wall_ns > t.first_wall_ns:
+                rec["lockstep_steps_per_s"] = (t.steps - 1) / ((t.last_wall_ns - t.first_wall_ns) / 1e9)
+        if t.lateness_ns:
+            err = np.abs(np.asarray(t.lateness_ns, dtype=float)) / 1e6
+            rec["step_timing"] = {"steps": len(err), "abs_error_ms_p50": float(np.percentile(err, 50)),
+                                  "abs_error_ms_p99": float(np.percentile(err, 99)),
+                                  "abs_error_ms_max": float(err.max()), "drift_ms": t.lateness_ns[-1] / 1e6}
+        return rec
+
+
+def trajectory_poses(record: dict) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    """(cars, times s (T,), poses (T, N, 3), inputs (T, N, 2)) of a recorded trial."""
+    cars = record["cars"]
+    rows = np.asarray(list(record.get("trajectory") or []), dtype=float).reshape(-1, 2 + 5 * len(cars))
+    times = rows[:, 0] + rows[:, 1] * 1e-9
+    per = rows[:, 2:].reshape(len(rows), len(cars), 5)
+    return cars, times, per[:, :, 2:5], per[:, :, 0:2]

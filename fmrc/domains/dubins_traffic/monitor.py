@@ -1,0 +1,269 @@
+"""The monitor: labels of every car and typed infraction records, as a pure core and a node.
+
+Per state it labels every car the reference's way (`<car>_s_x0_y0_x1_y1` for its
+segment, by true distance, and `<car>_t_x_y` within the instance's
+intersection radius), plus `<car>_lane_right` / `<car>_lane_left` (the side of
+its segment it is on, in a segment's body), `<car>_wrong_lane` and
+`<car>_off_road`.  Infractions (kind, time, position, cars; the first car is
+the offender):
+
+- ``collision``: two bodies overlap (python-fcl); one record when contact begins.
+- ``lane_departure``: a car leaves its lane (its body no longer inside the lane
+  of its direction, in a segment's body) while some other car moves (|u| > 1 cm/s).
+- ``wrong_lane``: a car enters the lane of the opposite traffic when its own
+  lane is not blocked, i.e. no slower car (speed < half of umax) sits in its
+  own lane between one body length behind it and ``block_distance`` (2 m)
+  ahead on the same segment.  A wrong-lane stretch that begins blocked is an
+  overtaking manoeuvre and justified until the car is back in its lane.
+- ``off_road``: a car's centre leaves every road.
+
+The times (off-road, wrong lane, unnecessary wrong lane) are integrated over
+the states: the status at a state counts for the step that led to it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from typing import Any
+
+import numpy as np
+
+from ...bus import Bus
+from ...msgs import Header, LabelStamped, ProblemInstanceJSON, Time
+from .collision import CollisionChecker
+from .generator import EGO, ProblemInstance
+from .lanes import LaneGeometry
+from .messages import Infraction, ModelStates, MonitorReport, Point
+from .roads import Vertex
+
+log = logging.getLogger("fmrc.dubins_traffic.monitor")
+
+MOVING = 0.01  # m/s: a car slower than this is standing
+
+
+class _Car:
+    def __init__(self) -> None:
+        self.in_lane: bool | None = None
+        self.off_road = False
+        self.wrong = False
+        self.justified = False
+        self.collisions = 0
+        self.lane_departures = 0
+        self.lane_departures_moving = 0
+        self.off_road_s = 0.0
+        self.wrong_lane_s = 0.0
+        self.wrong_lane_unnecessary_s = 0.0
+
+    def summary(self) -> dict[str, Any]:
+        return {"collisions": self.collisions, "lane_departures": self.lane_departures,
+                "lane_departures_while_others_move": self.lane_departures_moving,
+                "off_road_s": self.off_road_s, "wrong_lane_s": self.wrong_lane_s,
+                "wrong_lane_unnecessary_s": self.wrong_lane_unnecessary_s}
+
+
+class MonitorCore:
+    """Watches one trial; `observe` takes each state in order."""
+
+    def __init__(self, instance: ProblemInstance, cars: list[str] | None = None, block_distance: float = 2.0,
+                 geometry: LaneGeometry | None = None) -> None:
+        self.instance = instance
+        self.geometry = geometry or LaneGeometry(instance.rnd, instance.vehicle.width)
+        self.cars = cars or [EGO] + [a.name for a in instance.e_agents]
+        self.block_distance = block_distance
+        self.checker = CollisionChecker(instance.vehicle, len(self.cars))
+        self.state = {c: _Car() for c in self.cars}
+        self._pairs: set[tuple[int, int]] = set()
+        self._last_ns: int | None = None
+        self._first_ns: int | None = None
+        self.steps = 0
+        self.infractions: list[Infraction] = []
+        self.label_log: list[list[Any]] = []
+        self._last_labels: list[str] | None = None
+        self._goals: list[Vertex] = list(instance.goals)
+        self._goal_xy = instance.rnd.to_world(np.array(self._goals, dtype=float))
+        self._in_goal: int | None = None
+        self.goal_visits = 0
+        self.unique_goal_visits = 0
+        self._last_goal: int | None = None
+        self.visited: set[int] = set()
+
+    def observe(self, stamp_ns: int, names: list[str], poses: np.ndarray, speeds: np.ndarray
+                ) -> tuple[list[str], list[Infraction]]:
+        """Labels of this state and the infractions that begin at it."""
+        if list(names) != self.cars:
+            order = [list(names).index(c) for c in self.cars]
+            poses, speeds = poses[order], speeds[order]
+        dt = 0.0 if self._last_ns is None else (stamp_ns - self._last_ns) / 1e9
+        self._first_ns = stamp_ns if self._first_ns is None else self._first_ns
+        self._last_ns = stamp_ns
+        self.steps += 1
+        geo, inst = self.geometry, self.instance
+        stamp = Time.from_ns(stamp_ns)
+        new: list[Infraction] = []
+        labels = geo.labels_many(self.cars, poses, inst.intersection_radius)
+        locs = geo.locate_many(poses)
+        s_all, lat_all = geo.local_coordinates(poses[:, :2])
+        moving = np.abs(speeds) > MOVING
+        w = geo.vehicle_width
+        for i, (car, loc) in enumerate(zip(self.cars, locs, strict=True)):
+            st = self.state[car]
+            pos = Point(float(poses[i, 0]), float(poses[i, 1]), 0.0)
+            others_move = bool(np.delete(moving, i).any())
+            if not loc.on_road:
+                labels.append(f"{car}_off_road")
+                st.off_road_s += dt
+                if not st.off_road:
+                    new.append(Infraction(Header(stamp), "off_road", [car], pos, "centre off every road"))
+                st.off_road = True
+                in_lane = False
+            else:
+                st.off_road = False
+                in_lane = st.in_lane
+                if loc.side is not None:
+                    labels.append(f"{car}_lane_{loc.side}")
+                    k = geo.segment_index(loc.segment)
+                    forward = geo.travels_forward(float(poses[i, 2]), loc.segment)
+                    lane_centre = -w if forward else w
+                    in_lane = abs(lat_all[i, k] - lane_centre) <= w / 2 + 1e-9
+            if loc.wrong_lane:
+                labels.append(f"{car}_wrong_lane")
+                if not st.wrong:
+                    st.justified = self._blocked(i, loc.segment, poses, speeds, s_all, lat_all)
+                    if not st.justified:
+                        new.append(Infraction(Header(stamp), "wrong_lane", [car], pos,
+                                              f"against the traffic on {loc.segment} with its lane free"))
+                elif not st.justified:
+                    st.justified = self._blocked(i, loc.segment, poses, speeds, s_all, lat_all)
+                st.wrong_lane_s += dt
+                if not st.justified:
+                    st.wrong_lane_unnecessary_s += dt
+                st.wrong = True
+            elif loc.side is not None or not loc.on_road:
+                st.wrong = False
+            if st.in_lane and in_lane is False:
+                st.lane_departures += 1
+                if others_move:
+                    st.lane_departures_moving += 1
+                    new.append(Infraction(Header(stamp), "lane_departure", [car], pos,
+                                          "left its lane while other cars move"))
+            st.in_lane = in_lane
+        pairs = set(self.checker.colliding_pairs(poses))
+        for a, b in sorted(pairs - self._pairs):
+            for c in (a, b):
+                self.state[self.cars[c]].collisions += 1
+            mid = (poses[a, :2] + poses[b, :2]) / 2
+            new.append(Infraction(Header(stamp), "collision", [self.cars[a], self.cars[b]],
+                                  Point(float(mid[0]), float(mid[1]), 0.0), "bodies overlap"))
+        self._pairs = pairs
+        self._goal_step(poses[self.cars.index(EGO)] if EGO in self.cars else None)
+        if labels != self._last_labels:
+            self.label_log.append([stamp.sec, stamp.nanosec, labels])
+            self._last_labels = labels
+        self.infractions.extend(new)
+        return labels, new
+
+    def _blocked(self, i: int, segment: Any, poses: np.ndarray, speeds: np.ndarray,
+                 s_all: np.ndarray, lat_all: np.ndarray) -> bool:
+        """Whether a slower car sits in car i's own lane just ahead of it on the same segment."""
+        geo = self.geometry
+        k = geo.segment_index(segment)
+        forward = geo.travels_forward(float(poses[i, 2]), segment)
+        sign = 1.0 if forward else -1.0
+        slow = 0.5 * self.instance.umax
+        for j in range(len(self.cars)):
+            if j == i or abs(speeds[j]) >= slow:
+                continue
+            if abs(lat_all[j, k]) > geo.half_width or not -geo.half_width <= s_all[j, k] <= geo._seg_length[k] + geo.half_width:
+                continue
+            own_lane = (lat_all[j, k] < 0) == forward
+            ahead = sign * (s_all[j, k] - s_all[i, k])
+            if own_lane and -self.instance.vehicle.length - 0.3 <= ahead <= self.block_distance:
+                return True
+        return False
+
+    def _goal_step(self, ego: np.ndarray | None) -> None:
+        if ego is None or not len(self._goals):
+            return
+        d = np.hypot(*(self._goal_xy - ego[:2]).T)
+        inside = np.flatnonzero(d <= self.instance.intersection_radius)
+        g = int(inside[0]) if len(inside) else None
+        if g is not None and g != self._in_goal:
+            self.goal_visits += 1
+            if g != self._last_goal:
+                self.unique_goal_visits += 1
+            self._last_goal = g
+            self.visited.add(g)
+        self._in_goal = g
+
+    def summary(self) -> dict[str, Any]:
+        duration = 0.0 if self._first_ns is None else (self._last_ns - self._first_ns) / 1e9
+        ego = self.state.get(EGO)
+        out: dict[str, Any] = {"duration_s": duration, "cars": {c: s.summary() for c, s in self.state.items()}}
+        if ego is not None:
+            collisions_ego = sum(1 for f in self.infractions if f.kind == "collision" and EGO in f.cars)
+            out["ego"] = {
+                **ego.summary(), "collisions": collisions_ego,
+                "goals": len(self._goals), "goals_visited": sorted(self.visited),
+                "goal_visits": self.goal_visits, "unique_goal_visits": self.unique_goal_visits,
+            }
+        return out
+
+    def report(self, instance_stamp: Time) -> MonitorReport:
+        return MonitorReport(instance_stamp, self.steps, self.summary(), list(self.infractions), self.label_log)
+
+
+def monitor_record(record: dict) -> dict[str, Any]:
+    """The monitor's report of a recorded trial, recomputed from its trajectory (same core)."""
+    import msgspec
+
+    from .maestro import trajectory_poses
+
+    inst = ProblemInstance.from_dict(record["problem_instance"])
+    cars, times, poses, inputs = trajectory_poses(record)
+    core = MonitorCore(inst, cars)
+    for k in range(len(times)):
+        ns = record["trajectory"][k][0] * 1_000_000_000 + record["trajectory"][k][1]
+        core.observe(int(ns), cars, poses[k], inputs[k, :, 0])
+    return msgspec.to_builtins(core.report(Time(*record["instance_time"])))
+
+
+class MonitorNode:
+    """Labels every state on `loutput`, streams infractions, and reports each trial when it ends."""
+
+    def __init__(self, bus: Bus) -> None:
+        from .protocol import INFRACTIONS, INSTANCE, LABELS, MODEL_STATES, REPORT
+
+        self.bus = bus
+        self._lock = threading.Lock()
+        self._core: MonitorCore | None = None
+        self._stamp: Time | None = None
+        self.reports = 0
+        self._labels = bus.publisher(LABELS, latched=True)
+        self._infractions = bus.publisher(INFRACTIONS)
+        self._report = bus.publisher(REPORT)
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
+        bus.subscribe(MODEL_STATES, ModelStates, self._on_states)
+
+    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
+        with self._lock:
+            if self._core is not None and self._core.steps:
+                self._report.put(self._core.report(self._stamp))
+                self.reports += 1
+            self._core = None
+            if msg.problemjson:
+                self._core = MonitorCore(ProblemInstance.from_dict(json.loads(msg.problemjson)))
+                self._stamp = msg.stamp
+
+    def _on_states(self, msg: ModelStates) -> None:
+        with self._lock:
+            core = self._core
+            if core is None:
+                return
+            poses = np.array([p.xytheta() for p in msg.pose])
+            speeds = np.array([t.linear.x for t in msg.twist])
+            labels, new = core.observe(msg.header.stamp.to_ns(), list(msg.name), poses, speeds)
+            self._labels.put(LabelStamped(msg.header, labels))
+            for f in new:
+                self._infractions.put(f)

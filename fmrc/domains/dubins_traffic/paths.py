@@ -1,0 +1,174 @@
+"""Driving along lanes: routes of arcs, path following, and the free distance ahead.
+
+Shared by the e-agents and the reference controller.  A route is a chain of
+`Arc`s from `lanes`: the right lane of a segment (a -> b), the turn across the
+square of b to the next vertex c, the lane b -> c, and so on; which c comes
+next is the caller's choice (`choose_next`).  The follower projects the pose on
+its current arc and steers with
+
+    omega = u * kappa - k_lat * u * (e_lat - offset) - k_head * e_head
+
+(feed-forward curvature plus lateral and heading feedback), so a unicycle on
+the path stays on it exactly and one off it converges back.  `offset`
+(left-positive, lanes only) moves the car into the other lane to overtake.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .lanes import Arc, LaneGeometry
+from .roads import Vertex
+
+ChooseNext = Callable[[Vertex, Vertex], Vertex]
+
+
+def project(arc: Arc, point: Any) -> tuple[float, float, float]:
+    """(arc length s of the nearest point, left-positive lateral offset, path heading at s)."""
+    x0, y0, h0 = arc.start
+    px, py = float(point[0]) - x0, float(point[1]) - y0
+    if arc.curvature == 0.0:
+        c, s = math.cos(h0), math.sin(h0)
+        return px * c + py * s, c * py - s * px, h0
+    r = 1.0 / arc.curvature
+    cx, cy = -math.sin(h0) * r, math.cos(h0) * r  # centre relative to the start
+    phi0 = math.atan2(-cy, -cx)
+    phi = math.atan2(py - cy, px - cx)
+    sign = 1.0 if arc.curvature > 0 else -1.0
+    dphi = ((phi - phi0) * sign + math.pi / 2) % (2 * math.pi) - math.pi / 2
+    s_arc = dphi * abs(r)
+    dist = math.hypot(px - cx, py - cy)
+    return s_arc, sign * (abs(r) - dist), h0 + arc.curvature * s_arc
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def graph_distances(geometry: LaneGeometry, target: Vertex) -> dict[Vertex, int]:
+    """Hops from every intersection to `target` (BFS; the network is connected)."""
+    net = geometry.network
+    dist = {target: 0}
+    queue = deque([target])
+    while queue:
+        v = queue.popleft()
+        for n in net.neighbours(v):
+            if n not in dist:
+                dist[n] = dist[v] + 1
+                queue.append(n)
+    return dist
+
+
+class LaneDriver:
+    """Follows right lanes and turns along a route chosen vertex by vertex."""
+
+    K_LAT = 6.0
+    K_HEAD = 3.0
+
+    def __init__(self, geometry: LaneGeometry, umax: float, omega_max: float, choose_next: ChooseNext,
+                 cruise: float | None = None) -> None:
+        self.geometry = geometry
+        self.umax, self.omega_max = umax, omega_max
+        self.cruise = min(cruise if cruise is not None else 0.5, umax)
+        self.choose_next = choose_next
+        self.arcs: deque[tuple[Arc, bool]] = deque()  # (arc, is a lane)
+        self.prev: Vertex | None = None
+        self.at: Vertex | None = None
+        self.s = 0.0
+        self.offset = 0.0
+
+    def reset(self, pose: Any) -> None:
+        """Start on the lane the pose is in, heading to the end it faces."""
+        geo = self.geometry
+        loc = geo.locate(pose)
+        seg = loc.segment if loc.segment is not None else geo.nearest_segment(pose[:2])[0]
+        forward = geo.travels_forward(float(pose[2]), seg)
+        a, b = ((seg[0], seg[1]), (seg[2], seg[3])) if forward else ((seg[2], seg[3]), (seg[0], seg[1]))
+        self.arcs.clear()
+        self.arcs.append((geo.right_lane(seg, forward), True))
+        self.prev, self.at = a, b
+        self.s = 0.0
+        self._extend()
+
+    def _extend(self, count: int = 4) -> None:
+        while len(self.arcs) < count:
+            nxt = self.choose_next(self.prev, self.at)
+            seg = self.geometry.network.segment_between(self.at, nxt)
+            self.arcs.append((self.geometry.turn(self.prev, self.at, nxt), False))
+            self.arcs.append((self.geometry.right_lane(seg, (seg[0], seg[1]) == self.at), True))
+            self.prev, self.at = self.at, nxt
+
+    @property
+    def on_lane(self) -> bool:
+        return self.arcs[0][1]
+
+    def advance(self, pose: Any) -> tuple[float, float]:
+        """Move along the route to the arc the pose is on; return (lateral error, heading error)."""
+        for _ in range(8):
+            arc, _lane = self.arcs[0]
+            s, lat, heading = project(arc, pose)
+            if s < arc.length or len(self.arcs) == 1:
+                break
+            self.arcs.popleft()
+            self._extend()
+        self.s = s
+        if abs(lat) > 3 * self.geometry.lane_width:  # thrown off the route: start again where we are
+            self.reset(pose)
+            arc, _ = self.arcs[0]
+            s, lat, heading = project(arc, pose)
+            self.s = s
+        offset = self.offset if self.on_lane else 0.0
+        return lat - offset, wrap(float(pose[2]) - heading)
+
+    def steer(self, pose: Any, u_wanted: float) -> tuple[float, float]:
+        """(u, omega) within the bounds for the wanted speed along the route."""
+        e_lat, e_head = self.advance(pose)
+        kappa = self.arcs[0][0].curvature
+        u = min(u_wanted, self.cruise)
+        if kappa != 0.0:
+            u = min(u, 0.8 * self.omega_max / abs(kappa))
+        u *= max(0.0, math.cos(e_head)) ** 2
+        if abs(e_lat) > 0.5 * self.geometry.lane_width:
+            u = min(u, 0.6 * self.cruise)
+        omega = u * kappa - self.K_LAT * u * e_lat - self.K_HEAD * e_head
+        omega = max(-self.omega_max, min(self.omega_max, omega))
+        return max(0.0, min(u, self.umax)), omega
+
+    def ahead(self, distance: float, spacing: float = 0.1, offset: float | None = None) -> np.ndarray:
+        """Points (M, 3): x, y, path distance from here, along the route for `distance` metres."""
+        offset = self.offset if offset is None else offset
+        out = []
+        travelled = 0.0
+        start = max(self.s, 0.0)
+        for arc, lane in list(self.arcs):
+            length = arc.length - start
+            if length > 0:
+                ss = np.arange(0.0, min(length, distance - travelled) + 1e-9, spacing)
+                pts = arc.pose_at(start + ss).reshape(-1, 3)
+                off = offset if lane else 0.0
+                xy = pts[:, :2] + off * np.column_stack([-np.sin(pts[:, 2]), np.cos(pts[:, 2])])
+                out.append(np.column_stack([xy, travelled + ss]))
+                travelled += length
+            start = 0.0
+            if travelled >= distance:
+                break
+        return np.vstack(out) if out else np.zeros((0, 3))
+
+
+def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> tuple[float, int]:
+    """Path distance to the first point ahead that comes within `clearance` of another car's
+    centre (inf if none), and the index of that car (-1)."""
+    if len(points) == 0 or len(others) == 0:
+        return math.inf, -1
+    d = np.hypot(points[:, None, 0] - others[None, :, 0], points[:, None, 1] - others[None, :, 1])
+    hit = d < clearance
+    rows = np.flatnonzero(hit.any(axis=1))
+    if len(rows) == 0:
+        return math.inf, -1
+    first = rows[0]
+    return float(points[first, 2]), int(np.argmax(hit[first]))

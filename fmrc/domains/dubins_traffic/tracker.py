@@ -1,0 +1,100 @@
+"""Pose tracker emulator: what the overhead camera of the physical variant would tell the ego car.
+
+From the true states it measures, at ``rate`` Hz of simulated time, the ego
+car's pose and the poses of the other cars within the instance's sensing
+radius, adds Gaussian noise (``noise_xy`` m, ``noise_theta`` rad), loses a
+whole measurement with probability ``dropout``, and publishes each one
+``latency`` simulated seconds after it was taken (its stamp stays the time it
+was taken).  Everything is driven by the states' stamps, so it behaves the
+same under both clocks, and it is seeded, so a trial replays identically.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import zlib
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...bus import Bus
+from ...msgs import Header, ProblemInstanceJSON, Time
+from .generator import EGO
+from .messages import ModelStates, TrackedPoses, pose_msgs
+from .protocol import INSTANCE, MODEL_STATES, TRACKED
+
+log = logging.getLogger("fmrc.dubins_traffic.tracker")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    rate: float = 20.0
+    noise_xy: float = 0.0
+    noise_theta: float = 0.0
+    latency: float = 0.0
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.rate <= 0 or min(self.noise_xy, self.noise_theta, self.latency) < 0 or not 0 <= self.dropout < 1:
+            raise ValueError(f"bad tracker configuration {self}")
+
+
+class TrackerCore:
+    def __init__(self, sensing_radius: float, config: TrackerConfig, seed: int) -> None:
+        self.radius, self.config = sensing_radius, config
+        self.rng = np.random.default_rng(seed)
+        self._next_ns: int | None = None
+        self._queue: deque[tuple[int, TrackedPoses]] = deque()
+        self.measured = self.dropped = 0
+
+    def observe(self, stamp_ns: int, names: list[str], poses: np.ndarray) -> list[TrackedPoses]:
+        """Measurements due for publication at this state (oldest first)."""
+        c = self.config
+        if EGO in names and (self._next_ns is None or stamp_ns >= self._next_ns):
+            self._next_ns = (stamp_ns if self._next_ns is None else self._next_ns) + round(1e9 / c.rate)
+            self._next_ns = max(self._next_ns, stamp_ns + 1)
+            if self.rng.random() < c.dropout:
+                self.dropped += 1
+            else:
+                self.measured += 1
+                ego = poses[names.index(EGO)]
+                near = np.hypot(poses[:, 0] - ego[0], poses[:, 1] - ego[1]) <= self.radius
+                keep = [EGO] + [n for n, v in zip(names, near, strict=True) if v and n != EGO]
+                idx = [names.index(n) for n in keep]
+                measured = poses[idx].copy()
+                measured[:, :2] += self.rng.normal(0.0, c.noise_xy, (len(idx), 2)) if c.noise_xy else 0.0
+                measured[:, 2] += self.rng.normal(0.0, c.noise_theta, len(idx)) if c.noise_theta else 0.0
+                msg = TrackedPoses(Header(Time.from_ns(stamp_ns)), keep, pose_msgs(measured))
+                self._queue.append((stamp_ns + round(c.latency * 1e9), msg))
+        out = []
+        while self._queue and self._queue[0][0] <= stamp_ns:
+            out.append(self._queue.popleft()[1])
+        return out
+
+
+class TrackerNode:
+    def __init__(self, bus: Bus, config: TrackerConfig) -> None:
+        self.bus, self.config = bus, config
+        self._lock = threading.Lock()
+        self._core: TrackerCore | None = None
+        self._pub = bus.publisher(TRACKED)
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
+        bus.subscribe(MODEL_STATES, ModelStates, self._on_states)
+
+    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
+        with self._lock:
+            self._core = None
+            if msg.problemjson:
+                radius = json.loads(msg.problemjson).get("sensing_radius", 3.0)
+                self._core = TrackerCore(float(radius), self.config, zlib.crc32(msg.problemjson.encode()))
+
+    def _on_states(self, msg: ModelStates) -> None:
+        with self._lock:
+            if self._core is None:
+                return
+            poses = np.array([p.xytheta() for p in msg.pose])
+            for out in self._core.observe(msg.header.stamp.to_ns(), list(msg.name), poses):
+                self._pub.put(out)
