@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 import gc
-import os
 import json
 import logging
+import os
 import secrets
 import signal
 import sys
