@@ -49,7 +49,7 @@ def test_lockstep_session_with_a_controller_completes_and_prints_the_table(tmp_p
 
 
 def test_honest_controller_reaches_goals_and_proves_unrealizability_it_claims(tmp_path):
-    out, results = fmrc_run(tmp_path, "--trials", "8", "--seed", "3", "--clock", "lockstep")
+    out, results = fmrc_run(tmp_path, "--trials", "8", "--seed", "3", "--clock", "lockstep", "--controller", "honest")
     assert out.returncode == 0, out.stderr
     from fmrc.domains.integrator_chains.summary import trial_row
     from controllers.integrator_chains.honest import unrealizability_proof
