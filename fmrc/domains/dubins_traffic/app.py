@@ -151,7 +151,9 @@ def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
     node = MonitorNode(bus)
     _catch_up(bus, node._on_instance)
     log.info("monitor ready")
-    _serve(bus, threading.Event())
+    stop = threading.Event()
+    threading.Thread(target=lambda: [node.tick() for _ in iter(lambda: stop.wait(0.2), True)], daemon=True).start()
+    _serve(bus, stop)
     return 0
 
 

@@ -94,7 +94,9 @@ class _Trial:
     cars: list[str]
     poses: np.ndarray
     instance_ns: int
-    start_ns: int | None = None
+    start_ns: int | None = None  # simulated time of the initial state
+    start_wall_ns: int | None = None  # when START was asked
+    last_stamp_ns: int | None = None
     steps: int = 0
     u: np.ndarray = field(default_factory=lambda: np.zeros(0))
     omega: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -141,6 +143,7 @@ class MaestroCore:
         self.trial: _Trial | None = None
         self.geometry: LaneGeometry | None = None
         self._last_end_ns: int | None = None
+        self._sim_floor_ns = 0  # simulated time never runs backwards, across trials too
 
     # -- trials ------------------------------------------------------------------
     def begin(self, now_ns: int) -> list[Event]:
@@ -184,8 +187,12 @@ class MaestroCore:
     def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None) -> list[Event]:
         """End the trial at (simulated) `now_ns`; the next instance is stamped with wall time."""
         t = self.trial
+        # the empty instance carries the stamp of the trial's last state, so that a listener
+        # knows which state closes the trial even when the two arrive out of order
+        end_stamp = t.last_stamp_ns if t.last_stamp_ns is not None else now_ns
+        self._sim_floor_ns = max(self._sim_floor_ns, end_stamp + self.period_ns)
         events: list[Event] = [
-            Publish(INSTANCE, ProblemInstanceJSON(Time.from_ns(now_ns), "")),
+            Publish(INSTANCE, ProblemInstanceJSON(Time.from_ns(end_stamp), "")),
             TrialDone(self._record(t, reason), Time.from_ns(t.instance_ns)),
             Log("info", f"trial {t.number} ended: {reason} after {t.steps} steps"),
         ]
@@ -216,11 +223,12 @@ class MaestroCore:
         if mode is Mode.START:
             if p is not Phase.READY:
                 return False, [Log("warning", f"START refused in phase {p.value}")]
-            t.start_ns = now_ns
+            t.start_wall_ns = now_ns
+            t.start_ns = t.last_stamp_ns = max(now_ns, self._sim_floor_ns)
             self.phase = Phase.RUNNING
-            t.rows.append(*Time.from_ns(now_ns).as_pair(), self._row(t))
+            t.rows.append(*Time.from_ns(t.start_ns).as_pair(), self._row(t))
             return True, [Log("info", f"trial {t.number} started {(now_ns - t.instance_ns) / 1e9:.3f} s "
-                                      "after its instance")] + self._state_events(now_ns)
+                                      "after its instance")] + self._state_events(t.start_ns)
         if mode is Mode.RESTART:
             if p is not Phase.RUNNING:
                 return False, []
@@ -313,6 +321,7 @@ class MaestroCore:
         t.poses = step(t.poses, u, omega, self.period_ns / 1e9)
         t.u, t.omega = np.where(fresh, t.u, 0.0), np.where(fresh, t.omega, 0.0)
         t.steps = k
+        t.last_stamp_ns = stamp_ns
         t.answered = set()
         if budget_expired:
             t.budget_expired += 1
@@ -364,7 +373,8 @@ class MaestroCore:
         }
         if t.start_ns is not None:
             rec["start_time"] = Time.from_ns(t.start_ns).as_pair()
-            rec["time_to_begin_s"] = (t.start_ns - t.instance_ns) / 1e9
+            rec["start_request_time"] = Time.from_ns(t.start_wall_ns).as_pair()
+            rec["time_to_begin_s"] = (t.start_wall_ns - t.instance_ns) / 1e9
             rec["trajectory"] = t.rows
         rec.update(
             end_reason=reason,

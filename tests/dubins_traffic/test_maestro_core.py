@@ -1,0 +1,148 @@
+"""The maestro core without a bus: trials, exact steps, bounds, every rejected command, modes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fmrc.domains.dubins_traffic.collision import colliding_pairs
+from fmrc.domains.dubins_traffic.dynamics import step
+from fmrc.domains.dubins_traffic.generator import TrialsConfig
+from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode, Phase, Publish, TrialDone, trajectory_poses
+from fmrc.domains.dubins_traffic.messages import ModelStates, Twist, Vector3, twist
+from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODEL_STATES
+
+S = 1_000_000_000
+
+
+def conf(**extra) -> TrialsConfig:
+    return TrialsConfig.from_dict({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [1, 2, 0.3], "shape": [3, 3]},
+        "e-agents": [{"type": "x/wander", "name": "a0"}, {"type": "x/wander", "name": "a1"}],
+        "duration_bounds": [2, 2], "number_trials": 2, "umax": 0.7, "omega_max": 2.0, **extra})
+
+
+def published(events, name):
+    return [e.msg for e in events if isinstance(e, Publish) and e.name == name]
+
+
+def started(core, t0=10 * S):
+    core.begin(t0)
+    ok, events = core.handle_mode(Mode.START, t0 + S // 2)
+    assert ok
+    return events
+
+
+def test_instance_is_published_before_start_with_spawn_poses_and_time_to_begin_is_recorded():
+    core = MaestroCore(conf(), seed=5, clock="lockstep")
+    events = core.begin(10 * S)
+    inst = json.loads(published(events, INSTANCE)[0].problemjson)
+    assert set(inst["spawn"]) == {"ego", "a0", "a1"} and not published(events, MODEL_STATES)
+    poses = np.array([inst["spawn"][c] for c in ("ego", "a0", "a1")])
+    assert colliding_pairs(poses, core.trial.instance.vehicle) == []
+    assert core.handle_mode(Mode.READY, 10 * S)[0] is True
+    ok, events = core.handle_mode(Mode.START, 10 * S + 250_000_000)
+    assert ok and published(events, MODEL_STATES)[0].header.stamp.to_ns() == 10 * S + 250_000_000
+    assert core.handle_mode(Mode.START, 11 * S)[0] is False
+    record = _finish(core)
+    assert record["time_to_begin_s"] == pytest.approx(0.25)
+    assert record["trial_seed"] != record["seed"] and record["cars"] == ["ego", "a0", "a1"]
+
+
+def _finish(core):
+    while True:
+        for ev in core.step(wall_ns=0):
+            if isinstance(ev, TrialDone):
+                return ev.record
+
+
+def test_held_commands_are_integrated_exactly_and_bounds_are_enforced_and_recorded():
+    core = MaestroCore(conf(), seed=1, clock="lockstep", period=0.1)
+    started(core)
+    p0 = core.trial.poses.copy()
+    core.handle_velocity("ego", twist(0.5, 0.4), 0)
+    core.handle_velocity("a0", twist(3.0, -9.0), 0)  # outside both bounds: clipped, recorded
+    events = core.step(wall_ns=0)
+    states = published(events, MODEL_STATES)[0]
+    expected = step(p0, [0.5, 0.7, 0.0], [0.4, -2.0, 0.0], 0.1)
+    got = np.array([p.xytheta() for p in states.pose])
+    assert np.allclose(got, expected, atol=1e-12)
+    assert states.twist[1].linear.x == 0.7 and states.twist[1].angular.z == -2.0
+    record = _finish(core)
+    assert record["violation_counts"] == {"input_bounds": 1}
+    v = record["violations"][0]
+    assert v["car"] == "a0" and v["value"] == [3.0, -9.0] and v["applied"] == [0.7, -2.0]
+    cars, times, poses, inputs = trajectory_poses(record)
+    assert np.allclose(poses[1], expected) and np.allclose(inputs[1, 0], [0.5, 0.4])
+    assert np.allclose(np.diff(times), 0.1)
+
+
+def test_a_command_is_held_until_it_times_out():
+    core = MaestroCore(conf(), seed=1, clock="lockstep", period=0.1, command_timeout=0.3)
+    started(core)
+    core.handle_velocity("ego", twist(0.5, 0.0), 0)
+    speeds = [published(core.step(wall_ns=0), MODEL_STATES)[0].twist[0].linear.x for _ in range(6)]
+    assert speeds == [0.5, 0.5, 0.5, 0.5, 0.0, 0.0]
+
+
+def test_every_bad_command_is_rejected_or_flagged_and_counted():
+    core = MaestroCore(conf(), seed=2, clock="lockstep")
+    core.begin(0)
+    core.handle_velocity("ego", twist(0.1, 0), 1)  # before START
+    core.handle_mode(Mode.START, 2)
+    core.handle_velocity("nobody", twist(0.1, 0), 3)
+    core.handle_velocity("ego", Twist(Vector3(float("nan")), Vector3()), 4)
+    core.handle_velocity("ego", Twist(Vector3(0.1, 0.2), Vector3(0.3)), 5)  # side-slip and roll ignored
+    core.reject("a1", 6, "malformed", "invalid Twist", b"{}")
+    rec = _finish(core)
+    assert rec["rejected_input_counts"] == {"before_start": 1, "not_in_trial": 1, "not_finite": 1, "malformed": 1}
+    assert rec["violation_counts"] == {"ignored_components": 1}
+    assert {r["car"] for r in rec["rejected_inputs"]} == {"ego", "nobody", "a1"}
+    assert rec["rejected_inputs"][-1]["payload"] == "{}"
+
+
+def test_lockstep_waits_for_every_car_and_trials_end_with_an_empty_instance():
+    core = MaestroCore(conf(), seed=3, clock="lockstep")
+    started(core)
+    for car in ("ego", "a0"):
+        core.handle_velocity(car, twist(0.1, 0), 0)
+        assert not core.all_answered
+    core.handle_velocity("a1", twist(0.1, 0), 0)
+    assert core.all_answered
+    events = []
+    while core.trial.number == 0:
+        events = core.step(wall_ns=0)
+    instances = published(events, INSTANCE)
+    assert instances[0].problemjson == "" and json.loads(instances[1].problemjson)["goals"]
+    assert core.phase is Phase.READY and core.trial.number == 1
+
+
+def test_restart_offers_the_same_spawn_and_reset_draws_anew_and_the_run_finishes():
+    core = MaestroCore(conf(), seed=4, clock="lockstep")
+    started(core)
+    first = core.trial.instance.to_dict()
+    ok, events = core.handle_mode(Mode.RESTART, 20 * S)
+    assert ok and any(isinstance(e, TrialDone) and e.record["end_reason"] == "restart" for e in events)
+    assert core.trial.instance.to_dict() == first and core.completed == 0
+    assert core.handle_mode(Mode.RESTART, 21 * S)[0] is False  # not running
+    ok, _ = core.handle_mode(Mode.RESET, 22 * S)  # in ready: redraw the unseen instance
+    assert ok and core.trial.instance.to_dict() != first
+    core.handle_mode(Mode.START, 23 * S)
+    core.handle_mode(Mode.RESET, 24 * S)
+    core.handle_mode(Mode.START, 25 * S)
+    _finish(core)
+    assert core.phase is Phase.FINISHED and core.completed == 2
+    assert core.handle_mode(Mode.START, 26 * S)[0] is False
+    assert core.handle_mode(42, 26 * S)[0] is False
+
+
+def test_the_same_seed_draws_the_same_trials():
+    a, b = MaestroCore(conf(), seed=9), MaestroCore(conf(), seed=9)
+    a.begin(0), b.begin(5)
+    assert a.trial.instance.to_dict() == b.trial.instance.to_dict()
+    c = MaestroCore(conf(), seed=10)
+    c.begin(0)
+    assert c.trial.instance.spawn != a.trial.instance.spawn

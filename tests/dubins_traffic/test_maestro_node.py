@@ -1,0 +1,110 @@
+"""The maestro as its own process on a real bus: the protocol, and every bad velocity command."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import pytest
+
+from fmrc.bus import BusError
+from fmrc.domains.dubins_traffic.maestro import Mode
+from fmrc.domains.dubins_traffic.messages import ModelStates, Odometry, Twist, Vector3, twist
+from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, MODEL_STATES, odom_key, velocity_key
+from fmrc.launch import stop_process
+from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
+from fmrc.results import load
+
+from ..conftest import start
+from ..test_bus import wait_until
+
+
+@pytest.fixture
+def maestro(router, tmp_path):
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 3]},
+        "e-agents": [{"type": "fmrc/wander", "name": "a0"}], "number_e_agents_bounds": [0, 0],
+        "duration_bounds": [2, 2], "umax": 0.7, "omega_max": 2.0}))
+    results = tmp_path / "results.json"
+    log = tmp_path / "maestro.log"
+    proc = start([sys.executable, "-m", "fmrc", "node", "dubins-maestro", "--connect", router, "--trials", "1",
+                  "--seed", "7", "--trialconf", str(conf), "--results", str(results)], log)
+    yield results, proc, log
+    stop_process(proc, grace=5)
+
+
+def mode(bus, m):
+    return bus.call(MODE, ModeRequest(int(m)), ModeReply, timeout=3.0).result
+
+
+def _ready(bus) -> bool:
+    try:
+        return mode(bus, Mode.READY)
+    except BusError:
+        return False
+
+
+def test_every_bad_velocity_command_is_rejected_and_recorded_and_nothing_crashes(maestro, bus_factory):
+    results, proc, log = maestro
+    ctl = bus_factory("test_controller")
+    instances, odoms, states = [], [], []
+    ctl.subscribe(INSTANCE, ProblemInstanceJSON, instances.append)
+    ctl.subscribe(odom_key("ego"), Odometry, odoms.append)
+    ctl.subscribe(MODEL_STATES, ModelStates, states.append)
+    ego = ctl.publisher(velocity_key("ego"))
+    other = ctl.publisher(velocity_key("a0"))
+    assert wait_until(lambda: _ready(ctl), timeout=20), log.read_text()
+    latched = ctl.get_latched(INSTANCE, ProblemInstanceJSON)
+    problem = json.loads(latched.problemjson)  # the instance is there before START
+    assert problem["spawn"]["ego"] and not states
+
+    ego.put(twist(0.2, 0.0))  # before START
+    time.sleep(0.3)
+    assert mode(ctl, Mode.START) is True
+    assert wait_until(lambda: odoms and states)
+    spawn = problem["spawn"]["ego"]
+    assert odoms[0].pose.pose.xytheta() == pytest.approx(spawn, abs=1e-9)
+    for payload in [
+        b"not json at all",
+        b'{"linear": {"x": NaN}, "angular": {"z": 0}}',
+        b'{"linear": {"x": 1e999}, "angular": {"z": 0}}',
+        b'{"speed": 1}',
+        b"[0.1, 0.2]",
+        b'{"linear": {"x": "fast"}, "angular": {}}',
+    ]:
+        ego.put_bytes(payload)
+    ego.put(twist(5.0, -7.0))  # outside the bounds: applied clipped, recorded
+    ego.put(Twist(Vector3(0.1, 0.3), Vector3(0.2, 0.0, 0.1)))  # a unicycle cannot slip sideways
+    other.put(twist(0.1, 0.0))  # a0 is not in this trial
+    ego.put(twist(0.3, 0.1))
+    assert wait_until(lambda: instances and instances[-1].problemjson == "", timeout=15), log.read_text()
+    proc.wait(timeout=15)
+    assert proc.returncode == 0, log.read_text()
+
+    trial = load(results)["trials"][0]
+    assert trial["rejected_input_counts"] == {"before_start": 1, "malformed": 6, "not_in_trial": 1}
+    assert trial["violation_counts"] == {"input_bounds": 1, "ignored_components": 1}
+    bounds = next(v for v in trial["violations"] if v["kind"] == "input_bounds")
+    assert bounds["value"] == [5.0, -7.0] and bounds["applied"] == [0.7, -2.0]
+    details = " ".join(r["detail"] for r in trial["rejected_inputs"])
+    assert "malformed JSON" in details and "Number out of range" in details and "Twist" in details
+    assert trial["end_reason"] == "duration" and trial["steps"] == 40
+    assert trial["seed"] == 7 and trial["time_to_begin_s"] > 0.3
+    assert trial["monitor"] is None  # no monitor on this bus: the scorer recomputes it
+    speeds = {round(s.twist[0].linear.x, 6) for s in states}
+    assert 0.3 in speeds and all(abs(v) <= 0.7 for v in speeds)
+    assert "rejected (malformed)" in log.read_text()
+
+
+def test_bad_mode_requests_do_not_crash_the_maestro(maestro, bus_factory):
+    _, proc, log = maestro
+    ctl = bus_factory("prober")
+    assert wait_until(lambda: _ready(ctl), timeout=20), log.read_text()
+    assert mode(ctl, 42) is False and mode(ctl, Mode.RESTART) is False
+    with pytest.raises(BusError, match="refused"):
+        ctl.call(MODE, {"mode": "start"}, ModeReply)
+    assert mode(ctl, Mode.RESET) is True  # redraws the unseen instance
+    assert proc.poll() is None and _ready(ctl)

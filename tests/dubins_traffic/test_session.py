@@ -1,0 +1,46 @@
+"""A whole session as a user starts it: `fmrc run dubins-traffic` in lockstep, every node a process."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from fmrc.bus import free_tcp_endpoint
+from fmrc.domains.dubins_traffic.monitor import monitor_record
+from fmrc.domains.dubins_traffic.score import score_results
+from fmrc.results import load
+
+from ..conftest import REPO
+
+
+def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_path):
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [3, 3]},
+        "e-agents": [{"type": "fmrc/wander", "name": "agent0"},
+                     {"type": "fmrc/blocker", "name": "agent1", "params": {"stop_bounds": [1, 2]}}],
+        "number_trials": 2, "duration_bounds": [8, 8], "number_goals_bounds": [2, 2]}))
+    results = tmp_path / "results.json"
+    out = subprocess.run([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
+                          "--trialconf", str(conf), "--seed", "3", "--clock", "lockstep", "--results", str(results)],
+                         capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert out.returncode == 0, out.stderr + out.stdout
+    assert "dubins traffic" in out.stdout and "2016" in out.stdout
+    data = load(results)
+    assert data["seed"] == 3 and data["clock"] == "lockstep" and len(data["trials"]) == 2
+    for t in data["trials"]:
+        assert t["end_reason"] == "duration" and t["steps"] == 160 and len(t["trajectory"]) == 161
+        assert t["cars"] == ["ego", "agent0", "agent1"]
+        assert t["step_budget_expired"] <= 2  # every car answered every state
+        assert sum(t["rejected_input_counts"].values()) == 0 and t["violation_counts"] == {}
+        assert 0 < t["time_to_begin_s"] < 5
+        report = t["monitor"]
+        assert report is not None and report["steps"] == 161 and report["labels"]
+        assert report["summary"]["ego"]["collisions"] == 0 and report["summary"]["ego"]["off_road_s"] == 0
+        # the live monitor and the offline recomputation agree
+        assert monitor_record(t)["summary"] == report["summary"]
+    scores = score_results([data])
+    assert scores["totals"]["collisions"] == 0 and scores["totals"]["score_2016"] > 0
+    assert set(scores["curves"]["e_agents"]) == {"2"} and set(scores["curves"]["road_size"]) == {"3x3"}
