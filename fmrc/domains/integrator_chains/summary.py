@@ -1,8 +1,8 @@
 """Per-trial table of a results file, as `fmrc run` prints it at the end.
 
-Goals and obstacles are checked at the samples here, which is what a person
-wants to glance at after a run; the exact, between-samples verdict belongs to
-the checker.
+"reached" counts goals visited at the samples, what a person glances at; the
+outcome and the points come from the scorer, whose checker is exact between
+samples and whose oracle knows the right realizability answer.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ def trial_row(k: int, trial: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {
         "trial": k, "n": n, "m": m, "goals": len(inst.goals), "obstacles": len(inst.obstacles),
         "period": inst.period, "duration": trial.get("duration"), "decision": "none",
-        "decision_s": None, "steps": 0, "goals_reached": 0, "obstacle_samples": 0,
+        "decision_s": None, "steps": 0, "goals_reached": 0,
         "violations": sum((trial.get("violation_counts") or {}).values()) or len(trial.get("violations") or []),
         "rejected": sum((trial.get("rejected_input_counts") or {}).values()),
         "end": trial.get("end_reason", ""),
@@ -37,29 +37,32 @@ def trial_row(k: int, trial: dict[str, Any]) -> dict[str, Any]:
         X = np.asarray(traj, dtype=float)[:, 2 + n:]
         labeler = Labeler(inst)
         seen: set[str] = set()
-        hits = 0
         for x in X:
-            labels = labeler.labels(x)
-            seen.update(labels)
-            hits += any(lb.startswith("obstacle") for lb in labels)
+            seen.update(labeler.labels(x))
         row["steps"] = len(traj)
         row["goals_reached"] = sum(g.label in seen for g in inst.goals)
-        row["obstacle_samples"] = hits
     return row
 
 
 def results_table(results: dict[str, Any], title: str | None = None) -> Table:
+    from .score import load_rules, score_results
+
     rows = [trial_row(k, t) for k, t in enumerate(results["trials"])]
-    table = Table(title=title, show_footer=True, caption="goals reached and time in obstacles are read at the "
-                  "samples; t_dec s: mean in the footer")
+    for row, outcome in zip(rows, score_results(results, "", "", load_rules(None))):
+        reasons = f" ({', '.join(outcome.reasons)})" if outcome.reasons and outcome.category == "violated" else ""
+        row["outcome"] = outcome.category.replace("_", " ") + reasons
+        row["points"] = outcome.score_2016
+    table = Table(title=title, show_footer=True, caption="reached: goals visited at the samples; outcome and "
+                  "points (the organisers' 2016 rule): exact check; t_dec s: mean in the footer")
     cols = [("trial", "#"), ("n", "n"), ("m", "m"), ("goals", "goals"), ("obstacles", "obst"),
             ("period", "period"), ("duration", "dur"), ("decision", "decision"),
             ("decision_s", "t_dec s"), ("steps", "steps"), ("goals_reached", "reached"),
-            ("obstacle_samples", "in obst"), ("violations", "U viol"),
+            ("outcome", "outcome"), ("points", "2016 pts"), ("violations", "U viol"),
             ("rejected", "rejected"), ("end", "end")]
     totals = _totals(rows)
     for key, head in cols:
-        table.add_column(head, footer=totals.get(key, ""), justify="left" if key in ("decision", "end") else "right")
+        table.add_column(head, footer=totals.get(key, ""),
+                         justify="left" if key in ("decision", "end", "outcome") else "right")
     for r in rows:
         table.add_row(*[_fmt(key, r[key], r) for key, _ in cols])
     return table
@@ -72,6 +75,8 @@ def _fmt(key: str, v: Any, row: dict) -> str:
         return f"{v:.4f}"
     if key == "decision_s":
         return f"{v:.3f}"
+    if key == "points":
+        return f"{v:.2f}"
     if key == "goals_reached":
         return f"{v}/{row['goals']}"
     return str(v)
@@ -89,7 +94,7 @@ def _totals(rows: list[dict]) -> dict[str, str]:
         "decision_s": f"{np.mean([r['decision_s'] for r in decided]):.3f}" if decided else "",
         "steps": str(sum(r["steps"] for r in rows)),
         "goals_reached": f"{sum(r['goals_reached'] for r in rows)}/{sum(r['goals'] for r in rows if r['steps'])}",
-        "obstacle_samples": str(sum(r["obstacle_samples"] for r in rows)),
+        "points": f"{sum(r['points'] for r in rows):.2f}",
         "violations": str(sum(r["violations"] for r in rows)),
         "rejected": str(sum(r["rejected"] for r in rows)),
     }
