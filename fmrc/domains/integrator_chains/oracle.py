@@ -169,23 +169,7 @@ def as_box(poly: Polytope) -> Box | None:
     An all-zero row 0 <= k is vacuous for k >= 0 and makes the set empty for
     k < 0 (then lo > hi on axis 0).  Empty boxes come back with lo > hi.
     """
-    d = poly.dim
-    lo = np.full(d, -math.inf)
-    hi = np.full(d, math.inf)
-    for row, k in zip(poly.H, poly.K):
-        nz = np.flatnonzero(row)
-        if nz.size == 0:
-            if k < 0:
-                lo[0], hi[0] = math.inf, -math.inf
-            continue
-        if nz.size != 1:
-            return None
-        j = nz[0]
-        if row[j] > 0:
-            hi[j] = min(hi[j], k / row[j])
-        else:
-            lo[j] = max(lo[j], k / row[j])
-    return lo, hi
+    return poly.box_bounds()
 
 
 def _box_empty(b: Box, tol: float = 0.0) -> bool:

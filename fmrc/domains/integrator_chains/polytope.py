@@ -67,8 +67,12 @@ class Polytope:
         return bool(np.all(self.H @ np.asarray(y, dtype=float) <= self.K + tol))
 
     def box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(lower, upper) if every row is ±e_j (an axis-aligned box), else None."""
-        return self._box_bounds
+        """(lower, upper) if every row is a multiple of ±e_j (an axis-aligned box), else None.
+
+        A zero row 0·y <= k is vacuous when k >= 0 and makes the set empty when k < 0
+        (then lower > upper on axis 0); empty boxes come back with lower > upper."""
+        bounds = self._box_bounds
+        return None if bounds is None else (bounds[0].copy(), bounds[1].copy())
 
     @cached_property
     def _box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -77,6 +81,10 @@ class Polytope:
         hi = np.full(d, math.inf)
         for row, k in zip(self.H, self.K):
             nz = np.flatnonzero(row)
+            if nz.size == 0:
+                if k < 0:
+                    lo[0], hi[0] = math.inf, -math.inf
+                continue
             if nz.size != 1:
                 return None
             j = nz[0]
