@@ -127,7 +127,7 @@ class EAgent:
             self.driver.offset = 0.0
             return
         wrong = self.geometry.lane_width
-        clear, _ = free_distance(self.driver.ahead(3.0, offset=wrong), others, self.body.width + 0.3)
+        clear, _ = free_distance(self.driver.ahead(3.0, offset=wrong), others, self.body.width + 0.15)
         self.driver.offset = wrong if math.isinf(clear) else 0.0
 
     def _blocker_speed(self, t: float) -> float:

@@ -6,10 +6,12 @@ square of b to the next vertex c, the lane b -> c, and so on; which c comes
 next is the caller's choice (`choose_next`).  The follower projects the pose on
 its current arc and steers with
 
-    omega = u * kappa - k_lat * u * (e_lat - offset) - k_head * e_head
+    omega = u * kappa - k_lat * u * (e_lat - offset) - k_head * max(u, u_min) * e_head
 
-(feed-forward curvature plus lateral and heading feedback), so a unicycle on
-the path stays on it exactly and one off it converges back.  `offset`
+(feed-forward curvature plus lateral and heading feedback, both per metre
+travelled, critically damped over about 0.4 m), so a unicycle on the path
+stays on it exactly and one off it converges back; `u_min` lets a standing
+car still turn to the path.  `offset`
 (left-positive, lanes only) moves the car into the other lane to overtake.
 """
 
@@ -67,8 +69,9 @@ def graph_distances(geometry: LaneGeometry, target: Vertex) -> dict[Vertex, int]
 class LaneDriver:
     """Follows right lanes and turns along a route chosen vertex by vertex."""
 
-    K_LAT = 6.0
-    K_HEAD = 3.0
+    K_LAT = 6.0  # 1/m^2
+    K_HEAD = 5.0  # 1/m, about 2 sqrt(K_LAT)
+    U_MIN = 0.15  # m/s
 
     def __init__(self, geometry: LaneGeometry, umax: float, omega_max: float, choose_next: ChooseNext,
                  cruise: float | None = None) -> None:
@@ -135,7 +138,7 @@ class LaneDriver:
         u *= max(0.0, math.cos(e_head)) ** 2
         if abs(e_lat) > 0.5 * self.geometry.lane_width:
             u = min(u, 0.6 * self.cruise)
-        omega = u * kappa - self.K_LAT * u * e_lat - self.K_HEAD * e_head
+        omega = u * kappa - self.K_LAT * u * e_lat - self.K_HEAD * max(u, self.U_MIN) * e_head
         omega = max(-self.omega_max, min(self.omega_max, omega))
         return max(0.0, min(u, self.umax)), omega
 
