@@ -1,0 +1,108 @@
+"""Dubins traffic: simulator + monitor step cost with 1, 10, 50 e-agents, and lockstep steps/s.
+
+In-process part: the maestro core steps every car (closed-form unicycle) and
+builds every message; the monitor core labels every car, checks lanes and
+collisions.  The budget of the target (50 e-agents at 20 Hz in real time
+using under half a core) is 25 ms of CPU per second, i.e. 25 ms per 20 steps:
+1.25 ms per step for both cores, plus what the bus costs.  Bus part: a short
+`fmrc run dubins-traffic` in lockstep; its results give lockstep steps/s.
+
+    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+from fmrc.bus import codec  # noqa: E402
+from fmrc.domains.dubins_traffic.generator import TrialsConfig  # noqa: E402
+from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode, Publish  # noqa: E402
+from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
+from fmrc.domains.dubins_traffic.monitor import MonitorCore  # noqa: E402
+
+
+def conf(n_agents: int) -> TrialsConfig:
+    return TrialsConfig.from_dict({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [5, 5]},
+        "e-agents": [{"type": "fmrc/wander", "name": f"a{i}"} for i in range(n_agents)],
+        "duration_bounds": [1000, 1000], "number_trials": 1})
+
+
+def step_cost(n_agents: int, steps: int) -> dict:
+    core = MaestroCore(conf(n_agents), seed=1, clock="lockstep")
+    core.begin(0)
+    core.handle_mode(Mode.START, 1)
+    monitor = MonitorCore(core.trial.instance, core.trial.cars)
+    cmd = twist(0.3, 0.1)
+    t_sim = t_mon = t_enc = 0.0
+    for _ in range(steps):
+        c0 = time.process_time()
+        for car in core.trial.cars:
+            core.handle_velocity(car, cmd, 0)
+        events = core.step(wall_ns=0)
+        c1 = time.process_time()
+        payloads = [codec.encode(e.msg) for e in events if isinstance(e, Publish)]
+        c2 = time.process_time()
+        t = core.trial
+        monitor.observe(t.last_stamp_ns, t.cars, t.poses, t.u)
+        c3 = time.process_time()
+        t_sim += c1 - c0
+        t_enc += c2 - c1
+        t_mon += c3 - c2
+    per = lambda v: 1e3 * v / steps
+    total = per(t_sim + t_enc + t_mon)
+    return {"e_agents": n_agents, "sim_ms": per(t_sim), "encode_ms": per(t_enc), "monitor_ms": per(t_mon),
+            "total_ms": total, "core_share_at_20Hz": total * 20 / 1000, "bytes_per_step": sum(map(len, payloads))}
+
+
+def session(n_agents: int, seconds: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = Path(tmp) / "conf.json"
+        cfg.write_text(json.dumps({
+            "version": 0, "problem_domain": "dubins_traffic",
+            "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [4, 4]},
+            "e-agents": [{"type": "fmrc/wander", "name": f"a{i}"} for i in range(n_agents)],
+            "duration_bounds": [seconds, seconds], "number_trials": 1}))
+        results = Path(tmp) / "r.json"
+        from fmrc.bus import free_tcp_endpoint
+
+        subprocess.run([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
+                        "--trialconf", str(cfg), "--seed", "1", "--clock", "lockstep", "--results", str(results)],
+                       cwd=REPO, capture_output=True, timeout=600)
+        trial = json.loads(results.read_text())["trials"][0]
+        return {"e_agents": n_agents, "steps": trial["steps"], "lockstep_steps_per_s": trial.get("lockstep_steps_per_s"),
+                "budget_expired": trial.get("step_budget_expired")}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--session", action="store_true", help="also run short lockstep sessions over the bus")
+    args = p.parse_args()
+    print("in-process step cost (CPU ms per step; share of one core at 20 Hz):")
+    for n in (1, 10, 50):
+        r = step_cost(n, args.steps)
+        print(f"  {n:2d} e-agents: sim {r['sim_ms']:.3f} + encode {r['encode_ms']:.3f} + monitor {r['monitor_ms']:.3f}"
+              f" = {r['total_ms']:.3f} ms/step -> {100 * r['core_share_at_20Hz']:.1f} % of a core; "
+              f"{r['bytes_per_step']} bytes/step")
+    if args.session:
+        print("lockstep sessions over the bus (every e-agent its own process):")
+        for n in (1, 10):
+            print("  ", session(n, 10))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
