@@ -57,6 +57,7 @@ applied a stale one):
 from __future__ import annotations
 
 import argparse
+import itertools
 import logging
 import math
 import sys
@@ -206,6 +207,41 @@ def tighten(instance: ProblemInstance, witness: Witness, speed: float) -> Witnes
             pts[last] = best
     out = Witness([p.tolist() for p in pts], witness.visits, loop)
     return out if verify_witness(instance, out) else witness
+
+
+def simplify(instance: ProblemInstance, points: list[np.ndarray], loop_start: int,
+             speed: float) -> tuple[list[np.ndarray], int]:
+    """Drop waypoints the flight does not need (form 7): a waypoint goes when the straight segment
+    between its neighbours is free and faster, and the loop still meets every goal (a goal crossed
+    mid-segment is visited).  Every stop costs a whole rest-to-rest move, so fewer stops reach
+    the goals sooner in a finite trial."""
+    pts = list(points)
+    inflate = 4 * TOLERANCE
+
+    def free(a: np.ndarray, b: np.ndarray) -> bool:
+        return not any(segment_hits(a, b, o.poly, inflate) for o in instance.obstacles)
+
+    def loop_covers(cand: list[np.ndarray], ls: int) -> bool:
+        loop = cand[ls:]
+        return all(any(segment_hits(a, b, g.poly) for a, b in zip(loop[:-1], loop[1:])) or
+                   (len(loop) == 1 and g.poly.contains(loop[0])) for g in instance.goals)
+
+    changed = True
+    while changed:
+        changed = False
+        for i in range(1, len(pts) - 1):
+            if i == loop_start:
+                continue
+            a, b = pts[i - 1], pts[i + 1]
+            if segment_time(instance, b - a, speed) >= (segment_time(instance, pts[i] - a, speed)
+                                                        + segment_time(instance, b - pts[i], speed)):
+                continue
+            cand = pts[:i] + pts[i + 1:]
+            ls = loop_start - (1 if i < loop_start else 0)
+            if free(a, b) and loop_covers(cand, ls):
+                pts, loop_start, changed = cand, ls, True
+                break
+    return pts, loop_start
 
 
 # -- exact checks of planned rows -------------------------------------------------------
@@ -394,15 +430,18 @@ class ReferencePolicy:
         spec = spec_of(instance)
         speeds = (self.speed, 1.0) if spec.form == 8 and self.speed < 1.0 else (self.speed,)
         points = [np.asarray(p, float) for p in witness.waypoints]
+        loop_start = witness.loop_start
+        if spec.form == 7:
+            points, loop_start = simplify(instance, points, loop_start, self.speed)
         flight = None
         for speed in speeds:
-            flight = Flight(instance, instance.Xinit, segment_inputs(instance, points, witness.loop_start, speed))
+            flight = Flight(instance, instance.Xinit, segment_inputs(instance, points, loop_start, speed))
             if not flight.verify(DECISION_VERIFY_ROWS):
                 return None
             if spec.form != 8:
                 return flight
             elapsed = time.perf_counter() - started + DEADLINE_MARGIN
-            if meets_deadlines(instance, spec, flight, points, witness.loop_start, speed, elapsed):
+            if meets_deadlines(instance, spec, flight, points, loop_start, speed, elapsed):
                 return flight
             log.info("speed %.2f misses a deadline; trying faster", speed)
         return flight  # the oracle proved the deadlines reachable: fly the fastest plan
@@ -465,7 +504,7 @@ class ReferencePolicy:
             blocks = segment_inputs(inst, [np.asarray(p, float) for p in w.waypoints], w.loop_start, self.speed)
             log.warning("recovery: braking in %d steps, new witness from %s", len(u), rest[:n].tolist())
         else:
-            blocks = iter(lambda: np.zeros((CHUNK, n)), None)
+            blocks = itertools.repeat(np.zeros((CHUNK, n)))
             log.error("recovery: no witness from the rest point; holding")
         self.flight = Flight(inst, x, blocks, preamble=u)
         self.flight.verify(len(u) + CHUNK)

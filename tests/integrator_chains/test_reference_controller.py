@@ -1,0 +1,155 @@
+"""The reference controller: its decision is the oracle's, and what it flies passes the exact checker.
+
+The policy runs in-process on the exact dynamics with the runner's semantics
+(``reference.simulate``), plus one short lockstep session through `fmrc run`.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controllers.integrator_chains import reference as ref
+from controllers.integrator_chains.reference import ReferencePolicy, simulate
+from fmrc.bus import free_tcp_endpoint
+from fmrc.domains.integrator_chains.checker import INPUT_OUTSIDE_U, check_motion, check_trial
+from fmrc.domains.integrator_chains.generator import draw_duration, generate_instance, trial_rng
+from fmrc.domains.integrator_chains.hardcases import generate_known
+from fmrc.domains.integrator_chains.instance import ProblemInstance, TrialsConfig
+from fmrc.domains.integrator_chains.oracle import Realizable, decide, is_realizable
+from fmrc.domains.integrator_chains.spec import Spec, with_spec
+from fmrc.results import load
+
+from ..conftest import REPO
+
+CONF = TrialsConfig()
+
+
+def fly(inst: ProblemInstance, seconds: float, late: set[int] = frozenset()):
+    """Decide, then fly for ``seconds``; returns (decision, policy, check or None)."""
+    policy = ReferencePolicy()
+    verdict = policy.decide(inst)
+    if verdict is not True:
+        return verdict, policy, None
+    steps = int(seconds / inst.period)
+    times, inputs, states = simulate(inst, policy, steps, decision_time=0.0, late=late)
+    return verdict, policy, (check_motion(inst, decision=0.0, times=times, inputs=inputs, states=states), inputs)
+
+
+def assert_inputs_in_U(inst: ProblemInstance, inputs: np.ndarray) -> None:
+    assert np.all(inputs @ inst.U.H.T <= inst.U.K + 1e-9), float((inputs @ inst.U.H.T - inst.U.K).max())
+
+
+@pytest.mark.parametrize("k", range(16))
+def test_default_configuration_decision_is_the_oracles_and_the_trial_satisfies_the_spec(k):
+    rng = trial_rng(2016, k)
+    inst = generate_instance(CONF, rng)
+    duration = draw_duration(CONF, rng)
+    verdict, _, result = fly(inst, duration)
+    assert verdict == is_realizable(decide(inst))
+    if result is not None:
+        check, inputs = result
+        assert check.satisfied, [(v.kind, v.region, v.time) for v in check.violations]
+        assert_inputs_in_U(inst, inputs)
+
+
+@pytest.mark.parametrize("k", range(12))
+def test_hard_cases_are_decided_right_and_gapped_walls_are_flown_through_the_slit(k):
+    known = generate_known(CONF, np.random.default_rng([77, k]))
+    verdict, _, result = fly(known.instance, 60)
+    assert verdict == known.realizable, known.kind
+    if known.realizable:
+        check, inputs = result
+        assert check.satisfied, (known.kind, [(v.kind, v.region) for v in check.violations])
+        assert_inputs_in_U(known.instance, inputs)
+
+
+def test_late_inputs_are_resynchronised_from_the_received_state():
+    """Zero input for a period (and stale inputs after two late answers in a row) must not
+    derail the plan: the controller rejoins it from the state it receives."""
+    resynced = 0
+    for k in range(6):
+        inst = generate_instance(CONF, trial_rng(5, k))
+        if not is_realizable(decide(inst)):
+            continue
+        steps = int(40 / inst.period)
+        rng = np.random.default_rng(k)
+        late = set(np.flatnonzero(rng.random(steps) < 0.03).tolist())
+        late |= {j + 1 for j in list(late)[:3]}  # two late answers in a row: a stale input applied
+        verdict, policy, (check, inputs) = fly(inst, 40, late)
+        assert check.satisfied, [(v.kind, v.region) for v in check.violations]
+        assert_inputs_in_U(inst, inputs)
+        resynced += sum(policy.resyncs.values())
+    assert resynced > 0
+
+
+def test_a_drop_recovers_by_braking_and_replanning_when_the_plan_cannot_be_rejoined(monkeypatch):
+    inst = next(i for i in (generate_instance(CONF, trial_rng(9, k)) for k in range(50))
+                if i.m >= 2 and is_realizable(decide(i)))
+    monkeypatch.setattr(ref.Flight, "rejoin", lambda self, x, k: False)
+    verdict, policy, (check, inputs) = fly(inst, 60, late={40})
+    assert policy.resyncs["recovered"] >= 1
+    assert check.safe and not any(v.kind == INPUT_OUTSIDE_U for v in check.violations)
+
+
+def test_unknown_means_abstaining_not_guessing():
+    inst = generate_instance(CONF, trial_rng(1, 0))
+    moving = replace(inst, Xinit=np.r_[inst.Xinit[:inst.n], np.full(inst.Xinit.size - inst.n, 0.5)])
+    if moving.m == 1:
+        pytest.skip("m = 1 has no derivatives to set")
+    assert is_realizable(decide(moving)) is None
+    assert ReferencePolicy().decide(moving) is None
+
+
+def test_a_plan_that_fails_the_exact_check_is_not_attempted(monkeypatch):
+    inst = next(i for i in (generate_instance(CONF, trial_rng(3, k)) for k in range(20)) if is_realizable(decide(i)))
+    monkeypatch.setattr(ref, "rows_safe", lambda *a: False)
+    assert ReferencePolicy().decide(inst) is None
+
+
+def test_form_8_deadlines_are_met_when_the_oracle_says_they_are_reachable():
+    met = 0
+    for k in range(12):
+        inst = generate_instance(CONF, trial_rng(88, k))
+        base = decide(inst)
+        if not isinstance(base, Realizable) or not inst.goals:
+            continue
+        # deadlines the oracle can prove reachable: its own timed tour's arrivals, plus a little
+        probe = decide(with_spec(inst, Spec(8, {g.label: 1e6 for g in inst.goals})))
+        arrivals: dict[str, float] = {}
+        for label, idx in probe.witness.visits:
+            arrivals.setdefault(label, probe.witness.arrival[idx])
+        timed = with_spec(inst, Spec(8, {g: t + 0.3 for g, t in arrivals.items()}))
+        answer = decide(timed)
+        if not isinstance(answer, Realizable):
+            continue
+        verdict, _, (check, _) = fly(timed, max(arrivals.values()) + 2)
+        assert verdict is True
+        assert all(g.deadline_met for g in check.goals), [(g.label, g.first_visit, g.deadline) for g in check.goals]
+        met += 1
+    assert met >= 4
+
+
+def test_lockstep_session_with_the_reference_controller(tmp_path):
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({"version": 0, "duration_bounds": [30, 30]}))
+    results = tmp_path / "results.json"
+    out = subprocess.run([sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", free_tcp_endpoint(),
+                          "--results", str(results), "--trials", "3", "--seed", "4", "--clock", "lockstep",
+                          "--trialconf", str(conf), "--controller", "reference"],
+                         capture_output=True, text=True, timeout=150, cwd=REPO)
+    assert out.returncode == 0, out.stderr[-3000:] + out.stdout[-2000:]
+    data = load(results)
+    assert len(data["trials"]) == 3
+    for i, trial in enumerate(data["trials"]):
+        inst = ProblemInstance.from_json(trial["problem_instance"])
+        assert trial["realizable"] == is_realizable(decide(inst))
+        if trial["realizable"]:
+            check = check_trial(trial, i)
+            assert check.satisfied, [(v.kind, v.region) for v in check.violations]
+            assert trial["violation_counts"] == {} and sum(trial["rejected_input_counts"].values()) == 0
