@@ -80,6 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--trials", action="store_true", help="also print every trial's outcome")
     score.add_argument("--json", action="store_true", help="print the report as JSON")
 
+    plot = sub.add_parser("plot", help="a PNG of a road network, a Dubins instance or a trial of a results file")
+    plot.add_argument("file", help="RND (.json/.rnd), Dubins problem instance, or results file of either domain")
+    plot.add_argument("-o", "--output", required=True, metavar="OUT.png")
+    plot.add_argument("-t", "--trial", type=int, default=0, help="trial of a results file (default 0)")
+
     from .domains.integrator_chains import stat as ic_stat
 
     stat = sub.add_parser("stat", help="inspect an integrator-chains results file (tdstat's options), "
@@ -146,6 +151,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command == "score":
         return _score(args)
+    if args.command == "plot":
+        return _plot(args)
     if args.command == "stat":
         from .domains.integrator_chains import stat as ic_stat
 
@@ -181,6 +188,29 @@ def _score(args: argparse.Namespace) -> int:
         else:
             print(f"== {domain}")
             print(app.render_score(report, trials=args.trials))
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    """Integrator-chains results go to `fmrc stat --traj`; everything else is Dubins traffic's."""
+    from pathlib import Path
+
+    data = None
+    if Path(args.file).suffix != ".rnd":
+        try:
+            data = json.loads(Path(args.file).read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{args.file} is not JSON: {exc}") from None
+    if isinstance(data, dict) and (data.get("trialconf") or {}).get("problem_domain", "") == "integrator_chains":
+        from .domains.integrator_chains import stat as ic_stat
+
+        ns = argparse.Namespace(file=args.file, trial=args.trial, traj=True, output=args.output, per_trial=False,
+                                instance=False, word=False, wordmodrep=False, checksat=False, state="",
+                                input="", time=False, rrd=None)
+        return ic_stat.run(ns)
+    from .domains.dubins_traffic.app import plot_file
+
+    print(plot_file(args.file, args.output))
     return 0
 
 

@@ -80,3 +80,141 @@ def wait_any(children: list[Child], timeout: float | None = None) -> Child | Non
                 return c
         time.sleep(0.05)
     return None
+
+
+class Session:
+    """What `fmrc run <domain>` does for every domain: a router (unless joining one), nodes as
+    processes with their logs beside the results file, a progress bar fed by the runner's trial
+    summaries, Ctrl-C, and every child stopped by its PID at the end.
+
+    Use: ``with Session(bus_config, results, summary_key, total) as s: s.node(...); ...;
+    code = s.play(runner, controller)``.
+    """
+
+    def __init__(self, bus_config, results: str, summary_key: str, total: int | None):
+        import threading
+        from pathlib import Path
+
+        from rich.console import Console
+
+        from .bus import DEFAULT_ENDPOINT, BusError, wait_for_endpoint
+        from .results import ResultsError
+
+        if Path(results).exists():
+            raise ResultsError(f"results file {results} exists; choose another --results or remove it")
+        self.console = Console(stderr=True)
+        self.results = results
+        self.log_dir = str(Path(results).with_suffix("")) + ".logs"
+        self.launcher = Launcher(log_dir=self.log_dir)
+        self.bus_config = bus_config
+        common = ["--namespace", bus_config.namespace] if bus_config.namespace else []
+        if bus_config.config_file:
+            common += ["--zenoh-config", bus_config.config_file]
+        if bus_config.connect:  # an external router or peer: join it
+            self.hub = bus_config.connect[0]
+            endpoints = [a for ep in bus_config.connect for a in ("--connect", ep)]
+        else:
+            self.hub = (bus_config.listen or [DEFAULT_ENDPOINT])[0]
+            self.launcher.python("router", "fmrc", ["router", "--listen", self.hub])
+            if not wait_for_endpoint(self.hub, timeout=10):
+                self.launcher.stop_all()
+                raise BusError(f"the router did not come up on {self.hub}; see {self.log_dir}/router.log")
+            endpoints = ["--connect", self.hub]
+        self.bus_argv = endpoints + common
+        self.stopping = threading.Event()
+        signal.signal(signal.SIGINT, lambda *_: self.stopping.set())
+        signal.signal(signal.SIGTERM, lambda *_: self.stopping.set())
+        self._summary_key, self._total = summary_key, total
+        self.watcher = None
+
+    def __enter__(self) -> "Session":
+        from .bus import Bus, BusConfig
+
+        c = self.bus_config
+        self.watcher = Bus(BusConfig(connect=[self.hub], namespace=c.namespace, config_file=c.config_file), "fmrc_run")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.watcher is not None:
+            self.watcher.close()
+        self.launcher.stop_all()
+
+    def node(self, name: str, argv: list[str]) -> Child:
+        """``fmrc node ARGV...`` on this session's bus."""
+        return self.launcher.python(name, "fmrc", ["node", *argv, *self.bus_argv])
+
+    def controller(self, module: str | None) -> Child | None:
+        if module is None:
+            self.console.print(f"waiting for an external controller on {self.hub} "
+                               f"(namespace '{self.bus_config.namespace}')")
+            return None
+        return self.launcher.python("controller", module, self.bus_argv)
+
+    def play(self, runner: Child, controller: Child | None) -> int:
+        """Show progress until the runner has finished; 0, 1 (a child failed) or 130 (Ctrl-C)."""
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from .msgs import TrialSummary
+
+        progress = Progress(TextColumn("[bold]trials"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                            TextColumn("{task.description}"), console=self.console, transient=False)
+        task = progress.add_task("", total=self._total)
+        self.watcher.subscribe(self._summary_key, TrialSummary, lambda s: progress.update(
+            task, completed=s.trial + 1, description=f"last: {s.end_reason}"))
+        code = 0
+        with progress:
+            while not self.stopping.is_set():
+                ended = wait_any([runner] + ([controller] if controller else []), timeout=0.2)
+                if ended is runner:
+                    break
+                if ended is not None:
+                    self.console.print(f"[red]the controller exited (code {ended.proc.returncode}); "
+                                       f"see {self.log_dir}/controller.log")
+                    code = 1
+                    break
+        self.launcher.stop_all()
+        if runner.proc.returncode not in (0, None) and code == 0 and not self.stopping.is_set():
+            self.console.print(f"[red]the {runner.name} failed (code {runner.proc.returncode}); "
+                               f"see {self.log_dir}/{runner.name}.log")
+            code = 1
+        return 130 if self.stopping.is_set() else code
+
+    def print_table(self, table) -> None:
+        """The final table goes to stdout, wide enough even when stdout is not a terminal."""
+        import sys
+
+        from rich.console import Console
+
+        Console(width=None if sys.stdout.isatty() else 160).print(table)
+        print(f"results: {self.results}\nlogs:    {self.log_dir}/")
+
+
+def run_bundled_controller(module: str, bus_config) -> int:
+    """`fmrc node <domain>-controller NAME`: a bundled controller in this process, on this bus."""
+    import runpy
+    import sys
+
+    argv = [a for ep in bus_config.connect for a in ("--connect", ep)]
+    argv += ["--namespace", bus_config.namespace] if bus_config.namespace else []
+    if bus_config.config_file:
+        argv += ["--zenoh-config", bus_config.config_file]
+    sys.argv = [module, *argv]
+    runpy.run_module(module, run_name="__main__")
+    return 0
+
+
+def serve_runner_node(bus, node, log, what: str) -> None:
+    """Run a trial runner's node until it has finished or a signal arrives, then close its bus."""
+    import gc
+
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: node.stop_event.set())
+        # what exists now lives for the whole run: keep the collector's full passes from walking it
+        gc.collect()
+        gc.freeze()
+        node.run()
+        time.sleep(0.2)  # let the last messages reach subscribers before the session goes
+    finally:
+        bus.close()
+    log.info("%s done: %d trials recorded in %s", what, node.writer.count, node.writer.path)

@@ -44,3 +44,13 @@ def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_
     scores = score_results([data])
     assert scores["totals"]["collisions"] == 0 and scores["totals"]["score_2016"] > 0
     assert set(scores["curves"]["e_agents"]) == {"2"} and set(scores["curves"]["road_size"]) == {"3x3"}
+    # the generic commands a user runs next
+    score = subprocess.run([sys.executable, "-m", "fmrc", "score", f"team/reference={results}", "--trials"],
+                           capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert score.returncode == 0, score.stderr
+    assert "== dubins_traffic" in score.stdout and "by e agents" in score.stdout and "score_2016" in score.stdout
+    png = tmp_path / "trial.png"
+    plot = subprocess.run([sys.executable, "-m", "fmrc", "plot", str(results), "-o", str(png)],
+                          capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert plot.returncode == 0, plot.stderr
+    assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000

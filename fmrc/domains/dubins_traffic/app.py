@@ -10,12 +10,10 @@ dubins-controller NAME` runs one of them (for multi-machine set-ups).
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import logging
 import secrets
 import signal
-import sys
 import threading
 import time
 from datetime import datetime
@@ -23,10 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from ... import __version__
-from ...bus import DEFAULT_ENDPOINT, Bus, BusConfig, BusError, wait_for_endpoint
-from ...launch import Launcher, wait_any
-from ...msgs import ProblemInstanceJSON, TrialSummary
-from ...results import ResultsError, ResultsWriter, load
+from ...bus import Bus, BusConfig
+from ...launch import Session, run_bundled_controller, serve_runner_node
+from ...msgs import ProblemInstanceJSON
+from ...results import ResultsWriter, load
 from .generator import EGO, TrialsConfig, load_trialconf
 from .protocol import INSTANCE, PROTOCOL, SUMMARY  # noqa: F401  (PROTOCOL: for `fmrc schema`)
 
@@ -131,16 +129,11 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
         node = MaestroNode(bus, core, writer, cars, args.step_budget, monitor_wait=args.monitor_wait)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: node.stop_event.set())
-        log.info("maestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
-        gc.collect()
-        gc.freeze()
-        node.run()
-        time.sleep(0.2)
-    finally:
+    except Exception:
         bus.close()
-    log.info("maestro done: %d trials recorded in %s", writer.count, writer.path)
+        raise
+    log.info("maestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
+    serve_runner_node(bus, node, log, "maestro")
     return 0
 
 
@@ -183,98 +176,38 @@ def serve_eagent(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 def serve_controller(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc node dubins-controller NAME`: run one of the bundled controllers in this process."""
-    import runpy
-
-    argv = [a for ep in bus_config.connect for a in ("--connect", ep)]
-    argv += ["--namespace", bus_config.namespace] if bus_config.namespace else []
-    sys.argv = [CONTROLLERS[args.name], *argv]
-    runpy.run_module(CONTROLLERS[args.name], run_name="__main__")
-    return 0
+    return run_bundled_controller(CONTROLLERS[args.name], bus_config)
 
 
 def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc run dubins-traffic`: every node as a process; the score table at the end."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from .summary import results_table
 
-    console = Console(stderr=True)
     conf = trialconf_from(args)
     results = args.results or default_results_path()
-    if Path(results).exists():
-        raise ResultsError(f"results file {results} exists; choose another --results or remove it")
-    log_dir = str(Path(results).with_suffix("")) + ".logs"
-    launcher = Launcher(log_dir=log_dir)
-    common = ["--namespace", bus_config.namespace] if bus_config.namespace else []
-    if bus_config.config_file:
-        common += ["--zenoh-config", bus_config.config_file]
-    if bus_config.connect:
-        endpoint_args = [a for ep in bus_config.connect for a in ("--connect", ep)]
-        hub = bus_config.connect[0]
-    else:
-        hub = (bus_config.listen or [DEFAULT_ENDPOINT])[0]
-        launcher.python("router", "fmrc", ["router", "--listen", hub])
-        if not wait_for_endpoint(hub, timeout=10):
-            launcher.stop_all()
-            raise BusError(f"the router did not come up on {hub}; see {log_dir}/router.log")
-        endpoint_args = ["--connect", hub]
-    stopping = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stopping.set())
-    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
-    bus_argv = [*endpoint_args, *common]
     tracker_argv = [f"--tracker-{k}={getattr(args, 'tracker_' + k.replace('-', '_'))}"
                     for k in ("rate", "noise-xy", "noise-theta", "latency", "dropout")]
-    watcher = Bus(BusConfig(connect=[hub], namespace=bus_config.namespace, config_file=bus_config.config_file),
-                  "fmrc_run")
-    helpers = [launcher.python("monitor", "fmrc", ["node", "dubins-monitor", *bus_argv]),
-               launcher.python("tracker", "fmrc", ["node", "dubins-tracker", *bus_argv, *tracker_argv])]
-    for agent in conf.e_agents:
-        helpers.append(launcher.python(f"eagent-{agent.name}", "fmrc", ["node", "dubins-eagent", agent.name, *bus_argv]))
-    expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [f"dubins_eagent_{a.name}" for a in conf.e_agents]
-    maestro_argv = ["node", "dubins-maestro", *bus_argv, "--results", results, "--clock", args.clock,
-                    "--period", str(args.period), "--step-budget", str(args.step_budget),
-                    "--command-timeout", str(args.command_timeout)]
+    maestro_argv = ["dubins-maestro", "--results", results, "--clock", args.clock, "--period", str(args.period),
+                    "--step-budget", str(args.step_budget), "--command-timeout", str(args.command_timeout)]
     for opt in ("trialconf", "trials", "seed"):
         if getattr(args, opt) is not None:
             maestro_argv += [f"--{opt}", str(getattr(args, opt))]
-    exit_code = 0
-    progress = Progress(TextColumn("[bold]trials"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                        TextColumn("{task.description}"), console=console, transient=False)
-    task = progress.add_task("", total=conf.number_trials)
-    watcher.subscribe(SUMMARY, TrialSummary,
-                      lambda s: progress.update(task, completed=s.trial + 1, description=f"last: {s.end_reason}"))
-    try:
-        if not _wait_alive(watcher, expected, timeout=60, stopping=stopping):
-            console.print(f"[yellow]not every helper node came up; see {log_dir}/")
-        maestro = launcher.python("maestro", "fmrc", maestro_argv)
-        controller = None
-        if args.controller != "none":
-            controller = launcher.python("controller", CONTROLLERS[args.controller], bus_argv)
-        else:
-            console.print(f"waiting for an external controller on {hub} (namespace '{bus_config.namespace}')")
-        with progress:
-            while not stopping.is_set():
-                ended = wait_any([maestro] + ([controller] if controller else []), timeout=0.2)
-                if ended is maestro:
-                    break
-                if ended is controller and controller is not None:
-                    console.print(f"[red]the controller exited (code {controller.proc.returncode}); "
-                                  f"see {log_dir}/controller.log")
-                    exit_code = 1
-                    break
-    finally:
-        watcher.close()
-        launcher.stop_all()
-    if maestro.proc.returncode not in (0, None) and exit_code == 0:
-        console.print(f"[red]the maestro failed (code {maestro.proc.returncode}); see {log_dir}/maestro.log")
-        exit_code = 1
+    with Session(bus_config, results, SUMMARY, conf.number_trials) as session:
+        session.node("monitor", ["dubins-monitor"])
+        session.node("tracker", ["dubins-tracker", *tracker_argv])
+        for agent in conf.e_agents:
+            session.node(f"eagent-{agent.name}", ["dubins-eagent", agent.name])
+        expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [f"dubins_eagent_{a.name}"
+                                                                           for a in conf.e_agents]
+        # the maestro starts the first trial's clock: every other node must be listening first
+        if not _wait_alive(session.watcher, expected, timeout=60, stopping=session.stopping):
+            session.console.print(f"[yellow]not every helper node came up; see {session.log_dir}/")
+        maestro = session.node("maestro", maestro_argv)
+        controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
+        code = session.play(maestro, controller)
     if Path(results).exists():
-        from rich.console import Console as _C
-
-        _C(width=None if sys.stdout.isatty() else 160).print(results_table(load(results), title=f"dubins traffic: {results}"))
-        print(f"results: {results}\nlogs:    {log_dir}/")
-    return exit_code if not stopping.is_set() else 130
+        session.print_table(results_table(load(results), title=f"dubins traffic: {results}"))
+    return code
 
 
 def _wait_alive(bus: Bus, nodes: list[str], timeout: float, stopping: threading.Event) -> bool:
@@ -296,11 +229,28 @@ def plot_file(path: str | Path, out: str | Path) -> Path:
     return plot_path(path, out)
 
 
-def score_files(paths: list[str | Path], rules: dict | None = None) -> dict:
-    """Scores of results files: per trial, totals, and curves over #e-agents and road size."""
+def score_files(paths: list[str | Path], rules: str | Path | dict | None = None) -> dict:
+    """Scores of results files (``TEAM/CONTROLLER=PATH`` labels are accepted and the label kept):
+    per trial, totals, and curves over #e-agents and road size."""
     from .score import score_results
 
-    return score_results([load(p) for p in paths], rules)
+    if rules is not None and not isinstance(rules, dict):
+        try:
+            rules = json.loads(Path(rules).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"cannot read scoring rules {rules}: {exc}") from None
+    files = [str(p).split("=", 1)[1] if "=" in str(p) and not Path(p).exists() else p for p in paths]
+    return score_results([load(p) for p in files], rules)
+
+
+def render_score(report: dict, trials: bool = False) -> str:
+    from .score import render_report
+
+    return render_report(report, trials=trials)
+
+
+def report_json(report: dict) -> bytes:
+    return json.dumps(report, indent=2).encode()
 
 
 def register_cli(commands: dict, bus_args) -> None:

@@ -136,3 +136,48 @@ def curve(trials: list[dict], key) -> dict[str, dict[str, float]]:
 def _mean(values: list) -> float | None:
     values = [v for v in values if v is not None]
     return float(np.mean(values)) if values else None
+
+
+def render_report(report: dict[str, Any], trials: bool = False) -> str:
+    """Plain-text tables: totals, the curves over #e-agents and road size, optionally every trial."""
+    import io
+
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    buf = io.StringIO()
+    console = Console(file=buf, width=160, force_terminal=False, color_system=None)
+    tot = report["totals"]
+    table = Table(title="dubins_traffic: totals", box=box.ASCII)
+    for key in tot:
+        table.add_column(key, justify="right")
+    table.add_row(*[_cell(v) for v in tot.values()])
+    console.print(table)
+    for name, curve_ in report["curves"].items():
+        t = Table(title=f"by {name.replace('_', ' ')}", box=box.ASCII)
+        cols = ["trials", *CRITERIA, "score_2016", "score_weighted"]
+        t.add_column(name)
+        for c in cols:
+            t.add_column(c, justify="right")
+        for k, row in curve_.items():
+            t.add_row(k, *[_cell(row.get(c)) for c in cols])
+        console.print(t)
+    if trials:
+        t = Table(title="trials", box=box.ASCII)
+        cols = ["e_agents", "rows", "cols", "goals", *CRITERIA, "score_2016", "score_weighted", "end_reason"]
+        t.add_column("#")
+        for c in cols:
+            t.add_column(c, justify="right")
+        for i, row in enumerate(report["trials"]):
+            t.add_row(str(i), *[_cell(row.get(c)) for c in cols])
+        console.print(t)
+    return buf.getvalue()
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)

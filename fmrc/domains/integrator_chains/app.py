@@ -3,23 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import logging
 import os
 import secrets
-import signal
-import sys
 import threading
-import time
 from datetime import datetime
 from pathlib import Path
 
 from ... import __version__
-from ...bus import DEFAULT_ENDPOINT, Bus, BusConfig, BusError, wait_for_endpoint
-from ...launch import Launcher, wait_any
-from ...msgs import TrialSummary
-from ...results import ResultsError, ResultsWriter, load
+from ...bus import Bus, BusConfig
+from ...launch import Session, run_bundled_controller, serve_runner_node
+from ...results import ResultsWriter, load
 from .instance import ProblemInstance, TrialsConfig
 from .node import DynamaestroNode
 from .protocol import PROTOCOL, SUMMARY  # noqa: F401  (PROTOCOL: for `fmrc schema`)
@@ -132,118 +127,44 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
         header["scheduler"] = _realtime_priority() if args.rt_priority else "normal"
     try:
         writer = ResultsWriter(args.results or default_results_path(), header)
+        node = DynamaestroNode(bus, core, writer, args.step_budget)
     except Exception:
         bus.close()
         raise
-    try:
-        node = DynamaestroNode(bus, core, writer, args.step_budget)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: node.stop_event.set())
-        log.info("dynamaestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
-        # what exists now lives for the whole run: keep the collector's full passes from walking it
-        gc.collect()
-        gc.freeze()
-        node.run()
-        time.sleep(0.2)  # let the last empty state reach subscribers before the session goes
-    finally:
-        bus.close()
-    log.info("dynamaestro done: %d trials recorded in %s", writer.count, writer.path)
+    log.info("dynamaestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
+    serve_runner_node(bus, node, log, "dynamaestro")
     return 0
 
 
 def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc run integrator-chains`: router, runner and controller as processes; a table at the end."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from .summary import results_table
 
-    console = Console(stderr=True)
     results = args.results or default_results_path()
-    if Path(results).exists():
-        raise ResultsError(f"results file {results} exists; choose another --results or remove it")
-    log_dir = str(Path(results).with_suffix("")) + ".logs"
-    launcher = Launcher(log_dir=log_dir)
-    common = (["--namespace", bus_config.namespace] if bus_config.namespace else [])
-    if bus_config.config_file:
-        common += ["--zenoh-config", bus_config.config_file]
-    if bus_config.connect:  # an external router or peer: join it
-        endpoint_args = [a for ep in bus_config.connect for a in ("--connect", ep)]
-        hub = bus_config.connect[0]
-    else:
-        hub = (bus_config.listen or [DEFAULT_ENDPOINT])[0]
-        launcher.python("router", "fmrc", ["router", "--listen", hub])
-        if not wait_for_endpoint(hub, timeout=10):
-            launcher.stop_all()
-            raise BusError(f"the router did not come up on {hub}; see {log_dir}/router.log")
-        endpoint_args = ["--connect", hub]
-    runner_args = ["node", "dynamaestro", *endpoint_args, *common, "--results", results, "--clock", args.clock,
-                   "--step-budget", str(args.step_budget), "--input-policy", args.input_policy]
-    if not args.rt_priority:
-        runner_args.append("--no-rt-priority")
-    for opt in ("trialconf", "trials", "seed", "instances"):
-        if getattr(args, opt) is not None:
-            runner_args += [f"--{opt}", str(getattr(args, opt))]
-    stopping = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stopping.set())
-    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
-    runner = launcher.python("dynamaestro", "fmrc", runner_args)
-    controller = None
-    if args.controller != "none":
-        controller = launcher.python("controller", CONTROLLERS[args.controller], [*endpoint_args, *common])
-    else:
-        console.print(f"waiting for an external controller on {hub} (namespace '{bus_config.namespace}')")
-
     number = args.trials
     if number is None and args.trialconf:
         number = TrialsConfig.load(args.trialconf).number_trials
     if number is None and args.instances:
         number = len(load_instances(args.instances))
-    done = threading.Event()
-    progress = Progress(TextColumn("[bold]trials"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                        TextColumn("{task.description}"), console=console, transient=False)
-    task = progress.add_task("", total=number)
-    watcher = Bus(BusConfig(connect=[hub], namespace=bus_config.namespace, config_file=bus_config.config_file),
-                  "fmrc_run")
-
-    def on_summary(s: TrialSummary) -> None:
-        progress.update(task, completed=s.trial + 1, description=f"last: {s.end_reason}")
-
-    watcher.subscribe(SUMMARY, TrialSummary, on_summary)
-    exit_code = 0
-    try:
-        with progress:
-            while not stopping.is_set():
-                ended = wait_any([runner] + ([controller] if controller else []), timeout=0.2)
-                if ended is runner:
-                    break
-                if ended is controller and controller is not None:
-                    console.print(f"[red]the controller exited (code {controller.proc.returncode}); "
-                                  f"see {log_dir}/controller.log")
-                    exit_code = 1
-                    break
-    finally:
-        watcher.close()
-        launcher.stop_all()
-    if runner.proc.returncode not in (0, None) and exit_code == 0:
-        console.print(f"[red]the runner failed (code {runner.proc.returncode}); see {log_dir}/dynamaestro.log")
-        exit_code = 1
+    runner_argv = ["dynamaestro", "--results", results, "--clock", args.clock, "--step-budget",
+                   str(args.step_budget), "--input-policy", args.input_policy]
+    if not args.rt_priority:
+        runner_argv.append("--no-rt-priority")
+    for opt in ("trialconf", "trials", "seed", "instances"):
+        if getattr(args, opt) is not None:
+            runner_argv += [f"--{opt}", str(getattr(args, opt))]
+    with Session(bus_config, results, SUMMARY, number) as session:
+        runner = session.node("dynamaestro", runner_argv)
+        controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
+        code = session.play(runner, controller)
     if Path(results).exists():
-        data = load(results)
-        Console(width=None if sys.stdout.isatty() else 140).print(results_table(data, title=f"integrator chains: {results}"))
-        print(f"results: {results}\nlogs:    {log_dir}/")
-    return exit_code if not stopping.is_set() else 130
+        session.print_table(results_table(load(results), title=f"integrator chains: {results}"))
+    return code
 
 
 def serve_controller(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc node ic-controller NAME`: run one of the bundled controllers in this process."""
-    import runpy
-
-    argv = [a for ep in bus_config.connect for a in ("--connect", ep)]
-    argv += ["--namespace", bus_config.namespace] if bus_config.namespace else []
-    sys.argv = [CONTROLLERS[args.name], *argv]
-    runpy.run_module(CONTROLLERS[args.name], run_name="__main__")
-    return 0
+    return run_bundled_controller(CONTROLLERS[args.name], bus_config)
 
 
 def register_cli(commands: dict, bus_args) -> None:
