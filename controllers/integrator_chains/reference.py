@@ -418,9 +418,11 @@ class ReferencePolicy:
         return True
 
     def _route(self, instance: ProblemInstance, witness: Witness) -> Witness:
-        """The witness to fly: for form (7) re-asked in nearest-goal order (shorter tours); form (8)
-        keeps the oracle's earliest-deadline order; either way with tightened goal points."""
-        if spec_of(instance).form == 7 and len(instance.goals) > 2:
+        """The witness to fly: for form (7) re-asked in nearest-goal order (shorter tours) with
+        tightened goal points; form (8) keeps the oracle's earliest-deadline tour unchanged."""
+        if spec_of(instance).form != 7:
+            return witness  # its timing is what the oracle proved: fly it as it is
+        if len(instance.goals) > 2:
             again = oracle_decide(nearest_goal_order(instance))
             if isinstance(again, Realizable) and verify_witness(instance, again.witness):
                 witness = again.witness

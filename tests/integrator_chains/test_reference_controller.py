@@ -77,11 +77,11 @@ def test_late_inputs_are_resynchronised_from_the_received_state():
         inst = generate_instance(CONF, trial_rng(5, k))
         if not is_realizable(decide(inst)):
             continue
-        steps = int(40 / inst.period)
+        steps = int(90 / inst.period)
         rng = np.random.default_rng(k)
         late = set(np.flatnonzero(rng.random(steps) < 0.03).tolist())
         late |= {j + 1 for j in list(late)[:3]}  # two late answers in a row: a stale input applied
-        verdict, policy, (check, inputs) = fly(inst, 40, late)
+        verdict, policy, (check, inputs) = fly(inst, 90, late)
         assert check.satisfied, [(v.kind, v.region) for v in check.violations]
         assert_inputs_in_U(inst, inputs)
         resynced += sum(policy.resyncs.values())
