@@ -38,7 +38,7 @@ class Launcher:
             stderr = open(os.path.join(self.log_dir, f"{name}.log"), "ab")
         proc = subprocess.Popen(
             argv, env=self.env, stdin=subprocess.DEVNULL, stdout=stderr or subprocess.DEVNULL,
-            stderr=stderr, start_new_session=True,
+            stderr=stderr, start_new_session=True, preexec_fn=_die_with_parent,
         )
         child = Child(name, proc)
         self.children.append(child)
@@ -53,6 +53,18 @@ class Launcher:
     def stop_all(self, grace: float = 5.0) -> None:
         for child in reversed(self.children):
             stop_process(child.proc, grace)
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the launcher dies, even by SIGKILL (Linux only),
+    so that no node outlives a killed `fmrc run`."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
 def stop_process(proc: subprocess.Popen, grace: float = 5.0) -> int | None:
@@ -218,3 +230,40 @@ def serve_runner_node(bus, node, log, what: str) -> None:
     finally:
         bus.close()
     log.info("%s done: %d trials recorded in %s", what, node.writer.count, node.writer.path)
+
+
+def controller_main(node: str, play, *, description: str, argv: list[str] | None = None, add_args=None) -> int:
+    """The command line every bundled controller shares: bus options, logging, Ctrl-C.
+
+    ``play(bus, args)`` plays trials and returns how many; ``add_args(parser)`` adds a
+    controller's own options."""
+    import argparse
+    import logging
+    import sys
+
+    from .bus import Bus, BusConfig, BusError
+
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--connect", action="append", default=[], metavar="EP")
+    p.add_argument("--listen", action="append", default=[], metavar="EP")
+    p.add_argument("--zenoh-config", metavar="FILE")
+    p.add_argument("--namespace", default="")
+    p.add_argument("--trials", type=int, help="stop after this many trials")
+    if add_args is not None:
+        add_args(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s: %(message)s")
+    try:
+        bus = Bus(BusConfig(listen=args.listen, connect=args.connect, config_file=args.zenoh_config,
+                            namespace=args.namespace), node)
+    except BusError as exc:
+        print(f"{node}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        played = play(bus, args)
+        logging.getLogger(f"fmrc.{node}").info("played %d trials", played)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bus.close()
+    return 0

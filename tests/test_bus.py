@@ -6,10 +6,8 @@ import json
 import math
 import subprocess
 import sys
-import threading
 import time
 
-import msgspec
 import numpy as np
 import pytest
 

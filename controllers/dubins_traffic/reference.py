@@ -18,7 +18,6 @@ pose tracker's key for other cars, the mode service, and its velocity key.
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
@@ -28,11 +27,12 @@ import time
 
 import numpy as np
 
-from fmrc.bus import Bus, BusConfig, BusError
+from fmrc.bus import Bus, BusError
 from fmrc.domains.dubins_traffic.generator import EGO, ProblemInstance
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry
 from fmrc.domains.dubins_traffic.maestro import Mode
 from fmrc.domains.dubins_traffic.messages import Odometry, TrackedPoses, twist
+from fmrc.launch import controller_main
 from fmrc.domains.dubins_traffic.paths import LaneDriver, free_distance, graph_distances, project
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, TRACKED, odom_key, velocity_key
 from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
@@ -152,9 +152,10 @@ class ReferenceController:
     def _mode(self, mode: Mode) -> bool:
         return self.bus.call(MODE, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
 
-    def run(self, give_up_after: float = 10.0) -> int:
+    def run(self, max_trials: int | None = None, give_up_after: float = 10.0) -> int:
+        """Play trials until ``max_trials`` were started or the maestro stops answering."""
         silent_since = time.monotonic()
-        while True:
+        while max_trials is None or self.trials < max_trials:
             try:
                 ready = self._mode(Mode.READY)
                 silent_since = time.monotonic()
@@ -178,22 +179,12 @@ class ReferenceController:
             if self._mode(Mode.START):
                 self.trials += 1
                 log.info("trial %d started: %d goals", self.trials, len(inst.goals))
+        return self.trials
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--connect", action="append", default=[])
-    p.add_argument("--namespace", default="")
-    args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
-    bus = Bus(BusConfig(connect=args.connect, namespace=args.namespace), "dubins_reference_controller")
-    try:
-        ReferenceController(bus).run()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        bus.close()
-    return 0
+    return controller_main("dubins_reference_controller", lambda bus, args: ReferenceController(bus).run(args.trials),
+                           description=__doc__.split("\n")[0], argv=argv)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ that is the reference controller's job.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
 from math import comb
@@ -25,8 +24,8 @@ from math import comb
 import numpy as np
 from scipy.optimize import linprog
 
-from fmrc.bus import Bus, BusConfig, BusError
 from fmrc.domains.integrator_chains.client import ChainsClient
+from fmrc.launch import controller_main
 from fmrc.domains.integrator_chains.instance import ProblemInstance
 from fmrc.domains.integrator_chains.polytope import Polytope
 
@@ -121,28 +120,8 @@ class HonestPolicy:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--connect", action="append", default=[])
-    p.add_argument("--listen", action="append", default=[])
-    p.add_argument("--zenoh-config")
-    p.add_argument("--namespace", default="")
-    p.add_argument("--trials", type=int, help="stop after this many trials")
-    args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s: %(message)s")
-    try:
-        bus = Bus(BusConfig(listen=args.listen, connect=args.connect, config_file=args.zenoh_config,
-                            namespace=args.namespace), "controller")
-    except BusError as exc:
-        print(f"honest controller: {exc}", file=sys.stderr)
-        return 2
-    try:
-        played = ChainsClient(bus, HonestPolicy()).run(args.trials)
-        log.info("played %d trials", played)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        bus.close()
-    return 0
+    return controller_main("controller", lambda bus, args: ChainsClient(bus, HonestPolicy()).run(args.trials),
+                           description=__doc__.splitlines()[0], argv=argv)
 
 
 if __name__ == "__main__":

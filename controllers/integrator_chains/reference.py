@@ -56,7 +56,6 @@ applied a stale one):
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import logging
 import math
@@ -69,7 +68,7 @@ from typing import Iterator
 
 import numpy as np
 
-from fmrc.bus import Bus, BusConfig, BusError
+from fmrc.bus import Bus
 from fmrc.domains.integrator_chains.checker import INPUT_OUTSIDE_U, SAFETY_KINDS, check_motion
 from fmrc.domains.integrator_chains.client import ChainsClient
 from fmrc.domains.integrator_chains.dynamics import Chain, chain_matrices
@@ -78,6 +77,7 @@ from fmrc.domains.integrator_chains.oracle import (Answer, Realizable, Unrealiza
                                                    verify_witness)
 from fmrc.domains.integrator_chains.oracle import decide as oracle_decide
 from fmrc.domains.integrator_chains.polytope import TOLERANCE, Polytope
+from fmrc.launch import controller_main
 from fmrc.domains.integrator_chains.spec import SPEC_KEY, Spec, spec_of
 
 log = logging.getLogger("fmrc.controller.reference")
@@ -589,33 +589,16 @@ class _AbstainGate:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--connect", action="append", default=[])
-    p.add_argument("--listen", action="append", default=[])
-    p.add_argument("--zenoh-config")
-    p.add_argument("--namespace", default="")
-    p.add_argument("--trials", type=int, help="stop after this many trials")
-    p.add_argument("--speed", type=float, default=SPEED, help="fraction of U used by the nominal plan (0, 1]")
-    args = p.parse_args(argv)
-    if not 0 < args.speed <= 1:
-        p.error("--speed must be in (0, 1]")
-    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s: %(message)s")
-    try:
-        bus = Bus(BusConfig(listen=args.listen, connect=args.connect, config_file=args.zenoh_config,
-                            namespace=args.namespace), "controller")
-    except BusError as exc:
-        print(f"reference controller: {exc}", file=sys.stderr)
-        return 2
-    policy = ReferencePolicy(args.speed)
-    oracle_decide(ProblemInstance.from_json(_WARMUP))  # imports and first-call costs before trial 1
-    try:
-        played = AbstainingClient(bus, policy).run(args.trials)
-        log.info("played %d trials", played)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        bus.close()
-    return 0
+    def add_args(p) -> None:
+        p.add_argument("--speed", type=float, default=SPEED, help="fraction of U used by the nominal plan (0, 1]")
+
+    def play(bus: Bus, args) -> int:
+        if not 0 < args.speed <= 1:
+            raise SystemExit("--speed must be in (0, 1]")
+        oracle_decide(ProblemInstance.from_json(_WARMUP))  # imports and first-call costs before trial 1
+        return AbstainingClient(bus, ReferencePolicy(args.speed)).run(args.trials)
+
+    return controller_main("controller", play, description=__doc__.splitlines()[0], argv=argv, add_args=add_args)
 
 
 _WARMUP = {"version": 0, "Xinit": [0.0, 0.0], "period": 0.05,

@@ -11,7 +11,7 @@ from fmrc.domains.dubins_traffic.collision import colliding_pairs
 from fmrc.domains.dubins_traffic.dynamics import step
 from fmrc.domains.dubins_traffic.generator import TrialsConfig
 from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode, Phase, Publish, TrialDone, trajectory_poses
-from fmrc.domains.dubins_traffic.messages import ModelStates, Twist, Vector3, twist
+from fmrc.domains.dubins_traffic.messages import Twist, Vector3, twist
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODEL_STATES
 
 S = 1_000_000_000

@@ -3,7 +3,6 @@ criteria's orderings under any valid weights, rules files, tables and the leader
 
 from __future__ import annotations
 
-import copy
 import json
 
 import numpy as np

@@ -134,3 +134,20 @@ def test_controller_none_waits_for_an_external_controller_started_as_a_node(tmp_
         stop_process(external)
     assert session.returncode == 0, (tmp_path / "run.log").read_text()
     assert len(load(results)["trials"]) == 2
+
+
+def test_a_killed_launcher_takes_its_children_with_it(tmp_path):
+    results = tmp_path / "results.json"
+    proc = start([sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", free_tcp_endpoint(),
+                  "--results", str(results), "--trials", "5"], tmp_path / "run.log")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(_children_of(proc.pid)) < 3:
+        time.sleep(0.1)
+    children = _children_of(proc.pid)
+    assert len(children) == 3
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and any(_alive(p) for p in children):
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in children)

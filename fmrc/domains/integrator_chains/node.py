@@ -13,7 +13,7 @@ import time
 
 from ...bus import BadMessage, Bus
 from ...bus.clock import RealClock
-from ...msgs import Clock, ModeReply, ModeRequest, Time, TrialSummary
+from ...msgs import Clock, ModeReply, ModeRequest, TrialSummary
 from ...results import ResultsWriter
 from .messages import VectorStamped
 from .lasso import LassoStamped, MinimumExecutionTime

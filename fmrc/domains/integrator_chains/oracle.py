@@ -82,7 +82,6 @@ in earliest-deadline order; the slack left is reported.  Otherwise Unknown.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from math import comb, factorial
 from typing import Union
 

@@ -118,7 +118,7 @@ def timeseries_figure(inst: ProblemInstance, rows: np.ndarray, out: Path, states
     n = inst.n
     t = rows[:, 0] + rows[:, 1] * 1e-9
     t = t - t[0]
-    panels = [(f"state", states, 2 + n), ("input", inputs, 2)]
+    panels = [("state", states, 2 + n), ("input", inputs, 2)]
     panels = [p for p in panels if p[1]]
     fig, axs = plt.subplots(len(panels), 1, figsize=(8, 3.2 * len(panels)), squeeze=False)
     for ax, (title, idx, offset) in zip(axs[:, 0], panels):
