@@ -12,6 +12,7 @@ kind of machine: p99 1.08 ms, max 70.7 ms, drift 52 ms, 3.2 % CPU, 12 MB.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -19,6 +20,16 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import chain_instance, run_session  # noqa: E402
+
+
+def steal_ms() -> float:
+    """CPU time the hypervisor took from this virtual machine so far (/proc/stat), in ms: a step
+    can be late by however long the whole VM was descheduled, whatever the runner does."""
+    try:
+        fields = open("/proc/stat").readline().split()
+        return int(fields[8]) * 1000 / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
 
 
 def main() -> None:
@@ -29,18 +40,20 @@ def main() -> None:
     args = ap.parse_args()
     print(f"# {' '.join(sys.argv)}")
     print(f"{'period':>6} {'n*m':>5} {'steps':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'drift ms':>8} "
-          f"{'runner CPU':>10} {'peak RSS MB':>11}")
+          f"{'runner CPU':>10} {'peak RSS MB':>11} {'worst step':>10} {'VM steal ms':>11}")
     with tempfile.TemporaryDirectory() as tmp:
         for period in args.periods:
             for size in args.sizes:
                 n, m = (int(v) for v in size.split("x"))
+                steal0 = steal_ms()
                 results, (cpu, rss) = run_session(Path(tmp) / f"{period}-{size}", [chain_instance(n, m, period)],
                                                   duration=args.seconds, clock="realtime", watch_runner=True)
                 t = results["trials"][0]
                 st = t["step_timing"]
                 print(f"{period:>6} {n * m:>5} {st['steps']:>6} {st['abs_error_ms_p50']:>7.3f} "
                       f"{st['abs_error_ms_p99']:>7.3f} {st['abs_error_ms_max']:>7.3f} {st['drift_ms']:>8.3f} "
-                      f"{cpu * 100:>9.1f}% {rss / 2**20:>11.1f}", flush=True)
+                      f"{cpu * 100:>9.1f}% {rss / 2**20:>11.1f} {st.get('worst_step', '-'):>10} "
+                      f"{steal_ms() - steal0:>11.0f}", flush=True)
 
 
 if __name__ == "__main__":

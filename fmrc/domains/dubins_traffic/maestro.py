@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from ...events import Log, Publish, timing_stats
 from ...msgs import Header, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import clamp_inputs, spawn_poses, step
@@ -60,21 +61,9 @@ class Phase(str, enum.Enum):
 
 
 @dataclass
-class Publish:
-    name: str
-    msg: Any
-
-
-@dataclass
 class TrialDone:
     record: dict
     instance_stamp: Time
-
-
-@dataclass
-class Log:
-    level: str
-    text: str
 
 
 Event = Publish | TrialDone | Log
@@ -389,10 +378,7 @@ class MaestroCore:
             if t.first_wall_ns is not None and t.last_wall_ns > t.first_wall_ns:
                 rec["lockstep_steps_per_s"] = (t.steps - 1) / ((t.last_wall_ns - t.first_wall_ns) / 1e9)
         if t.lateness_ns:
-            err = np.abs(np.asarray(t.lateness_ns, dtype=float)) / 1e6
-            rec["step_timing"] = {"steps": len(err), "abs_error_ms_p50": float(np.percentile(err, 50)),
-                                  "abs_error_ms_p99": float(np.percentile(err, 99)),
-                                  "abs_error_ms_max": float(err.max()), "drift_ms": t.lateness_ns[-1] / 1e6}
+            rec["step_timing"] = timing_stats(t.lateness_ns, self.period_ns)
         return rec
 
 

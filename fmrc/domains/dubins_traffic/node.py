@@ -20,7 +20,8 @@ from ...bus import BadMessage, Bus
 from ...bus.clock import RealClock
 from ...msgs import Clock, ModeReply, ModeRequest, TrialSummary
 from ...results import ResultsWriter
-from .maestro import Log, MaestroCore, Phase, Publish, TrialDone
+from ...events import Log, Publish
+from .maestro import MaestroCore, Phase, TrialDone
 from .messages import MonitorReport, Twist
 from .protocol import CLOCK, INSTANCE, MODE, MODEL_STATES, REPORT, SUMMARY, odom_key, velocity_key
 

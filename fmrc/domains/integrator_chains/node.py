@@ -18,7 +18,8 @@ from ...results import ResultsWriter
 from .messages import VectorStamped
 from .lasso import LassoStamped, MinimumExecutionTime
 from .protocol import CLOCK, INPUT, INSTANCE, LABELS, LASSO, MIN_EXECUTION_TIME, MODE, STATE, SUMMARY
-from .runner import DynamaestroCore, Log, Phase, Publish, TrialDone
+from ...events import Log, Publish
+from .runner import DynamaestroCore, Phase, TrialDone
 
 log = logging.getLogger("fmrc.dynamaestro")
 

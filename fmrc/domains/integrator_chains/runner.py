@@ -23,6 +23,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ...events import Log, Publish, timing_stats
 from ...msgs import Header, LabelStamped, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import Chain
@@ -62,20 +63,8 @@ class InputPolicy(str, enum.Enum):
 
 
 @dataclass
-class Publish:
-    name: str
-    msg: Any
-
-
-@dataclass
 class TrialDone:
     record: dict
-
-
-@dataclass
-class Log:
-    level: str  # "debug" | "info" | "warning"
-    text: str
 
 
 Event = Publish | TrialDone | Log
@@ -453,19 +442,6 @@ class DynamaestroCore:
             if self.clock == "lockstep" and wall > 0:
                 rec["lockstep_steps_per_s"] = t.steps / wall
         return rec
-
-
-def timing_stats(lateness_ns: list[int], period_ns: int) -> dict:
-    """|actual - nominal| percentiles (ms) and the drift of the last step."""
-    err = np.abs(np.asarray(lateness_ns, dtype=float)) / 1e6
-    return {
-        "steps": len(lateness_ns),
-        "abs_error_ms_p50": float(np.percentile(err, 50)),
-        "abs_error_ms_p99": float(np.percentile(err, 99)),
-        "abs_error_ms_max": float(err.max()),
-        "drift_ms": lateness_ns[-1] / 1e6,
-        "period_ms": period_ns / 1e6,
-    }
 
 
 def generated_source(conf: TrialsConfig, seed: int) -> TrialSource:
