@@ -26,6 +26,9 @@ bench: install
 	$(PY) tools/bench/roundtrip.py
 	$(PY) tools/bench/lockstep.py
 	$(PY) tools/bench/realtime.py --seconds 60
+	$(PY) tools/bench/ic_checker.py
+	$(PY) tools/bench/ic_controller.py
+	$(PY) tools/bench/dubins_sim.py
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
