@@ -1,6 +1,7 @@
 """Reference controller of Dubins traffic: visits the goals again and again, lawfully, without collisions.
 
-Route: the goals in the instance's order, cyclically; at each intersection the
+Route: the goals cyclically, in the order of the shortest walk (in hops) through
+all of them from where the car starts; at each intersection the
 next segment is the first step of a shortest path (in hops) to the current
 goal, a U-turn costing two extra hops, so it reverses only at dead ends or when
 that is really shorter.  Motion: the right lane of each segment and arcs across
@@ -8,8 +9,12 @@ intersections (`fmrc.domains.dubins_traffic.paths.LaneDriver`).  Safety: it
 slows and stops for any sensed car on its path ahead (pose tracker, within the
 sensing radius).  Overtaking: only when a car stands still in its own lane
 ahead for `WAIT_BEFORE_OVERTAKE` seconds, the overtake can end before the
-lane does, and nobody is in the other lane ahead; it moves into the other
-lane, passes, and moves back.
+lane does and within the sensing radius, and nobody is sensed in the other
+lane from here to the end of the lane; it moves into the other lane, passes,
+and moves back.  If a car comes into sight in the other lane before it has
+drawn level with the blocker, it gives up and goes back behind the blocker.
+(A car coming the other way from beyond the sensing radius during the
+manoeuvre is trusted to stop for a car in its path, as every e-agent does.)
 
 It uses nothing but the public protocol: the instance, `ego/odom` (its own
 pose; one command per odometry message, which is what lockstep needs), the
@@ -18,6 +23,7 @@ pose tracker's key for other cars, the mode service, and its velocity key.
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import math
@@ -46,20 +52,34 @@ STANDING = 0.03  # m/s
 class ReferencePolicy:
     """Pure policy: (time, own pose, sensed cars) -> (u, omega)."""
 
-    def __init__(self, instance: ProblemInstance, cruise: float = 0.5) -> None:
+    def __init__(self, instance: ProblemInstance, cruise: float | None = None) -> None:
         self.instance = instance
         self.geometry = LaneGeometry(instance.rnd, instance.vehicle.width)
         self.body = instance.vehicle
         self.goals = list(instance.goals)
         self.target = 0
         self._dist = {g: graph_distances(self.geometry, g) for g in self.goals}
+        self._ordered = False
         self.driver = LaneDriver(self.geometry, instance.umax, instance.omega_max, self._choose,
-                                 cruise=min(cruise, 0.9 * instance.umax))
+                                 cruise=0.9 * instance.umax if cruise is None else min(cruise, 0.9 * instance.umax))
         self._started = False
         self._seen: dict[str, tuple[float, np.ndarray]] = {}  # name -> (time it last moved, pose then)
-        self._overtaking: tuple[int, float] | None = None  # (lane arc id, arc length past which we return)
+        # (lane arc id, arc length past which we return, the blocker's arc length, its name)
+        self._overtaking: tuple[int, float, float, str] | None = None
+
+    def _order_goals(self, at) -> None:
+        """Visit the goals in the order of the shortest walk (in hops) from where we start."""
+        self._ordered = True
+        if len(self.goals) > 7:
+            return
+        def cost(order):
+            legs = [self._dist[order[0]][at]] + [self._dist[b][a] for a, b in zip(order, order[1:])]
+            return sum(legs) + self._dist[order[0]][order[-1]] * 1e-3  # ties: the shorter lap
+        self.goals = list(min(itertools.permutations(self.goals), key=cost))
 
     def _choose(self, prev, at):
+        if not self._ordered:
+            self._order_goals(at)
         if at == self.goals[self.target]:
             self.target = (self.target + 1) % len(self.goals)
         dist = self._dist[self.goals[self.target]]
@@ -91,9 +111,13 @@ class ReferencePolicy:
         arc, lane = d.arcs[0]
         lane_w = self.geometry.lane_width
         if self._overtaking is not None:
-            arc_id, back_at = self._overtaking
+            arc_id, back_at, s_b, name = self._overtaking
             if arc_id != id(arc) or d.s >= back_at:
                 self._overtaking, d.offset = None, 0.0
+            elif d.s < s_b - self.body.length - 0.3 and not self._other_lane_free(names, xy, name):
+                # a car came into sight in the other lane before we drew level: back behind the blocker
+                self._overtaking, d.offset = None, 0.0
+                log.info("overtaking of %s abandoned: a car comes the other way", name)
             return
         if not lane or not len(names):
             return
@@ -108,11 +132,20 @@ class ReferencePolicy:
         back_at = s_b + self.body.length + 0.3
         if abs(lat_b) > lane_w / 2 or back_at + 0.25 > arc.length:
             return  # not in our lane, or no room to get back before the lane ends
-        others = np.delete(xy, k, axis=0)
-        clear, _ = free_distance(d.ahead(arc.length - d.s + 1.0, offset=lane_w), others, self.body.width + 0.3)
-        if math.isinf(clear):
-            self._overtaking, d.offset = (id(arc), back_at), lane_w
+        if back_at - d.s + self.body.length + 0.5 > self.instance.sensing_radius:
+            return  # we could not see whether the other lane is free for the whole manoeuvre
+        if self._other_lane_free(names, xy, name):
+            self._overtaking, d.offset = (id(arc), back_at, s_b, name), lane_w
             log.info("overtaking %s standing in our lane", name)
+
+    def _other_lane_free(self, names: list[str], xy: np.ndarray, blocker: str) -> bool:
+        """Nobody sensed in the other lane from here to the end of this lane (and a little beyond)."""
+        d = self.driver
+        arc, _ = d.arcs[0]
+        others = np.array([p for n, p in zip(names, xy) if n != blocker]).reshape(-1, 2)
+        clear, _ = free_distance(d.ahead(arc.length - d.s + 1.0, offset=self.geometry.lane_width), others,
+                                 self.body.width + 0.3)
+        return math.isinf(clear)
 
 
 class ReferenceController:

@@ -3,7 +3,11 @@
 Every e-agent drives like a car of the rules: same body, same unicycle, same
 bounds, following the right lane of a segment and turning along arcs across
 intersections (`paths.LaneDriver`), and it slows and stops for any car on its
-path ahead (it never rams a car in front of it).  Strategies, chosen per
+path ahead (it never rams a car in front of it).  Two cars that wait for
+each other (typically two arcs crossing an intersection square close by)
+would wait for ever; so an e-agent that has waited for `PATIENCE` seconds
+(drawn per agent, so that two do not give in at once) keeps only the
+clearance its body needs and squeezes past.  Strategies, chosen per
 e-agent in the trials configuration (`strategy`, `params`):
 
 - ``wander``: at each intersection a random next segment (reversing only at a
@@ -43,6 +47,8 @@ from .protocol import INSTANCE, MODEL_STATES, velocity_key
 log = logging.getLogger("fmrc.dubins_traffic.eagent")
 
 STRATEGIES = ("wander", "blocker", "follower")
+STANDING = 0.02  # m/s: slower than this, an e-agent is waiting
+PATIENCE = (2.0, 4.0)  # s of waiting (drawn per agent) before it squeezes past a standing car
 
 
 class EAgent:
@@ -73,6 +79,8 @@ class EAgent:
         self._stopped_until: float | None = None
         self._breaking = False
         self._started = False
+        self._waiting_since: float | None = None
+        self._patience = float(self.rng.uniform(*PATIENCE))  # distinct per agent: no two give in at once
 
     # -- route choice ----------------------------------------------------------
     def _choose(self, prev: Any, at: Any) -> Any:
@@ -101,9 +109,21 @@ class EAgent:
         self._choose_lane(others)
         clearance = self.body.width + 0.1
         look = self.body.length + self.gap + 1.0
-        free, _ = free_distance(self.driver.ahead(look), others, clearance)
+        ahead = self.driver.ahead(look)
+        free, _ = free_distance(ahead, others, clearance)
         margin = clearance + self.gap - self.body.width / 2
         u_wanted = max(0.0, 2.0 * (free - margin))
+        if u_wanted < STANDING:
+            if self._waiting_since is None:
+                self._waiting_since = t
+            if t - self._waiting_since >= self._patience:
+                # standing for long behind a car that does not move either: squeeze past it
+                # as closely as the bodies allow (breaks mutual waits at intersections)
+                tight = self.body.width + 0.02
+                free, _ = free_distance(ahead, others, tight)
+                u_wanted = max(0.0, 2.0 * (free - (tight + 0.05 - self.body.width / 2)))
+        else:
+            self._waiting_since = None
         u_wanted = min(u_wanted, self._blocker_speed(t))
         return self.driver.steer(pose, u_wanted)
 
