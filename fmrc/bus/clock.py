@@ -32,3 +32,12 @@ class RealClock:
         while time.monotonic_ns() < mono_deadline:
             pass
         return self.now_ns()
+
+    def sleep_until_released(self, lock, deadline_ns: int) -> int:
+        """``sleep_until`` with ``lock`` (held once by the caller) released meanwhile, so that
+        callbacks (inputs, mode requests) are taken while a node waits for its next step."""
+        lock.release()
+        try:
+            return self.sleep_until(deadline_ns)
+        finally:
+            lock.acquire()

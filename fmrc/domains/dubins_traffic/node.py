@@ -156,11 +156,7 @@ class MaestroNode:
 
     def _realtime_step(self) -> None:
         target = self.core.next_step_ns()
-        self._cv.release()
-        try:
-            woke = self.clock.sleep_until(target)
-        finally:
-            self._cv.acquire()
+        woke = self.clock.sleep_until_released(self._cv, target)
         if self.core.next_step_ns() == target:
             self._dispatch(self.core.step(actual_ns=woke))
 

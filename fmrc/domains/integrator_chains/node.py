@@ -127,12 +127,7 @@ class DynamaestroNode:
 
     def _realtime_step(self) -> None:
         target = self.core.next_step_ns()
-        # sleep without the lock so that inputs and requests are taken meanwhile
-        self._cv.release()
-        try:
-            woke = self.clock.sleep_until(target)
-        finally:
-            self._cv.acquire()
+        woke = self.clock.sleep_until_released(self._cv, target)
         if self.core.next_step_ns() == target:  # not paused/restarted while asleep
             self._dispatch(self.core.step(actual_ns=woke))
 
