@@ -24,7 +24,8 @@ def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_
         "number_trials": 2, "duration_bounds": [8, 8], "number_goals_bounds": [2, 2]}))
     results = tmp_path / "results.json"
     out = subprocess.run([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
-                          "--trialconf", str(conf), "--seed", "3", "--clock", "lockstep", "--results", str(results)],
+                          "--trialconf", str(conf), "--seed", "3", "--clock", "lockstep", "--step-budget", "5",
+                          "--results", str(results)],
                          capture_output=True, text=True, timeout=120, cwd=REPO)
     assert out.returncode == 0, out.stderr + out.stdout
     assert "dubins traffic" in out.stdout and "2016" in out.stdout

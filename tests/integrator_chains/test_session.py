@@ -20,9 +20,12 @@ from ..conftest import REPO, start
 def fmrc_run(tmp_path, *extra, timeout=180):
     results = tmp_path / "results.json"
     ep = free_tcp_endpoint()
+    # a generous lockstep budget: these tests check that the controller answers every state,
+    # which a loaded CI machine must not turn into a missed 0.2 s budget
+    budget = [] if "--step-budget" in extra else ["--step-budget", "5"]
     out = subprocess.run([sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", ep,
-                          "--results", str(results), *extra], capture_output=True, text=True, timeout=timeout,
-                         cwd=REPO)
+                          "--results", str(results), *budget, *extra], capture_output=True, text=True,
+                         timeout=timeout, cwd=REPO)
     return out, results
 
 
