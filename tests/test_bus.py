@@ -176,3 +176,22 @@ def test_join_failure_is_a_clear_error(endpoint):
 
     with pytest.raises(BusError, match="cannot join the bus"):
         Bus(BusConfig(connect=[endpoint]), "lonely")  # nobody listens on this free port
+
+
+def test_fmrc_echo_prints_the_messages_on_a_key(bus_factory, router):
+    proc = subprocess.Popen([sys.executable, "-m", "fmrc", "echo", "/state", "--count", "2", "--connect", router,
+                             "--namespace", "team1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO)
+    pub = bus_factory("runner", "team1").publisher("/state")
+    other = bus_factory("runner", "team2").publisher("/state")
+    deadline = time.monotonic() + 30
+    k = 0
+    while proc.poll() is None and time.monotonic() < deadline:
+        other.put(VectorStamped(Header(Time(99, 0)), Vector([9.0])))  # another namespace: not shown
+        pub.put(VectorStamped(Header(Time(k, 0)), Vector([float(k)])))
+        k += 1
+        time.sleep(0.2)
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    lines = [json.loads(line) for line in out.splitlines()]
+    assert len(lines) == 2 and all(line["header"]["stamp"]["sec"] != 99 for line in lines)
