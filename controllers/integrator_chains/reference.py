@@ -26,7 +26,14 @@ exact; see the oracle's docstring for why the output then never leaves the
 segment).  The profile uses the fraction ``speed`` (default 0.9) of U along
 the segment's direction, exactly for any H-polytope U containing 0 in its
 interior, leaving headroom for corrections.  For form (8) the witness is
-already in earliest-deadline order; the planner checks the planned first lap
+already in earliest-deadline order;
+for form (7) consecutive moves overlap in time at each waypoint where the cut
+corner's bounding box is free, the summed inputs stay in 0.9·U and no goal
+visit is lost (``blended``), so the flight does not stop at every waypoint.
+For m <= 2 the profile is the time-optimal bang-bang one (it equals the
+B-spline's; for m = 3 bang-bang is optional, ``BANG_BANG_3``, off: it saturates
+U throughout and leaves no headroom for resynchronisation).  For form (8) the planner
+checks the planned first lap
 against the deadlines (counting the time already spent deciding) and flies at
 full speed if 0.9 would miss one.
 
@@ -50,8 +57,9 @@ applied a stale one):
    per axis (deadbeat: the chain is controllable in m steps), trying growing L
    until the corrected inputs are in U and the corrected motion passes the
    exact checker;
-3. otherwise brake to rest (minimum-norm inputs cancelling every derivative),
-   ask the oracle for a new witness from the rest point and fly that.
+3. otherwise brake to rest with a brake the exact checker accepts (a braking
+   LP inside a free box around the output, then minimum-norm brakes; if none
+   is safe, the least violating one), ask the oracle for a new witness from the rest point and fly that.
 """
 
 from __future__ import annotations
@@ -89,6 +97,7 @@ DECISION_VERIFY_ROWS = 1024  # rows verified before the decision is sent
 MATCH_TOL = 1e-10  # received vs planned state: beyond rounding, a real deviation
 SEARCH_BACK = 8  # rows searched backwards for the received state (lag after a dropped input)
 DEADLINE_MARGIN = 0.02  # s added to the time spent deciding when checking form (8) deadlines
+BANG_BANG_3 = False  # m = 3: time-optimal bang-bang profile (saturates U throughout: little headroom left)
 
 
 # -- rest-to-rest segments -----------------------------------------------------------
@@ -103,19 +112,58 @@ def direction_scale(U: Polytope | None, d: np.ndarray) -> float:
     return float(np.min(U.K[rows] / hd[rows])) if np.any(rows) else math.inf
 
 
-def rest_to_rest(delta: np.ndarray, m: int, period: float, vmax: float) -> np.ndarray:
-    """Inputs (rows, n) moving the output by ``delta`` from rest to rest along a straight line,
-    with the scalar profile bounded by ``vmax`` (input = delta·v, |v| <= vmax)."""
+def unit_profile(m: int, period: float, vmax: float) -> np.ndarray:
+    """Scalar inputs v (one per period, |v| <= vmax) moving s from 0 to 1, rest to rest, with s
+    monotone in continuous time (so the output y = a + (b - a)·s never leaves the segment).
+
+    m <= 3: the time-optimal bang-bang profile with switching times rounded up to whole
+    periods (m = 1: constant speed; m = 2: +a, -a; m = 3: +a, -a, -a, +a, each piece tau,
+    displacement 2·a·tau³; velocity rises on [0, 2 tau] and falls back to 0 by symmetry).
+    m > 3: the m-th derivative of the B-spline of the oracle's docstring (m pieces of width w)."""
+    if m == 1:
+        steps = max(1, math.ceil(1.0 / (vmax * period) - 1e-12))
+        return np.full(steps, 1.0 / (steps * period))
+    if m == 2:
+        steps = max(1, math.ceil(math.sqrt(1.0 / vmax) / period - 1e-12))
+        a = 1.0 / (steps * period) ** 2
+        return np.r_[np.full(steps, a), np.full(steps, -a)]
+    if m == 3 and BANG_BANG_3:
+        steps = max(1, math.ceil((0.5 / vmax) ** (1.0 / 3.0) / period - 1e-12))
+        a = 0.5 / (steps * period) ** 3
+        return np.r_[np.full(steps, a), np.full(2 * steps, -a), np.full(steps, a)]
     cmax = comb(m - 1, (m - 1) // 2)
     steps = max(1, math.ceil((cmax / vmax) ** (1.0 / m) / period - 1e-12))
     w = steps * period
     values = np.array([(-1) ** k * comb(m - 1, k) / w**m for k in range(m)])
-    return np.repeat(values, steps)[:, None] * delta[None, :]
+    return np.repeat(values, steps)
+
+
+def rest_to_rest(delta: np.ndarray, m: int, period: float, vmax: float) -> np.ndarray:
+    """Inputs (rows, n) moving the output by ``delta`` from rest to rest along a straight line,
+    with the scalar profile bounded by ``vmax`` (input = delta·v, |v| <= vmax)."""
+    return unit_profile(m, period, vmax)[:, None] * delta[None, :]
+
+
+@lru_cache(maxsize=512)
+def _unit(m: int, period: float, vmax: float) -> tuple[np.ndarray, np.ndarray]:
+    """(v, s): the unit profile and s after each whole period (s[0] = 0, s[-1] = 1), exactly:
+    s(t) = Σ_p Δv_p·(t - t_p)₊^m / m! over the jumps Δv_p of the piecewise-constant v."""
+    v = unit_profile(m, period, vmax)
+    jumps = np.diff(np.r_[0.0, v, 0.0])
+    at = np.flatnonzero(jumps)
+    t = np.arange(len(v) + 1, dtype=float)
+    lag = np.maximum(t[:, None] - at[None, :], 0.0) * period
+    s = (lag**m / math.factorial(m)) @ jumps[at]
+    s[0], s[-1] = 0.0, 1.0
+    return v, s
 
 
 def segment_inputs(instance: ProblemInstance, waypoints: list[np.ndarray], loop_start: int,
-                   speed: float) -> Iterator[np.ndarray]:
-    """Input blocks: the prefix and first lap, then the loop forever; rest holds where nothing moves."""
+                   speed: float, blend: bool = False) -> Iterator[np.ndarray]:
+    """Input blocks: the prefix and first lap, then the loop forever; rest holds where nothing moves.
+
+    ``blend``: consecutive segments overlap in time where that is safe (``blended``); the prefix
+    with the first lap is then one block, and the loop another, each from rest to rest."""
     n, m, h = instance.n, instance.m, instance.period
     hold = np.zeros((CHUNK, n))
 
@@ -127,6 +175,12 @@ def segment_inputs(instance: ProblemInstance, waypoints: list[np.ndarray], loop_
         return rest_to_rest(d, m, h, vmax) if vmax > 0 else None
 
     pairs = list(zip(waypoints[:-1], waypoints[1:]))
+    if blend:
+        first, loop = blended(instance, pairs, speed), blended(instance, pairs[loop_start:], speed)
+        if len(first):
+            yield first
+        while True:
+            yield loop if len(loop) else hold
     for a, b in pairs:
         blk = block(a, b)
         if blk is not None:
@@ -137,6 +191,105 @@ def segment_inputs(instance: ProblemInstance, waypoints: list[np.ndarray], loop_
             yield from loop
         else:
             yield hold
+
+
+def _boxes(instance: ProblemInstance):
+    """(Y box or None, obstacle boxes, goal boxes) when every region is a box, else None."""
+    Y = None
+    if instance.Y is not None:
+        Y = as_box(instance.Y)
+        if Y is None:
+            return None
+    obs = [as_box(o.poly) for o in instance.obstacles]
+    goals = [as_box(g.poly) for g in instance.goals]
+    if any(b is None for b in obs + goals):
+        return None
+    return Y, obs, goals
+
+
+OVERLAP_FRACTIONS = (1.0, 0.8, 0.6, 0.45, 0.3, 0.2, 0.1, 0.05)
+
+
+def blended(instance: ProblemInstance, pairs: list[tuple[np.ndarray, np.ndarray]], speed: float) -> np.ndarray:
+    """Rest-to-rest moves along the segments, each started before the previous one ends.
+
+    The output is the sum of the moves, y = a_0 + Σ d_j·s_j(t - t_j), with each s_j monotone
+    from 0 to 1.  At most two moves overlap at a time; while moves j and j+1 overlap by o
+    rows, y stays in the parallelogram b - [0, ε1]·d_j + [0, ε2]·d_{j+1} at their common
+    waypoint b (ε1 = 1 - s_j at the start of the overlap, ε2 = s_{j+1} at its end) and is on
+    the segments otherwise.  For each corner the longest overlap is taken such that
+
+    * the parallelogram's bounding box lies in Y and misses every obstacle (inflated),
+    * the summed inputs lie in ``speed``·U (the headroom for corrections is kept),
+    * every goal the cut-off corner meets contains the corner's first or last point (which
+      the output passes through), so no visit of the polyline is lost.
+
+    Returns the inputs (rows, n).  Not a box instance: no overlaps (plain rest to rest)."""
+    inst = instance
+    n, m, h = inst.n, inst.m, inst.period
+    segs = []  # (a, b, d, v·d rows, s)
+    for a, b in pairs:
+        d = np.asarray(b, float) - np.asarray(a, float)
+        if not np.any(d):
+            continue
+        vmax = speed * direction_scale(inst.U, d)
+        if not vmax > 0:
+            continue
+        v, sc = _unit(m, h, vmax)
+        segs.append((np.asarray(a, float), np.asarray(b, float), d, v[:, None] * d[None, :], sc))
+    if not segs:
+        return np.zeros((0, n))
+    boxes = _boxes(inst)
+    inflate = 4 * TOLERANCE
+    overlaps = [0] * (len(segs) - 1)
+    if boxes is not None:
+        Y, obs, goals = boxes
+        prev = 0
+        for j in range(len(segs) - 1):
+            _, b, d1, u1, s1 = segs[j]
+            _, _, d2, u2, s2 = segs[j + 1]
+            T1, T2 = len(u1), len(u2)
+            omax = min(T1 - prev, T2)
+            chosen = 0
+            for frac in OVERLAP_FRACTIONS:
+                o = int(omax * frac)
+                if o <= 0:
+                    break
+                if _corner_ok(inst, Y, obs, goals, b, d1, d2, 1.0 - s1[T1 - o], s2[o],
+                              u1[T1 - o:] + u2[:o], speed, inflate):
+                    chosen = o
+                    break
+            overlaps[j] = prev = chosen
+    total = sum(len(sg[3]) for sg in segs) - sum(overlaps)
+    out = np.zeros((total, n))
+    t = 0
+    for j, sg in enumerate(segs):
+        out[t:t + len(sg[3])] += sg[3]
+        t += len(sg[3]) - (overlaps[j] if j < len(overlaps) else 0)
+    return out
+
+
+def _corner_ok(instance: ProblemInstance, Y, obs, goals, b: np.ndarray, d1: np.ndarray, d2: np.ndarray,
+               e1: float, e2: float, window: np.ndarray, speed: float, inflate: float) -> bool:
+    p1, p2 = b - e1 * d1, b + e2 * d2
+    corners = np.array([b, p1, p2, p1 + p2 - b])
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    if Y is not None and (np.any(lo < Y[0]) or np.any(hi > Y[1])):
+        return False
+    for olo, ohi in obs:
+        if np.all(hi >= olo - inflate) and np.all(lo <= ohi + inflate):
+            return False
+    U = instance.U
+    if U is not None and not np.all(window @ U.H.T <= speed * U.K[None, :]):
+        return False
+    for (glo, ghi), g in zip(goals, instance.goals):
+        if not (np.all(hi >= glo) and np.all(lo <= ghi)):
+            continue  # the corner's box misses the goal: so does the cut-off corner
+        if not (segment_hits(p1, b, g.poly) or segment_hits(b, p2, g.poly)):
+            continue
+        if not (g.poly.contains(p1, -TOLERANCE) or g.poly.contains(p2, -TOLERANCE)):
+            return False
+    return True
 
 
 # -- shortening the witness -----------------------------------------------------------
@@ -360,30 +513,127 @@ class Flight:
         return False
 
 
+def free_box(instance: ProblemInstance, y: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """A box containing ``y``, inside Y, missing every (box) obstacle: Y cut, obstacle by obstacle,
+    on the side that separates ``y`` from it by the widest margin.  None: not a box instance
+    or ``y`` is not free."""
+    boxes = _boxes(instance)
+    if boxes is None:
+        return None
+    Y, obs, _ = boxes
+    n = instance.n
+    lo, hi = (np.full(n, -np.inf), np.full(n, np.inf)) if Y is None else (Y[0].copy(), Y[1].copy())
+    margin = 8 * TOLERANCE
+    for olo, ohi in obs:
+        gaps = np.r_[olo - y, y - ohi]  # > 0: y below the obstacle on axis j / above it
+        i = int(np.argmax(gaps))
+        if gaps[i] <= margin:
+            return None
+        if i < n:
+            hi[i] = min(hi[i], olo[i] - margin)
+        else:
+            lo[i - n] = max(lo[i - n], ohi[i - n] + margin)
+    return lo, hi
+
+
+def brake_in_box(instance: ProblemInstance, x: np.ndarray, max_rows: int = 4096,
+                 shrink: float = 0.0) -> np.ndarray | None:
+    """Inputs bringing every derivative to zero with each axis's samples kept in ``free_box`` and
+    the input in U's box (a linear programme per axis, shortest horizon first), or None."""
+    from scipy.optimize import linprog
+
+    n, m, h = instance.n, instance.m, instance.period
+    U = None if instance.U is None else as_box(instance.U)
+    box = free_box(instance, np.asarray(x[:n], float))
+    if box is None or (instance.U is not None and U is None):
+        return None
+    box = (box[0] + shrink, box[1] - shrink)  # room for the motion between samples
+    if np.any(box[0] > x[:n]) or np.any(box[1] < x[:n]):
+        return None
+    X = np.asarray(x, float).reshape(m, n)
+    A, b = chain_matrices(m, h)
+    for L in horizons(m, max_rows):
+        rows = []
+        # effect of input l on the state after k steps: A^(k-1-l) b for l < k
+        powers = [np.eye(m)]
+        for _ in range(L):
+            powers.append(A @ powers[-1])
+        G = np.zeros((L, m, L))  # state after k+1 steps = powers[k+1] X + G[k] u
+        for k in range(L):
+            for l in range(k + 1):
+                G[k, :, l] = powers[k - l] @ b
+        out = np.zeros((L, n))
+        ok = True
+        for j in range(n):
+            free = powers[L] @ X[:, j]
+            pos0 = np.array([(powers[k + 1] @ X[:, j])[0] for k in range(L)])
+            A_ub = np.r_[G[:, 0, :], -G[:, 0, :]]
+            b_ub = np.r_[box[1][j] - pos0, pos0 - box[0][j]]
+            finite = np.isfinite(b_ub)
+            bounds = (None, None) if U is None else (float(U[0][j]), float(U[1][j]))
+            res = linprog(np.zeros(L), A_ub=A_ub[finite], b_ub=b_ub[finite], A_eq=G[-1, 1:, :],
+                          b_eq=-free[1:], bounds=[bounds] * L, method="highs")
+            if res.status != 0:
+                ok = False
+                break
+            out[:, j] = res.x if U is None else np.clip(res.x, U[0][j], U[1][j])
+        if ok:
+            rows.append(out)
+            return out
+    return None
+
+
 def brake(instance: ProblemInstance, x: np.ndarray) -> np.ndarray | None:
-    """Minimum-norm inputs bringing every derivative to zero, shortest safe horizon first;
-    if none is safe, the shortest one within U (it travels least); None if none fits U."""
+    """Inputs bringing every derivative to zero that pass the exact check: the braking LP inside a
+    free box (``brake_in_box``), then minimum-norm brakes, shortest horizon first.  If none is
+    safe, the candidate within U whose motion leaves the free set least (it is the best left);
+    None if none fits U."""
     n, m, h = instance.n, instance.m, instance.period
     X = np.asarray(x, float).reshape(m, n)
     if m == 1:
         return np.zeros((0, n))
     chain = Chain(n, m, h)
-    fallback = None
+
+    def flown(u: np.ndarray) -> np.ndarray:
+        states = [np.asarray(x, float)]
+        for row in u:
+            states.append(chain.step(states[-1], row))
+        return np.array(states[1:])
+
+    candidates = []
+    umax = 1.0 if instance.U is None or as_box(instance.U) is None else float(np.max(np.abs(as_box(instance.U))))
+    reach = sum(float(np.max(np.abs(X[k]))) * h**k / math.factorial(k) for k in range(1, m)) + umax * h**m / math.factorial(m)
+    for shrink in (0.0, reach, 4 * reach):
+        lp = brake_in_box(instance, x, shrink=shrink)
+        if lp is not None:
+            candidates.append(lp)
     for L in horizons(m, 4096):
         AL, C, _ = _deadbeat(m, h, L)
         # only the derivative rows (1..m-1) must vanish: minimum norm over those rows of C_L
         Pd = np.linalg.pinv(C[1:])
-        u = -Pd @ (AL @ X)[1:]
+        candidates.append(-Pd @ (AL @ X)[1:])
+    best, best_depth = None, math.inf
+    for u in candidates:
         if not inputs_in_U(instance.U, u):
             continue
-        states = [np.asarray(x, float)]
-        for row in u:
-            states.append(chain.step(states[-1], row))
-        if rows_safe(instance, states[0], u, np.array(states[1:])):
+        states = flown(u)
+        depth = violation_depth(instance, x, u, states)
+        if depth == 0.0:
             return u
-        if fallback is None:
-            fallback = u
-    return fallback
+        if depth < best_depth:
+            best, best_depth = u, depth
+    return best
+
+
+def violation_depth(instance: ProblemInstance, x0: np.ndarray, inputs: np.ndarray, states: np.ndarray) -> float:
+    """0 when the rows pass ``rows_safe``; otherwise the summed depth of their safety violations."""
+    if not len(inputs):
+        return 0.0
+    times = instance.period * np.arange(1, len(inputs) + 1)
+    check = check_motion(instance, decision=0.0, times=times, inputs=inputs, states=states,
+                         realizable=False, spec=Spec(), x0=x0)
+    bad = [v for v in check.violations if v.kind in SAFETY_KINDS or v.kind == INPUT_OUTSIDE_U]
+    return sum(abs(float(v.value or 0.0)) + 1e-12 for v in bad)
 
 
 # -- the policy ---------------------------------------------------------------------------
@@ -437,8 +687,14 @@ class ReferencePolicy:
             points, loop_start = simplify(instance, points, loop_start, self.speed)
         flight = None
         for speed in speeds:
-            flight = Flight(instance, instance.Xinit, segment_inputs(instance, points, loop_start, speed))
-            if not flight.verify(DECISION_VERIFY_ROWS):
+            flight = Flight(instance, instance.Xinit,
+                            segment_inputs(instance, points, loop_start, speed, blend=spec.form == 7))
+            if not flight.verify(DECISION_VERIFY_ROWS) and spec.form == 7:
+                log.info("the blended plan failed the exact check; trying rest to rest")
+                flight = Flight(instance, instance.Xinit, segment_inputs(instance, points, loop_start, speed))
+                if not flight.verify(DECISION_VERIFY_ROWS):
+                    return None
+            elif flight.broken_at is not None:
                 return None
             if spec.form != 8:
                 return flight
@@ -503,7 +759,8 @@ class ReferencePolicy:
         answer = oracle_decide(replace(inst, Xinit=at_rest, extra=extra))
         if isinstance(answer, Realizable):
             w = answer.witness
-            blocks = segment_inputs(inst, [np.asarray(p, float) for p in w.waypoints], w.loop_start, self.speed)
+            blocks = segment_inputs(inst, [np.asarray(p, float) for p in w.waypoints], w.loop_start, self.speed,
+                                    blend=spec_of(inst).form == 7)
             log.warning("recovery: braking in %d steps, new witness from %s", len(u), rest[:n].tolist())
         else:
             blocks = itertools.repeat(np.zeros((CHUNK, n)))

@@ -153,3 +153,67 @@ def test_lockstep_session_with_the_reference_controller(tmp_path):
             check = check_trial(trial, i)
             assert check.satisfied, [(v.kind, v.region) for v in check.violations]
             assert trial["violation_counts"] == {} and sum(trial["rejected_input_counts"].values()) == 0
+
+
+def _lap_rows(inst, blend):
+    answer = decide(inst)
+    w = answer.witness
+    pts = [np.asarray(p, float) for p in w.waypoints]
+    return next(ref.segment_inputs(inst, pts, w.loop_start, ref.SPEED, blend=blend))
+
+
+def test_blended_moves_pass_waypoints_without_stopping_and_stay_free_and_visit_every_goal():
+    """Overlapping consecutive moves is faster than rest to rest, and the exact checker accepts the
+    whole first lap: no obstacle between samples, inside Y, inputs in 0.9·U, every goal visited."""
+    faster = 0
+    for k in range(40):
+        inst = generate_instance(CONF, trial_rng(11, k))
+        answer = decide(inst)
+        if not isinstance(answer, Realizable) or len(answer.witness.waypoints) < 3 or inst.m < 2:
+            continue
+        plain = sum(len(b) for b, _ in zip(ref.segment_inputs(inst, [np.asarray(p, float) for p in
+                                                                    answer.witness.waypoints],
+                                                              answer.witness.loop_start, ref.SPEED),
+                                           range(len(answer.witness.waypoints) - 1)))
+        rows = _lap_rows(inst, True)
+        assert len(rows) <= plain
+        faster += len(rows) < plain
+        states, x = [], inst.Xinit.copy()
+        chain = ref.Chain(inst.n, inst.m, inst.period)
+        for u in rows:
+            x = chain.step(x, u)
+            states.append(x)
+        times = inst.period * np.arange(1, len(rows) + 1)
+        check = check_motion(inst, decision=0.0, times=times, inputs=rows, states=np.array(states))
+        assert check.safe, [(v.kind, v.region) for v in check.violations]
+        assert all(g.first_visit is not None for g in check.goals)
+        assert np.all(rows @ inst.U.H.T <= ref.SPEED * inst.U.K + 1e-12)
+        if faster >= 3:
+            break
+    assert faster >= 3
+
+
+def test_brake_fallback_is_safe_when_the_minimum_norm_brake_overshoots_into_an_obstacle():
+    """Fast towards a wall just ahead: the minimum-norm brakes run into it; the brake returned is
+    one the exact checker accepts (the braking LP inside the free box)."""
+    wall = {"label": "obstacle_0", "H": [[-1.0], [1.0]], "K": [-3.0, 4.0]}
+    inst = ProblemInstance.from_json({"version": 0, "Xinit": [0.0, 0.0, 0.0], "period": 0.05,
+                                      "goals": [{"label": "goal_0", "H": [[-1.0], [1.0]], "K": [5.0, -4.0]}],
+                                      "obstacles": [wall], "Y": {"H": [[-1.0], [1.0]], "K": [10.0, 10.0]},
+                                      "U": {"H": [[-1.0], [1.0]], "K": [1.0, 1.0]}})
+    x = np.array([0.0, 1.9, 0.0])  # y = 0, speed 1.9 towards the wall at 3: stopping takes >= 1.8
+    chain = ref.Chain(1, 3, inst.period)
+
+    def depth(u):
+        states, s = [], x.copy()
+        for row in u:
+            s = chain.step(s, row)
+            states.append(s)
+        return ref.violation_depth(inst, x, u, np.array(states))
+
+    AL, C, _ = ref._deadbeat(3, inst.period, 6)
+    naive = -np.linalg.pinv(C[1:]) @ (AL @ x.reshape(3, 1))[1:]
+    u = ref.brake(inst, x)
+    assert u is not None and depth(u) == 0.0
+    assert np.all(np.abs(u) <= 1.0)
+    assert not ref.inputs_in_U(inst.U, naive) or depth(naive) > 0  # the short brake is no option
