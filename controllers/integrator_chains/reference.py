@@ -553,7 +553,6 @@ def brake_in_box(instance: ProblemInstance, x: np.ndarray, max_rows: int = 4096,
     X = np.asarray(x, float).reshape(m, n)
     A, b = chain_matrices(m, h)
     for L in horizons(m, max_rows):
-        rows = []
         # effect of input l on the state after k steps: A^(k-1-l) b for l < k
         powers = [np.eye(m)]
         for _ in range(L):
@@ -578,7 +577,6 @@ def brake_in_box(instance: ProblemInstance, x: np.ndarray, max_rows: int = 4096,
                 break
             out[:, j] = res.x if U is None else np.clip(res.x, U[0][j], U[1][j])
         if ok:
-            rows.append(out)
             return out
     return None
 
