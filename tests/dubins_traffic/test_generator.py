@@ -2,10 +2,8 @@
 
 import json
 import math
-import os
 import shutil
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,17 +20,10 @@ from fmrc.domains.dubins_traffic.generator import (
 )
 from fmrc.domains.dubins_traffic.roads import RoadNetwork, grid_segments
 
-FIXTURES = Path(
-    os.environ.get("FMRC_FIXTURES", Path(__file__).resolve().parents[3] / "shared/fixtures/fmrbenchmark")
-)
 TRIALCONF = "dubins_traffic-trialconf-mc-small-4grid-agents2.json"
 
 
-def fixture(name: str) -> Path:
-    path = FIXTURES / name
-    if not path.exists():
-        pytest.skip(f"reference sample {path} not available (set FMRC_FIXTURES)")
-    return path
+from ..conftest import fixture_path as fixture
 
 
 # -- independent checks of graph properties, in world coordinates -------------------------

@@ -1,8 +1,6 @@
 """Road network description: both containers, grid rule, segments, transform, graph."""
 
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,16 +15,9 @@ from fmrc.domains.dubins_traffic.roads import (
     segment_name,
 )
 
-FIXTURES = Path(
-    os.environ.get("FMRC_FIXTURES", Path(__file__).resolve().parents[3] / "shared/fixtures/fmrbenchmark")
-)
 
 
-def fixture(name: str) -> Path:
-    path = FIXTURES / name
-    if not path.exists():
-        pytest.skip(f"reference sample {path} not available (set FMRC_FIXTURES)")
-    return path
+from ..conftest import fixture_path as fixture
 
 
 # The rules' example instance (section 7.3) lists the grid of shape [3, 4] in the reference's order.
