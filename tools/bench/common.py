@@ -73,22 +73,23 @@ def run_session(tmp: Path, instances: list[dict], duration: int, clock: str, con
     proc = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     watch = None
     if watch_runner:
-        runner_pid = _find_child(proc.pid, "dynamaestro")
+        runner_pid = find_child(proc.pid, "dynamaestro")
         watch = ProcessWatch(runner_pid, start_after=2.0)
     proc.wait()
     usage = watch.stop() if watch else None
     return json.loads(results.read_text()), usage
 
 
-def _find_child(pid: int, word: str, timeout: float = 20.0) -> int:
+def find_child(pid: int, word: str, timeout: float = 20.0) -> int:
+    """The pid of a descendant of ``pid`` whose command line contains ``word``."""
     deadline = time.monotonic() + timeout
     parent = psutil.Process(pid)
     while time.monotonic() < deadline:
-        for child in parent.children():
+        for child in parent.children(recursive=True):
             try:
                 if word in " ".join(child.cmdline()):
                     return child.pid
             except psutil.NoSuchProcess:
                 continue
         time.sleep(0.05)
-    raise RuntimeError(f"no child process running {word}")
+    raise RuntimeError(f"no process running {word} under {pid}")

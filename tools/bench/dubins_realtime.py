@@ -27,27 +27,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import REPO, ProcessWatch  # noqa: E402
+from common import REPO, ProcessWatch, find_child  # noqa: E402
 from realtime import steal_ms  # noqa: E402
-
-
-def find_process(root: int, word: str, timeout: float) -> int:
-    """The pid of a descendant of `root` whose command line contains `word`."""
-    deadline = time.monotonic() + timeout
-    parent = psutil.Process(root)
-    while time.monotonic() < deadline:
-        for child in parent.children(recursive=True):
-            try:
-                if word in " ".join(child.cmdline()):
-                    return child.pid
-            except psutil.NoSuchProcess:
-                continue
-        time.sleep(0.1)
-    raise RuntimeError(f"no process running {word} under {root}")
 
 
 def run(tmp: Path, n_agents: int, seconds: int, shape: list[int]) -> dict:
@@ -66,8 +50,8 @@ def run(tmp: Path, n_agents: int, seconds: int, shape: list[int]) -> dict:
             "--results", str(results)]
     proc = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        maestro = find_process(proc.pid, "dubins-maestro", timeout=120)
-        monitor = find_process(proc.pid, "dubins-monitor", timeout=10)
+        maestro = find_child(proc.pid, "dubins-maestro", timeout=120)
+        monitor = find_child(proc.pid, "dubins-monitor", timeout=10)
         # the maestro publishes the instance at once and the controller starts within a second
         watches = {"maestro": ProcessWatch(maestro, start_after=3.0), "monitor": ProcessWatch(monitor, start_after=3.0)}
         steal0 = steal_ms()
