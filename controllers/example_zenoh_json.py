@@ -125,11 +125,14 @@ class Controller:
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--connect", action="append", default=[])
+    p.add_argument("--listen", action="append", default=[], help="listen too (as a peer), e.g. tcp/127.0.0.1:0")
     p.add_argument("--namespace", default="")
     p.add_argument("--trials", type=int)
     args, _ = p.parse_known_args()
     conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
+    # a client talks through the router; a peer (when given --listen) gets direct links to the others
+    conf.insert_json5("mode", '"peer"' if args.listen else '"client"')
+    conf.insert_json5("listen/endpoints", json.dumps(args.listen))
     conf.insert_json5("connect/endpoints", json.dumps(args.connect or ["tcp/127.0.0.1:7447"]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)

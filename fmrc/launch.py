@@ -133,6 +133,13 @@ class Session:
                 raise BusError(f"the router did not come up on {self.hub}; see {self.log_dir}/router.log")
             endpoints = ["--connect", self.hub]
         self.bus_argv = endpoints + common
+        from .bus.config import tcp_host_port
+
+        hub = tcp_host_port(self.hub)
+        if hub is not None and hub[0] in ("127.0.0.1", "localhost") and not bus_config.config_file:
+            # on one machine every node is a peer with a loopback listener of its own: the router
+            # introduces them (gossip) and they then talk directly, which halves a round trip
+            self.bus_argv += ["--listen", "tcp/127.0.0.1:0"]
         self.stopping = threading.Event()
         signal.signal(signal.SIGINT, lambda *_: self.stopping.set())
         signal.signal(signal.SIGTERM, lambda *_: self.stopping.set())
