@@ -7,6 +7,7 @@ no decoding, no validation, no typed messages.
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -17,7 +18,9 @@ from .config import BusConfig
 
 
 def _session(endpoint: str) -> zenoh.Session:
-    return zenoh.open(BusConfig(connect=[endpoint]).to_zenoh())
+    # FMRC_BASELINE_PEER=1: a peer with a loopback listener, as the nodes of `fmrc run` are
+    listen = ["tcp/127.0.0.1:0"] if os.environ.get("FMRC_BASELINE_PEER") == "1" else []
+    return zenoh.open(BusConfig(connect=[endpoint], listen=listen).to_zenoh())
 
 
 def _publisher(s: zenoh.Session, key: str) -> zenoh.Publisher:

@@ -10,6 +10,7 @@ the very same bytes for the raw pair.  Target: ratio of medians <= 1.3.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import threading
@@ -32,7 +33,7 @@ from fmrc.bus import Bus, BusConfig
 from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
 from fmrc.msgs import Header
 n = int(sys.argv[2])
-bus = Bus(BusConfig(connect=[sys.argv[1]]), "echo_controller")
+bus = Bus(BusConfig(connect=[sys.argv[1]], listen=sys.argv[3:]), "echo_controller")
 pub = bus.publisher("input")
 def on_state(msg):
     x = np.asarray(msg.v.point)
@@ -44,11 +45,11 @@ bus.close()
 """
 
 
-def fmrc_roundtrip(ep: str, n: int, m: int, count: int, warmup: int = 200) -> list[float]:
-    ctl = subprocess.Popen([sys.executable, "-c", ECHO_CONTROLLER, ep, str(n)], stdin=subprocess.PIPE,
+def fmrc_roundtrip(ep: str, n: int, m: int, count: int, listen: list[str], warmup: int = 200) -> list[float]:
+    ctl = subprocess.Popen([sys.executable, "-c", ECHO_CONTROLLER, ep, str(n), *listen], stdin=subprocess.PIPE,
                            stdout=subprocess.PIPE, text=True)
     ctl.stdout.readline()
-    bus = Bus(BusConfig(connect=[ep]), "bench_runner")
+    bus = Bus(BusConfig(connect=[ep], listen=listen), "bench_runner")
     got = threading.Event()
     bus.subscribe("input", VectorStamped, lambda msg: got.set())
     pub = bus.publisher("state")
@@ -82,12 +83,16 @@ def raw_roundtrip(ep: str, payload: bytes, count: int) -> list[float]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--count", type=int, default=3000)
+    ap.add_argument("--topology", choices=["peers", "clients"], default="peers",
+                    help="peers with loopback listeners, as `fmrc run` starts them (default), or clients of the router")
     args = ap.parse_args()
+    listen = ["tcp/127.0.0.1:0"] if args.topology == "peers" else []
+    os.environ["FMRC_BASELINE_PEER"] = "1" if listen else "0"  # the raw pair, in this process and its child
     ep = free_tcp_endpoint()
     router = subprocess.Popen([sys.executable, "-m", "fmrc", "router", "--listen", ep],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     assert wait_for_endpoint(ep)
-    print(f"# {' '.join(sys.argv)}  (router + 2 client processes on loopback, {args.count} round trips each)")
+    print(f"# {' '.join(sys.argv)}  (router + 2 {args.topology} processes on loopback, {args.count} round trips each)")
     print(f"{'n*m':>6} {'bytes':>6} {'fmrc p50 us':>12} {'raw p50 us':>11} {'ratio p50':>9} "
           f"{'fmrc p99 us':>12} {'raw p99 us':>11} {'ratio p99':>9}")
     try:
@@ -95,9 +100,9 @@ def main() -> None:
             x = np.random.default_rng(0).normal(size=n * m)
             payload = encode(VectorStamped(Header(Time.now()), Vector(x.tolist())))
             # alternate the two so that machine noise hits both alike
-            f1 = fmrc_roundtrip(ep, n, m, args.count // 2)
+            f1 = fmrc_roundtrip(ep, n, m, args.count // 2, listen)
             r1 = raw_roundtrip(ep, payload, args.count // 2)
-            f2 = fmrc_roundtrip(ep, n, m, args.count // 2)
+            f2 = fmrc_roundtrip(ep, n, m, args.count // 2, listen)
             r2 = raw_roundtrip(ep, payload, args.count // 2)
             f, r = np.array(f1 + f2) * 1e6, np.array(r1 + r2) * 1e6
             fp50, rp50, fp99, rp99 = np.percentile(f, 50), np.percentile(r, 50), np.percentile(f, 99), np.percentile(r, 99)
