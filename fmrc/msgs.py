@@ -7,6 +7,7 @@ is defined once here; its JSON Schema is generated from it (`fmrc schema`).
 
 from __future__ import annotations
 
+import enum
 import time as _time
 
 import msgspec
@@ -63,6 +64,31 @@ class ProblemInstanceJSON(msgspec.Struct, frozen=True):
 
     stamp: Time
     problemjson: str
+
+
+class Mode(enum.IntEnum):
+    """Requests of the runners' mode services: the reference's DMMode (integrator chains);
+    its MMode (Dubins traffic) offers RESET, RESTART, READY and START only."""
+
+    RESET = 0
+    RESTART = 1
+    PAUSE = 2
+    UNPAUSE = 3
+    READY = 4
+    START = 5
+
+    @classmethod
+    def parse(cls, value: object, offered: "frozenset[Mode] | None" = None) -> "tuple[Mode | None, str]":
+        """(the mode, "") or (None, why it is refused) for a request's value."""
+        offered = offered if offered is not None else frozenset(cls)
+        try:
+            mode = cls(value)
+        except ValueError:
+            mode = None
+        if mode is None or mode not in offered:
+            names = ", ".join(f"{m.name}={m.value}" for m in cls if m in offered)
+            return None, f"mode request {value!r} is not one of {names}"
+        return mode, ""
 
 
 class ModeRequest(msgspec.Struct, frozen=True):

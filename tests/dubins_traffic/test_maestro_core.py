@@ -137,6 +137,9 @@ def test_restart_offers_the_same_spawn_and_reset_draws_anew_and_the_run_finishes
     assert core.phase is Phase.FINISHED and core.completed == 2
     assert core.handle_mode(Mode.START, 26 * S)[0] is False
     assert core.handle_mode(42, 26 * S)[0] is False
+    # the reference's MMode has no PAUSE/UNPAUSE: refused with the modes that are offered
+    ok, events = core.handle_mode(Mode.PAUSE, 26 * S)
+    assert ok is False and "RESET=0, RESTART=1, READY=4, START=5" in events[0].text
 
 
 def test_the_same_seed_draws_the_same_trials():

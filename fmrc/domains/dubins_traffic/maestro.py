@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from ...events import Log, Publish, timing_stats
-from ...msgs import Header, ProblemInstanceJSON, Time
+from ...msgs import Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import clamp_inputs, spawn_poses, step
 from .generator import EGO, ProblemInstance, TrialsConfig, draw_trial
@@ -47,11 +47,8 @@ MAX_LOGGED = 1000  # rejected commands / violations kept in full per trial; all 
 CAR_COLUMNS = ("u", "omega", "x", "y", "theta")
 
 
-class Mode(enum.IntEnum):
-    RESET = 0
-    RESTART = 1
-    READY = 4
-    START = 5
+# the reference's MMode: no PAUSE/UNPAUSE in this domain
+OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
 
 
 class Phase(str, enum.Enum):
@@ -202,10 +199,9 @@ class MaestroCore:
 
     # -- mode service -------------------------------------------------------------
     def handle_mode(self, mode: int, now_ns: int) -> tuple[bool, list[Event]]:
-        try:
-            mode = Mode(mode)
-        except ValueError:
-            return False, [Log("warning", f"mode request {mode!r} is not one of {[m.value for m in Mode]}")]
+        mode, refused = Mode.parse(mode, OFFERED_MODES)
+        if mode is None:
+            return False, [Log("warning", refused)]
         p, t = self.phase, self.trial
         if mode is Mode.READY:
             return p is Phase.READY, []

@@ -24,7 +24,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ...events import Log, Publish, timing_stats
-from ...msgs import Header, LabelStamped, ProblemInstanceJSON, Time
+from ...msgs import Header, LabelStamped, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import Chain
 from .instance import ProblemInstance, TrialsConfig
@@ -35,15 +35,6 @@ from .protocol import INSTANCE, LABELS, STATE
 
 # at most this many rejected inputs / violations are kept in full per trial; all are counted
 MAX_LOGGED = 1000
-
-
-class Mode(enum.IntEnum):
-    RESET = 0
-    RESTART = 1
-    PAUSE = 2
-    UNPAUSE = 3
-    READY = 4
-    START = 5
 
 
 class Phase(str, enum.Enum):
@@ -198,10 +189,9 @@ class DynamaestroCore:
 
     # -- mode service -----------------------------------------------------
     def handle_mode(self, mode: int, now_ns: int) -> tuple[bool, list[Event]]:
-        try:
-            mode = Mode(mode)
-        except ValueError:
-            return False, [Log("warning", f"mode request {mode!r} is not one of {[m.value for m in Mode]}")]
+        mode, refused = Mode.parse(mode)
+        if mode is None:
+            return False, [Log("warning", refused)]
         p, t = self.phase, self.trial
         if mode is Mode.READY:
             return p is Phase.READY, []
