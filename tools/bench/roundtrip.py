@@ -27,8 +27,10 @@ from fmrc.domains.integrator_chains.messages import Vector, VectorStamped  # noq
 from fmrc.launch import stop_process  # noqa: E402
 from fmrc.msgs import Header, Time  # noqa: E402
 
+# the smallest honest controller: decode the typed state, answer with a typed input (its first n
+# numbers negated); the raw pong it is compared with does no work at all
 ECHO_CONTROLLER = r"""
-import sys, numpy as np
+import sys
 from fmrc.bus import Bus, BusConfig
 from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
 from fmrc.msgs import Header
@@ -36,8 +38,7 @@ n = int(sys.argv[2])
 bus = Bus(BusConfig(connect=[sys.argv[1]], listen=sys.argv[3:]), "echo_controller")
 pub = bus.publisher("input")
 def on_state(msg):
-    x = np.asarray(msg.v.point)
-    pub.put(VectorStamped(Header(msg.header.stamp), Vector((-x[:n]).tolist())))
+    pub.put(VectorStamped(Header(msg.header.stamp), Vector([-v for v in msg.v.point[:n]])))
 bus.subscribe("state", VectorStamped, on_state)
 print("ready", flush=True)
 sys.stdin.read()
