@@ -38,12 +38,14 @@ from fmrc.domains.integrator_chains.oracle import decide, is_realizable  # noqa:
 def run(conf: TrialsConfig, n: int, seed: int, late: float) -> dict:
     """Fly n trials; returns counts, failures and decision times (s)."""
     out = {"trials": n, "known": 0, "correct": 0, "abstained": 0, "realizable": 0, "satisfied": 0,
-           "failures": [], "decision_s": [], "resyncs": 0}
+           "failures": [], "decision_s": [], "oracle_s": [], "resyncs": 0}
     for k in range(n):
         rng = trial_rng(seed, k)
         inst = generate_instance(conf, rng)
         duration = draw_duration(conf, rng)
+        t0 = time.perf_counter()
         truth = is_realizable(decide(inst))
+        out["oracle_s"].append(time.perf_counter() - t0)
         policy = ReferencePolicy()
         t0 = time.perf_counter()
         verdict = policy.decide(inst)
@@ -80,6 +82,8 @@ def report(name: str, r: dict) -> None:
     print(f"spec satisfied: {r['satisfied']}/{r['realizable']} attempted = {pct:.1f} %")
     print(f"decision time: p50 {np.percentile(d, 50):.1f} ms, p95 {np.percentile(d, 95):.1f} ms, "
           f"max {d.max():.1f} ms")
+    o = np.array(r["oracle_s"]) * 1e3
+    print(f"oracle alone: p50 {np.percentile(o, 50):.1f} ms, p95 {np.percentile(o, 95):.1f} ms, max {o.max():.1f} ms")
     print(f"resynchronisations: {r['resyncs']}")
     for f in r["failures"][:20]:
         print("  failed trial %d: n=%d m=%d goals=%d obstacles=%d duration=%d s: %s" % f)
