@@ -47,9 +47,6 @@ class Launcher:
     def python(self, name: str, module: str, args: list[str]) -> Child:
         return self.start(name, [sys.executable, "-m", module, *args])
 
-    def dead(self) -> list[Child]:
-        return [c for c in self.children if c.proc.poll() is not None]
-
     def stop_all(self, grace: float = 5.0) -> None:
         for child in reversed(self.children):
             stop_process(child.proc, grace)

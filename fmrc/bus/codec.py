@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any, TypeVar
 
 import msgspec
@@ -29,27 +28,9 @@ class DecodeError(ValueError):
 
 
 def encode(msg: Any) -> bytes:
-    """Encode a Struct (or plain data) as JSON. NaN/inf would become null: refuse them."""
-    data = _encoder.encode(msg)
-    return data
-
-
-def encode_checked(msg: Any) -> bytes:
-    """Like :func:`encode`, but fails loudly on non-finite floats instead of writing null."""
-    _check_finite(msgspec.to_builtins(msg, enc_hook=_enc_hook))
-    return encode(msg)
-
-
-def _check_finite(obj: Any) -> None:
-    if isinstance(obj, float):
-        if not math.isfinite(obj):
-            raise ValueError(f"non-finite number {obj!r} cannot be sent as JSON")
-    elif isinstance(obj, dict):
-        for v in obj.values():
-            _check_finite(v)
-    elif isinstance(obj, (list, tuple)):
-        for v in obj:
-            _check_finite(v)
+    """Encode a Struct (or plain data) as JSON.  msgspec writes NaN/inf as null, which every
+    receiver's typed decode then rejects: a non-finite number never arrives as a number."""
+    return _encoder.encode(msg)
 
 
 def decode(data: bytes | bytearray | memoryview | str, type_: type[T]) -> T:
