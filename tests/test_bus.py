@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from fmrc.bus import BusConfig, BusError, DecodeError, decode, encode, key_to_ros, ros_to_key
+from fmrc.bus import Bus, BusConfig, BusError, DecodeError, decode, encode, key_to_ros, ros_to_key
 from fmrc.bus.names import NameError_
 from fmrc.msgs import Header, ModeReply, ModeRequest, Time
 from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
@@ -195,3 +195,43 @@ def test_fmrc_echo_prints_the_messages_on_a_key(bus_factory, router):
     assert proc.returncode == 0, err
     lines = [json.loads(line) for line in out.splitlines()]
     assert len(lines) == 2 and all(line["header"]["stamp"]["sec"] != 99 for line in lines)
+
+
+def test_messages_and_requests_carry_their_senders_identity(bus_factory):
+    import threading
+
+    from fmrc.msgs import ModeReply, ModeRequest
+
+    a, b = bus_factory("alice"), bus_factory("bob")
+    got, seen = [], threading.Event()
+    b.subscribe("/x", ModeRequest, lambda m, s: (got.append(("topic", m.mode, s)), seen.set()), with_sender=True)
+    b.serve("/svc", ModeRequest, lambda r, s: (got.append(("service", r.mode, s)), ModeReply(True))[1],
+            with_sender=True)
+    time.sleep(0.3)
+    a.publisher("/x").put(ModeRequest(3))
+    assert seen.wait(3)
+    assert a.call("/svc", ModeRequest(1), ModeReply).result
+    assert got == [("topic", 3, a.sender_id), ("service", 1, a.sender_id)]
+    assert a.sender_id.startswith("alice/") and a.sender_id in a.alive_nodes()
+
+
+def test_watch_nodes_sees_a_node_come_and_go(bus_factory, router):
+    import threading
+
+    watcher = bus_factory("watcher")
+    changes, gone = [], threading.Event()
+
+    def on_change(node, alive):
+        changes.append((node, alive))
+        if not alive:
+            gone.set()
+
+    watcher.watch_nodes(on_change)
+    other = Bus(BusConfig(connect=[router]), "short_lived")
+    sender = other.sender_id
+    deadline = time.monotonic() + 3
+    while (sender, True) not in changes and time.monotonic() < deadline:
+        time.sleep(0.05)
+    other.close()
+    assert gone.wait(3), changes
+    assert (watcher.sender_id, True) in changes and (sender, True) in changes and (sender, False) in changes

@@ -28,6 +28,7 @@ R = TypeVar("R")
 log = logging.getLogger("fmrc.bus")
 
 NODES_PREFIX = "fmrc/nodes"
+MAX_SENDER_BYTES = 256  # a longer attachment is cut: it is an identity, not data
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
 
@@ -38,11 +39,24 @@ class BadMessage:
     key: str
     payload: bytes
     reason: str
+    sender: str | None = None  # the sender's identity from the sample's attachment, if it gave one
+
+
+def sender_of(attachment: "zenoh.ZBytes | None") -> str | None:
+    """The identity a message's sender attached to it (see ``Bus.sender_id``), or None."""
+    if attachment is None:
+        return None
+    try:
+        text = attachment.to_bytes()[:MAX_SENDER_BYTES].decode("utf-8")
+    except UnicodeDecodeError:
+        return None
+    return text or None
 
 
 class Publisher(Generic[T]):
     def __init__(self, bus: "Bus", key: str, latched: bool):
         self.key = key
+        self._sender = bus.sender_id.encode()
         self._pub = bus._session.declare_publisher(
             key,
             encoding=_JSON,
@@ -59,7 +73,7 @@ class Publisher(Generic[T]):
     def put_bytes(self, data: bytes) -> None:
         if self._queryable is not None:
             self._last = data
-        self._pub.put(data)
+        self._pub.put(data, attachment=self._sender)
 
     def _answer(self, query: "zenoh.Query") -> None:
         last = self._last
@@ -88,8 +102,11 @@ class Bus:
         self._closed = False
         self._lock = threading.Lock()
         self._entities: list[Any] = []
-        token_key = f"{NODES_PREFIX}/{self.node}/{os.getpid()}@{_hostname()}"
-        self._token = self._session.liveliness().declare_token(token_key)
+        # who this node is on the bus: its liveliness token is NODES_PREFIX/<sender_id>, and every
+        # message it sends carries <sender_id> as its Zenoh attachment, so that a receiver can tell
+        # which node sent a message and notice when that node goes away (watch_nodes)
+        self.sender_id = f"{self.node}/{os.getpid()}@{_hostname()}"
+        self._token = self._session.liveliness().declare_token(f"{NODES_PREFIX}/{self.sender_id}")
 
     # -- names -------------------------------------------------------------
     def key(self, name: str) -> str:
@@ -105,24 +122,32 @@ class Bus:
         self,
         name: str,
         type_: type[T],
-        on_message: Callable[[T], None],
+        on_message: Callable[..., None],
         on_error: Callable[[BadMessage], None] | None = None,
+        with_sender: bool = False,
     ) -> None:
-        """Call ``on_message`` with each decoded message; undecodable ones go to ``on_error``."""
+        """Call ``on_message`` with each decoded message; undecodable ones go to ``on_error``.
+
+        With ``with_sender`` the call is ``on_message(msg, sender)``, ``sender`` being the
+        identity the sender attached (``Bus.sender_id`` of an fmrc node) or None."""
         key = self.key(name)
 
         def callback(sample: "zenoh.Sample") -> None:
             data = sample.payload.to_bytes()
+            sender = sender_of(sample.attachment)
             try:
                 msg = codec.decode(data, type_)
             except codec.DecodeError as exc:
-                bad = BadMessage(str(sample.key_expr), data, str(exc))
+                bad = BadMessage(str(sample.key_expr), data, str(exc), sender)
                 if on_error is not None:
                     _guard(on_error, bad)
                 else:
                     log.warning("%s: dropped bad message on %s: %s", self.node, key, exc)
                 return
-            _guard(on_message, msg)
+            if with_sender:
+                _guard(on_message, msg, sender)
+            else:
+                _guard(on_message, msg)
 
         self._keep(self._session.declare_subscriber(key, callback))
 
@@ -145,23 +170,27 @@ class Bus:
         self,
         name: str,
         request_type: type[T],
-        handler: Callable[[T], Any],
+        handler: Callable[..., Any],
         on_error: Callable[[BadMessage], None] | None = None,
+        with_sender: bool = False,
     ) -> None:
-        """A service: each query's payload is a request; the handler's Struct is the reply."""
+        """A service: each query's payload is a request; the handler's Struct is the reply.
+
+        With ``with_sender`` the handler is called as ``handler(request, sender)``."""
         key = self.key(name)
 
         def callback(query: "zenoh.Query") -> None:
             data = query.payload.to_bytes() if query.payload is not None else b""
+            sender = sender_of(query.attachment)
             try:
                 request = codec.decode(data, request_type)
             except codec.DecodeError as exc:
                 if on_error is not None:
-                    _guard(on_error, BadMessage(key, data, str(exc)))
+                    _guard(on_error, BadMessage(key, data, str(exc), sender))
                 query.reply_err(codec.encode({"error": str(exc)}), encoding=_JSON)
                 return
             try:
-                reply = handler(request)
+                reply = handler(request, sender) if with_sender else handler(request)
             except Exception as exc:  # a handler bug must not kill the queryable
                 log.exception("%s: service %s failed", self.node, key)
                 query.reply_err(codec.encode({"error": f"service failed: {exc}"}), encoding=_JSON)
@@ -174,7 +203,8 @@ class Bus:
         """Call a service; raise BusError when nobody answers or the answer is an error."""
         key = self.key(name)
         errors = []
-        for reply in self._session.get(key, payload=codec.encode(request), timeout=timeout):
+        for reply in self._session.get(key, payload=codec.encode(request), timeout=timeout,
+                                       attachment=self.sender_id.encode()):
             if reply.ok is not None:
                 return codec.decode(reply.ok.payload.to_bytes(), reply_type)
             errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
@@ -190,6 +220,18 @@ class Bus:
             if reply.ok is not None:
                 found.append(str(reply.ok.key_expr)[len(NODES_PREFIX) + 1:])
         return sorted(found)
+
+    def watch_nodes(self, on_change: Callable[[str, bool], None]) -> None:
+        """Call ``on_change(sender_id, alive)`` for every node on the bus now (alive=True) and
+        whenever one appears or goes away: a closed session, a dead process or a lost link
+        (Zenoh notices the latter within its lease, about 10 s by default; a process's exit
+        closes its link at once)."""
+
+        def callback(sample: "zenoh.Sample") -> None:
+            node = str(sample.key_expr)[len(NODES_PREFIX) + 1:]
+            _guard(on_change, node, sample.kind == zenoh.SampleKind.PUT)
+
+        self._keep(self._session.liveliness().declare_subscriber(f"{NODES_PREFIX}/**", callback, history=True))
 
     def is_alive(self, node: str, timeout: float = 1.0) -> bool:
         prefix = ros_to_key(node, self.namespace) + "/"
@@ -225,10 +267,10 @@ class Bus:
         self.close()
 
 
-def _guard(fn: Callable[[Any], None], arg: Any) -> None:
+def _guard(fn: Callable[..., None], *args: Any) -> None:
     # an exception escaping a Zenoh callback is printed by Zenoh and lost; log it instead
     try:
-        fn(arg)
+        fn(*args)
     except Exception:
         log.exception("callback %s failed", getattr(fn, "__qualname__", fn))
 
