@@ -91,6 +91,14 @@ class Mode(enum.IntEnum):
         return mode, ""
 
 
+# Who may ask for what.  A controller plays trials (READY, START); ending, repeating or
+# pausing a trial is the organiser's (RESET, RESTART, PAUSE, UNPAUSE), on a key of its own
+# (`<runner>/organiser/mode`) that access control can protect: no sequence of a controller's
+# requests can then raise its score.
+CONTROLLER_MODES = frozenset({Mode.READY, Mode.START})
+ORGANISER_MODES = frozenset(Mode)
+
+
 class ModeRequest(msgspec.Struct, frozen=True):
     """Request of the runner's mode service (DMMode / MMode in the reference)."""
 
