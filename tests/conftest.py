@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,13 +12,12 @@ from fmrc.bus import Bus, BusConfig, free_tcp_endpoint, wait_for_endpoint
 from fmrc.launch import stop_process
 
 REPO = Path(__file__).resolve().parents[1]
-FIXTURES = Path(os.environ.get("FMRC_FIXTURES", REPO.parent / "shared" / "fixtures" / "fmrbenchmark"))
+SAMPLES = REPO / "tests" / "samples"  # files in the 2016 reference's formats (see its README)
 
 
 def fixture_path(name: str) -> Path:
-    path = FIXTURES / name
-    if not path.exists():
-        pytest.skip(f"reference fixture {path} not available")
+    path = SAMPLES / name
+    assert path.is_file(), f"sample file {path} is missing from the repository"
     return path
 
 

@@ -13,7 +13,7 @@ trial's drawn duration), it measures:
 
     .venv/bin/python tools/bench/ic_controller.py -n 300
     .venv/bin/python tools/bench/ic_controller.py -n 300 \\
-        --trialconf ../shared/fixtures/fmrbenchmark/integrator_chains-trialconf-mc-small-out3-order3.json
+        --trialconf tests/samples/integrator_chains-trialconf-mc-small-out3-order3.json
 """
 
 from __future__ import annotations
