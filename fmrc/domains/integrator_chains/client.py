@@ -26,8 +26,9 @@ log = logging.getLogger("fmrc.controller")
 
 
 class Policy(Protocol):
-    def decide(self, instance: ProblemInstance) -> bool:
-        """True: realizable (inputs follow); False: declare unrealizable."""
+    def decide(self, instance: ProblemInstance) -> bool | None:
+        """True: realizable (inputs follow); False: declare unrealizable; None: abstain (no
+        decision is sent, no input is asked for; the trial runs out its duration)."""
 
     def act(self, x: np.ndarray) -> np.ndarray:
         """The input to hold over the next period, given the state just published."""
@@ -88,9 +89,9 @@ class ChainsClient:
                     u = self.policy.act(instance.Xinit.copy())
                     self._deciding = False
                     self._input.put(VectorStamped(Header(stamp), Vector(np.asarray(u, dtype=float).tolist())))
-                else:
+                elif realizable is not None:
                     self._input.put(VectorStamped(Header(stamp), Vector([])))
-            if realizable:
+            if realizable or realizable is None:
                 self._trial_over.wait()
             self.trials_done += 1
         return self.trials_done
