@@ -3,10 +3,11 @@
 Decision: it declares "unrealizable" only with a proof it can state (the start
 is outside Y or inside an obstacle, a goal has no point in Y, a goal's part in Y
 lies inside one obstacle).  Without such a proof it does NOT know whether the
-instance is realizable; it says so in its log and attempts it, because the
-protocol demands a decision and attempting is the only way to reach goals.  It
-never guesses at random (the reference's example said "realizable" with
-probability 0.75).
+instance is realizable; it says so in its log and attempts it, because
+attempting is the only way to reach goals (a policy may instead abstain:
+``decide`` returns None and no decision is sent, as the reference controller
+does when its oracle cannot tell).  It never guesses at random (the
+reference's example said "realizable" with probability 0.75).
 
 Motion: it drives the output to the centre of each goal in turn, cyclically,
 with the linear law of the characteristic polynomial (s + a)^m per axis, the

@@ -1,12 +1,13 @@
 """The reference controller: its decision is the oracle's, and what it flies passes the exact checker.
 
-The policy runs in-process on the exact dynamics with the runner's semantics
-(``reference.simulate``), plus one short lockstep session through `fmrc run`.
+The policy plays in process against the runner core itself on a simulated clock
+(``tools/bench/common.play_in_process``), plus short sessions through `fmrc run`.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from dataclasses import replace
@@ -14,16 +15,19 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from controllers.integrator_chains import reference as ref
-from controllers.integrator_chains.reference import ReferencePolicy, simulate
+from controllers.integrator_chains.reference import ReferencePolicy, plan, recover
+from controllers.integrator_chains.reference import fly as flying
 from fmrc.bus import free_tcp_endpoint
 from fmrc.domains.integrator_chains.checker import INPUT_OUTSIDE_U, check_motion, check_trial
+from fmrc.domains.integrator_chains.dynamics import Chain
 from fmrc.domains.integrator_chains.generator import draw_duration, generate_instance, trial_rng
 from fmrc.domains.integrator_chains.hardcases import generate_known
 from fmrc.domains.integrator_chains.instance import ProblemInstance, TrialsConfig
 from fmrc.domains.integrator_chains.oracle import Realizable, decide, is_realizable
+from fmrc.domains.integrator_chains.runner import DynamaestroCore, TrialSource
 from fmrc.domains.integrator_chains.spec import Spec, with_spec
 from fmrc.results import load
+from tools.bench.common import play_in_process
 
 from ..conftest import REPO
 
@@ -31,14 +35,16 @@ CONF = TrialsConfig()
 
 
 def fly(inst: ProblemInstance, seconds: float, late: set[int] = frozenset()):
-    """Decide, then fly for ``seconds``; returns (decision, policy, check or None)."""
+    """One trial of ``seconds`` against the runner core, decided at once; the answers to the states
+    numbered in ``late`` miss their period.  Returns (decision, policy, (check, inputs) or None)."""
     policy = ReferencePolicy()
-    verdict = policy.decide(inst)
+    core = DynamaestroCore(TrialSource(lambda _: (inst, math.ceil(seconds), {})), 1, clock="realtime")
+    record = play_in_process(core, policy, late=late, decision_s=0.0)
+    verdict = record.get("realizable")  # absent: no decision was sent
     if verdict is not True:
         return verdict, policy, None
-    steps = int(seconds / inst.period)
-    times, inputs, states = simulate(inst, policy, steps, decision_time=0.0, late=late)
-    return verdict, policy, (check_motion(inst, decision=0.0, times=times, inputs=inputs, states=states), inputs)
+    inputs = np.array([row[2:2 + inst.n] for row in record["trajectory"]])
+    return verdict, policy, (check_trial(record), inputs)
 
 
 def assert_inputs_in_U(inst: ProblemInstance, inputs: np.ndarray) -> None:
@@ -91,7 +97,7 @@ def test_late_inputs_are_resynchronised_from_the_received_state():
 def test_a_drop_recovers_by_braking_and_replanning_when_the_plan_cannot_be_rejoined(monkeypatch):
     inst = next(i for i in (generate_instance(CONF, trial_rng(9, k)) for k in range(50))
                 if i.m >= 2 and is_realizable(decide(i)))
-    monkeypatch.setattr(ref.Flight, "rejoin", lambda self, x, k: False)
+    monkeypatch.setattr(flying.Flight, "rejoin", lambda self, x, k: False)
     verdict, policy, (check, inputs) = fly(inst, 60, late={40})
     assert policy.resyncs["recovered"] >= 1
     assert check.safe and not any(v.kind == INPUT_OUTSIDE_U for v in check.violations)
@@ -108,7 +114,7 @@ def test_unknown_means_abstaining_not_guessing():
 
 def test_a_plan_that_fails_the_exact_check_is_not_attempted(monkeypatch):
     inst = next(i for i in (generate_instance(CONF, trial_rng(3, k)) for k in range(20)) if is_realizable(decide(i)))
-    monkeypatch.setattr(ref, "rows_safe", lambda *a: False)
+    monkeypatch.setattr(flying, "rows_safe", lambda *a: False)
     assert ReferencePolicy().decide(inst) is None
 
 
@@ -155,11 +161,33 @@ def test_lockstep_session_with_the_reference_controller(tmp_path):
             assert trial["violation_counts"] == {} and sum(trial["rejected_input_counts"].values()) == 0
 
 
+def test_abstaining_over_the_bus_sends_no_decision_and_the_next_trial_is_played(tmp_path):
+    """The SDK's abstention (``decide`` -> None): ChainsClient sends nothing for that trial, the
+    runner records it as ended without a decision and nothing rejected, and the next is played."""
+    base = next(i for i in (generate_instance(CONF, trial_rng(1, k)) for k in range(50))
+                if i.m >= 2 and is_realizable(decide(i)))
+    unknown = replace(base, Xinit=np.r_[base.Xinit[:base.n], np.full(base.Xinit.size - base.n, 0.5)])
+    assert is_realizable(decide(unknown)) is None
+    instances, conf, results = tmp_path / "instances.json", tmp_path / "conf.json", tmp_path / "results.json"
+    instances.write_text(json.dumps([unknown.to_json(), base.to_json()]))
+    conf.write_text(json.dumps({"version": 0, "duration_bounds": [4, 4]}))
+    out = subprocess.run([sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", free_tcp_endpoint(),
+                          "--results", str(results), "--trials", "2", "--seed", "1", "--clock", "lockstep",
+                          "--instances", str(instances), "--trialconf", str(conf), "--controller", "reference"],
+                         capture_output=True, text=True, timeout=150, cwd=REPO)
+    assert out.returncode == 0, out.stderr[-3000:] + out.stdout[-2000:]
+    abstained, flown = load(results)["trials"]
+    assert abstained["end_reason"] == "no_decision"
+    assert "decision_time" not in abstained and "realizable" not in abstained
+    assert sum(abstained["rejected_input_counts"].values()) == 0
+    assert flown["realizable"] is True and flown["steps"] > 0 and check_trial(flown, 1).safe
+
+
 def _lap_rows(inst, blend):
     answer = decide(inst)
     w = answer.witness
     pts = [np.asarray(p, float) for p in w.waypoints]
-    return next(ref.segment_inputs(inst, pts, w.loop_start, ref.SPEED, blend=blend))
+    return next(plan.segment_inputs(inst, pts, w.loop_start, plan.SPEED, blend=blend))
 
 
 def test_blended_moves_pass_waypoints_without_stopping_and_stay_free_and_visit_every_goal():
@@ -171,15 +199,15 @@ def test_blended_moves_pass_waypoints_without_stopping_and_stay_free_and_visit_e
         answer = decide(inst)
         if not isinstance(answer, Realizable) or len(answer.witness.waypoints) < 3 or inst.m < 2:
             continue
-        plain = sum(len(b) for b, _ in zip(ref.segment_inputs(inst, [np.asarray(p, float) for p in
-                                                                    answer.witness.waypoints],
-                                                              answer.witness.loop_start, ref.SPEED),
+        plain = sum(len(b) for b, _ in zip(plan.segment_inputs(inst, [np.asarray(p, float) for p in
+                                                                     answer.witness.waypoints],
+                                                               answer.witness.loop_start, plan.SPEED),
                                            range(len(answer.witness.waypoints) - 1)))
         rows = _lap_rows(inst, True)
         assert len(rows) <= plain
         faster += len(rows) < plain
         states, x = [], inst.Xinit.copy()
-        chain = ref.Chain(inst.n, inst.m, inst.period)
+        chain = Chain(inst.n, inst.m, inst.period)
         for u in rows:
             x = chain.step(x, u)
             states.append(x)
@@ -187,7 +215,7 @@ def test_blended_moves_pass_waypoints_without_stopping_and_stay_free_and_visit_e
         check = check_motion(inst, decision=0.0, times=times, inputs=rows, states=np.array(states))
         assert check.safe, [(v.kind, v.region) for v in check.violations]
         assert all(g.first_visit is not None for g in check.goals)
-        assert np.all(rows @ inst.U.H.T <= ref.SPEED * inst.U.K + 1e-12)
+        assert np.all(rows @ inst.U.H.T <= plan.SPEED * inst.U.K + 1e-12)
         if faster >= 3:
             break
     assert faster >= 3
@@ -202,18 +230,18 @@ def test_brake_fallback_is_safe_when_the_minimum_norm_brake_overshoots_into_an_o
                                       "obstacles": [wall], "Y": {"H": [[-1.0], [1.0]], "K": [10.0, 10.0]},
                                       "U": {"H": [[-1.0], [1.0]], "K": [1.0, 1.0]}})
     x = np.array([0.0, 1.9, 0.0])  # y = 0, speed 1.9 towards the wall at 3: stopping takes >= 1.8
-    chain = ref.Chain(1, 3, inst.period)
+    chain = Chain(1, 3, inst.period)
 
     def depth(u):
         states, s = [], x.copy()
         for row in u:
             s = chain.step(s, row)
             states.append(s)
-        return ref.violation_depth(inst, x, u, np.array(states))
+        return recover.violation_depth(inst, x, u, np.array(states))
 
-    AL, C, _ = ref._deadbeat(3, inst.period, 6)
+    AL, C, _ = flying.deadbeat(3, inst.period, 6)
     naive = -np.linalg.pinv(C[1:]) @ (AL @ x.reshape(3, 1))[1:]
-    u = ref.brake(inst, x)
+    u = recover.brake(inst, x)
     assert u is not None and depth(u) == 0.0
     assert np.all(np.abs(u) <= 1.0)
-    assert not ref.inputs_in_U(inst.U, naive) or depth(naive) > 0  # the short brake is no option
+    assert not flying.inputs_in_U(inst.U, naive) or depth(naive) > 0  # the short brake is no option

@@ -1,4 +1,5 @@
-"""Helpers of the benchmarks: run a session, watch a process's CPU and memory."""
+"""Helpers of the benchmarks: run a session, play a policy against the runner core in process,
+watch a process's CPU and memory."""
 
 from __future__ import annotations
 
@@ -8,11 +9,78 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Collection
 
+import numpy as np
 import psutil
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
+
+from fmrc.domains.integrator_chains.client import Policy  # noqa: E402
+from fmrc.domains.integrator_chains.instance import ProblemInstance  # noqa: E402
+from fmrc.domains.integrator_chains.messages import Vector, VectorStamped  # noqa: E402
+from fmrc.domains.integrator_chains.protocol import INSTANCE, STATE  # noqa: E402
+from fmrc.domains.integrator_chains.runner import DynamaestroCore, TrialDone  # noqa: E402
+from fmrc.events import Publish  # noqa: E402
+from fmrc.msgs import Header, Mode, Time  # noqa: E402
+
+SIM_START_NS = 1_700_000_000 * 1_000_000_000  # where the simulated clock of play_in_process starts
+
+
+def play_in_process(core: DynamaestroCore, policy: Policy, *, late: Collection[int] = (),
+                    decision_s: float | None = None, start_ns: int = SIM_START_NS) -> dict:
+    """Play the core's next trial with ``policy`` as ``ChainsClient`` does over the bus, the runner
+    core itself (the real-time runner's semantics) on a simulated clock; returns the trial's record.
+
+    START at ``start_ns``; the decision (``decide`` and the first input, which the client computes
+    before it sends the decision; None sends nothing) arrives ``decision_s`` later (default: the time
+    that took here); every later answer arrives at the stamp of the state it answers, except the
+    answers to the states numbered in ``late`` (0: the initial state, answered by the decision, never
+    late): they arrive just after the next step, which applies what the runner holds then (zero
+    input, or an earlier late answer not replaced since)."""
+    ok, events = core.handle_mode(Mode.START, start_ns)
+    if not ok:
+        raise RuntimeError(f"the runner core refused START in phase {core.phase.value}")
+    shown = next(e.msg for e in events if isinstance(e, Publish) and e.name == INSTANCE)
+    instance = ProblemInstance.from_json(shown.problemjson)
+    started = time.perf_counter()
+    verdict = policy.decide(instance)
+    u = policy.act(instance.Xinit.copy()) if verdict else []
+    now = start_ns + round(1e9 * (time.perf_counter() - started if decision_s is None else decision_s))
+    deadline = core.wait_deadline_ns()
+    if verdict is None or now >= deadline:  # abstained (or too slow): the trial runs out its duration
+        events = core.expire(deadline)
+    else:
+        events = core.handle_input(VectorStamped(Header(shown.stamp), Vector(np.asarray(u, float).tolist())), now)
+    held_back, j = None, 0
+    while not any(isinstance(e, TrialDone) for e in events):
+        if core.next_step_ns() is None:  # not running: the decision was refused; the trial runs out
+            events = core.expire(core.wait_deadline_ns())
+            continue
+        events = core.step()
+        if any(isinstance(e, TrialDone) for e in events):
+            break
+        state = next(e.msg for e in events if isinstance(e, Publish) and e.name == STATE)
+        now = state.header.stamp.to_ns()
+        if held_back is not None:  # the late answer to the state before, just after this step
+            core.handle_input(held_back, now)
+            held_back = None
+        j += 1
+        answer = VectorStamped(Header(state.header.stamp),
+                               Vector(np.asarray(policy.act(np.asarray(state.v.point)), float).tolist()))
+        if j in late:
+            held_back = answer
+        else:
+            core.handle_input(answer, now)
+    return next(e.record for e in events if isinstance(e, TrialDone))
+
+
+def decision_seconds(record: dict) -> float | None:
+    """Seconds from START to the decision in a trial record; None when no decision was sent."""
+    if "decision_time" not in record:
+        return None
+    return (Time(*record["decision_time"]).to_ns() - Time(*record["start_time"]).to_ns()) / 1e9
 
 
 def chain_instance(n: int, m: int, period: float) -> dict:

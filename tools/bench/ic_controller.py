@@ -1,14 +1,14 @@
 """Benchmark of the reference integrator-chains controller (by hand, not a timed test).
 
-Over N seeded instances of a trials configuration (default: the reference's
-defaults), in-process on the exact dynamics with the runner's semantics (the
-decision input held over the first period, then one input per period, for the
-trial's drawn duration), it measures:
+Over N seeded trials of a trials configuration (default: the reference's
+defaults), played in process against the runner core itself (``DynamaestroCore``,
+the instances and durations it draws, its real-time semantics on a simulated
+clock: ``common.play_in_process``), it measures:
 
 * decision correct on every instance the oracle knows (and abstentions on the others);
 * % of realizable instances whose trial satisfies the spec (exact checker);
-* decision time p50/p95: ``decide`` plus the first input, which the real
-  client computes before it sends the decision;
+* decision time p50/p95 (of the trials decided): ``decide`` plus the first
+  input, which the real client computes before it sends the decision;
 * optionally ``--late P``: each answer misses its period with probability P.
 
     .venv/bin/python tools/bench/ic_controller.py -n 300
@@ -28,30 +28,31 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from controllers.integrator_chains.reference import ReferencePolicy, simulate  # noqa: E402
-from fmrc.domains.integrator_chains.checker import check_motion  # noqa: E402
-from fmrc.domains.integrator_chains.generator import draw_duration, generate_instance, trial_rng  # noqa: E402
+from common import decision_seconds, play_in_process  # noqa: E402
+
+from controllers.integrator_chains.reference import ReferencePolicy  # noqa: E402
+from fmrc.domains.integrator_chains.checker import check_trial  # noqa: E402
 from fmrc.domains.integrator_chains.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.integrator_chains.oracle import decide, is_realizable  # noqa: E402
+from fmrc.domains.integrator_chains.runner import DynamaestroCore, generated_source  # noqa: E402
 
 
 def run(conf: TrialsConfig, n: int, seed: int, late: float) -> dict:
     """Fly n trials; returns counts, failures and decision times (s)."""
     out = {"trials": n, "known": 0, "correct": 0, "abstained": 0, "realizable": 0, "satisfied": 0,
            "failures": [], "decision_s": [], "oracle_s": [], "resyncs": 0}
+    core = DynamaestroCore(generated_source(conf, seed), n, clock="realtime")
     for k in range(n):
-        rng = trial_rng(seed, k)
-        inst = generate_instance(conf, rng)
-        duration = draw_duration(conf, rng)
+        inst, duration = core.trial.instance, core.trial.duration
         t0 = time.perf_counter()
         truth = is_realizable(decide(inst))
         out["oracle_s"].append(time.perf_counter() - t0)
         policy = ReferencePolicy()
-        t0 = time.perf_counter()
-        verdict = policy.decide(inst)
-        first = policy.act(inst.Xinit.copy()) if verdict else None
-        dt = time.perf_counter() - t0
-        out["decision_s"].append(dt)
+        drops = np.random.default_rng([seed, k, 1]).random(int(duration / inst.period) + 1) < late
+        record = play_in_process(core, policy, late=set(np.flatnonzero(drops).tolist()))
+        verdict = record.get("realizable")  # None: abstained, no decision sent
+        if verdict is not None:
+            out["decision_s"].append(decision_seconds(record))
         if truth is not None:
             out["known"] += 1
             out["correct"] += verdict == truth
@@ -60,11 +61,7 @@ def run(conf: TrialsConfig, n: int, seed: int, late: float) -> dict:
         if not verdict:
             continue
         out["realizable"] += 1
-        steps = int((duration - dt) / inst.period)
-        drops = np.random.default_rng([seed, k, 1]).random(steps) < late
-        times, inputs, states = simulate(inst, policy, steps, decision_time=dt,
-                                         late=set(np.flatnonzero(drops).tolist()), first=first)
-        check = check_motion(inst, decision=dt, times=times, inputs=inputs, states=states)
+        check = check_trial(record, k)
         out["resyncs"] += sum(policy.resyncs.values())
         if check.satisfied:
             out["satisfied"] += 1
@@ -80,8 +77,9 @@ def report(name: str, r: dict) -> None:
     print(f"decision correct: {r['correct']}/{r['known']} known to the oracle; abstained {r['abstained']}")
     pct = 100.0 * r["satisfied"] / max(1, r["realizable"])
     print(f"spec satisfied: {r['satisfied']}/{r['realizable']} attempted = {pct:.1f} %")
-    print(f"decision time: p50 {np.percentile(d, 50):.1f} ms, p95 {np.percentile(d, 95):.1f} ms, "
-          f"max {d.max():.1f} ms")
+    if d.size:
+        print(f"decision time: p50 {np.percentile(d, 50):.1f} ms, p95 {np.percentile(d, 95):.1f} ms, "
+              f"max {d.max():.1f} ms")
     o = np.array(r["oracle_s"]) * 1e3
     print(f"oracle alone: p50 {np.percentile(o, 50):.1f} ms, p95 {np.percentile(o, 95):.1f} ms, max {o.max():.1f} ms")
     print(f"resynchronisations: {r['resyncs']}")

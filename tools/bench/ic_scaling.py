@@ -5,8 +5,8 @@ the output dimension n grow.  For each size, K seeded instances (the default
 configuration's goals, obstacles, Y, U and periods, with n or m fixed) are
 decided by the oracle alone and by the reference controller (decide plus the
 first input, as the client sends them); realizable ones are then flown
-in-process on the exact dynamics until the first goal is reached (exact
-checker), up to a horizon.  Prints a table and writes docs/img/ic_scaling.png.
+in process against the runner core (``common.play_in_process``) for a horizon,
+and the first goal visit is found by the exact checker.  Prints a table and writes docs/img/ic_scaling.png.
 
     .venv/bin/python tools/bench/ic_scaling.py            # n = 1..12 at m = 2, m = 1..10 at n = 2
 """
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 import time
 from dataclasses import replace
@@ -25,11 +26,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from controllers.integrator_chains.reference import ReferencePolicy, simulate  # noqa: E402
-from fmrc.domains.integrator_chains.checker import check_motion  # noqa: E402
+from common import decision_seconds, play_in_process  # noqa: E402
+
+from controllers.integrator_chains.reference import ReferencePolicy  # noqa: E402
+from fmrc.domains.integrator_chains.checker import check_trial  # noqa: E402
 from fmrc.domains.integrator_chains.generator import generate_instance, trial_rng  # noqa: E402
 from fmrc.domains.integrator_chains.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.integrator_chains.oracle import decide  # noqa: E402
+from fmrc.domains.integrator_chains.runner import DynamaestroCore, TrialSource  # noqa: E402
 
 
 def measure(n: int, m: int, k: int, seed: int, horizon: float) -> dict:
@@ -41,25 +45,22 @@ def measure(n: int, m: int, k: int, seed: int, horizon: float) -> dict:
         t0 = time.perf_counter()
         decide(inst)
         oracle_ms.append((time.perf_counter() - t0) * 1e3)
-        policy = ReferencePolicy()
-        t0 = time.perf_counter()
-        verdict = policy.decide(inst)
-        first = policy.act(inst.Xinit.copy()) if verdict else None
-        dt = time.perf_counter() - t0
-        ref_ms.append(dt * 1e3)
+        core = DynamaestroCore(TrialSource(lambda _: (inst, math.ceil(horizon), {})), 1, clock="realtime")
+        record = play_in_process(core, ReferencePolicy())
+        verdict = record.get("realizable")  # None: abstained, no decision sent
+        if verdict is not None:
+            ref_ms.append(decision_seconds(record) * 1e3)
         if not verdict or not inst.goals:
             continue
         attempted += 1
-        steps = int(horizon / inst.period)
-        times, inputs, states = simulate(inst, policy, steps, decision_time=dt, first=first)
-        check = check_motion(inst, decision=dt, times=times, inputs=inputs, states=states)
+        check = check_trial(record)
         visits = [g.first_visit for g in check.goals if g.first_visit is not None]
         if visits:
             first_goal.append(min(visits))
     med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
     return {"n": n, "m": m, "oracle_ms": med(oracle_ms), "reference_ms": med(ref_ms),
-            "reference_ms_max": max(ref_ms), "first_goal_s": med(first_goal), "attempted": attempted,
-            "reached": len(first_goal), "k": k}
+            "reference_ms_max": max(ref_ms, default=float("nan")), "first_goal_s": med(first_goal),
+            "attempted": attempted, "reached": len(first_goal), "k": k}
 
 
 def table(title: str, rows: list[dict]) -> None:
