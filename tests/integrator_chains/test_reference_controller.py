@@ -51,6 +51,29 @@ def assert_inputs_in_U(inst: ProblemInstance, inputs: np.ndarray) -> None:
     assert np.all(inputs @ inst.U.H.T <= inst.U.K + 1e-9), float((inputs @ inst.U.H.T - inst.U.K).max())
 
 
+class Counting:
+    """A policy whose k-th answer is the input k (the decision's is 0): shows which answer was applied."""
+
+    def decide(self, instance: ProblemInstance) -> bool:
+        self.n, self.k = instance.n, -1
+        return True
+
+    def act(self, x: np.ndarray) -> np.ndarray:
+        self.k += 1
+        return np.full(self.n, float(self.k))
+
+
+def test_in_process_play_applies_late_answers_as_the_runner_core_holds_them():
+    """``fly``'s driver: a late answer misses its step (zero input, or the late answer still held),
+    is held for the step after unless the next answer replaces it."""
+    inst = generate_instance(CONF, trial_rng(2016, 0))
+    core = DynamaestroCore(TrialSource(lambda _: (inst, 2, {})), 1, clock="realtime")
+    record = play_in_process(core, Counting(), late={2, 5, 6}, decision_s=0.0)
+    applied = [row[2] for row in record["trajectory"]][:9]
+    assert applied == [0.0, 1.0, 0.0, 3.0, 4.0, 0.0, 5.0, 7.0, 8.0]
+    assert record["end_reason"] == "duration" and record["steps"] == int(2 / inst.period)
+
+
 @pytest.mark.parametrize("k", range(16))
 def test_default_configuration_decision_is_the_oracles_and_the_trial_satisfies_the_spec(k):
     rng = trial_rng(2016, k)
