@@ -171,7 +171,9 @@ def test_goal_never_reached_and_deadlines_of_form_8():
     by = {g.label: g for g in check.goals}
     assert by["goal_0"].deadline == pytest.approx(2.0) and by["goal_0"].deadline_met is True
     assert by["goal_1"].deadline_met is None  # pending: the horizon ended before its deadline
-    assert [v.kind for v in check.violations] == [GOAL_NEVER_REACHED] and check.violations[0].region == "goal_2"
+    # issue 7 item 5: a goal never visited is a violation whatever the form, its deadline pending or not
+    assert [(v.kind, v.region) for v in check.violations] == [(GOAL_NEVER_REACHED, "goal_1"),
+                                                              (GOAL_NEVER_REACHED, "goal_2")]
     late = with_spec(inst, Spec(8, {"goal_0": 1.0}, counter_init=0.0, counter_rate=1.0))
     check = check_trial(make_trial(late, [[1.0], [1.0], [0.0]], decision=0.0))
     miss = [v for v in check.violations if v.kind == DEADLINE]
@@ -183,7 +185,8 @@ def test_malformed_rows_are_reported_not_raised():
     trial = make_trial(inst, [[1.0], [1.0], [1.0]])
     trial["trajectory"][1] = trial["trajectory"][1][:-1]
     check = check_trial(trial)
-    assert MALFORMED in check.kinds() and check.rows == 1
+    # issue 7 item 8: the malformed row is left out, the check goes on (rows 0 and 2), the trial is invalid
+    assert MALFORMED in check.kinds() and check.rows == 2 and not check.valid and not check.satisfied
 
 
 # -- the reference's own results file ---------------------------------------------------------

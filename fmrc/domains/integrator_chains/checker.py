@@ -8,7 +8,9 @@ reference's) misses a fast pass through a thin obstacle or a grazed corner.
 How: every step becomes a polynomial y(τ) = Σ_d a_d τ^d on τ ∈ [0, 1] (τ maps
 affinely onto the step's stamps).  For a polytope {H y ≤ K} each face gives a
 scalar polynomial g_f(τ) = h_f·y(τ) − k_f; the set where the output is in the
-(closed) polytope is the intersection over faces of {g_f ≤ tol}.  Most steps are
+(closed) polytope is the intersection over faces of {g_f ≤ tol}, with unit rows
+(``Polytope.Hn``), so ``tol`` is a distance in output units whatever the scale of
+the rows as written.  Most steps are
 decided without root finding by the Bernstein bounds of g_f on [0, 1] (the
 polynomial lies between its smallest and largest Bernstein coefficient); only
 steps where a face may change sign get the exact treatment: real roots of
@@ -21,8 +23,28 @@ previous stamp (the decision for k = 0) to its own stamp, starting at the
 previous recorded state (Xinit for k = 0) with input u_k held for one period.
 Each step starts at its RECORDED state, so a runner whose recorded state is not
 the exact ZOH successor (the reference integrates with forward Euler) is still
-checked along what it recorded; the largest such gap is reported as
-``max_state_mismatch``.  Times in reports are seconds after the trial start.
+checked along what it recorded; the largest gap to the ZOH successor is
+reported as ``max_state_mismatch``.  Times in reports are seconds after the
+trial start (for a restarted trial: after the first start of its instance).
+
+Results files are not trusted.  A trial is invalid (``TrialCheck.valid`` false;
+the scorer's category ``invalid``) when it holds an integrity violation:
+
+* ``malformed_trajectory``: a row that is not ``[sec, nsec, u (n), x (nm)]`` of
+  finite numbers, a decided trial without a usable ``start_time``, or a
+  ``realizable`` that is not a boolean.  The row is left out and the check
+  goes on with the next one.
+* ``time_not_increasing``: a row stamped at or before the previous row (or the
+  decision), or a decision before the start.  The row is checked as a step of
+  zero duration at the previous stamp, so what it records (a collision, say)
+  is still seen.
+* ``state_not_successor``: a recorded state that is neither the exact ZOH
+  successor (fmrc's runner) nor the forward-Euler successor (the 2016
+  reference's) of the previous recorded state under the recorded input,
+  within ``STATE_ATOL + STATE_RTOL·s`` per component, s being the sum of the
+  magnitudes of the terms of the prediction (room for files written with 6
+  significant digits, as the reference's are).  A state can therefore never
+  jump across an obstacle thicker than that slack.
 
 Goal cycles (criterion 5 of section 6.4): cycle 0 starts at the trial start and
 ends when every goal has been visited (occupied at the start counts); each later
@@ -54,7 +76,14 @@ INPUT_OUTSIDE_U = "input_outside_U"
 DEADLINE = "deadline_missed"
 GOAL_NEVER_REACHED = "goal_never_reached"
 MALFORMED = "malformed_trajectory"
+TIME_ORDER = "time_not_increasing"
+NOT_SUCCESSOR = "state_not_successor"
 SAFETY_KINDS = frozenset({START_IN_OBSTACLE, START_OUTSIDE_Y, OBSTACLE, OUTSIDE_Y})
+INTEGRITY_KINDS = frozenset({MALFORMED, TIME_ORDER, NOT_SUCCESSOR})
+
+# a recorded state may differ from its predicted successor by this much (see the docstring)
+STATE_ATOL = 1e-9
+STATE_RTOL = 1e-5
 
 _MERGE_GAP = 1e-12  # seconds: intervals closer than this are one (abutting steps)
 
@@ -67,7 +96,10 @@ class Violation(msgspec.Struct, frozen=True, omit_defaults=True):
     interval, so a lower bound); outside_Y / start_outside_Y: largest distance
     outside Y (same); input_outside_U: largest excess of H u − K over the
     merged run of steps; deadline_missed: lateness of the first visit (None:
-    not reached); goal_never_reached: None.
+    not reached); goal_never_reached: None; malformed_trajectory /
+    time_not_increasing: index of the first offending row (None: a trial field);
+    state_not_successor: largest gap to the nearer predicted successor.
+    ``count``: steps merged (inputs) or offending rows (integrity kinds).
     """
 
     kind: str
@@ -133,6 +165,11 @@ class TrialCheck(msgspec.Struct):
 
     def kinds(self) -> set[str]:
         return {v.kind for v in self.violations}
+
+    @property
+    def valid(self) -> bool:
+        """No integrity violation: the record is one the dynamics could have produced."""
+        return not any(v.kind in INTEGRITY_KINDS for v in self.violations)
 
     def violations_json(self) -> list[dict]:
         return [v.to_json(self.start_ns) for v in self.violations]
@@ -210,8 +247,8 @@ class Motion:
     # -- sets in time -------------------------------------------------------
     def pieces_inside(self, poly: Polytope, tol: float = TOLERANCE) -> list[tuple[int, float, float]]:
         """(segment, τa, τb) closed pieces where the output is in ``poly``, exactly."""
-        G = self.A @ poly.H.T  # (S, D+1, F): coefficients of h_f·y(τ)
-        G[:, 0, :] -= poly.K[None, :]
+        G = self.A @ poly.Hn.T  # (S, D+1, F): coefficients of h_f·y(τ), unit rows
+        G[:, 0, :] -= poly.Kn[None, :]
         B = _bernstein_matrix(G.shape[1] - 1) @ G
         face_in = B.max(axis=1) <= tol  # face holds on the whole step
         face_out = B.min(axis=1) > tol  # face fails on the whole step
@@ -243,14 +280,12 @@ class Motion:
         points of the distance inside (``inside``) or outside the polytope."""
         if not pieces:
             return []
-        norms = np.linalg.norm(poly.H, axis=1)
-        norms[norms == 0] = 1.0
         P = np.asarray(pieces, dtype=float)
         seg = P[:, 0].astype(int)
         tau = P[:, 1:2] + (P[:, 2:3] - P[:, 1:2]) * np.linspace(0.0, 1.0, 9)[None, :]  # (P, 9)
         powers = tau[:, :, None] ** np.arange(self.A.shape[1])[None, None, :]  # (P, 9, D+1)
         y = np.einsum("pkd,pdn->pkn", powers, self.A[seg])
-        slack = (poly.K[None, None, :] - y @ poly.H.T) / norms  # (P, 9, F)
+        slack = poly.Kn[None, None, :] - y @ poly.Hn.T  # (P, 9, F): distances to the faces
         depth = slack.min(axis=2).max(axis=1) if inside else (-slack).max(axis=2).max(axis=1)
         span = self.T1[seg] - self.T0[seg]
         t0 = self.T0[seg] + P[:, 1] * span
@@ -413,7 +448,7 @@ def check_motion(instance: ProblemInstance, *, decision: float | None, times: np
 
     # inputs outside U, merged over consecutive steps
     if instance.U is not None and len(times):
-        excess = (inputs @ instance.U.H.T - instance.U.K[None, :]).max(axis=1)
+        excess = instance.U.excess(inputs)  # output-free units: distance outside U's faces
         bad = excess > tol
         starts = motion.T0[1:]
         k = 0
@@ -442,12 +477,16 @@ def check_motion(instance: ProblemInstance, *, decision: float | None, times: np
                 met = False
                 violations.append(Violation(DEADLINE, dl, g.label, None if first is None else first - dl))
         goals.append(GoalVisits(g.label, visits, first, dl, met))
-    moved = realizable is True
-    if moved:
+    if realizable is True:  # a goal never visited is a violation whatever the form or deadline
         for gv in goals:
-            if gv.first_visit is None and gv.deadline is None:
+            if gv.first_visit is None:
                 violations.append(Violation(GOAL_NEVER_REACHED, horizon, gv.label))
 
+    mismatch = 0.0
+    if len(times):
+        mismatch, successor = _successor_check(instance, x_start, inputs, states, times)
+        if successor is not None:
+            violations.append(successor)
     violations.sort(key=lambda v: (v.time, v.kind, v.region or ""))
     safe = not any(v.kind in SAFETY_KINDS for v in violations)
     if spec.form == 8:
@@ -456,44 +495,93 @@ def check_motion(instance: ProblemInstance, *, decision: float | None, times: np
     else:
         reached = all(gv.first_visit is not None for gv in goals)
     satisfied = not violations and reached
-
-    mismatch = 0.0
-    if len(times):
-        from .dynamics import zoh_matrices
-
-        Ad, Bd = zoh_matrices(n, m, instance.period)
-        prev = np.vstack([x_start[None, :], states[:-1]])
-        pred = prev @ Ad.T + inputs @ Bd.T
-        mismatch = float(np.max(np.abs(pred - states)))
     return TrialCheck(index, n, m, spec.form, decision is not None, realizable, decision,
                       float(horizon), len(times), satisfied, safe, violations, goals,
                       goal_cycles([gv.visits for gv in goals]), mismatch, start_ns)
 
 
+def _successor_check(instance: ProblemInstance, x_start: np.ndarray, inputs: np.ndarray, states: np.ndarray,
+                     times: np.ndarray) -> tuple[float, Violation | None]:
+    """(largest gap to the ZOH successor, a state_not_successor violation or None)."""
+    from .dynamics import continuous_matrices, zoh_matrices
+
+    n, m, h = instance.n, instance.m, instance.period
+    prev = np.vstack([x_start[None, :], states[:-1]])
+    Ad, Bd = zoh_matrices(n, m, h)
+    Ac, Bc = continuous_matrices(n, m)
+    zoh_gap = np.abs(prev @ Ad.T + inputs @ Bd.T - states)
+    fits = np.zeros(len(states), dtype=bool)
+    gaps = []
+    for A, B in ((Ad, Bd), (np.eye(n * m) + h * Ac, h * Bc)):  # exact ZOH, forward Euler
+        gap = np.abs(prev @ A.T + inputs @ B.T - states)
+        scale = np.abs(prev) @ np.abs(A).T + np.abs(inputs) @ np.abs(B).T + np.abs(states)
+        fits |= np.all(gap <= STATE_ATOL + STATE_RTOL * scale, axis=1)
+        gaps.append(gap.max(axis=1))
+    worst = np.minimum(*gaps)
+    bad = np.flatnonzero(~fits)
+    mismatch = float(zoh_gap.max())
+    if not bad.size:
+        return mismatch, None
+    k = int(bad[0])
+    t0 = float(times[k - 1]) if k else None
+    return mismatch, Violation(NOT_SUCCESSOR, float(times[k]) if t0 is None else t0, None,
+                               float(worst[bad].max()), float(times[k]), int(bad.size))
+
+
 def check_trial(trial: Mapping[str, Any], index: int | None = None, *, spec: Spec | None = None,
-                tol: float = TOLERANCE) -> TrialCheck:
-    """Check one trial of a results file (the reference's or fmrc's)."""
+                tol: float = TOLERANCE, available_ns: int | None = None) -> TrialCheck:
+    """Check one trial of a results file (the reference's or fmrc's).
+
+    Times count from the first moment the instance was available: the earliest of
+    ``start_time``, ``first_start_time`` (the runner's first start of an instance
+    across restarts) and ``available_ns`` (the scorer's: the first attempt's start).
+    """
     instance = ProblemInstance.from_json(trial["problem_instance"])
     n, m = instance.n, instance.m
-    start_ns = _ns(trial.get("start_time"))
-    if start_ns is None:
-        start_ns = _ns(trial.get("decision_time")) or 0
-    dec_ns = _ns(trial.get("decision_time"))
-    decision = None if dec_ns is None else (dec_ns - start_ns) / 1e9
-    realizable = trial.get("realizable") if decision is not None else None
-    duration = trial.get("duration")
-    rows = (trial.get("trajectory") or []) if realizable else []
     extra: list[Violation] = []
+    dec_ns = _ns(trial.get("decision_time"))
+    starts = [v for v in (_ns(trial.get("start_time")), _ns(trial.get("first_start_time")), available_ns)
+              if v is not None]
+    if starts:
+        start_ns = min(starts)
+    else:
+        start_ns = dec_ns or 0
+        if dec_ns is not None:  # a decision time needs a start to be measured from
+            extra.append(Violation(MALFORMED, 0.0))
+    decision = None if dec_ns is None else (dec_ns - start_ns) / 1e9
+    if decision is not None and decision < 0:
+        extra.append(Violation(TIME_ORDER, 0.0))
+        decision = 0.0
+    realizable = trial.get("realizable") if decision is not None else None
+    if decision is not None and not isinstance(realizable, bool):
+        extra.append(Violation(MALFORMED, decision))
+        realizable = bool(realizable)
+    duration = trial.get("duration")
+    rows = trial.get("trajectory") if realizable else []
+    if not isinstance(rows, list):
+        if rows is not None:
+            extra.append(Violation(MALFORMED, decision or 0.0))
+        rows = []
     good: list[list[float]] = []
     width = 2 + n + n * m
     last = decision if decision is not None else 0.0
+    bad_rows: dict[str, list[int]] = {MALFORMED: [], TIME_ORDER: []}
+    first_at: dict[str, float] = {}
     for k, row in enumerate(rows):
         t = _row_time(row, start_ns) if isinstance(row, list) and len(row) == width else None
-        if t is None or not all(_finite(v) for v in row[2:]) or t < last:
-            extra.append(Violation(MALFORMED, last, None, float(k)))
-            break
+        if t is None or not all(_finite(v) for v in row[2:]):
+            bad_rows[MALFORMED].append(k)
+            first_at.setdefault(MALFORMED, last)
+            continue
+        if t <= last:  # checked as a zero-length step: what the row records is still judged
+            bad_rows[TIME_ORDER].append(k)
+            first_at.setdefault(TIME_ORDER, last)
+            t = last
         good.append([t, *row[2:]])
         last = t
+    for kind, ks in bad_rows.items():
+        if ks:
+            extra.append(Violation(kind, first_at[kind], None, float(ks[0]), None, len(ks)))
     arr = np.array(good, dtype=float).reshape(len(good), 1 + n + n * m)
     if decision is None:
         horizon = float(duration) if isinstance(duration, (int, float)) else 0.0

@@ -179,9 +179,9 @@ def _box_empty(b: Box, tol: float = 0.0) -> bool:
 def segment_hits(p: np.ndarray, q: np.ndarray, poly: Polytope, inflate: float = 0.0) -> bool:
     """Does the closed segment [p, q] meet {H y <= K + inflate·|h|}?"""
     d = q - p
-    Hp = poly.H @ p
-    Hd = poly.H @ d
-    K = poly.K + inflate * np.linalg.norm(poly.H, axis=1)
+    Hp = poly.Hn @ p
+    Hd = poly.Hn @ d
+    K = poly.Kn + inflate
     lo, hi = 0.0, 1.0
     for a, b, k in zip(Hp, Hd, K):
         if b == 0.0:
@@ -274,19 +274,19 @@ def _dynamics_ok(instance: ProblemInstance) -> str | None:
 def _goal_reason_any_n(instance: ProblemInstance, goal, tol: float) -> Reason | None:
     """Emptiness, outside Y, or covered by ONE obstacle, decided by LPs (any n, any H)."""
     n = instance.n
-    H, K = goal.poly.H, goal.poly.K
+    H, K = goal.poly.Hn, goal.poly.Kn  # unit rows: tol in output units
     if instance.Y is not None:
-        H2, K2 = np.vstack([H, instance.Y.H]), np.concatenate([K, instance.Y.K])
+        H2, K2 = np.vstack([H, instance.Y.Hn]), np.concatenate([K, instance.Y.Kn])
     else:
         H2, K2 = H, K
-    if _lp_point(goal.poly.H, goal.poly.K + tol) is None:
+    if _lp_point(H, K + tol) is None:
         return Reason(GOAL_EMPTY, goal.label, "the goal polytope is empty")
     if _lp_point(H2, K2 + tol) is None:
         return Reason(GOAL_OUTSIDE_Y, goal.label, "the goal does not meet Y")
     for o in instance.obstacles:
         # goal ∩ Y ⊂ obstacle iff max over goal ∩ Y of (h·y − k) <= 0 for every obstacle face
         inside = True
-        for h, k in zip(o.poly.H, o.poly.K):
+        for h, k in zip(o.poly.Hn, o.poly.Kn):
             res = linprog(-h, A_ub=H2, b_ub=K2, bounds=[(None, None)] * n, method="highs")
             if res.status != 0 or -res.fun - k > -tol:  # unbounded or sticks out
                 inside = False

@@ -1,4 +1,12 @@
-"""Convex polytopes {y : H y <= K}, as the reference writes them (``{"H": [[...]], "K": [...]}``)."""
+"""Convex polytopes {y : H y <= K}, as the reference writes them (``{"H": [[...]], "K": [...]}``).
+
+Tolerances are in output units, whatever the scale of the rows as written: every
+comparison with a tolerance uses the unit rows ``Hn y <= Kn`` (each row divided
+by its Euclidean norm, so ``Hn y - Kn`` is the signed distance to the face's
+hyperplane).  The checker, the oracle, the runner's U check and the labels all
+go through ``Hn``/``Kn`` or ``contains``, so multiplying a row by 1000 or 1e-3
+changes no verdict.  ``H``/``K`` stay as written (they are recorded verbatim).
+"""
 
 from __future__ import annotations
 
@@ -8,7 +16,8 @@ from functools import cached_property
 
 import numpy as np
 
-# closed sets: a point on the boundary is inside, up to rounding of the file's decimals
+# closed sets: a point within this distance (output units) of the set is inside,
+# which absorbs rounding of the file's decimals
 TOLERANCE = 1e-9
 
 
@@ -63,8 +72,30 @@ class Polytope:
     def to_json(self) -> dict:
         return {"H": self.H.tolist(), "K": self.K.tolist()}
 
+    @cached_property
+    def _unit(self) -> tuple[np.ndarray, np.ndarray]:
+        norms = np.linalg.norm(self.H, axis=1)
+        norms[norms == 0] = 1.0  # 0·y <= k: nothing to scale
+        return self.H / norms[:, None], self.K / norms
+
+    @property
+    def Hn(self) -> np.ndarray:
+        """Rows of H scaled to unit length (zero rows unchanged)."""
+        return self._unit[0]
+
+    @property
+    def Kn(self) -> np.ndarray:
+        """K scaled with the rows of ``Hn``."""
+        return self._unit[1]
+
+    def excess(self, y: np.ndarray) -> np.ndarray:
+        """max_f (Hn y − Kn) per point of ``y`` (..., dim): > 0 outside, the distance to the
+        farthest violated face's hyperplane."""
+        return (np.asarray(y, dtype=float) @ self.Hn.T - self.Kn).max(axis=-1)
+
     def contains(self, y: np.ndarray, tol: float = TOLERANCE) -> bool:
-        return bool(np.all(self.H @ np.asarray(y, dtype=float) <= self.K + tol))
+        """y is in the closed polytope, up to ``tol`` in output units."""
+        return bool(np.all(self.Hn @ np.asarray(y, dtype=float) <= self.Kn + tol))
 
     def box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(lower, upper) if every row is a multiple of ±e_j (an axis-aligned box), else None.
