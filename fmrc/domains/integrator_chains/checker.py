@@ -539,8 +539,8 @@ def check_trial(trial: Mapping[str, Any], index: int | None = None, *, spec: Spe
     instance = ProblemInstance.from_json(trial["problem_instance"])
     n, m = instance.n, instance.m
     extra: list[Violation] = []
-    dec_ns = _ns(trial.get("decision_time"))
-    starts = [v for v in (_ns(trial.get("start_time")), _ns(trial.get("first_start_time")), available_ns)
+    dec_ns = stamp_ns(trial.get("decision_time"))
+    starts = [v for v in (stamp_ns(trial.get("start_time")), stamp_ns(trial.get("first_start_time")), available_ns)
               if v is not None]
     if starts:
         start_ns = min(starts)
@@ -597,14 +597,14 @@ def check_results(data: Mapping[str, Any]) -> list[TrialCheck]:
     return [check_trial(t, i) for i, t in enumerate(data.get("trials") or [])]
 
 
-def _ns(pair: Any) -> int | None:
+def stamp_ns(pair: Any) -> int | None:
     if isinstance(pair, (list, tuple)) and len(pair) == 2 and all(isinstance(v, (int, float)) for v in pair):
         return int(pair[0]) * 1_000_000_000 + int(pair[1])
     return None
 
 
 def _row_time(row: list, start_ns: int) -> float | None:
-    ns = _ns(row[:2])
+    ns = stamp_ns(row[:2])
     return None if ns is None else (ns - start_ns) / 1e9
 
 

@@ -10,14 +10,39 @@ Every trial is first put in an outcome category, independent of the rules:
   prefix satisfies the spec;
 * ``violated``: declared realizable and the checker found violations; the
   reasons are violation groups (``obstacle``, ``outside_Y``,
-  ``input_outside_U``, ``goal_never_reached``, ``deadline``, ``malformed``).
+  ``input_outside_U``, ``goal_never_reached``, ``deadline``);
+* ``cut_short``: decided, but the trial was not played to its end (ended by a
+  RESET, a stop, a lost controller, a RESTART with no later attempt: any
+  ``end_reason`` but ``duration``, ``unrealizable``, ``no_decision`` or none);
+  the reasons are the end reason and the violation groups of what was played;
+* ``invalid``: the record is not one the runner could have written (the
+  checker's integrity violations: malformed rows or fields, stamps that do not
+  increase, states that are not the dynamics' successors; or more trials than
+  the trials configuration's ``number_trials``); the reasons are their kinds.
+
+Which records are trials.  The attempts of one trial number (records ended by
+``end_reason: "restart"`` and the attempt that follows, same instance) are ONE
+trial, scored once from its last attempt, all its times (decision time,
+deadlines) counted from the first moment its instance was available (the
+earliest ``first_start_time``/``start_time`` of its attempts); the earlier
+attempts stay in the results file and in ``TrialOutcome.attempts``.  That last
+attempt is what an honest controller could have played (look for as long,
+decide, fly the same inputs), so restarting never raises a score.
+
+A trial cut short after its decision scores as a violation (or as the wrong
+answer or invalid record it also is): its liveness was never shown and the
+rest of it could have failed, so no way of ending a trial early (a RESET when
+ahead, a controller that quits before it collides, a stop) ever scores above
+playing it on.  A trial cut short before its decision is ``skipped``.  An
+organiser who wants a trial replayed uses RESTART (its last attempt is scored).
 
 ``answer_correct`` also records a "realizable" declaration on an instance the
 oracle proves unrealizable (its trajectory is then violated as well).
 
-(a) Organisers' final 2016 rule, per trial: 0 if skipped; −1 if a violation in
-``organisers_2016.violations`` (default: hitting an obstacle, a goal never
-reached — the rule's literal text) or a wrong realizability answer; otherwise
+(a) Organisers' final 2016 rule, per trial: 0 if skipped; −1 if invalid, cut
+short, a violation in ``organisers_2016.violations`` (default, and always
+included: hitting an obstacle, a goal never reached — the rule's literal
+text) or a wrong realizability answer; otherwise
 n·m / decision time (s, from the instance stamp to the first input, floored at
 ``min_decision_time``).  A declared-unrealizable trial the oracle cannot
 decide scores ``unknown_unrealizable`` (default 0: no guessing).  A
@@ -25,16 +50,22 @@ controller's score is the sum over its trials; a team's is its best
 controller's.
 
 (b) The seed's weighted criteria (section 6.4), per trial:
-  skipped → 0;  wrong realizability answer → −wrong_answer;
-  violation (groups in ``weighted.violations``) → −violation;
+  skipped → 0;  invalid → −max(wrong_answer, violation);  cut short → −violation;
+  wrong realizability answer → −wrong_answer;
+  violation (``weighted.violations`` must list every group) → −violation;
   otherwise correct_answer + decision_time · size · τ / (τ + t)
             + cycle_time · τc / (τc + mean cycle time)   [criterion 5, weight 0 by default]
   with size = m^integrators_exponent · n^dims_exponent
               · max(1, #goals)^goals_exponent · (1 + #obstacles)^obstacles_exponent
   (criteria 4a, 4b; 4c, 4d were not used in 2016: exponents 0 by default).
-Because wrong_answer and violation must be > 0 and every reward is ≥ 0, a wrong
-answer always scores below no answer and any violation below not trying,
-whatever the weights — the orderings of the seed.
+Because wrong_answer and violation must be > 0, every reward is ≥ 0 and every
+violation group is weighted, a wrong answer always scores below no answer, any
+violation below not trying, and an invalid record at most as a wrong answer or
+a violation, whatever the weights — the orderings of the seed.  Rules that
+would break them (a non-positive penalty, a violation group left out of
+``weighted.violations``, obstacle or goal_never_reached left out of
+``organisers_2016.violations``) are refused.  ``malformed`` is accepted in the
+lists for older rules files; malformed records are ``invalid`` in any case.
 
 Rules file (JSON; every key optional, defaults in ``DEFAULT_RULES``)::
 
@@ -70,7 +101,11 @@ from .spec import spec_of
 
 DOMAIN = "integrator_chains"
 CATEGORIES = ("skipped", "correct_unrealizable", "incorrect_unrealizable", "unknown_realizability",
-              "satisfied", "violated")
+              "satisfied", "violated", "cut_short", "invalid")
+# end reasons of a trial played to its end (None: the reference's records carry none)
+PLAYED_OUT = frozenset({None, "duration", "unrealizable", "no_decision"})
+RESTART = "restart"
+REQUIRED_2016 = frozenset({"obstacle", "goal_never_reached"})  # the 2016 rule's literal text
 GROUPS = {
     ck.START_IN_OBSTACLE: "obstacle", ck.OBSTACLE: "obstacle",
     ck.START_OUTSIDE_Y: "outside_Y", ck.OUTSIDE_Y: "outside_Y",
@@ -121,8 +156,12 @@ def load_rules(rules: str | Path | Mapping[str, Any] | None) -> dict[str, Any]:
             if k not in out[key]:
                 raise ValueError(f"unknown rules key {key}.{k}")
             if k == "violations":
-                if not (isinstance(v, list) and set(v) <= ALL_GROUPS):
+                if not (isinstance(v, list) and all(isinstance(g, str) for g in v) and set(v) <= ALL_GROUPS):
                     raise ValueError(f"{key}.violations must be a list drawn from {sorted(ALL_GROUPS)}")
+                need = ALL_GROUPS if key == "weighted" else REQUIRED_2016
+                if not need <= set(v):
+                    raise ValueError(f"{key}.violations must include {sorted(need - set(v))} (every violation "
+                                     "must cost, so that it never scores above a skipped trial)")
             elif not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
                 raise ValueError(f"{key}.{k} must be a number")
             out[key][k] = v
@@ -162,6 +201,9 @@ class TrialOutcome(msgspec.Struct):
     shortest_cycle: float | None = None
     longest_cycle: float | None = None
     violations: list[dict] = []
+    attempts: list[int] = []  # results-file indices of every attempt of this trial (restarts), the scored last
+    end_reason: str | None = None
+    max_state_mismatch: float = 0.0
 
 
 class ControllerRow(msgspec.Struct):
@@ -191,9 +233,11 @@ class Report(msgspec.Struct):
 
 
 def classify(trial: Mapping[str, Any], answer: Answer | None = None,
-             check: ck.TrialCheck | None = None) -> tuple[str, list[str], bool | None, bool | None, ck.TrialCheck]:
-    """(category, reasons, truth, answer_correct, check) of one results-file trial."""
-    check = check or ck.check_trial(trial)
+             check: ck.TrialCheck | None = None,
+             available_ns: int | None = None) -> tuple[str, list[str], bool | None, bool | None, ck.TrialCheck]:
+    """(category, reasons, truth, answer_correct, check) of one results-file trial, as if played
+    to its end (``score_trial`` applies the end reason); times from ``available_ns`` if given."""
+    check = check or ck.check_trial(trial, available_ns=available_ns)
     if not check.answered:
         return "skipped", [], None, None, check
     inst = ProblemInstance.from_json(trial["problem_instance"])
@@ -201,6 +245,8 @@ def classify(trial: Mapping[str, Any], answer: Answer | None = None,
     truth = is_realizable(answer)
     declared = bool(check.realizable)
     correct = None if truth is None else declared == truth
+    if not check.valid:
+        return "invalid", sorted(check.kinds() & ck.INTEGRITY_KINDS), truth, correct, check
     if not declared:
         if truth is None:
             return "unknown_realizability", [answer.why], truth, correct, check
@@ -213,16 +259,28 @@ def classify(trial: Mapping[str, Any], answer: Answer | None = None,
 
 
 def score_trial(trial: Mapping[str, Any], rules: Mapping[str, Any], *, team: str = "", controller: str = "",
-                source: str = "", index: int = 0, answer: Answer | None = None) -> TrialOutcome:
-    category, reasons, truth, correct, check = classify(trial, answer)
+                source: str = "", index: int = 0, answer: Answer | None = None, available_ns: int | None = None,
+                attempts: Sequence[int] = (), beyond_number_trials: bool = False) -> TrialOutcome:
+    """One trial (its last attempt when restarted: ``available_ns`` is its instance's first start)."""
+    category, reasons, truth, correct, check = classify(trial, answer, available_ns=available_ns)
     inst = ProblemInstance.from_json(trial["problem_instance"])
     n, m = inst.n, inst.m
     groups = {GROUPS.get(v.kind, v.kind) for v in check.violations}
     t = check.decision_time
     r16, rw = rules["organisers_2016"], rules["weighted"]
+    end_reason = trial.get("end_reason")
+    if beyond_number_trials:
+        category, reasons = "invalid", ["beyond_number_trials"]
+    elif check.answered and end_reason not in PLAYED_OUT and category != "invalid" and correct is not False:
+        # not played to its end: scored as a violation, never above playing on (see the docstring)
+        category, reasons = "cut_short", [str(end_reason)] + sorted(groups - {"goal_never_reached"})
 
     if category == "skipped":
         s16 = sw = 0.0
+    elif category == "invalid":
+        s16, sw = -1.0, -float(max(rw["wrong_answer"], rw["violation"]))
+    elif category == "cut_short":
+        s16, sw = -1.0, -float(rw["violation"])
     elif category == "unknown_realizability":
         s16, sw = float(r16["unknown_unrealizable"]), float(rw["unknown_unrealizable"])
     elif correct is False:
@@ -246,7 +304,7 @@ def score_trial(trial: Mapping[str, Any], rules: Mapping[str, Any], *, team: str
     return TrialOutcome(team, controller, source, index, n, m, len(inst.goals), len(inst.obstacles), category,
                         reasons, check.realizable if check.answered else None, truth, correct, t,
                         float(s16), float(sw), check.cycles.count, check.cycles.shortest, check.cycles.longest,
-                        check.violations_json())
+                        check.violations_json(), list(attempts) or [index], end_reason, check.max_state_mismatch)
 
 
 # -- files, tables, leaderboard -------------------------------------------------------------
@@ -267,15 +325,46 @@ def score_results(data: Mapping[str, Any], team: str, controller: str, rules: Ma
     if domain != DOMAIN:
         raise ValueError(f"{source or 'results'} is for problem domain {domain!r}, not {DOMAIN}")
     cache = {} if cache is None else cache
+    records = data.get("trials") or []
+    limit = (data.get("trialconf") or {}).get("number_trials")
+    limit = limit if isinstance(limit, int) and not isinstance(limit, bool) and limit >= 0 else None
     out = []
-    for i, trial in enumerate(data.get("trials") or []):
+    for k, attempts in enumerate(trial_attempts(records)):
+        trial = records[attempts[-1]]
         key = json.dumps(trial.get("problem_instance"), sort_keys=True)
         if key not in cache:
             inst = ProblemInstance.from_json(trial["problem_instance"])
             cache[key] = decide(inst, spec_of(inst))
-        out.append(score_trial(trial, rules, team=team, controller=controller, source=source, index=i,
-                               answer=cache[key]))
+        out.append(score_trial(trial, rules, team=team, controller=controller, source=source, index=attempts[-1],
+                               answer=cache[key], available_ns=first_available_ns(records[i] for i in attempts),
+                               attempts=attempts, beyond_number_trials=limit is not None and k >= limit))
     return out
+
+
+def trial_attempts(records: Sequence[Mapping[str, Any]]) -> list[list[int]]:
+    """Indices of the records of each trial: a record ended by RESTART and the next record on
+    the same instance (same ``instance_number`` when both carry one) are attempts of one trial."""
+    groups: list[list[int]] = []
+    for i, rec in enumerate(records):
+        if groups and _continues(records[groups[-1][-1]], rec):
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+    return groups
+
+
+def _continues(prev: Mapping[str, Any], rec: Mapping[str, Any]) -> bool:
+    if prev.get("end_reason") != RESTART or prev.get("problem_instance") != rec.get("problem_instance"):
+        return False
+    a, b = prev.get("instance_number"), rec.get("instance_number")
+    return a is None or b is None or a == b
+
+
+def first_available_ns(attempts: Any) -> int | None:
+    """The first moment the instance was available: the earliest start of any attempt."""
+    starts = [v for rec in attempts for v in (ck.stamp_ns(rec.get("first_start_time")), ck.stamp_ns(rec.get("start_time")))
+              if v is not None]
+    return min(starts) if starts else None
 
 
 def score_files(paths: Sequence[str | Path], rules: str | Path | Mapping[str, Any] | None = None) -> Report:
@@ -333,13 +422,14 @@ def render_table(report: Report, trials: bool = False) -> str:
     console = Console(file=buf, width=140, color_system=None, force_terminal=False)
     ctab = Table(title=f"{report.domain}: controllers (primary rule: {report.primary})", box=box.ASCII)
     for col in ("team", "controller", "trials", "skip", "ok-unr", "bad-unr", "unk", "sat", "viol",
-                "2016", "weighted", "median t_dec"):
+                "cut", "inval", "2016", "weighted", "median t_dec"):
         ctab.add_column(col, justify="left" if col in ("team", "controller") else "right")
     for r in report.controllers:
         c = r.counts
         ctab.add_row(r.team, r.controller, str(r.trials), str(c["skipped"]), str(c["correct_unrealizable"]),
                      str(c["incorrect_unrealizable"]), str(c["unknown_realizability"]), str(c["satisfied"]),
-                     str(c["violated"]), f"{r.score_2016:.3f}", f"{r.score_weighted:.3f}",
+                     str(c["violated"]), str(c["cut_short"]), str(c["invalid"]),
+                     f"{r.score_2016:.3f}", f"{r.score_weighted:.3f}",
                      "-" if r.median_decision_time is None else f"{r.median_decision_time:.4f}")
     console.print(ctab)
     ltab = Table(title="leaderboard (a team scores its best controller)", box=box.ASCII)

@@ -98,11 +98,14 @@ def _indices(text: str, size: int, what: str) -> list[int]:
 def checksat(inst: ProblemInstance, trial: dict, index: int) -> dict:
     from msgspec import to_builtins
 
-    from .checker import check_trial
+    from .checker import STATE_ATOL, STATE_RTOL, check_trial
 
     report = check_trial(trial, index)
     out = {
-        "satisfied": report.satisfied, "safe": report.safe,
+        "valid": report.valid, "satisfied": report.satisfied, "safe": report.safe,
+        # largest gap between a recorded state and the exact ZOH successor of the previous one
+        "max_state_mismatch": report.max_state_mismatch,
+        "state_tolerance": {"atol": STATE_ATOL, "rtol": STATE_RTOL},
         "goals_visited": report.goals_visited, "goals_missed": report.goals_missed,
         "cycles": to_builtins(report.cycles), "violations": report.violations_json(),
     }

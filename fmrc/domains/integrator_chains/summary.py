@@ -48,10 +48,13 @@ def results_table(results: dict[str, Any], title: str | None = None) -> Table:
     from .score import load_rules, score_results
 
     rows = [trial_row(k, t) for k, t in enumerate(results["trials"])]
-    for row, outcome in zip(rows, score_results(results, "", "", load_rules(None))):
-        reasons = f" ({', '.join(outcome.reasons)})" if outcome.reasons and outcome.category == "violated" else ""
-        row["outcome"] = outcome.category.replace("_", " ") + reasons
-        row["points"] = outcome.score_2016
+    for row in rows:  # an attempt ended by RESTART is recorded, not scored: its trial is its last attempt
+        row["outcome"], row["points"] = "not scored (restarted)", None
+    for outcome in score_results(results, "", "", load_rules(None)):
+        shown = outcome.category in ("violated", "invalid", "cut_short")
+        reasons = f" ({', '.join(outcome.reasons)})" if outcome.reasons and shown else ""
+        rows[outcome.index]["outcome"] = outcome.category.replace("_", " ") + reasons
+        rows[outcome.index]["points"] = outcome.score_2016
     table = Table(title=title, show_footer=True, caption="reached: goals visited at the samples; outcome and "
                   "points (the organisers' 2016 rule): exact check; t_dec s: mean in the footer")
     cols = [("trial", "#"), ("n", "n"), ("m", "m"), ("goals", "goals"), ("obstacles", "obst"),
@@ -94,7 +97,7 @@ def _totals(rows: list[dict]) -> dict[str, str]:
         "decision_s": f"{np.mean([r['decision_s'] for r in decided]):.3f}" if decided else "",
         "steps": str(sum(r["steps"] for r in rows)),
         "goals_reached": f"{sum(r['goals_reached'] for r in rows)}/{sum(r['goals'] for r in rows if r['steps'])}",
-        "points": f"{sum(r['points'] for r in rows):.2f}",
+        "points": f"{sum(r['points'] for r in rows if r['points'] is not None):.2f}",
         "violations": str(sum(r["violations"] for r in rows)),
         "rejected": str(sum(r["rejected"] for r in rows)),
     }
