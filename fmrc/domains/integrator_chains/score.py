@@ -18,7 +18,9 @@ Every trial is first put in an outcome category, independent of the rules:
 * ``invalid``: the record is not one the runner could have written (the
   checker's integrity violations: malformed rows or fields, stamps that do not
   increase, states that are not the dynamics' successors; or more trials than
-  the trials configuration's ``number_trials``); the reasons are their kinds.
+  the trials configuration's ``number_trials``, counted as the runner counts:
+  a restarted attempt with no later attempt does not count, and scores as
+  skipped or cut short); the reasons are their kinds.
 
 Which records are trials.  The attempts of one trial number (records ended by
 ``end_reason: "restart"`` and the attempt that follows, same instance) are ONE
@@ -329,15 +331,18 @@ def score_results(data: Mapping[str, Any], team: str, controller: str, rules: Ma
     limit = (data.get("trialconf") or {}).get("number_trials")
     limit = limit if isinstance(limit, int) and not isinstance(limit, bool) and limit >= 0 else None
     out = []
-    for k, attempts in enumerate(trial_attempts(records)):
+    counted = 0  # as the runner counts toward number_trials: a lone restarted attempt does not count
+    for attempts in trial_attempts(records):
         trial = records[attempts[-1]]
+        beyond = limit is not None and counted >= limit and trial.get("end_reason") != RESTART
+        counted += trial.get("end_reason") != RESTART
         key = json.dumps(trial.get("problem_instance"), sort_keys=True)
         if key not in cache:
             inst = ProblemInstance.from_json(trial["problem_instance"])
             cache[key] = decide(inst, spec_of(inst))
         out.append(score_trial(trial, rules, team=team, controller=controller, source=source, index=attempts[-1],
                                answer=cache[key], available_ns=first_available_ns(records[i] for i in attempts),
-                               attempts=attempts, beyond_number_trials=limit is not None and k >= limit))
+                               attempts=attempts, beyond_number_trials=beyond))
     return out
 
 
