@@ -283,6 +283,44 @@ def test_checker_agrees_with_dense_hand_monitor_on_many_random_trajectories():
     assert decided_between_samples > 5  # the random set does exercise between-sample entries
 
 
+def _rescaled(inst: ProblemInstance, rng: np.random.Generator) -> ProblemInstance:
+    """The same sets with every row of every polytope multiplied by its own factor in [1e-3, 1e3]."""
+    def sc(p: Polytope | None) -> Polytope | None:
+        if p is None:
+            return None
+        f = 10.0 ** rng.uniform(-3, 3, p.H.shape[0])
+        return Polytope(p.H * f[:, None], p.K * f)
+    return ProblemInstance(inst.Xinit, [Region(r.label, sc(r.poly)) for r in inst.goals],
+                           [Region(r.label, sc(r.poly)) for r in inst.obstacles], sc(inst.Y), sc(inst.U),
+                           inst.period)
+
+
+def test_verdicts_do_not_depend_on_how_the_rows_are_scaled():
+    """Issue 7 item 7: the tolerance is in output units (unit rows), so scaled rows change nothing."""
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        inst, inputs = _random_case(rng)
+        # a face within the tolerance of the path: obstacle_0 ends 0.5e-9 short of the last output
+        states = simulate(inst, inputs)
+        y_end = states[-1, :inst.n]
+        lo, hi = y_end - 0.1, y_end + 0.1
+        hi[0] = y_end[0] - 0.5e-9
+        inst = ProblemInstance(inst.Xinit, inst.goals, [Region("obstacle_0", Polytope.box(lo, hi))]
+                               + inst.obstacles[1:], inst.Y, inst.U, inst.period)
+        times = inst.period * np.arange(1, len(inputs) + 1)
+        base = check_motion(inst, decision=0.0, times=times, inputs=inputs, states=states)
+        other = check_motion(_rescaled(inst, rng), decision=0.0, times=times, inputs=inputs, states=states)
+        assert [(v.kind, v.region, v.count) for v in base.violations] == \
+            [(v.kind, v.region, v.count) for v in other.violations]
+        for a, b in zip(base.violations, other.violations):
+            assert a.time == pytest.approx(b.time, abs=1e-9)
+            assert (a.value is None and b.value is None) or a.value == pytest.approx(b.value, rel=1e-6, abs=1e-12)
+        assert [g.first_visit for g in base.goals] == pytest.approx([g.first_visit for g in other.goals], abs=1e-9)
+        assert any(v.region == "obstacle_0" for v in base.violations)  # the touch within 1e-9 counts
+    labels = Labeler(instance([0.0], goals=[Polytope(np.array([[1e3], [-1e3]]), np.array([1e3, 0.0]))]))
+    assert labels.labels(np.array([1.0 + 0.5e-9])) == ["goal_0"] and labels.labels(np.array([1.0 + 2e-9])) == []
+
+
 def test_checker_agrees_with_rtamt_dense_time_stl():
     rtamt = pytest.importorskip("rtamt")
     rng = np.random.default_rng(7)

@@ -222,6 +222,40 @@ def test_general_polytope_obstacles():
     assert decide(covered).reason.kind == GOAL_IN_OBSTACLES
 
 
+def test_answers_do_not_depend_on_how_the_rows_are_scaled():
+    """Issue 7 item 7: every generated instance, its rows scaled by factors in [1e-3, 1e3], gets
+    the same answer, and a witness of the scaled instance is a witness of the original."""
+    from tests.integrator_chains.test_checker import _rescaled
+
+    conf = TrialsConfig()
+    rng = np.random.default_rng(3)
+    for k in range(40):
+        inst = generate_instance(conf, trial_rng(9, k))
+        a, b = decide(inst), decide(_rescaled(inst, rng))
+        assert type(a) is type(b), (k, a, b)
+        if isinstance(b, Realizable):
+            assert verify_witness(inst, b.witness)
+        if isinstance(a, Unrealizable):
+            assert a.reason.kind == b.reason.kind
+    # near the tolerance, where a tolerance in row units used to decide: a start 0.5e-9 from an
+    # obstacle's face (inside the closed set), and a slab goal 1.5e-9 "thick" the wrong way round
+    # (empty as written, visitable with the slack of 1e-9 on each face, as the checker judges)
+    h = np.array([[1.0, 1.0], [-1.0, -1.0]]) / np.sqrt(2)
+    for factor in (1.0, 1e3, 1e-3):
+        start = make([0.0, 0.0], [([2, 2], [3, 3])], [([0.5e-9, -1], [1, 1])], ([-5, -5], [5, 5]))
+        start = ProblemInstance(start.Xinit, start.goals,
+                                [Region("obstacle_0", Polytope(start.obstacles[0].poly.H * factor,
+                                                               start.obstacles[0].poly.K * factor))],
+                                start.Y, start.U, start.period)
+        assert decide(start).reason.kind == START_IN_OBSTACLE
+        slab = ProblemInstance(np.zeros(2), [Region("goal_0", Polytope(h * factor, np.array([0.0, -1.5e-9]) * factor))],
+                               [], Polytope.box([-5, -5], [5, 5]), Polytope.box([-1, -1], [1, 1]), 0.05)
+        answer = decide(slab)  # never "goal_empty" (a tolerance of 1e-12 at rows x1000 said so)
+        assert not isinstance(answer, Unrealizable), (factor, answer)
+        if isinstance(answer, Realizable):
+            assert verify_witness(slab, answer.witness)
+
+
 # -- the reference's run and speed ---------------------------------------------------------------------------
 def test_reference_fixture_realizability():
     data = json.loads(fixture_path("integrator_chains-results-reference-run.json").read_text())

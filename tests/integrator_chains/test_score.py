@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from fmrc.domains.integrator_chains.score import (CATEGORIES, DEFAULT_RULES, load_rules, render_table,
-                                                  score_files, score_trial)
+from fmrc.domains.integrator_chains.score import (CATEGORIES, DEFAULT_RULES, first_available_ns, load_rules,
+                                                  render_table, score_files, score_trial, trial_attempts)
 from tests.conftest import fixture_path
 from tests.integrator_chains.test_checker import box, instance, make_trial
 
@@ -136,3 +136,27 @@ def test_other_domains_and_bad_files_are_refused(tmp_path):
     q.write_text('{"version": 0, "trials": [')
     with pytest.raises(ValueError):
         score_files([q])
+
+
+def test_attempts_of_a_restarted_trial_are_grouped_and_timed_from_the_first_start():
+    free = instance([0.0], goals=[box(0.9, 1.1)], Y=box(-5, 5), U=box(-1, 1), period=0.1)
+    other = instance([0.0], goals=[box(1.9, 2.1)], Y=box(-5, 5), U=box(-1, 1), period=0.1)
+    first = dict(make_trial(free, []), end_reason="restart", instance_number=0)
+    del first["decision_time"], first["realizable"]
+    second = dict(make_trial(free, np.ones((12, 1)), decision=0.2), end_reason="duration", instance_number=0)
+    for pair in [second["start_time"], second["decision_time"], *second["trajectory"]]:
+        pair[0] += 2
+        pair[1] += 500_000_000  # every stamp 2.5 s later: the second attempt started at 1003.0 s
+        pair[0], pair[1] = pair[0] + pair[1] // 10**9, pair[1] % 10**9
+    third = dict(make_trial(other, []), end_reason="restart", instance_number=1)
+    fourth = dict(make_trial(free, []), end_reason="duration", instance_number=2)  # another instance number
+    records = [first, second, third, fourth]
+    assert trial_attempts(records) == [[0, 1], [2], [3]]
+    assert first_available_ns([first, second]) == START_SEC * 10**9 + 500_000_000
+    # the runner's first_start_time, when recorded, is honoured too
+    assert first_available_ns([dict(second, first_start_time=[START_SEC - 1, 0])]) == (START_SEC - 1) * 10**9
+    out = score_trial(second, load_rules(None), available_ns=first_available_ns([first, second]))
+    assert out.category == "satisfied" and out.decision_time == pytest.approx(2.7)  # not 0.2
+
+
+START_SEC = 1000

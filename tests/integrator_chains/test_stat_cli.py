@@ -54,6 +54,14 @@ def test_checksat_finds_the_start_inside_obstacle_0(reference):
     assert ("start_in_obstacle", "obstacle_0") in kinds and report["safe"] is False
 
 
+def test_checksat_prints_validity_and_the_state_mismatch(reference):
+    report = json.loads(fmrc("stat", reference, "-t", "1", "--checksat").stdout)
+    # the reference integrates with forward Euler and prints 6 digits: far from the exact ZOH,
+    # yet every row is the successor of the previous one under its own integrator
+    assert report["valid"] is True and report["max_state_mismatch"] > 1e-4
+    assert report["state_tolerance"] == {"atol": 1e-9, "rtol": 1e-5}
+
+
 def test_plots_are_png_files(reference, tmp_path):
     out = fmrc("stat", reference, "-t", "1", "--traj", "-o", tmp_path / "traj.png").stdout.split()
     assert out == [str(tmp_path / "traj.png")]

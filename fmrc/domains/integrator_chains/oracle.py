@@ -504,11 +504,11 @@ def _segment_free(instance: ProblemInstance, a: np.ndarray, b: np.ndarray, tol: 
 
 
 def _chebyshev_point(H: np.ndarray, K: np.ndarray) -> np.ndarray | None:
+    """Centre of the largest ball in {H y <= K}; H has unit rows (the LP is in output units)."""
     n = H.shape[1]
-    norms = np.linalg.norm(H, axis=1)
     c = np.zeros(n + 1)
     c[-1] = -1.0
-    res = linprog(c, A_ub=np.hstack([H, norms[:, None]]), b_ub=K,
+    res = linprog(c, A_ub=np.hstack([H, np.ones((H.shape[0], 1))]), b_ub=K,
                   bounds=[(None, None)] * n + [(0, 1e6)], method="highs")
     return res.x[:n] if res.status == 0 else None
 
@@ -517,10 +517,10 @@ def _direct_witness(instance: ProblemInstance, tol: float) -> Witness | None:
     """y0 → centre of each goal ∩ Y → back to the first: Realizable if that polyline is free."""
     pts = [instance.Xinit[: instance.n].astype(float)]
     for g in instance.goals:
-        H, K = g.poly.H, g.poly.K
+        H, K = g.poly.Hn, g.poly.Kn
         if instance.Y is not None:
-            H, K = np.vstack([H, instance.Y.H]), np.concatenate([K, instance.Y.K])
-        p = _chebyshev_point(H, K)
+            H, K = np.vstack([H, instance.Y.Hn]), np.concatenate([K, instance.Y.Kn])
+        p = _chebyshev_point(H, K + tol)  # closed with the slack, as the checker judges a visit
         if p is None:
             return None
         pts.append(p)
