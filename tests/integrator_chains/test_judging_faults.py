@@ -24,7 +24,7 @@ from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
 from fmrc.domains.integrator_chains.oracle import Realizable, decide, is_realizable, witness_inputs
 from fmrc.domains.integrator_chains.polytope import Polytope
 from fmrc.domains.integrator_chains.runner import DynamaestroCore, Mode, Phase, Publish, TrialDone, TrialSource
-from fmrc.domains.integrator_chains.score import ALL_GROUPS, load_rules, score_files, score_trial
+from fmrc.domains.integrator_chains.score import VIOLATION_GROUPS, load_rules, score_files, score_trial
 from fmrc.domains.integrator_chains.spec import Spec, with_spec
 from fmrc.msgs import Header, Time
 from fmrc.results import ResultsWriter, load
@@ -279,15 +279,16 @@ def test_a_controller_that_declares_realizable_and_never_moves_scores_below_skip
 def test_rules_that_leave_a_violation_unweighted_are_refused():
     with pytest.raises(ValueError, match="must include"):
         load_rules({"primary": "weighted", "weighted": {"violations": []}})
-    for left_out in ALL_GROUPS:
+    for left_out in VIOLATION_GROUPS:
         with pytest.raises(ValueError, match="must include"):
-            load_rules({"weighted": {"violations": sorted(ALL_GROUPS - {left_out})}})
+            load_rules({"weighted": {"violations": sorted(VIOLATION_GROUPS - {left_out})}})
     for left_out in ("obstacle", "goal_never_reached"):
         with pytest.raises(ValueError, match="must include"):
             load_rules({"organisers_2016": {"violations": [g for g in ("obstacle", "goal_never_reached")
                                                             if g != left_out]}})
     # accepted: the full list, and the 2016 rule with more than its literal text
-    load_rules({"weighted": {"violations": sorted(ALL_GROUPS)}})
+    load_rules({"weighted": {"violations": sorted(VIOLATION_GROUPS)}})
+    load_rules({"weighted": {"violations": sorted(VIOLATION_GROUPS | {"malformed"})}})
     load_rules({"organisers_2016": {"violations": ["obstacle", "goal_never_reached", "deadline"]}})
 
 

@@ -94,7 +94,7 @@ class Violation(msgspec.Struct, frozen=True, omit_defaults=True):
     ``value`` by kind: obstacle_entry / start_in_obstacle: largest penetration
     depth found (distance inside the nearest face, sampled on the exact
     interval, so a lower bound); outside_Y / start_outside_Y: largest distance
-    outside Y (same); input_outside_U: largest excess of H u − K over the
+    outside Y (same); input_outside_U: largest distance of u outside a face of U over the
     merged run of steps; deadline_missed: lateness of the first visit (None:
     not reached); goal_never_reached: None; malformed_trajectory /
     time_not_increasing: index of the first offending row (None: a trial field);
@@ -448,7 +448,7 @@ def check_motion(instance: ProblemInstance, *, decision: float | None, times: np
 
     # inputs outside U, merged over consecutive steps
     if instance.U is not None and len(times):
-        excess = instance.U.excess(inputs)  # output-free units: distance outside U's faces
+        excess = instance.U.excess(inputs)  # input units: distance outside the farthest face of U
         bad = excess > tol
         starts = motion.T0[1:]
         k = 0

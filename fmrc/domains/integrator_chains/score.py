@@ -54,7 +54,8 @@ controller's.
 (b) The seed's weighted criteria (section 6.4), per trial:
   skipped → 0;  invalid → −max(wrong_answer, violation);  cut short → −violation;
   wrong realizability answer → −wrong_answer;
-  violation (``weighted.violations`` must list every group) → −violation;
+  violation (``weighted.violations`` must list every group but
+  ``malformed``) → −violation;
   otherwise correct_answer + decision_time · size · τ / (τ + t)
             + cycle_time · τc / (τc + mean cycle time)   [criterion 5, weight 0 by default]
   with size = m^integrators_exponent · n^dims_exponent
@@ -92,7 +93,7 @@ import json
 import math
 import statistics
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import msgspec
 
@@ -115,6 +116,8 @@ GROUPS = {
     ck.DEADLINE: "deadline", ck.MALFORMED: "malformed",
 }
 ALL_GROUPS = frozenset(GROUPS.values())
+# groups a weighted rule must weight; "malformed" records are invalid whatever the rules say
+VIOLATION_GROUPS = ALL_GROUPS - {"malformed"}
 
 DEFAULT_RULES: dict[str, Any] = {
     "primary": "organisers_2016",
@@ -160,7 +163,7 @@ def load_rules(rules: str | Path | Mapping[str, Any] | None) -> dict[str, Any]:
             if k == "violations":
                 if not (isinstance(v, list) and all(isinstance(g, str) for g in v) and set(v) <= ALL_GROUPS):
                     raise ValueError(f"{key}.violations must be a list drawn from {sorted(ALL_GROUPS)}")
-                need = ALL_GROUPS if key == "weighted" else REQUIRED_2016
+                need = VIOLATION_GROUPS if key == "weighted" else REQUIRED_2016
                 if not need <= set(v):
                     raise ValueError(f"{key}.violations must include {sorted(need - set(v))} (every violation "
                                      "must cost, so that it never scores above a skipped trial)")
@@ -365,11 +368,10 @@ def _continues(prev: Mapping[str, Any], rec: Mapping[str, Any]) -> bool:
     return a is None or b is None or a == b
 
 
-def first_available_ns(attempts: Any) -> int | None:
+def first_available_ns(attempts: Iterable[Mapping[str, Any]]) -> int | None:
     """The first moment the instance was available: the earliest start of any attempt."""
-    starts = [v for rec in attempts for v in (ck.stamp_ns(rec.get("first_start_time")), ck.stamp_ns(rec.get("start_time")))
-              if v is not None]
-    return min(starts) if starts else None
+    starts = [ck.stamp_ns(rec.get(key)) for rec in attempts for key in ("first_start_time", "start_time")]
+    return min((v for v in starts if v is not None), default=None)
 
 
 def score_files(paths: Sequence[str | Path], rules: str | Path | Mapping[str, Any] | None = None) -> Report:
