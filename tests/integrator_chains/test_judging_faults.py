@@ -124,6 +124,12 @@ def totals(path: str) -> tuple[float, float, list]:
     return r16.controllers[0].score_2016, rw.controllers[0].score_weighted, r16.trials
 
 
+def per_record_2016(path: str) -> float:
+    """What scoring every record on its own, from its own start, gave (the exploits' gain)."""
+    records = load(path)["trials"]
+    return sum(score_trial(dict(r, end_reason="duration"), load_rules(None)).score_2016 for r in records)
+
+
 def honest(trials: int = 1, look: float = 0.5) -> Driver:
     d = Driver(trials)
     for _ in range(trials):
@@ -159,6 +165,7 @@ def test_look_restart_start_decide_at_once_is_timed_from_the_first_start(tmp_pat
     assert len(trials) == 1 and trials[0].attempts == [0, 1]
     assert trials[0].decision_time == pytest.approx(0.511, abs=1e-6)  # from the first START, not 0.001
     assert s16 <= base16 and sw <= basew
+    assert per_record_2016(path) > 100 * base16  # the records do hold the exploit
 
 
 def test_restart_whenever_the_goal_is_reached_scores_one_trial(tmp_path):
@@ -184,6 +191,7 @@ def test_restart_whenever_the_goal_is_reached_scores_one_trial(tmp_path):
     assert trials[0].decision_time == pytest.approx((last_decision - T0) / S, abs=1e-6)
     assert trials[0].decision_time > 5 * 2.0
     assert s16 <= base16 and sw <= basew
+    assert per_record_2016(path) > 100 * base16
 
 
 def test_reset_when_ahead_never_beats_playing_on(tmp_path):
@@ -199,6 +207,7 @@ def test_reset_when_ahead_never_beats_playing_on(tmp_path):
     s16, sw, trials = totals(path)
     assert trials[0].category == "cut_short" and trials[0].reasons[0] == "reset"
     assert s16 == -1.0 and sw < 0 and s16 <= base16 and sw <= basew
+    assert per_record_2016(path) == pytest.approx(base16)  # as played, the prefix was satisfied
 
 
 def test_a_cherry_picker_that_resets_what_it_dislikes_scores_no_more_trials(tmp_path):
