@@ -475,10 +475,12 @@ def fmrc(*args) -> str:
 def test_a_session_results_file_is_judged_and_tampering_with_it_is_caught(tmp_path):
     from fmrc.bus import free_tcp_endpoint
 
-    results = tmp_path / "results.json"
+    # real time: trials end by their (short) durations whatever the load, so the session ends
+    results, conf = tmp_path / "results.json", tmp_path / "conf.json"
+    conf.write_text(json.dumps({"version": 0, "duration_bounds": [3, 4]}))
     run = subprocess.run([sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", free_tcp_endpoint(),
-                          "--results", str(results), "--trials", "3", "--seed", "1", "--clock", "lockstep",
-                          "--step-budget", "5", "--controller", "honest"],
+                          "--results", str(results), "--trials", "3", "--seed", "1", "--trialconf", str(conf),
+                          "--controller", "honest"],
                          capture_output=True, text=True, timeout=300, cwd=REPO)
     assert run.returncode == 0, run.stderr + run.stdout
     data = load(results)
