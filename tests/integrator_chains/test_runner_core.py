@@ -71,7 +71,7 @@ def test_start_publishes_instance_then_initial_state_and_labels():
 def test_steps_follow_the_exact_zoh_and_end_after_the_hidden_duration():
     c = core(trials=1, duration=2)
     start(c)
-    c.handle_input(inp(1.0), T0 + S // 2)  # decision after 0.5 s
+    c.handle_input(inp(1.0, stamp=T0), T0 + S // 2)  # decision after 0.5 s
     assert c.phase is Phase.RUNNING
     states, rows_end = [], None
     while c.phase is Phase.RUNNING:
@@ -97,7 +97,7 @@ def test_steps_follow_the_exact_zoh_and_end_after_the_hidden_duration():
 def test_empty_first_input_declares_unrealizable_and_ends_the_trial():
     c = core(trials=2)
     start(c)
-    events = c.handle_input(inp(), T0 + S // 10)
+    events = c.handle_input(inp(stamp=T0), T0 + S // 10)
     rec = done(events)[0]
     assert rec["realizable"] is False and "trajectory" not in rec and rec["end_reason"] == "unrealizable"
     assert published(events, "state")[-1].v.point == []
@@ -113,9 +113,9 @@ def test_no_decision_within_the_duration_is_recorded_without_decision_keys():
 
 
 @pytest.mark.parametrize("msg, reason", [
-    (inp(1.0, 2.0), "wrong_length"),
-    (inp(float("nan")), "not_finite"),
-    (inp(float("inf")), "not_finite"),
+    (inp(1.0, 2.0, stamp=T0), "wrong_length"),
+    (inp(float("nan"), stamp=T0), "not_finite"),
+    (inp(float("inf"), stamp=T0), "not_finite"),
 ])
 def test_bad_decisions_are_rejected_and_are_not_decisions(msg, reason):
     c = core()
@@ -123,7 +123,7 @@ def test_bad_decisions_are_rejected_and_are_not_decisions(msg, reason):
     events = c.handle_input(msg, T0 + 1)
     assert any(isinstance(e, Log) and reason in e.text for e in events)
     assert c.phase is Phase.WAITING
-    c.handle_input(inp(0.5), T0 + 2)
+    c.handle_input(inp(0.5, stamp=T0), T0 + 2)
     assert c.phase is Phase.RUNNING
     rec = done(c.handle_mode(Mode.RESET, T0 + 3)[1])[0]
     assert rec["rejected_input_counts"] == {reason: 1}
@@ -134,7 +134,7 @@ def test_input_before_start_and_empty_input_mid_trial_are_recorded_not_fatal():
     c = core()
     c.handle_input(inp(1.0), T0 - S)
     start(c)
-    c.handle_input(inp(1.0), T0 + 1)
+    c.handle_input(inp(1.0, stamp=T0), T0 + 1)
     c.handle_input(inp(), T0 + 2)  # empty mid-trial: ignored, recorded
     assert c.phase is Phase.RUNNING
     c.reject(T0 + 3, "malformed", "malformed JSON: ...", b"{bad")
@@ -148,7 +148,7 @@ def test_input_before_start_and_empty_input_mid_trial_are_recorded_not_fatal():
 def test_input_outside_U_follows_the_policy_and_is_always_a_violation(policy, applied):
     c = core(policy=policy)
     start(c)
-    c.handle_input(inp(5.0), T0 + 1)
+    c.handle_input(inp(5.0, stamp=T0), T0 + 1)
     c.step()
     rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
     assert rec["trajectory"][0][2] == applied
@@ -160,7 +160,7 @@ def test_input_outside_U_follows_the_policy_and_is_always_a_violation(policy, ap
 def test_pause_stops_steps_and_unpause_resumes_one_period_later():
     c = core(duration=60)
     start(c)
-    c.handle_input(inp(0.0), T0)
+    c.handle_input(inp(0.0, stamp=T0), T0)
     c.step()
     assert c.handle_mode(Mode.PAUSE, T0 + S)[0]
     assert c.next_step_ns() is None and c.step() == []
@@ -194,7 +194,7 @@ def test_unknown_mode_is_refused():
 def test_lockstep_rejects_late_inputs_but_accepts_unstamped_ones():
     c = core(clock="lockstep")
     start(c)
-    c.handle_input(inp(0.0), T0)
+    c.handle_input(inp(0.0, stamp=T0), T0)
     state = published(c.step(), "state")[0]
     stale = state.header.stamp.to_ns() - 1
     assert any("late" in e.text for e in c.handle_input(inp(0.3, stamp=stale), T0 + 1) if isinstance(e, Log))
@@ -223,7 +223,7 @@ def test_declared_minimum_execution_time_lengthens_the_trial_up_to_the_cap():
     start(c)
     c.handle_min_execution_time(float("nan"), T0 + 1)
     c.handle_min_execution_time(9.0, T0 + 2)
-    c.handle_input(inp(0.0), T0 + 3)
+    c.handle_input(inp(0.0, stamp=T0), T0 + 3)
     rec = None
     while rec is None:
         rec = (done(c.step()) or [None])[0]
@@ -268,3 +268,117 @@ def test_generated_source_known_realizability_and_deadlines_are_reproducible():
     assert generated_source(conf7, 5).draw(3)[0].to_json() == plain.draw(3)[0].to_json()
     with pytest.raises(ValueError, match="unrealizable_ratio"):
         generated_source(TrialsConfig.from_json({"version": 0, "unrealizable_ratio": 2}), 1)
+
+
+# -- trial integrity (issue 7) ---------------------------------------------------------------
+def test_the_decision_must_carry_the_instance_stamp_and_stale_inputs_are_never_applied():
+    c = core(trials=2, clock="lockstep")
+    start(c)
+    c.handle_input(inp(0.0, stamp=T0), T0 + 1)
+    last = published(c.step(), "state")[0].header.stamp.to_ns()
+    rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
+    start(c, T0 + 2 * S)
+    # trial 1's late answer, unstamped inputs and wrong stamps: none is a decision
+    c.handle_input(inp(0.7, stamp=last), T0 + 2 * S + 1)
+    c.handle_input(inp(0.7), T0 + 2 * S + 2)
+    c.handle_input(inp(0.7, stamp=T0 + 3 * S), T0 + 2 * S + 3)
+    c.handle_input(inp(stamp=last), T0 + 2 * S + 4)  # a late "unrealizable" neither
+    assert c.phase is Phase.WAITING
+    c.handle_input(inp(0.2, stamp=T0 + 2 * S), T0 + 2 * S + 5)
+    assert c.phase is Phase.RUNNING
+    c.handle_input(inp(0.9, stamp=last), T0 + 2 * S + 6)  # stale after the decision too
+    c.step()
+    rec = done(c.handle_mode(Mode.RESET, T0 + 3 * S)[1])[0]
+    assert rec["decision_time"] == Time.from_ns(T0 + 2 * S + 5).as_pair()
+    assert rec["rejected_input_counts"] == {"stale": 3, "decision_stamp": 2}
+    assert [r[2] for r in rec["trajectory"]] == [0.2]
+
+
+def test_only_the_start_sender_controls_the_trial_and_an_anonymous_one_owns_unattached_inputs():
+    c = core(trials=2)
+    ok, _ = c.handle_mode(Mode.START, T0, sender="ctl/1@h")
+    assert ok
+    c.handle_input(inp(0.5, stamp=T0), T0 + 1, sender="intruder/2@h")
+    c.handle_input(inp(0.5, stamp=T0), T0 + 2)  # no identity: not the controller either
+    assert c.phase is Phase.WAITING
+    c.handle_input(inp(0.1, stamp=T0), T0 + 3, sender="ctl/1@h")
+    c.handle_input(inp(0.9), T0 + 4, sender="intruder/2@h")
+    c.step()
+    rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
+    assert rec["controller"] == "ctl/1@h" and rec["rejected_input_counts"] == {"foreign": 3}
+    assert [r[2] for r in rec["trajectory"]] == [0.1]
+    # anonymous START: unattached inputs are the controller's, attached ones foreign
+    start(c, T0 + 2 * S)
+    c.handle_input(inp(0.3, stamp=T0 + 2 * S), T0 + 2 * S + 1, sender="ctl/1@h")
+    c.handle_input(inp(0.4, stamp=T0 + 2 * S), T0 + 2 * S + 2)
+    rec = done(c.handle_mode(Mode.RESET, T0 + 3 * S)[1])[0]
+    assert rec["controller"] is None and rec["rejected_input_counts"] == {"foreign": 1}
+    assert rec["decision_time"] == Time.from_ns(T0 + 2 * S + 2).as_pair()
+
+
+def test_the_controller_key_serves_ready_and_start_only_and_restart_keeps_the_first_start():
+    from fmrc.msgs import CONTROLLER_MODES
+
+    c = core(trials=1)
+    assert c.handle_mode(Mode.START, T0, offered=CONTROLLER_MODES)[0]
+    for m in (Mode.RESET, Mode.RESTART, Mode.PAUSE, Mode.UNPAUSE):
+        ok, events = c.handle_mode(m, T0 + 1, offered=CONTROLLER_MODES)
+        assert ok is False and "dynamaestro/organiser/mode" in events[0].text
+    assert c.phase is Phase.WAITING
+    ok, events = c.handle_mode(Mode.RESTART, T0 + S)  # the organiser's
+    assert ok and done(events)[0]["first_start_time"] == Time.from_ns(T0).as_pair()
+    start(c, T0 + 2 * S)
+    rec = done(c.handle_input(inp(stamp=T0 + 2 * S), T0 + 3 * S))[0]
+    assert rec["first_start_time"] == Time.from_ns(T0).as_pair() and c.phase is Phase.FINISHED
+
+
+def test_restarted_trial_records_its_first_start_and_the_number_of_restarts():
+    c = core(trials=1)
+    start(c)
+    c.handle_mode(Mode.RESTART, T0 + S)
+    start(c, T0 + 2 * S)
+    c.handle_mode(Mode.RESTART, T0 + 3 * S)
+    start(c, T0 + 4 * S)
+    rec = done(c.handle_input(inp(stamp=T0 + 4 * S), T0 + 5 * S))[0]
+    assert rec["first_start_time"] == Time.from_ns(T0).as_pair()
+    assert rec["start_time"] == Time.from_ns(T0 + 4 * S).as_pair() and rec["restarts"] == 2
+    assert rec["end_reason"] == "unrealizable"
+
+
+def test_a_paused_trial_ends_at_its_end_time_without_unpause():
+    c = core(trials=1, duration=3)
+    start(c)
+    c.handle_input(inp(0.0, stamp=T0), T0)
+    c.step()
+    assert c.handle_mode(Mode.PAUSE, T0 + S)[0]
+    assert c.wait_deadline_ns() == T0 + 3 * S
+    assert c.expire(T0 + 2 * S) == []
+    rec = done(c.expire(T0 + 3 * S))[0]
+    assert rec["end_reason"] == "duration" and c.phase is Phase.FINISHED
+    assert rec["pauses"] == [[Time.from_ns(T0 + S).as_pair(), Time.from_ns(T0 + 3 * S).as_pair()]]
+
+
+def test_an_input_that_would_overflow_the_state_is_rejected_and_zero_is_held():
+    c = core(trials=1)
+    start(c)
+    c.handle_input(inp(1.7e308, stamp=T0), T0)
+    states = published(c.step(), "state")
+    c.handle_input(inp(1e300), T0 + 1)
+    states += published(c.step(), "state")
+    assert all(np.all(np.isfinite(s.v.point)) for s in states)
+    assert states[-1].v.point == [0.0, 0.0]
+    rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
+    assert rec["rejected_input_counts"] == {"state_overflow": 2}
+
+
+def test_default_cap_on_declared_execution_time_and_lasso_size_limit():
+    from fmrc.domains.integrator_chains.runner import DEFAULT_MAX_EXECUTION_TIME, MAX_LASSO_ROWS
+
+    c = core(trials=1)
+    start(c)
+    c.handle_min_execution_time(1e300, T0 + 1)
+    assert c.trial.duration == DEFAULT_MAX_EXECUTION_TIME
+    c.handle_lasso({"prefix": [[0.1, 0.0, 0.0, 0.0]] * (MAX_LASSO_ROWS + 1), "loop": [], "tolerance": 0.1}, T0 + 2)
+    c.handle_lasso({"prefix": [], "loop": [[0.1] * 50], "tolerance": 0.1}, T0 + 3)
+    rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
+    assert "lasso" not in rec and rec["rejected_input_counts"] == {"lasso_too_large": 2}

@@ -10,7 +10,7 @@ import pytest
 
 from fmrc.bus import BusError
 from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
-from fmrc.domains.integrator_chains.protocol import INPUT, INSTANCE, LABELS, MODE, STATE
+from fmrc.domains.integrator_chains.protocol import INPUT, INSTANCE, LABELS, MODE, ORGANISER_MODE, STATE
 from fmrc.domains.integrator_chains.runner import Mode
 from fmrc.launch import stop_process
 from fmrc.msgs import Header, LabelStamped, ModeReply, ModeRequest, ProblemInstanceJSON, Time
@@ -33,8 +33,8 @@ def runner(router, tmp_path):
     stop_process(proc, grace=5)
 
 
-def mode(bus, m):
-    return bus.call(MODE, ModeRequest(int(m)), ModeReply, timeout=3.0).result
+def mode(bus, m, key=MODE):
+    return bus.call(key, ModeRequest(int(m)), ModeReply, timeout=3.0).result
 
 
 def vec(point, stamp=Time(0, 0)):
@@ -72,19 +72,21 @@ def test_a_trial_through_the_protocol_with_every_bad_input(runner, bus_factory):
     for payload in bad_payloads:
         raw.put_bytes(payload)
     raw.put_bytes(b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "map"}, "v": {"point": [1e999, 0]}}')
-    raw.put(vec([0.1, 0.2, 0.3]))  # wrong length
+    stamp = instances[0].stamp  # the decision answers the instance: it carries its stamp
+    raw.put(vec([0.1, 0.2, 0.3], stamp))  # wrong length
     time.sleep(0.3)
     assert len(states) == 1  # none of them was a decision
-    raw.put(vec([0.5, -0.5]))  # the decision
+    raw.put(vec([0.5, -0.5], stamp))  # the decision
     assert wait_until(lambda: len(states) > 3)
     raw.put(vec([]))  # empty mid-trial
     raw.put(vec([7.0, 0.0]))  # outside U
-    assert mode(ctl, Mode.PAUSE) is True
+    assert mode(ctl, Mode.PAUSE) is False  # the organiser's command, not the controller's
+    assert mode(ctl, Mode.PAUSE, ORGANISER_MODE) is True
     time.sleep(0.2)
     n_paused = len(states)
     time.sleep(0.3)
     assert len(states) == n_paused  # nothing steps while paused
-    assert mode(ctl, Mode.UNPAUSE) is True
+    assert mode(ctl, Mode.UNPAUSE, ORGANISER_MODE) is True
     assert wait_until(lambda: states[-1].v.point == [], timeout=10)
     assert proc.poll() is None  # nothing above crashed the runner
 
@@ -115,7 +117,7 @@ def test_a_trial_through_the_protocol_with_every_bad_input(runner, bus_factory):
     instances.clear()
     assert mode(ctl, Mode.START)
     assert wait_until(lambda: instances)
-    raw.put(vec([]))
+    raw.put(vec([], instances[0].stamp))
     proc.wait(timeout=20)
     assert proc.returncode == 0
     data = load(results)

@@ -48,6 +48,12 @@ CONTROLLERS = {
     "example": "controllers.example_zenoh_json",
 }
 DEFAULT_CONTROLLER = "reference"
+# seconds to wait for a START: a bundled controller asks within moments of a trial being ready;
+# an external one may have to be started by hand
+START_TIMEOUT_BUNDLED = 60.0
+START_TIMEOUT = 600.0
+# `fmrc node dynamaestro` exits with this code when it ended because no START came
+EXIT_START_TIMEOUT = 3
 
 
 def add_trial_args(p: argparse.ArgumentParser) -> None:
@@ -58,6 +64,13 @@ def add_trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock", choices=["realtime", "lockstep"], default="realtime")
     p.add_argument("--step-budget", type=float, default=0.2,
                    help="lockstep: seconds to wait for the controller's input after each state (default 0.2)")
+    p.add_argument("--lost-after", type=float, default=10.0,
+                   help="lockstep: a controller that answers no state for this many seconds (every budget "
+                        "expired) is lost: the trial ends as controller_lost (default 10; 0: never)")
+    p.add_argument("--start-timeout", type=float,
+                   help="end the session when no START comes within this many seconds of a trial being ready "
+                        f"(default: {START_TIMEOUT_BUNDLED:g} with a bundled controller, {START_TIMEOUT:g} "
+                        "otherwise; 0: wait for ever)")
     p.add_argument("--input-policy", choices=[p.value for p in InputPolicy], default="apply",
                    help="what to do with an input outside U (always recorded as a violation)")
     p.add_argument("--results", help="results file (default results/integrator_chains-<date>.json)")
@@ -122,18 +135,21 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
               "input_policy": args.input_policy, "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
         header["step_budget"] = args.step_budget
+        header["lost_after"] = args.lost_after
     bus = Bus(bus_config, "dynamaestro")
     if args.clock == "realtime":  # after the session opened: its threads exist now
         header["scheduler"] = _realtime_priority() if args.rt_priority else "normal"
     try:
         writer = ResultsWriter(args.results or default_results_path(), header)
-        node = DynamaestroNode(bus, core, writer, args.step_budget)
+        start_timeout = START_TIMEOUT if args.start_timeout is None else args.start_timeout
+        node = DynamaestroNode(bus, core, writer, args.step_budget, lost_after=args.lost_after or None,
+                               start_timeout=start_timeout or None)
     except Exception:
         bus.close()
         raise
     log.info("dynamaestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
     serve_runner_node(bus, node, log, "dynamaestro")
-    return 0
+    return EXIT_START_TIMEOUT if node.start_timed_out else 0
 
 
 def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
@@ -146,8 +162,12 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         number = TrialsConfig.load(args.trialconf).number_trials
     if number is None and args.instances:
         number = len(load_instances(args.instances))
+    start_timeout = args.start_timeout
+    if start_timeout is None:
+        start_timeout = START_TIMEOUT if args.controller == "none" else START_TIMEOUT_BUNDLED
     runner_argv = ["dynamaestro", "--results", results, "--clock", args.clock, "--step-budget",
-                   str(args.step_budget), "--input-policy", args.input_policy]
+                   str(args.step_budget), "--input-policy", args.input_policy, "--lost-after", str(args.lost_after),
+                   "--start-timeout", str(start_timeout)]
     if not args.rt_priority:
         runner_argv.append("--no-rt-priority")
     for opt in ("trialconf", "trials", "seed", "instances"):

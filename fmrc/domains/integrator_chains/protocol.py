@@ -16,6 +16,7 @@ STATE = "state"
 INPUT = "input"
 LABELS = "dynamaestro/loutput"
 MODE = "dynamaestro/mode"
+ORGANISER_MODE = "dynamaestro/organiser/mode"
 CLOCK = "clock"
 SUMMARY = "dynamaestro/trial_summary"
 LASSO = "dynamaestro/lasso"
@@ -27,7 +28,9 @@ PROTOCOL = [
     (STATE, "topic, latched", VectorStamped, None, "state after each step; empty point = trial ended"),
     (INPUT, "topic", VectorStamped, None, "controller's input; empty first input = unrealizable"),
     (LABELS, "topic, latched", LabelStamped, None, "labels of the regions containing the output"),
-    (MODE, "service", ModeRequest, ModeReply, "RESET=0 RESTART=1 PAUSE=2 UNPAUSE=3 READY=4 START=5"),
+    (MODE, "service", ModeRequest, ModeReply, "the controller's: READY=4 START=5"),
+    (ORGANISER_MODE, "service", ModeRequest, ModeReply,
+     "the organiser's: RESET=0 RESTART=1 PAUSE=2 UNPAUSE=3 READY=4 START=5"),
     (CLOCK, "topic, latched (lockstep only)", Clock, None, "simulated time of the state that follows"),
     (SUMMARY, "topic", TrialSummary, None, "a trial has been written to the results file"),
     (LASSO, "topic (controller -> runner)", LassoStamped, None, "a lasso-form trajectory (section 9.2)"),

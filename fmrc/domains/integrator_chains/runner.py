@@ -11,6 +11,13 @@ initial state published, waiting for the decision), ``running``, ``paused``,
 progress (recorded with its end reason) and go to ``ready``, RESET with a new
 instance, RESTART with the same one.  A RESTART does not count toward
 ``number_trials``; every other ended trial does.
+
+Who is who: the trial's controller is the sender of the START that began it
+(None: an anonymous controller, whose inputs carry no identity); an input from
+anyone else is recorded as ``foreign`` and never applied.  The decision answers
+the instance: it must carry the instance's stamp, so that no answer sent for one
+trial can become another's decision.  RESET, RESTART, PAUSE and UNPAUSE are the
+organiser's (the node serves them on their own key only).
 """
 
 from __future__ import annotations
@@ -24,17 +31,25 @@ from typing import Any, Callable
 import numpy as np
 
 from ...events import Log, Publish, timing_stats
-from ...msgs import Header, LabelStamped, Mode, ProblemInstanceJSON, Time
+from ...msgs import CONTROLLER_MODES, ORGANISER_MODES, Header, LabelStamped, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import Chain
 from .instance import ProblemInstance, TrialsConfig
 from .labeler import Labeler
 from .messages import Vector, VectorStamped
-from .protocol import INSTANCE, LABELS, STATE
+from .protocol import INSTANCE, LABELS, MODE, ORGANISER_MODE, STATE
 
 
 # at most this many rejected inputs / violations are kept in full per trial; all are counted
 MAX_LOGGED = 1000
+# a declared minimum execution time lengthens a trial to at most this (s) unless the trials
+# configuration's max_execution_time says otherwise: a trial's length (and memory) stays bounded
+DEFAULT_MAX_EXECUTION_TIME = 3600.0
+# a lasso of more rows, or with a row longer than [t, u, x], is rejected (lasso_too_large)
+MAX_LASSO_ROWS = 100_000
+# no state coordinate may leave [-STATE_BOUND, STATE_BOUND]: an input that would take it there
+# (or make it non-finite) is rejected (state_overflow) and zero input is held instead
+STATE_BOUND = 1e12
 
 
 class Phase(str, enum.Enum):
@@ -56,6 +71,13 @@ class InputPolicy(str, enum.Enum):
 @dataclass
 class TrialDone:
     record: dict
+
+
+@dataclass
+class Rejected(Log):
+    """The log line of a rejection; ``kind`` lets the node thin such lines per kind."""
+
+    kind: str = ""
 
 
 Event = Publish | TrialDone | Log
@@ -97,6 +119,11 @@ class _Trial:
     drawn_duration: int = 0
     declared_min_s: float | None = None
     lasso: dict | None = None
+    controller: str | None = None  # the START sender (None: anonymous)
+    first_start_ns: int | None = None  # the first START of this instance (kept across RESTARTs)
+    restarts: int = 0  # earlier attempts of this instance that ended by RESTART
+    bus_blocked_ns: int = 0  # time the runner spent blocked in publishing (slow subscribers)
+    bus_blocked_puts: int = 0
 
     @property
     def period_ns(self) -> int:
@@ -125,13 +152,15 @@ class DynamaestroCore:
         self.number_trials = number_trials
         self.clock = clock
         self.input_policy = InputPolicy(input_policy)
-        self.max_execution_time = max_execution_time  # cap on declared minimum execution times
+        # cap on declared minimum execution times
+        self.max_execution_time = DEFAULT_MAX_EXECUTION_TIME if max_execution_time is None else max_execution_time
         self.completed = 0  # trials that count toward number_trials
         self._drawn = 0
         self.phase = Phase.READY
         self.trial: _Trial | None = None
         self._last_end_ns: int | None = None
         self._late_window_ns = 0
+        self.epoch = 0  # grows with every new trial (a RESTART too): the node times READY by it
         if number_trials == 0:
             self.phase = Phase.FINISHED
         else:
@@ -150,6 +179,10 @@ class DynamaestroCore:
             chain=Chain(inst.n, inst.m, inst.period), labeler=Labeler(inst), x=inst.Xinit.copy(),
             drawn_duration=duration,
         )
+        if same is not None:
+            self.trial.first_start_ns = same.first_start_ns
+            self.trial.restarts = same.restarts + 1
+        self.epoch += 1
         self.phase = Phase.READY
 
     def _state_events(self, stamp_ns: int, x: np.ndarray) -> list[Event]:
@@ -178,6 +211,20 @@ class DynamaestroCore:
             self._new_trial(same=t if reason == "restart" else None)
         return events
 
+    def controller_lost(self, now_ns: int, why: str) -> list[Event]:
+        """The trial's controller is gone (its liveliness token left, or it let the lockstep
+        budget expire for too long): end the trial in progress and go on."""
+        if self.phase not in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+            return []
+        return [Log("warning", f"trial {self.trial.number}: controller lost ({why})")] + \
+            self._end_trial(now_ns, "controller_lost")
+
+    def note_bus_blocked(self, blocked_ns: int) -> None:
+        """The node spent ``blocked_ns`` in one publish (a slow or stopped subscriber)."""
+        if self.trial is not None:
+            self.trial.bus_blocked_ns += blocked_ns
+            self.trial.bus_blocked_puts += 1
+
     def stop(self, now_ns: int) -> list[Event]:
         """The run is being stopped: record the trial in progress, if one was started."""
         if self.phase in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
@@ -188,22 +235,33 @@ class DynamaestroCore:
         return events
 
     # -- mode service -----------------------------------------------------
-    def handle_mode(self, mode: int, now_ns: int) -> tuple[bool, list[Event]]:
-        mode, refused = Mode.parse(mode)
-        if mode is None:
-            return False, [Log("warning", refused)]
+    def handle_mode(self, mode: int, now_ns: int, sender: str | None = None,
+                    offered: frozenset[Mode] = ORGANISER_MODES) -> tuple[bool, list[Event]]:
+        """A mode request from ``sender``; ``offered`` is what the key it came on serves
+        (CONTROLLER_MODES on the controller's key, every mode on the organiser's)."""
+        parsed, refused = Mode.parse(mode)
+        if parsed is not None and parsed not in offered:
+            return False, [Rejected("warning", f"{parsed.name} refused on {MODE}: it is an organiser command, "
+                                               f"served on {ORGANISER_MODE}", kind="mode_not_offered")]
+        if parsed is None:
+            return False, [Rejected("warning", refused, kind="bad_mode")]
+        mode = parsed
         p, t = self.phase, self.trial
         if mode is Mode.READY:
             return p is Phase.READY, []
         if mode is Mode.START:
             if p is not Phase.READY:
-                return False, [Log("warning", f"START refused in phase {p.value}")]
+                return False, [Rejected("warning", f"START refused in phase {p.value}", kind="start_refused")]
             t.start_ns = now_ns
+            if t.first_start_ns is None:
+                t.first_start_ns = now_ns
+            t.controller = sender
             self.phase = Phase.WAITING
             stamp = Time.from_ns(now_ns)
             events: list[Event] = [Publish(INSTANCE, ProblemInstanceJSON(stamp, t.instance.dumps()))]
+            who = f"controller {sender}" if sender else "an anonymous controller"
             return True, events + self._state_events(now_ns, t.x) + [
-                Log("info", f"trial {t.number} started: n={t.instance.n} m={t.instance.m} "
+                Log("info", f"trial {t.number} started by {who}: n={t.instance.n} m={t.instance.m} "
                             f"{len(t.instance.goals)} goals, {len(t.instance.obstacles)} obstacles")]
         if mode is Mode.PAUSE:
             if p is not Phase.RUNNING:
@@ -237,28 +295,38 @@ class DynamaestroCore:
         t = self.trial
         text = f"input rejected ({reason}): {detail}"
         if t is None:
-            return [Log("warning", text + " [no trial left to record it in]")]
+            return [Rejected("warning", text + " [no trial left to record it in]", kind=reason)]
         t.rejected_counts[reason] += 1
         if len(t.rejected) < MAX_LOGGED:
             entry = {"time": Time.from_ns(now_ns).as_pair(), "reason": reason, "detail": detail}
             if payload is not None:
                 entry["payload"] = payload[:512].decode("utf-8", "replace")
             t.rejected.append(entry)
-        return [Log("warning", text)]
+        return [Rejected("warning", text, kind=reason)]
 
-    def handle_input(self, msg: VectorStamped, now_ns: int) -> list[Event]:
+    def handle_input(self, msg: VectorStamped, now_ns: int, sender: str | None = None) -> list[Event]:
         p, t = self.phase, self.trial
         if p is Phase.FINISHED:
-            return [Log("warning", "input ignored: the run has finished")]
+            return [Rejected("warning", "input ignored: the run has finished", kind="finished")]
         if p is Phase.READY:
             if self._last_end_ns is not None and now_ns - self._last_end_ns < self._late_window_ns:
                 # the answer to the last state of the trial that just ended: nothing to apply it to
                 return [Log("debug", "input after the end of the previous trial ignored")]
             return self.reject(now_ns, "before_start", "an input arrived before START")
+        if sender != t.controller:
+            return self.reject(now_ns, "foreign", f"from {sender or 'a sender without identity'}, not from the "
+                                                  f"trial's controller ({t.controller or 'anonymous'})")
         if p is Phase.PAUSED:
             return self.reject(now_ns, "paused", "an input arrived while paused")
         point = msg.v.point
+        stamp = msg.header.stamp.to_ns()
+        if stamp and stamp < t.start_ns:
+            return self.reject(now_ns, "stale", f"input stamped {stamp} answers a state from before this "
+                                                f"trial's start ({t.start_ns})")
         if p is Phase.WAITING:
+            if stamp != t.start_ns:
+                return self.reject(now_ns, "decision_stamp", f"the decision must carry the instance's stamp "
+                                                             f"({t.start_ns}), got {stamp}; not a decision")
             if not point:
                 t.decision_ns, t.realizable = now_ns, False
                 return [Log("info", f"trial {t.number}: controller declared unrealizable")] + \
@@ -277,11 +345,12 @@ class DynamaestroCore:
         if not point:
             return self.reject(now_ns, "empty_after_decision",
                                "an empty input after the decision is not a decision; ignored")
-        if self.clock == "lockstep":
-            stamp = msg.header.stamp.to_ns()
-            if stamp and stamp < t.last_state_ns:
-                return self.reject(now_ns, "late", f"input stamped {stamp} answers a state older than "
-                                                   f"the latest ({t.last_state_ns})")
+        if stamp > t.last_state_ns:
+            return self.reject(now_ns, "future_stamp", f"input stamped {stamp} answers no state published "
+                                                       f"yet (the latest is {t.last_state_ns})")
+        if self.clock == "lockstep" and stamp and stamp < t.last_state_ns:
+            return self.reject(now_ns, "late", f"input stamped {stamp} answers a state older than "
+                                               f"the latest ({t.last_state_ns})")
         u = self._valid_input(point, now_ns)
         if u is None:
             return self.reject(now_ns, *self._last_problem)
@@ -319,6 +388,12 @@ class DynamaestroCore:
         """Keep the submitted lasso with the trial; `fmrc stat` and the checker verify it."""
         if self.phase not in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
             return self.reject(now_ns, "lasso_outside_trial", "a lasso was submitted outside a trial")
+        inst = self.trial.instance
+        rows = [*lasso.get("prefix", []), *lasso.get("loop", [])]
+        width = 1 + inst.n + inst.n * inst.m
+        if len(rows) > MAX_LASSO_ROWS or any(len(r) > width for r in rows):
+            return self.reject(now_ns, "lasso_too_large", f"{len(rows)} rows (at most {MAX_LASSO_ROWS} of at "
+                                                          f"most {width} numbers); not kept")
         self.trial.lasso = {"time": Time.from_ns(now_ns).as_pair(), **lasso}
         return [Log("info", f"trial {self.trial.number}: lasso received ({len(lasso.get('prefix', []))} prefix "
                             f"rows, {len(lasso.get('loop', []))} loop rows)")]
@@ -335,13 +410,17 @@ class DynamaestroCore:
         return self.trial.nominal_ns(self.trial.steps + 1)
 
     def wait_deadline_ns(self) -> int | None:
-        """While waiting for a decision, the time at which the trial ends without one."""
-        return self.trial.end_ns if self.phase is Phase.WAITING else None
+        """While waiting for a decision or paused, the time at which the trial ends (the hidden
+        duration runs through pauses)."""
+        return self.trial.end_ns if self.phase in (Phase.WAITING, Phase.PAUSED) else None
 
     def expire(self, now_ns: int) -> list[Event]:
-        """Called when ``wait_deadline_ns`` has passed with no decision."""
-        if self.phase is not Phase.WAITING or now_ns < self.trial.end_ns:
+        """Called when ``wait_deadline_ns`` has passed: no decision, or paused to the end."""
+        if self.phase not in (Phase.WAITING, Phase.PAUSED) or now_ns < self.trial.end_ns:
             return []
+        if self.phase is Phase.PAUSED:
+            return [Log("warning", f"trial {self.trial.number}: the duration ran out while paused")] + \
+                self._end_trial(now_ns, "duration")
         return [Log("warning", f"trial {self.trial.number}: no decision within the trial duration")] + \
             self._end_trial(now_ns, "no_decision")
 
@@ -364,6 +443,12 @@ class DynamaestroCore:
         if budget_expired:
             t.budget_expired += 1
         events: list[Event] = []
+        with np.errstate(over="ignore", invalid="ignore"):
+            x_next = t.chain.step(t.x, u)
+        if not (np.all(np.isfinite(x_next)) and np.max(np.abs(x_next), initial=0.0) <= STATE_BOUND):
+            events += self.reject(stamp_ns, "state_overflow", f"input {u.tolist()} would take the state beyond "
+                                                              f"±{STATE_BOUND:g}; zero input held instead")
+            u = np.zeros(n)
         U = t.instance.U
         if U is not None and not U.contains(u):
             applied = {InputPolicy.APPLY: u, InputPolicy.CLIP: U.pull_inside(u),
@@ -400,6 +485,9 @@ class DynamaestroCore:
             "start_time": Time.from_ns(t.start_ns).as_pair(),
             "problem_instance": t.instance.to_json(),
         }
+        # decision times count from the first moment the instance was shown (a RESTART keeps it)
+        rec["first_start_time"] = Time.from_ns(t.first_start_ns if t.first_start_ns is not None
+                                               else t.start_ns).as_pair()
         if t.decision_ns is not None:
             rec["decision_time"] = Time.from_ns(t.decision_ns).as_pair()
             rec["realizable"] = t.realizable
@@ -409,6 +497,9 @@ class DynamaestroCore:
         rec["instance_number"] = t.number
         rec["clock"] = self.clock
         rec["end_reason"] = reason
+        if t.restarts:
+            rec["restarts"] = t.restarts
+        rec["controller"] = t.controller
         rec["input_policy"] = self.input_policy.value
         rec["steps"] = t.steps
         rec["rejected_inputs"] = t.rejected
@@ -424,6 +515,9 @@ class DynamaestroCore:
             rec["lasso"] = t.lasso
         if self.clock == "lockstep":
             rec["step_budget_expired"] = t.budget_expired
+        # time the runner was blocked publishing (not charged to the controller's budget)
+        rec["bus_blocked_s"] = t.bus_blocked_ns / 1e9
+        rec["bus_blocked_puts"] = t.bus_blocked_puts
         if t.lateness_ns:
             rec["step_timing"] = timing_stats(t.lateness_ns, t.period_ns)
         if t.last_wall_ns is not None and t.decision_ns is not None and t.steps:
