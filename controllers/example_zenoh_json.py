@@ -12,6 +12,8 @@ centre in turn with a per-axis linear law, clipped to U's box.
 import argparse
 import json
 import math
+import os
+import socket
 import sys
 import threading
 import time
@@ -36,6 +38,10 @@ def box(poly, n):
 class Controller:
     def __init__(self, session, ns):
         self.session, self.ns = session, ns
+        # who we are on the bus: the runner binds the trial to the sender of START, accepts inputs
+        # from that sender only, and ends the trial (controller_lost) when our liveliness token goes
+        self.identity = self.key(f"example_zenoh_json/{os.getpid()}@{socket.gethostname()}")
+        self.token = session.liveliness().declare_token(f"fmrc/nodes/{self.identity}")
         self.pub = session.declare_publisher(self.key("input"), encoding=zenoh.Encoding.APPLICATION_JSON,
                                              congestion_control=zenoh.CongestionControl.BLOCK)
         self.instance = None
@@ -50,7 +56,8 @@ class Controller:
         return f"{self.ns}/{name}" if self.ns else name
 
     def mode(self, mode):
-        for reply in self.session.get(self.key("dynamaestro/mode"), payload=json.dumps({"mode": mode}), timeout=2.0):
+        for reply in self.session.get(self.key("dynamaestro/mode"), payload=json.dumps({"mode": mode}), timeout=2.0,
+                                      attachment=self.identity):
             if reply.ok is not None:
                 return json.loads(reply.ok.payload.to_bytes())["result"]
         return None  # nobody answered
@@ -69,7 +76,8 @@ class Controller:
                 self.send(msg["header"]["stamp"], self.act(msg["v"]["point"]))
 
     def send(self, stamp, point):
-        self.pub.put(json.dumps({"header": {"stamp": stamp, "frame_id": "map"}, "v": {"point": point}}))
+        self.pub.put(json.dumps({"header": {"stamp": stamp, "frame_id": "map"}, "v": {"point": point}}),
+                     attachment=self.identity)
 
     def prepare(self, problem):
         self.n = len(problem["Y"]["H"][0])
