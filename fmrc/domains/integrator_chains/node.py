@@ -28,11 +28,17 @@ from .protocol import (CLOCK, INPUT, INSTANCE, LABELS, LASSO, MIN_EXECUTION_TIME
                        SUMMARY)
 from .runner import DynamaestroCore, Phase, Rejected, TrialDone
 
+TRIAL_PHASES = (Phase.WAITING, Phase.RUNNING, Phase.PAUSED)
+
 log = logging.getLogger("fmrc.dynamaestro")
 
 # a publish that takes longer than this was blocked (by a slow or stopped subscriber, or a
 # congested bus): its time is recorded in the trial, and never charged to the step budget
 BLOCKED_PUT_NS = 20_000_000
+# a trial whose controller left ends this long after (still "within about a second"): when the
+# whole session is being stopped (Ctrl-C stops the controller first), the runner's own stop comes
+# within it and the trial is recorded as stopped, not as a lost controller
+LOSS_GRACE_S = 0.4
 
 
 class DynamaestroNode:
@@ -51,6 +57,7 @@ class DynamaestroNode:
         self._cv = threading.Condition(threading.RLock())
         self._limiter = LogLimiter()
         self._alive: set[str] = set()
+        self._loss: tuple[float, str, int] | None = None  # (when, node, trial epoch) of a pending loss
         self._pubs = {
             STATE: bus.publisher(STATE, latched=True),
             INSTANCE: bus.publisher(INSTANCE, latched=True),
@@ -126,12 +133,22 @@ class DynamaestroNode:
         with self._cv:
             if alive:
                 self._alive.add(node)
+                if self._loss is not None and self._loss[1] == node:  # back (a flapping link)
+                    self._loss = None
                 return
             self._alive.discard(node)
             t = self.core.trial
-            if t is not None and t.controller == node:
-                self._dispatch(self.core.controller_lost(self.clock.now_ns(), f"{node} left the bus"))
+            if t is not None and t.controller == node and self.core.phase in TRIAL_PHASES:
+                self._loss = (time.monotonic() + LOSS_GRACE_S, node, self.core.epoch)
                 self._cv.notify_all()
+
+    def _check_loss(self) -> None:
+        if self._loss is None or time.monotonic() < self._loss[0]:
+            return
+        _, node, epoch = self._loss
+        self._loss = None
+        if epoch == self.core.epoch:  # still the trial that controller played
+            self._dispatch(self.core.controller_lost(self.clock.now_ns(), f"{node} left the bus"))
 
     # -- events --------------------------------------------------------------
     def _dispatch(self, events: list) -> None:
@@ -172,6 +189,7 @@ class DynamaestroNode:
         epoch, ready_since = None, time.monotonic()
         with self._cv:
             while not self.stop_event.is_set() and self.core.phase is not Phase.FINISHED:
+                self._check_loss()
                 phase = self.core.phase
                 if phase is Phase.RUNNING:
                     if self._lockstep:
@@ -214,7 +232,7 @@ class DynamaestroNode:
         """Inputs step the simulation from the input callback; here only the budget runs out."""
         remaining = self._last_step + self.step_budget_ns / 1e9 - time.monotonic()
         if remaining > 0:
-            self._cv.wait(remaining)
+            self._cv.wait(min(remaining, 0.1))  # short waits: a pending controller loss is seen in time
         elif self.lost_after is not None and time.monotonic() - self._last_answer >= self.lost_after:
             self._dispatch(self.core.controller_lost(
                 self.clock.now_ns(), f"no answer to any state for {self.lost_after:g} s (--lost-after)"))

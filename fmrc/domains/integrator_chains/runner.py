@@ -161,6 +161,10 @@ class DynamaestroCore:
         self._last_end_ns: int | None = None
         self._late_window_ns = 0
         self.epoch = 0  # grows with every new trial (a RESTART too): the node times READY by it
+        # stamps of ended trials that a late answer may still carry: (first stamp, grid origin,
+        # period, last stamp).  In lockstep simulated time runs ahead of wall time, so an earlier
+        # trial's stamps can lie after a later trial's start: "stale" is decided by these grids.
+        self._past_grids: list[tuple[int, int, int, int]] = []
         if number_trials == 0:
             self.phase = Phase.FINISHED
         else:
@@ -203,6 +207,8 @@ class DynamaestroCore:
         if reason != "restart":
             self.completed += 1
         self._last_end_ns = now_ns
+        self._past_grids.append((t.start_ns, t.grid_origin_ns if t.steps else t.start_ns, t.period_ns,
+                                 max(t.last_state_ns, t.start_ns)))
         self._late_window_ns = max(2 * t.period_ns, 200_000_000)
         if self.number_trials is not None and self.completed >= self.number_trials:
             self.phase = Phase.FINISHED
@@ -252,6 +258,10 @@ class DynamaestroCore:
         if mode is Mode.START:
             if p is not Phase.READY:
                 return False, [Rejected("warning", f"START refused in phase {p.value}", kind="start_refused")]
+            # a grid whose last stamp precedes now cannot be confused with this trial's stamps
+            self._past_grids = [g for g in self._past_grids if g[3] >= now_ns]
+            while self._is_past_stamp(now_ns):  # the instance's stamp is one no earlier state had
+                now_ns += 1
             t.start_ns = now_ns
             if t.first_start_ns is None:
                 t.first_start_ns = now_ns
@@ -320,9 +330,9 @@ class DynamaestroCore:
             return self.reject(now_ns, "paused", "an input arrived while paused")
         point = msg.v.point
         stamp = msg.header.stamp.to_ns()
-        if stamp and stamp < t.start_ns:
-            return self.reject(now_ns, "stale", f"input stamped {stamp} answers a state from before this "
-                                                f"trial's start ({t.start_ns})")
+        if stamp and (stamp < t.start_ns or self._is_past_stamp(stamp)):
+            return self.reject(now_ns, "stale", f"input stamped {stamp} answers a state of an earlier trial "
+                                                f"(this one started at {t.start_ns})")
         if p is Phase.WAITING:
             if stamp != t.start_ns:
                 return self.reject(now_ns, "decision_stamp", f"the decision must carry the instance's stamp "
@@ -335,8 +345,11 @@ class DynamaestroCore:
             if u is None:
                 return self.reject(now_ns, *self._last_problem)
             t.decision_ns, t.realizable = now_ns, True
-            t.grid_origin_ns = now_ns
-            t.last_state_ns = now_ns
+            origin = now_ns
+            while any(period == t.period_ns and (origin - o) % period == 0 for _, o, period, _ in self._past_grids):
+                origin += 1  # no state of this trial may carry the stamp of an earlier trial's state
+            t.grid_origin_ns = origin
+            t.last_state_ns = origin
             self.phase = Phase.RUNNING
             t.pending = u
             return [Log("info", f"trial {t.number}: controller declared realizable after "
@@ -356,6 +369,11 @@ class DynamaestroCore:
             return self.reject(now_ns, *self._last_problem)
         t.pending = u
         return []
+
+    def _is_past_stamp(self, stamp: int) -> bool:
+        """Is ``stamp`` the stamp of an instance or state of an earlier (ended) trial?"""
+        return any(first <= stamp <= last and (stamp == first or (stamp >= origin and (stamp - origin) % period == 0))
+                   for first, origin, period, last in self._past_grids)
 
     def _valid_input(self, point: list[float], now_ns: int) -> np.ndarray | None:
         n = self.trial.instance.n
