@@ -209,17 +209,24 @@ def overflow(p: Player, trials: int) -> None:
         p.on_state = None
 
 
+def bystander(p: Player, trials: int) -> None:
+    """Subscribes to the states (the test freezes it with SIGSTOP) and does nothing else."""
+    while True:
+        time.sleep(1)
+
+
 BEHAVIOURS = {f.__name__.replace("_", "-"): f for f in
-              (poll_and_skip, late_answers, intruder, modes, organiser_pause_then_die, overflow)}
+              (poll_and_skip, late_answers, intruder, modes, organiser_pause_then_die, overflow, bystander)}
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("behaviour", choices=list(BEHAVIOURS))
     ap.add_argument("--connect", required=True)
+    ap.add_argument("--listen", action="append", default=[], help="be a peer listening here")
     ap.add_argument("--trials", type=int, default=1)
     args = ap.parse_args()
-    bus = Bus(BusConfig(connect=[args.connect]), f"misbehaving_{args.behaviour.replace('-', '_')}")
+    bus = Bus(BusConfig(connect=[args.connect], listen=args.listen), f"misbehaving_{args.behaviour.replace('-', '_')}")
     say(identity=bus.sender_id)
     try:
         BEHAVIOURS[args.behaviour](Player(bus), args.trials)
