@@ -260,7 +260,7 @@ def test_a_frozen_bystander_is_not_charged_to_the_controller(session):
     budget runs from each state's publication, so the controller is not charged for it."""
     peer = ["--listen", "tcp/127.0.0.1:0"]  # direct links, as `fmrc run` makes them
     # big states (8 x 8) fill the frozen subscriber's link within seconds
-    s = session(trials=1, duration=40, period=0.01, seed=3, extra=peer,
+    s = session(trials=1, duration=30, period=0.01, seed=3, extra=peer,
                 conf_extra={"output_dim_bounds": [8, 8], "number_integrators_bounds": [8, 8]})
     bystander = s._start([sys.executable, "-m", "tests.integrator_chains.misbehaving", "bystander", "--connect",
                           s.router, *peer], s.tmp / "bystander.log")

@@ -90,10 +90,8 @@ def test_ctrl_c_stops_every_child_and_keeps_the_trial_in_progress(tmp_path):
     ep = free_tcp_endpoint()
     proc = start([sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", ep, "--results",
                   str(results), "--trials", "5", "--seed", "2"], tmp_path / "run.log")
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not list((tmp_path / "results.logs").glob("controller.log")):
-        time.sleep(0.1)
-    time.sleep(4)  # inside the first (30-90 s) trial
+    _wait_for_log(tmp_path / "results.logs" / "dynamaestro.log", "started by", timeout=120)
+    time.sleep(1)  # inside the first (30-90 s) trial
     children = _children_of(proc.pid)
     assert len(children) == 3, children  # router, runner, controller
     os.kill(proc.pid, signal.SIGINT)
@@ -103,6 +101,16 @@ def test_ctrl_c_stops_every_child_and_keeps_the_trial_in_progress(tmp_path):
         assert not _alive(pid), f"child {pid} survived"
     data = load(results)
     assert data["trials"] and data["trials"][-1]["end_reason"] == "stopped"
+
+
+def _wait_for_log(path, text: str, timeout: float) -> None:
+    """Until ``text`` is in the log at ``path`` (a loaded machine can take seconds to start a node)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{text!r} never appeared in {path}")
 
 
 def _children_of(pid: int) -> list[int]:
@@ -125,7 +133,8 @@ def test_controller_none_waits_for_an_external_controller_started_as_a_node(tmp_
     session = start([sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", ep, "--results",
                      str(results), "--trials", "2", "--seed", "4", "--clock", "lockstep", "--controller", "none"],
                     tmp_path / "run.log")
-    time.sleep(2)
+    _wait_for_log(tmp_path / "results.logs" / "dynamaestro.log", "dynamaestro ready", timeout=120)
+    time.sleep(1)
     assert session.poll() is None  # still waiting: nobody has started a trial
     external = start([sys.executable, "-m", "fmrc", "node", "ic-controller", "example", "--connect", ep],
                      tmp_path / "external.log")

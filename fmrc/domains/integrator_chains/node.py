@@ -36,9 +36,10 @@ log = logging.getLogger("fmrc.dynamaestro")
 # congested bus): its time is recorded in the trial, and never charged to the step budget
 BLOCKED_PUT_NS = 20_000_000
 # a trial whose controller left ends this long after (still "within about a second"): when the
-# whole session is being stopped (Ctrl-C stops the controller first), the runner's own stop comes
-# within it and the trial is recorded as stopped, not as a lost controller
-LOSS_GRACE_S = 0.4
+# whole session is being stopped (`fmrc run` stops the controller first, and a controller's token
+# goes before its interpreter has finished exiting), the runner's own stop comes within it and
+# the trial is recorded as stopped, not as a lost controller
+LOSS_GRACE_S = 1.0
 
 
 class DynamaestroNode:
