@@ -461,19 +461,21 @@ class DynamaestroCore:
         if budget_expired:
             t.budget_expired += 1
         events: list[Event] = []
-        with np.errstate(over="ignore", invalid="ignore"):
-            x_next = t.chain.step(t.x, u)
-        if not (np.all(np.isfinite(x_next)) and np.max(np.abs(x_next), initial=0.0) <= STATE_BOUND):
-            events += self.reject(stamp_ns, "state_overflow", f"input {u.tolist()} would take the state beyond "
-                                                              f"±{STATE_BOUND:g}; zero input held instead")
-            u = np.zeros(n)
         U = t.instance.U
-        if U is not None and not U.contains(u):
-            applied = {InputPolicy.APPLY: u, InputPolicy.CLIP: U.pull_inside(u),
-                       InputPolicy.ZERO: np.zeros(n)}[self.input_policy]
+        outside = U is not None and not U.contains(u)
+        applied = {InputPolicy.APPLY: u, InputPolicy.CLIP: U.pull_inside(u),
+                   InputPolicy.ZERO: np.zeros(n)}[self.input_policy] if outside else u
+        with np.errstate(over="ignore", invalid="ignore"):
+            x_next = t.chain.step(t.x, applied)
+        if not (np.all(np.isfinite(x_next)) and np.max(np.abs(x_next), initial=0.0) <= STATE_BOUND):
+            events += self.reject(stamp_ns, "state_overflow", f"input {applied.tolist()} would take the state "
+                                                              f"beyond ±{STATE_BOUND:g}; zero input held instead")
+            applied = np.zeros(n)
+            x_next = t.chain.step(t.x, applied)
+        if outside:
             events += self._violation(t, stamp_ns, "input_outside_U", u, applied)
-            u = applied
-        t.x = t.chain.step(t.x, u)
+        u = applied
+        t.x = x_next
         t.steps = k
         t.last_state_ns = stamp_ns
         stamp = Time.from_ns(stamp_ns)
