@@ -31,7 +31,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ...events import Log, Publish, timing_stats
-from ...msgs import CONTROLLER_MODES, ORGANISER_MODES, Header, LabelStamped, Mode, ProblemInstanceJSON, Time
+from ...msgs import ORGANISER_MODES, Header, LabelStamped, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import Chain
 from .instance import ProblemInstance, TrialsConfig
