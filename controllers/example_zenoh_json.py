@@ -104,15 +104,15 @@ class Controller:
 
     def play(self, trials):
         played = 0
-        last_answer = time.monotonic()
+        last_answer, heard = time.monotonic(), False
         while trials is None or played < trials:
             ready = self.mode(READY)
-            if ready is None:  # no runner (yet, or any more): give up after 5 s of silence
-                if time.monotonic() - last_answer > 5.0:
+            if ready is None:  # no runner yet (allow 60 s to start) or any more (give up after 5 s)
+                if time.monotonic() - last_answer > (5.0 if heard else 60.0):
                     return played
                 time.sleep(0.05)
                 continue
-            last_answer = time.monotonic()
+            last_answer, heard = time.monotonic(), True
             if not ready:
                 time.sleep(0.05)
                 continue

@@ -127,7 +127,8 @@ def totals(path: str) -> tuple[float, float, list]:
 def per_record_2016(path: str) -> float:
     """What scoring every record on its own, from its own start, gave (the exploits' gain)."""
     records = load(path)["trials"]
-    return sum(score_trial(dict(r, end_reason="duration"), load_rules(None)).score_2016 for r in records)
+    own = [{k: v for k, v in r.items() if k != "first_start_time"} | {"end_reason": "duration"} for r in records]
+    return sum(score_trial(r, load_rules(None)).score_2016 for r in own)
 
 
 def honest(trials: int = 1, look: float = 0.5) -> Driver:

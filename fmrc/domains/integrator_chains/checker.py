@@ -63,6 +63,7 @@ from typing import Any, Mapping, Sequence
 import msgspec
 import numpy as np
 
+from ...results import Trajectory
 from .instance import ProblemInstance
 from .polytope import TOLERANCE, Polytope
 from .spec import Spec, spec_of
@@ -558,6 +559,8 @@ def check_trial(trial: Mapping[str, Any], index: int | None = None, *, spec: Spe
         realizable = bool(realizable)
     duration = trial.get("duration")
     rows = trial.get("trajectory") if realizable else []
+    if isinstance(rows, Trajectory):  # a record still in memory (in-process play), not yet JSON
+        rows = list(rows)
     if not isinstance(rows, list):
         if rows is not None:
             extra.append(Violation(MALFORMED, decision or 0.0))
