@@ -11,7 +11,7 @@ import pytest
 from fmrc.bus import BusError
 from fmrc.domains.dubins_traffic.maestro import Mode
 from fmrc.domains.dubins_traffic.messages import ModelStates, Odometry, Twist, Vector3, twist
-from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, MODEL_STATES, odom_key, velocity_key
+from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, MODEL_STATES, ORGANISER_MODE, odom_key, velocity_key
 from fmrc.launch import stop_process
 from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 from fmrc.results import load
@@ -106,5 +106,8 @@ def test_bad_mode_requests_do_not_crash_the_maestro(maestro, bus_factory):
     assert mode(ctl, 42) is False and mode(ctl, Mode.RESTART) is False
     with pytest.raises(BusError, match="refused"):
         ctl.call(MODE, {"mode": "start"}, ModeReply)
-    assert mode(ctl, Mode.RESET) is True  # redraws the unseen instance
+    # RESET is the organiser's: refused on the controller's key, served on the organiser's
+    assert mode(ctl, Mode.RESET) is False
+    assert ctl.call(ORGANISER_MODE, ModeRequest(int(Mode.RESET)), ModeReply, timeout=3.0).result is True
     assert proc.poll() is None and _ready(ctl)
+    assert "RESET and RESTART are served on dubins_traffic_maestro/organiser/mode" in log.read_text()

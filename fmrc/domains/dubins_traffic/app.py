@@ -64,6 +64,11 @@ def add_trial_args(p: argparse.ArgumentParser) -> None:
                    help="lockstep: wall seconds to wait for every car's command after each state")
     p.add_argument("--command-timeout", type=float, default=0.5,
                    help="simulated seconds after which a car's last command decays to zero")
+    p.add_argument("--lost-after", type=float, default=10.0,
+                   help="lockstep: wall seconds of consecutive expired step budgets without a command for "
+                        "ego after which the trial ends as controller_lost (0: never)")
+    p.add_argument("--start-timeout", type=float, default=600.0,
+                   help="seconds a trial on offer waits for START before the session ends (0: for ever)")
     p.add_argument("--results", help="results file (default results/dubins_traffic-<date>.json)")
 
 
@@ -119,22 +124,29 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
     conf = trialconf_from(args)
     seed = args.seed if args.seed is not None else secrets.randbits(32)
-    core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout)
+    for opt in ("lost_after", "start_timeout", "monitor_wait"):
+        if not getattr(args, opt) >= 0:
+            raise ValueError(f"--{opt.replace('_', '-')} must be >= 0, got {getattr(args, opt)}")
     header = {"problem_domain": DOMAIN, "trialconf": conf.to_dict(), "seed": seed, "clock": args.clock,
-              "period": args.period, "command_timeout": args.command_timeout, "generator": "fmrc " + __version__}
+              "period": args.period, "command_timeout": args.command_timeout, "start_timeout": args.start_timeout,
+              "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
-        header["step_budget"] = args.step_budget
-    writer = ResultsWriter(args.results or default_results_path(), header)
+        header.update(step_budget=args.step_budget, lost_after=args.lost_after)
     cars = [EGO] + [a.name for a in conf.e_agents]
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
-        node = MaestroNode(bus, core, writer, cars, args.step_budget, monitor_wait=args.monitor_wait)
+        # an e-agent car is driven only by the node of that e-agent (see serve_eagent)
+        owners = {a.name: bus.key(eagent_node(a.name)) + "/" for a in conf.e_agents}
+        core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout, owners)
+        writer = ResultsWriter(args.results or default_results_path(), header)
+        node = MaestroNode(bus, core, writer, cars, args.step_budget, monitor_wait=args.monitor_wait,
+                           lost_after=args.lost_after, start_timeout=args.start_timeout)
     except Exception:
         bus.close()
         raise
     log.info("maestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
     serve_runner_node(bus, node, log, "maestro")
-    return 0
+    return node.exit_code
 
 
 def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
@@ -163,10 +175,15 @@ def serve_tracker(args: argparse.Namespace, bus_config: BusConfig) -> int:
     return 0
 
 
+def eagent_node(name: str) -> str:
+    """The node name of e-agent `name`: the maestro lets only that node drive its car."""
+    return f"dubins_eagent_{name}"
+
+
 def serve_eagent(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from .eagents import EAgentNode
 
-    bus = Bus(bus_config, f"dubins_eagent_{args.name}")
+    bus = Bus(bus_config, eagent_node(args.name))
     node = EAgentNode(bus, args.name)
     _catch_up(bus, node._on_instance)
     log.info("e-agent %s ready", args.name)
@@ -188,7 +205,8 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     tracker_argv = [f"--tracker-{k}={getattr(args, 'tracker_' + k.replace('-', '_'))}"
                     for k in ("rate", "noise-xy", "noise-theta", "latency", "dropout")]
     maestro_argv = ["dubins-maestro", "--results", results, "--clock", args.clock, "--period", str(args.period),
-                    "--step-budget", str(args.step_budget), "--command-timeout", str(args.command_timeout)]
+                    "--step-budget", str(args.step_budget), "--command-timeout", str(args.command_timeout),
+                    "--lost-after", str(args.lost_after), "--start-timeout", str(args.start_timeout)]
     for opt in ("trialconf", "trials", "seed"):
         if getattr(args, opt) is not None:
             maestro_argv += [f"--{opt}", str(getattr(args, opt))]
@@ -197,7 +215,7 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         session.node("tracker", ["dubins-tracker", *tracker_argv])
         for agent in conf.e_agents:
             session.node(f"eagent-{agent.name}", ["dubins-eagent", agent.name])
-        expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [f"dubins_eagent_{a.name}"
+        expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [eagent_node(a.name)
                                                                            for a in conf.e_agents]
         # the maestro starts the first trial's clock: every other node must be listening first
         if not _wait_alive(session.watcher, expected, timeout=60, stopping=session.stopping):
@@ -264,8 +282,9 @@ def register_cli(commands: dict, bus_args) -> None:
 
     node = commands["node"].add_parser("dubins-maestro", help="the Dubins-traffic simulator and trial runner")
     add_trial_args(node)
-    node.add_argument("--monitor-wait", type=float, default=5.0,
-                      help="seconds to wait for the monitor's report of a trial before writing it")
+    node.add_argument("--monitor-wait", type=float, default=10.0,
+                      help="seconds to wait for the monitor's report of a trial before writing it "
+                           "(while the monitor is on the bus)")
     bus_args(node)
     node.set_defaults(func=serve_maestro)
 

@@ -17,12 +17,23 @@ the trial, the record is handed out, and the next instance is published.
 
 RESET ends a trial in progress (it counts) and draws a new one; in ``ready`` it
 redraws the unseen one.  RESTART ends the trial in progress without counting
-it and offers the same instance and spawn poses again.
+it and offers the same instance and spawn poses again (its time to begin still
+runs from the first moment the instance was available).  Both are the
+organiser's: the controller's mode service offers READY and START only.
 
-Every bad command is rejected with a reason (malformed, not_finite,
-before_start, not_in_trial) or, when it is a command but breaks a rule, applied
-clipped and recorded as a violation (input_bounds: |u| > umax or |omega| >
-omega_max; ignored_components: non-zero linear.y/z or angular.x/y).
+Who drives which car: the ego car's controller is the sender of the START that
+began the trial (None: an anonymous controller, whose commands carry no
+sender); an e-agent car belongs to the first sender that commands it in the
+trial whose node is that e-agent's (``owners``).  Any other sender's command
+is rejected as ``foreign`` and never applied.
+
+Every bad command is rejected with a reason (malformed, not_finite, stale,
+before_start, not_in_trial, foreign) or, when it is a command but breaks a
+rule, applied clipped and recorded as a violation (input_bounds: |u| > umax or
+|omega| > omega_max; ignored_components: non-zero linear.y/z or angular.x/y).
+Every ``time`` in a record's rejected commands and violations is simulated time
+(``time_base``; in real time simulated time is wall time), every ``wall_time``
+wall time.
 """
 
 from __future__ import annotations
@@ -35,13 +46,13 @@ from typing import Any
 import numpy as np
 
 from ...events import Log, Publish, timing_stats
-from ...msgs import Header, Mode, ProblemInstanceJSON, Time
+from ...msgs import CONTROLLER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import clamp_inputs, spawn_poses, step
 from .generator import EGO, ProblemInstance, TrialsConfig, draw_trial
 from .lanes import LaneGeometry
 from .messages import ModelStates, Odometry, PoseWithCovariance, Twist, TwistWithCovariance, pose_msgs, twist
-from .protocol import INSTANCE, MODEL_STATES, odom_key
+from .protocol import INSTANCE, MODEL_STATES, ORGANISER_MODE, odom_key
 
 MAX_LOGGED = 1000  # rejected commands / violations kept in full per trial; all are counted
 CAR_COLUMNS = ("u", "omega", "x", "y", "theta")
@@ -49,6 +60,10 @@ CAR_COLUMNS = ("u", "omega", "x", "y", "theta")
 
 # the reference's MMode: no PAUSE/UNPAUSE in this domain
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
+CONTROLLER_OFFERED = OFFERED_MODES & CONTROLLER_MODES
+# commands arriving this long after a trial ended answer its last state: recorded as stale
+STALE_WINDOW_NS = 500_000_000
+TIME_BASE = "simulated"  # of every `time` in rejected_inputs and violations (wall time in real time)
 
 
 class Phase(str, enum.Enum):
@@ -61,6 +76,13 @@ class Phase(str, enum.Enum):
 class TrialDone:
     record: dict
     instance_stamp: Time
+
+
+@dataclass
+class KindLog(Log):
+    """A log line of a kind that can repeat at a controller's rate: the node rate-limits it per kind."""
+
+    kind: str = ""
 
 
 Event = Publish | TrialDone | Log
@@ -80,6 +102,10 @@ class _Trial:
     cars: list[str]
     poses: np.ndarray
     instance_ns: int
+    available_ns: int  # first publication of this instance (a restarted trial keeps it)
+    restarts: int = 0
+    controller: str | None = None  # the START sender (None: anonymous)
+    owners: dict[str, str | None] = field(default_factory=dict)  # e-agent car -> the sender driving it
     start_ns: int | None = None  # simulated time of the initial state
     start_wall_ns: int | None = None  # when START was asked
     last_stamp_ns: int | None = None
@@ -114,7 +140,10 @@ class MaestroCore:
         clock: str = "realtime",
         period: float = 0.05,
         command_timeout: float = 0.5,
+        owners: dict[str, str] | None = None,
     ) -> None:
+        """``owners``: e-agent car -> the sender-id prefix of the node allowed to drive it
+        (None: the first sender that commands the car in a trial)."""
         if clock not in ("realtime", "lockstep"):
             raise ValueError(f"clock must be realtime or lockstep, got {clock!r}")
         if not 0 < period <= 1:
@@ -128,7 +157,8 @@ class MaestroCore:
         self.phase = Phase.READY
         self.trial: _Trial | None = None
         self.geometry: LaneGeometry | None = None
-        self._last_end_ns: int | None = None
+        self.owners = dict(owners or {})
+        self._last_end_wall_ns: int | None = None
         self._sim_floor_ns = 0  # simulated time never runs backwards, across trials too
 
     # -- trials ------------------------------------------------------------------
@@ -156,7 +186,9 @@ class MaestroCore:
         n = len(cars)
         self.trial = _Trial(
             number=number, seed=tseed, instance=inst, duration=duration, cars=cars, poses=poses,
-            instance_ns=now_ns, u=np.zeros(n), omega=np.zeros(n), last_cmd_ns=np.full(n, -(2**62), dtype=np.int64),
+            instance_ns=now_ns, available_ns=now_ns if same is None else same.available_ns,
+            restarts=0 if same is None else same.restarts + 1,
+            u=np.zeros(n), omega=np.zeros(n), last_cmd_ns=np.full(n, -(2**62), dtype=np.int64),
         )
         self.phase = Phase.READY
         return [
@@ -170,26 +202,46 @@ class MaestroCore:
 
         return json.dumps(self.trial.instance.to_dict())
 
-    def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None) -> list[Event]:
+    def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None,
+                   extra: dict | None = None) -> list[Event]:
         """End the trial at (simulated) `now_ns`; the next instance is stamped with wall time."""
         t = self.trial
+        wall = now_ns if wall_ns is None else wall_ns
         # the empty instance carries the stamp of the trial's last state, so that a listener
         # knows which state closes the trial even when the two arrive out of order
         end_stamp = t.last_stamp_ns if t.last_stamp_ns is not None else now_ns
         self._sim_floor_ns = max(self._sim_floor_ns, end_stamp + self.period_ns)
         events: list[Event] = [
             Publish(INSTANCE, ProblemInstanceJSON(Time.from_ns(end_stamp), "")),
-            TrialDone(self._record(t, reason), Time.from_ns(t.instance_ns)),
+            TrialDone({**self._record(t, reason), **(extra or {})}, Time.from_ns(t.instance_ns)),
             Log("info", f"trial {t.number} ended: {reason} after {t.steps} steps"),
         ]
         if reason != "restart":
             self.completed += 1
-        self._last_end_ns = now_ns
+        self._last_end_wall_ns = wall
         if self.number_trials is not None and self.completed >= self.number_trials:
             self.phase, self.trial = Phase.FINISHED, None
             return events
-        return events + self._new_trial(now_ns if wall_ns is None else wall_ns,
-                                        same=t if reason == "restart" else None)
+        return events + self._new_trial(wall, same=t if reason == "restart" else None)
+
+    def controller_lost(self, wall_ns: int, detail: str) -> list[Event]:
+        """The trial's controller is gone (its liveliness token left, or it let the step budget
+        expire for too long): end the trial in progress as ``controller_lost`` and go on."""
+        if self.phase is not Phase.RUNNING:
+            return []
+        t = self.trial
+        return [Log("warning", f"trial {t.number}: controller lost ({detail})")] + self._end_trial(
+            self._sim_now(wall_ns), "controller_lost", wall_ns=wall_ns, extra={"controller_lost": detail})
+
+    def give_up(self, wall_ns: int, reason: str, detail: str) -> list[Event]:
+        """Nobody started the trial on offer in time: record it (never started) and finish the run."""
+        events: list[Event] = []
+        if self.phase is Phase.READY:
+            t = self.trial
+            events = [Log("error", f"trial {t.number}: {detail}; ending the session"),
+                      TrialDone({**self._record(t, reason), "detail": detail}, Time.from_ns(t.instance_ns))]
+        self.phase, self.trial = Phase.FINISHED, None
+        return events
 
     def stop(self, now_ns: int) -> list[Event]:
         """The run is being stopped: record the trial in progress, if it was started."""
@@ -198,22 +250,30 @@ class MaestroCore:
         return events
 
     # -- mode service -------------------------------------------------------------
-    def handle_mode(self, mode: int, now_ns: int) -> tuple[bool, list[Event]]:
-        mode, refused = Mode.parse(mode, OFFERED_MODES)
+    def handle_mode(self, mode: int, now_ns: int, sender: str | None = None,
+                    organiser: bool = True) -> tuple[bool, list[Event]]:
+        """A mode request from `sender`; the controller's key (``organiser=False``) offers
+        READY and START only: RESET and RESTART are the organiser's."""
+        value = mode
+        mode, refused = Mode.parse(value, OFFERED_MODES if organiser else CONTROLLER_OFFERED)
         if mode is None:
-            return False, [Log("warning", refused)]
+            if not organiser and Mode.parse(value, OFFERED_MODES)[0] is not None:
+                refused += f" on the controller's key; RESET and RESTART are served on {ORGANISER_MODE}"
+            return False, [KindLog("warning", refused, kind=f"mode:{value!r}"[:40])]
         p, t = self.phase, self.trial
         if mode is Mode.READY:
             return p is Phase.READY, []
         if mode is Mode.START:
             if p is not Phase.READY:
-                return False, [Log("warning", f"START refused in phase {p.value}")]
+                return False, [KindLog("warning", f"START refused in phase {p.value}", kind="start_refused")]
+            t.controller = sender
             t.start_wall_ns = now_ns
             t.start_ns = t.last_stamp_ns = max(now_ns, self._sim_floor_ns)
             self.phase = Phase.RUNNING
             t.rows.append(*Time.from_ns(t.start_ns).as_pair(), self._row(t))
-            return True, [Log("info", f"trial {t.number} started {(now_ns - t.instance_ns) / 1e9:.3f} s "
-                                      "after its instance")] + self._state_events(t.start_ns)
+            return True, [Log("info", f"trial {t.number} started {(now_ns - t.available_ns) / 1e9:.3f} s "
+                                      f"after its instance by {sender or 'an anonymous controller'}")
+                          ] + self._state_events(t.start_ns)
         if mode is Mode.RESTART:
             if p is not Phase.RUNNING:
                 return False, []
@@ -226,35 +286,49 @@ class MaestroCore:
         return True, self._end_trial(now_ns, "reset")
 
     # -- commands ----------------------------------------------------------------
-    def reject(self, car: str, now_ns: int, reason: str, detail: str, payload: bytes | None = None) -> list[Event]:
+    def reject(self, car: str, now_ns: int, reason: str, detail: str, payload: bytes | None = None,
+               sender: str | None = None) -> list[Event]:
         """Record a rejected command in the trial it arrived in (the next one between trials)."""
         t = self.trial
         text = f"command of {car} rejected ({reason}): {detail}"
         if t is None:
-            return [Log("warning", text + " [no trial left to record it in]")]
+            return [KindLog("warning", text + " [no trial left to record it in]", kind=f"rejected:{reason}")]
         t.rejected_counts[reason] += 1
         if len(t.rejected) < MAX_LOGGED:
-            entry: dict[str, Any] = {"time": Time.from_ns(now_ns).as_pair(), "car": car, "reason": reason,
-                                     "detail": detail}
+            entry: dict[str, Any] = {"time": Time.from_ns(self._sim_now(now_ns)).as_pair(),
+                                     "wall_time": Time.from_ns(now_ns).as_pair(), "car": car, "reason": reason,
+                                     "detail": detail, "sender": sender}
             if payload is not None:
                 entry["payload"] = payload[:512].decode("utf-8", "replace")
             t.rejected.append(entry)
-        return [Log("warning", text)]
+        return [KindLog("warning", text, kind=f"rejected:{reason}")]
 
-    def handle_velocity(self, car: str, cmd: Twist, now_ns: int) -> list[Event]:
+    def handle_velocity(self, car: str, cmd: Twist, now_ns: int, sender: str | None = None,
+                        received_ns: int | None = None) -> list[Event]:
+        """A command of `car` from `sender`, handled at wall time `now_ns` (received at
+        `received_ns`, before it waited for the node's lock)."""
         p, t = self.phase, self.trial
         if p is Phase.FINISHED:
             return [Log("debug", f"command of {car} ignored: the run has finished")]
-        if t.index(car) is None:
-            return self.reject(car, now_ns, "not_in_trial", f"{car!r} is not a car of this trial {t.cars}")
+        k = t.index(car)
+        if k is None:
+            return self.reject(car, now_ns, "not_in_trial", f"{car!r} is not a car of this trial {t.cars}",
+                               sender=sender)
+        received = now_ns if received_ns is None else received_ns
         if p is Phase.READY:
-            if self._last_end_ns is not None and now_ns - self._last_end_ns < max(4 * self.period_ns, 500_000_000):
-                return [Log("debug", f"command of {car} answering the previous trial's last state ignored")]
-            return self.reject(car, now_ns, "before_start", "a command arrived before START")
+            if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < STALE_WINDOW_NS:
+                return self.reject(car, now_ns, "stale", "a command arriving after its trial ended (an answer "
+                                   "to its last state) is never applied to another trial", sender=sender)
+            return self.reject(car, now_ns, "before_start", "a command arrived before START", sender=sender)
+        if received_ns is not None and received_ns < t.start_wall_ns:
+            return self.reject(car, now_ns, "stale", "received before this trial's START was handled",
+                               sender=sender)
+        foreign = self._foreign(t, car, sender)
+        if foreign:
+            return self.reject(car, now_ns, "foreign", foreign, sender=sender)
         values = [cmd.linear.x, cmd.linear.y, cmd.linear.z, cmd.angular.x, cmd.angular.y, cmd.angular.z]
         if not all(np.isfinite(values)):
-            return self.reject(car, now_ns, "not_finite", f"command {values} holds NaN or infinity")
-        k = t.index(car)
+            return self.reject(car, now_ns, "not_finite", f"command {values} holds NaN or infinity", sender=sender)
         inst = t.instance
         sim_ns = self._sim_now(now_ns)
         u, omega, clipped = clamp_inputs(cmd.linear.x, cmd.angular.z, inst.umax, inst.omega_max)
@@ -268,6 +342,23 @@ class MaestroCore:
         t.answered.add(car)
         return []
 
+    def _foreign(self, t: _Trial, car: str, sender: str | None) -> str:
+        """Why `sender` may not drive `car` in this trial ("" when it may); binds an e-agent car."""
+        if car == EGO:
+            if sender == t.controller:
+                return ""
+            if t.controller is None:
+                return f"the trial was started by an anonymous controller; {sender} is not it"
+            return f"the trial's controller is {t.controller} (it sent START), not {sender or 'an anonymous sender'}"
+        if car in t.owners:
+            owner = t.owners[car]
+            return "" if sender == owner else f"{car} is driven by {owner or 'an anonymous sender'} in this trial"
+        prefix = self.owners.get(car)
+        if prefix is not None and not (sender or "").startswith(prefix):
+            return f"{car} is driven only by its e-agent node ({prefix}...), not {sender or 'an anonymous sender'}"
+        t.owners[car] = sender
+        return ""
+
     def _violation(self, t: _Trial, car: str, sim_ns: int, kind: str, value: list, applied: list, rule: str) -> None:
         t.violation_counts[kind] += 1
         if len(t.violations) < MAX_LOGGED:
@@ -275,11 +366,14 @@ class MaestroCore:
                                  "value": value, "applied": applied, "rule": rule})
 
     def _sim_now(self, now_ns: int) -> int:
-        """Simulated time a command takes effect: wall time in real time, the last state's stamp in lockstep."""
+        """Simulated time at wall time `now_ns`: wall time in real time, the last state's stamp in
+        lockstep; before START, the time a START asked now would begin the trial at."""
         t = self.trial
-        if self.clock == "lockstep" or t.start_ns is None:
-            return (t.start_ns or now_ns) + t.steps * self.period_ns
-        return now_ns
+        if self.clock == "realtime":
+            return now_ns
+        if t is None or t.start_ns is None:
+            return max(now_ns, self._sim_floor_ns)
+        return t.start_ns + t.steps * self.period_ns
 
     @property
     def all_answered(self) -> bool:
@@ -359,10 +453,17 @@ class MaestroCore:
         if t.start_ns is not None:
             rec["start_time"] = Time.from_ns(t.start_ns).as_pair()
             rec["start_request_time"] = Time.from_ns(t.start_wall_ns).as_pair()
-            rec["time_to_begin_s"] = (t.start_wall_ns - t.instance_ns) / 1e9
+            # from the first moment the instance was available: a restart does not reset it
+            rec["time_to_begin_s"] = (t.start_wall_ns - t.available_ns) / 1e9
+            rec["controller"] = t.controller
+            rec["e_agent_senders"] = dict(t.owners)
             rec["trajectory"] = t.rows
+        if t.restarts:
+            rec["restarts"] = t.restarts  # this is the instance's attempt number restarts + 1
+            rec["instance_available_time"] = Time.from_ns(t.available_ns).as_pair()
         rec.update(
             end_reason=reason,
+            time_base=TIME_BASE,
             steps=t.steps,
             rejected_inputs=t.rejected,
             rejected_input_counts=dict(t.rejected_counts),

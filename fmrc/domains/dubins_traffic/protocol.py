@@ -13,6 +13,7 @@ from .messages import Infraction, ModelStates, MonitorReport, Odometry, TrackedP
 
 INSTANCE = "dubins_traffic_maestro/probleminstance_JSON"
 MODE = "dubins_traffic_maestro/mode"
+ORGANISER_MODE = "dubins_traffic_maestro/organiser/mode"
 MODEL_STATES = "gazebo/model_states"
 LABELS = "loutput"
 CLOCK = "clock"
@@ -36,7 +37,8 @@ def odom_key(car: str) -> str:
 PROTOCOL = [
     (INSTANCE, "topic, latched", ProblemInstanceJSON, None,
      "problem instance, published before START; an empty problemjson ends the trial"),
-    (MODE, "service", ModeRequest, ModeReply, "RESET=0 RESTART=1 READY=4 START=5"),
+    (MODE, "service", ModeRequest, ModeReply, "the controller's: READY=4 START=5 (RESET, RESTART refused)"),
+    (ORGANISER_MODE, "service", ModeRequest, ModeReply, "the organiser's: RESET=0 RESTART=1 READY=4 START=5"),
     (VELOCITY, "topic", Twist, None, "a car's command: linear.x = u, angular.z = omega, held until the next"),
     (ODOM, "topic, latched", Odometry, None, "a car's true pose and velocity after each step"),
     (MODEL_STATES, "topic, latched", ModelStates, None, "every car's pose and velocity after each step"),
