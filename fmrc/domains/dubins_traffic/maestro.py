@@ -262,9 +262,9 @@ class MaestroCore:
             return False, [KindLog("warning", refused, kind=f"mode:{value!r}"[:40])]
         p, t = self.phase, self.trial
         if mode is Mode.READY:
-            return p is Phase.READY, []
+            return p is Phase.READY and t is not None, []  # None: the first instance is not out yet
         if mode is Mode.START:
-            if p is not Phase.READY:
+            if p is not Phase.READY or t is None:
                 return False, [KindLog("warning", f"START refused in phase {p.value}", kind="start_refused")]
             t.controller = sender
             t.start_wall_ns = now_ns
@@ -278,7 +278,7 @@ class MaestroCore:
             if p is not Phase.RUNNING:
                 return False, []
             return True, self._end_trial(now_ns, "restart")
-        if p is Phase.FINISHED:  # RESET
+        if p is Phase.FINISHED or t is None:  # RESET
             return False, []
         if p is Phase.READY:
             self.trial = None
