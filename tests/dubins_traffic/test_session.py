@@ -31,11 +31,18 @@ def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_
     assert "dubins traffic" in out.stdout and "2016" in out.stdout
     data = load(results)
     assert data["seed"] == 3 and data["clock"] == "lockstep" and len(data["trials"]) == 2
+    assert data["trials"][0]["rejected_input_counts"] == {}
     for t in data["trials"]:
         assert t["end_reason"] == "duration" and t["steps"] == 160 and len(t["trajectory"]) == 161
         assert t["cars"] == ["ego", "agent0", "agent1"]
         assert t["step_budget_expired"] <= 2  # every car answered every state
-        assert sum(t["rejected_input_counts"].values()) == 0 and t["violation_counts"] == {}
+        # the only rejected commands: every car's answer to the previous trial's last state (stale)
+        counts = t["rejected_input_counts"]
+        assert set(counts) <= {"stale"} and counts.get("stale", 0) <= len(t["cars"]), counts
+        assert t["violation_counts"] == {} and t["time_base"] == "simulated"
+        assert t["controller"].startswith("dubins_reference_controller/")
+        assert all(t["e_agent_senders"][a].startswith(f"dubins_eagent_{a}/") for a in ("agent0", "agent1"))
+        assert "monitor_missing" not in t
         assert 0 < t["time_to_begin_s"] < 5
         report = t["monitor"]
         assert report is not None and report["steps"] == 161 and report["labels"]

@@ -61,7 +61,7 @@ CAR_COLUMNS = ("u", "omega", "x", "y", "theta")
 # the reference's MMode: no PAUSE/UNPAUSE in this domain
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
 CONTROLLER_OFFERED = OFFERED_MODES & CONTROLLER_MODES
-# commands arriving this long after a trial ended answer its last state: recorded as stale
+# commands arriving within max(4 periods, this) after a trial ended answer its last state: recorded as stale
 STALE_WINDOW_NS = 500_000_000
 TIME_BASE = "simulated"  # of every `time` in rejected_inputs and violations (wall time in real time)
 
@@ -316,7 +316,7 @@ class MaestroCore:
                                sender=sender)
         received = now_ns if received_ns is None else received_ns
         if p is Phase.READY:
-            if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < STALE_WINDOW_NS:
+            if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < max(4 * self.period_ns, STALE_WINDOW_NS):
                 return self.reject(car, now_ns, "stale", "a command arriving after its trial ended (an answer "
                                    "to its last state) is never applied to another trial", sender=sender)
             return self.reject(car, now_ns, "before_start", "a command arrived before START", sender=sender)

@@ -17,7 +17,9 @@ any of them.  The organisers' 2016 rule per trial: -1 if the ego car collided
 with a vehicle, else (#e-agents x rows x cols x unique goal visits) /
 max(1, seconds off-road), where a unique goal visit is an entry into a goal
 other than the last goal entered (so shuttling between goals counts, idling
-in one does not); a trial never started scores 0.  Curves: the mean of every
+in one does not); a trial never started scores 0.  A trial the organiser restarted is
+recorded once per attempt (``end_reason: "restart"`` for all but the last) and
+scored once, as the rules' trial: its last attempt.  Curves: the mean of every
 criterion and score grouped by the number of e-agents and by the road size.
 """
 
@@ -105,7 +107,7 @@ def score_trial(record: dict, rules: dict | None = None) -> dict[str, Any]:
 
 def score_results(results: list[dict], rules: dict | None = None) -> dict[str, Any]:
     """Scores of whole results files (dicts as `fmrc.results.load` returns them)."""
-    trials = [score_trial(t, rules) for r in results for t in r["trials"] if t.get("end_reason") != "restart"]
+    trials = [score_trial(t, rules) for r in results for t in rules_trials(r["trials"])]
     started = [t for t in trials if t["started"]]
     totals = {
         "trials": len(trials), "started": len(started),
@@ -120,6 +122,15 @@ def score_results(results: list[dict], rules: dict | None = None) -> dict[str, A
     return {"weights": {**DEFAULT_WEIGHTS, **((rules or {}).get("weights") or {})}, "trials": trials,
             "totals": totals, "curves": {"e_agents": curve(started, lambda t: t["e_agents"]),
                                          "road_size": curve(started, lambda t: f"{t['rows']}x{t['cols']}")}}
+
+
+def rules_trials(records: list[dict]) -> list[dict]:
+    """The trials of one results file that are scored: one per instance drawn.  The attempts of
+    a restarted instance share its ``instance_number``; only the last one counts."""
+    last: dict[Any, dict] = {}
+    for i, t in enumerate(records):
+        last[t.get("instance_number", f"#{i}")] = t  # keeps the first attempt's place, the last attempt
+    return list(last.values())
 
 
 def curve(trials: list[dict], key) -> dict[str, dict[str, float]]:
