@@ -149,3 +149,98 @@ def test_the_same_seed_draws_the_same_trials():
     c = MaestroCore(conf(), seed=10)
     c.begin(0)
     assert c.trial.instance.spawn != a.trial.instance.spawn
+
+
+# -- who drives which car, stale commands, organiser modes, loss (issue 7) --------------------------
+def _rejected(core) -> list[str]:
+    return [r["reason"] for r in core.trial.rejected]
+
+
+def test_only_the_start_sender_drives_ego_and_only_its_e_agent_node_drives_an_e_agent():
+    core = MaestroCore(conf(), seed=3, clock="lockstep", owners={"a0": "dubins_eagent_a0/", "a1": "dubins_eagent_a1/"})
+    core.begin(10 * S)
+    assert core.handle_mode(Mode.START, 11 * S, sender="ctl/1@h", organiser=False)[0]
+    core.handle_velocity("ego", twist(0.3, 0), 12 * S, sender="ctl/1@h")
+    core.handle_velocity("ego", twist(0.6, 0), 12 * S, sender="other/2@h")  # a second controller
+    core.handle_velocity("ego", twist(0.6, 0), 12 * S)  # anonymous
+    core.handle_velocity("a0", twist(0.2, 0), 12 * S, sender="dubins_eagent_a0/5@h")
+    core.handle_velocity("a0", twist(0.6, 0), 12 * S, sender="dubins_eagent_a0/6@h")  # another process of that name
+    core.handle_velocity("a1", twist(0.6, 0), 12 * S, sender="intruder/7@h")
+    assert _rejected(core) == ["foreign"] * 4 and core.trial.answered == {"ego", "a0"}
+    assert core.trial.u.tolist() == [0.3, 0.2, 0.0]
+    rec = next(e.record for e in core.controller_lost(13 * S, "gone") if isinstance(e, TrialDone))
+    assert rec["end_reason"] == "controller_lost" and rec["controller_lost"] == "gone"
+    assert rec["controller"] == "ctl/1@h" and rec["e_agent_senders"] == {"a0": "dubins_eagent_a0/5@h"}
+    assert {r["sender"] for r in rec["rejected_inputs"]} == {"other/2@h", None, "dubins_eagent_a0/6@h", "intruder/7@h"}
+    assert core.phase is Phase.READY and core.trial.number == 1  # the session goes on
+
+
+def test_an_anonymous_controller_owns_the_commands_without_a_sender():
+    core = MaestroCore(conf(), seed=3, clock="lockstep")
+    started(core)
+    core.handle_velocity("ego", twist(0.3, 0), 0, sender="someone/1@h")
+    core.handle_velocity("ego", twist(0.2, 0), 0)
+    core.handle_velocity("a0", twist(0.1, 0), 0, sender="x/1@h")  # no owners known: the first sender binds
+    core.handle_velocity("a0", twist(0.5, 0), 0, sender="y/1@h")
+    assert _rejected(core) == ["foreign", "foreign"] and core.trial.u.tolist()[:2] == [0.2, 0.1]
+
+
+def test_commands_between_trials_or_overtaken_by_start_are_stale_and_never_applied():
+    core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
+    started(core)
+    _finish(core)
+    t1 = core.trial
+    wall_end = 0  # _finish steps with wall_ns=0: the trial ended at wall time 0
+    core.handle_velocity("ego", twist(0.6, 0), wall_end + 100_000_000)  # an answer to the last state
+    core.handle_velocity("ego", twist(0.6, 0), wall_end + 2 * S)
+    assert core.handle_mode(Mode.START, 3 * S)[0]
+    core.handle_velocity("ego", twist(0.6, 0), 3 * S + 1, received_ns=3 * S - 1)  # sent before START, later
+    core.handle_velocity("ego", twist(0.1, 0), 3 * S + 2, received_ns=3 * S + 2)
+    assert core.trial is t1 and _rejected(core) == ["stale", "before_start", "stale"]
+    assert core.trial.u[0] == 0.1
+
+
+def test_the_controller_key_refuses_reset_and_restart_and_times_have_one_base():
+    core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
+    core.begin(10 * S)
+    for m in (Mode.RESET, Mode.RESTART):
+        ok, events = core.handle_mode(m, 10 * S, organiser=False)
+        assert ok is False and "dubins_traffic_maestro/organiser/mode" in events[0].text
+    core.handle_velocity("nobody", twist(0.1, 0), 10 * S)
+    core.handle_mode(Mode.START, 11 * S, organiser=False)
+    for _ in range(5):
+        core.step(wall_ns=11 * S + 1)  # lockstep: much faster than real time
+    core.handle_velocity("ego", Twist(Vector3(9.0), Vector3()), 11 * S + 2)
+    core.handle_velocity("nobody", twist(0.1, 0), 11 * S + 3)
+    rec = _finish(core)
+    assert rec["time_base"] == "simulated"
+    sim = 11 * S + 5 * 100_000_000
+    late = rec["rejected_inputs"][-1]
+    assert late["time"] == [sim // S, sim % S] and late["wall_time"] == [11, 3]
+    assert rec["violations"][0]["time"] == late["time"]  # same base as the violation
+
+
+def test_a_restarted_instance_keeps_its_time_to_begin_and_is_scored_once():
+    from fmrc.domains.dubins_traffic.score import score_results
+
+    core = MaestroCore(conf(), seed=4, clock="lockstep")
+    core.begin(10 * S)
+    core.handle_mode(Mode.START, 11 * S)
+    records = [e.record for e in core.handle_mode(Mode.RESTART, 15 * S)[1] if isinstance(e, TrialDone)]
+    core.handle_mode(Mode.START, 16 * S)
+    records.append(_finish(core))
+    core.handle_mode(Mode.START, 30 * S)
+    records.append(_finish(core))
+    assert [r["end_reason"] for r in records] == ["restart", "duration", "duration"]
+    assert records[1]["time_to_begin_s"] == pytest.approx(6.0) and records[1]["restarts"] == 1
+    scores = score_results([{"trials": records}])
+    assert scores["totals"]["trials"] == 2 and scores["trials"][0]["time_to_begin_s"] == pytest.approx(6.0)
+
+
+def test_a_trial_nobody_starts_is_recorded_and_ends_the_run():
+    core = MaestroCore(conf(), seed=4)
+    core.begin(10 * S)
+    events = core.give_up(20 * S, "no_start", "no START within 10 s")
+    rec = next(e.record for e in events if isinstance(e, TrialDone))
+    assert rec["end_reason"] == "no_start" and "start_time" not in rec and core.phase is Phase.FINISHED
+    assert core.handle_mode(Mode.READY, 21 * S)[0] is False

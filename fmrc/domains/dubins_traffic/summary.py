@@ -6,7 +6,7 @@ from typing import Any
 
 from rich.table import Table
 
-from .score import score_trial
+from .score import rules_trials, score_trial
 
 
 def trial_row(k: int, trial: dict[str, Any]) -> dict[str, Any]:
@@ -25,11 +25,16 @@ COLUMNS = [("trial", "#"), ("grid", "grid"), ("e_agents", "e-ag"), ("goals_visit
 
 def results_table(results: dict[str, Any], title: str | None = None) -> Table:
     rows = [trial_row(k, t) for k, t in enumerate(results["trials"])]
+    scored_ids = {id(t) for t in rules_trials(results["trials"])}
+    scored = [r for r, t in zip(rows, results["trials"], strict=True) if id(t) in scored_ids]
+    for r, t in zip(rows, results["trials"], strict=True):
+        if id(t) not in scored_ids:  # an attempt of an instance restarted later: shown, not scored
+            r["end_reason"] = f"{r['end_reason']} (not scored)"
     table = Table(title=title, show_footer=True,
                   caption="about the ego car; 2016: -1 on a collision, else #e-agents*rows*cols*visits/max(1, s off-road)")
-    totals = {"trial": str(len(rows)), "collisions": str(sum(r["collisions"] or 0 for r in rows)),
-              "score_2016": f"{sum(r['score_2016'] for r in rows):.1f}",
-              "score_weighted": f"{sum(r['score_weighted'] or 0 for r in rows):.2f}",
+    totals = {"trial": str(len(scored)), "collisions": str(sum(r["collisions"] or 0 for r in scored)),
+              "score_2016": f"{sum(r['score_2016'] for r in scored):.1f}",
+              "score_weighted": f"{sum(r['score_weighted'] or 0 for r in scored):.2f}",
               "rejected": str(sum(r["rejected"] for r in rows)), "violations": str(sum(r["violations"] for r in rows))}
     for key, head in COLUMNS:
         table.add_column(head, footer=totals.get(key, ""), justify="left" if key == "end_reason" else "right")
