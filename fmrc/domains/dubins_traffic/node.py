@@ -27,7 +27,7 @@ from ...bus import BadMessage, Bus
 from ...bus.clock import RealClock
 from ...bus.session import NODES_PREFIX
 from ...events import LogLimiter, Log, Publish
-from ...msgs import Clock, ModeReply, ModeRequest, TrialSummary
+from ...msgs import Clock, Mode, ModeReply, ModeRequest, TrialSummary
 from ...results import ResultsWriter
 from .generator import EGO
 from .maestro import MaestroCore, Phase, TrialDone
@@ -64,6 +64,7 @@ class MaestroNode:
         self._reports: dict[tuple[int, int], MonitorReport] = {}
         self._report_cv = threading.Condition()  # also guards _alive
         self._alive: set[str] = set()
+        self._departed: set[str] = set()  # nodes seen leaving (a START they sent may still arrive)
         self._done: list[TrialDone] = []
         self._pubs = {
             INSTANCE: bus.publisher(INSTANCE, latched=True),
@@ -102,12 +103,17 @@ class MaestroNode:
         with self._cv:
             ok, events = self.core.handle_mode(req.mode, self.clock.now_ns(), sender, organiser)
             self._dispatch(events)
+            if ok and req.mode == Mode.START and sender is not None and sender in self._departed:
+                # its token went away while its START was on the way: lost before it began
+                self._dispatch(self.core.controller_lost(self.clock.now_ns(), "it left the bus before its START"))
             self._cv.notify_all()
         return ModeReply(ok)
 
     def _on_report(self, report: MonitorReport) -> None:
         with self._report_cv:
             self._reports[(report.instance_stamp.sec, report.instance_stamp.nanosec)] = report
+            while len(self._reports) > 100:  # reports of trials written without them (given up on)
+                self._reports.pop(next(iter(self._reports)))
             self._report_cv.notify_all()
 
     def _on_node(self, node: str, alive: bool) -> None:
@@ -117,6 +123,9 @@ class MaestroNode:
         if alive:
             return
         with self._cv:
+            if len(self._departed) > 10_000:
+                self._departed.clear()
+            self._departed.add(node)
             t = self.core.trial
             if self.core.phase is Phase.RUNNING and t.controller is not None and t.controller == node:
                 self._dispatch(self.core.controller_lost(

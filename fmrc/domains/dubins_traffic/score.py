@@ -125,12 +125,18 @@ def score_results(results: list[dict], rules: dict | None = None) -> dict[str, A
 
 
 def rules_trials(records: list[dict]) -> list[dict]:
-    """The trials of one results file that are scored: one per instance drawn.  The attempts of
-    a restarted instance share its ``instance_number``; only the last one counts."""
-    last: dict[Any, dict] = {}
-    for i, t in enumerate(records):
-        last[t.get("instance_number", f"#{i}")] = t  # keeps the first attempt's place, the last attempt
-    return list(last.values())
+    """The trials of one results file that are scored: every attempt of a restarted instance
+    shares its ``instance_number``; an attempt ended by ``restart`` is left out when a later
+    attempt of that instance was recorded, so the instance counts once, as its last attempt."""
+    later: set[Any] = set()
+    kept = []
+    for t in reversed(records):
+        number = t.get("instance_number")
+        if t.get("end_reason") == "restart" and number is not None and number in later:
+            continue
+        later.add(number)
+        kept.append(t)
+    return kept[::-1]
 
 
 def curve(trials: list[dict], key) -> dict[str, dict[str, float]]:
