@@ -94,6 +94,8 @@ def test_every_bad_velocity_command_is_rejected_and_recorded_and_nothing_crashes
     assert trial["end_reason"] == "duration" and trial["steps"] == 40
     assert trial["seed"] == 7 and trial["time_to_begin_s"] > 0.3
     assert trial["monitor"] is None  # no monitor on this bus: the scorer recomputes it
+    assert "no monitor on the bus" in trial["monitor_missing"] and "no monitor report" in log.read_text()
+    assert trial["controller"] == ctl.sender_id and trial["time_base"] == "simulated"
     speeds = {round(s.twist[0].linear.x, 6) for s in states}
     assert 0.3 in speeds and all(abs(v) <= 0.7 for v in speeds)
     assert "rejected (malformed)" in log.read_text()
