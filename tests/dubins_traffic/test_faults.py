@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from fmrc.bus import BusError
 from fmrc.domains.dubins_traffic.maestro import Mode
@@ -57,7 +58,7 @@ class Nodes:
         proc, log = self.node("maestro", [
             "dubins-maestro", "--trials", str(trials), "--seed", "11", "--clock", "lockstep",
             "--period", str(PERIOD), "--trialconf", str(write_conf(self.tmp, trials, e_agents)),
-            "--results", str(results), "--start-timeout", "20", *extra])
+            "--results", str(results), "--start-timeout", "60", *extra])
         assert wait_until(lambda: "maestro ready" in log.read_text(), timeout=30), log.read_text()
         return proc, log, results
 
@@ -224,17 +225,20 @@ def _ready(bus) -> bool:
         return True
 
 
-def test_kill_9_of_the_controller_ends_its_trial_and_the_session_at_once(router, tmp_path, bus_factory):
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_kill_9_of_the_controller_ends_its_trial_and_the_session_at_once(router, tmp_path, bus_factory, clock):
     nodes = Nodes(router, tmp_path)
     try:
-        maestro, log, results = nodes.maestro(4, 0, "--step-budget", "0.2", "--lost-after", "60",
-                                              "--start-timeout", "3", "--monitor-wait", "1")
-        nodes.node("monitor", ["dubins-monitor"])
         watcher = bus_factory("watcher")
+        # the controller first (it waits for the maestro): --start-timeout is short, a loaded machine slow
+        ctl, _ = nodes.controller("victim", "--skip", "2", "--u", "0.05", "--give-up-after", "60")  # ~2 s a trial
+        assert wait_until(lambda: watcher.is_alive("victim", 0.5), timeout=60)
+        nodes.node("monitor", ["dubins-monitor"])
         ends: list[float] = []
         watcher.subscribe(INSTANCE, ProblemInstanceJSON,
                           lambda m: ends.append(time.monotonic()) if not m.problemjson else None)
-        ctl, _ = nodes.controller("victim", "--skip", "2", "--u", "0.05")  # about 2 s a trial
+        maestro, log, results = nodes.maestro(4, 0, "--step-budget", "0.2", "--lost-after", "60",
+                                              "--start-timeout", "3", "--monitor-wait", "1", "--clock", clock)
         assert wait_until(lambda: ends, timeout=40), log.read_text()  # trial 0 is over: it plays
         time.sleep(random.uniform(0.0, 2.0))
         ctl.kill()
