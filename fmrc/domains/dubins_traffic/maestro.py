@@ -259,7 +259,7 @@ class MaestroCore:
         if mode is None:
             if not organiser and Mode.parse(value, OFFERED_MODES)[0] is not None:
                 refused += f" on the controller's key; RESET and RESTART are served on {ORGANISER_MODE}"
-            return False, [KindLog("warning", refused, kind=f"mode:{value!r}"[:40])]
+            return False, [KindLog("warning", refused, kind="mode_refused")]
         p, t = self.phase, self.trial
         if mode is Mode.READY:
             return p is Phase.READY and t is not None, []  # None: the first instance is not out yet
