@@ -257,9 +257,11 @@ class MaestroCore:
         value = mode
         mode, refused = Mode.parse(value, OFFERED_MODES if organiser else CONTROLLER_OFFERED)
         if mode is None:
+            kind = "mode_refused"
             if not organiser and Mode.parse(value, OFFERED_MODES)[0] is not None:
                 refused += f" on the controller's key; RESET and RESTART are served on {ORGANISER_MODE}"
-            return False, [KindLog("warning", refused, kind="mode_refused")]
+                kind = "organiser_mode_refused"
+            return False, [KindLog("warning", refused, kind=kind)]
         p, t = self.phase, self.trial
         if mode is Mode.READY:
             return p is Phase.READY and t is not None, []  # None: the first instance is not out yet
