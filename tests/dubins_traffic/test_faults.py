@@ -288,3 +288,21 @@ def test_kill_9_of_the_monitor_at_a_random_instant_is_recorded_and_the_session_g
         assert all(math.isfinite(t["score_2016"]) for t in scores["trials"])
     finally:
         nodes.stop()
+
+
+def test_a_controller_that_starts_and_never_answers_is_lost_after_the_bounded_stretch(router, tmp_path):
+    nodes = Nodes(router, tmp_path)
+    try:
+        maestro, log, results = nodes.maestro(2, 0, "--step-budget", "0.2", "--lost-after", "1")
+        ctl, out = nodes.controller("mute", "--skip", "1")  # alive on the bus, answers no state
+        assert ended(maestro, 60), log.read_text()
+        assert maestro.returncode == 0, log.read_text()
+        data = load(results)
+        assert [t["end_reason"] for t in data["trials"]] == ["controller_lost"] * 2
+        for t in data["trials"]:
+            # 1 s of consecutive expired 0.2 s budgets: 5 states, each left unanswered
+            assert t["steps"] == 5 and t["step_budget_expired"] == 5, t["steps"]
+            assert "--lost-after" in t["controller_lost"]
+        assert stats_of(ctl, out)["starts"] == 2
+    finally:
+        nodes.stop()
