@@ -11,7 +11,7 @@ import pytest
 from fmrc.bus import BusError
 from fmrc.domains.dubins_traffic.maestro import Mode
 from fmrc.domains.dubins_traffic.messages import ModelStates, Odometry, Twist, Vector3, twist
-from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, MODEL_STATES, odom_key, velocity_key
+from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, MODEL_STATES, ORGANISER_MODE, odom_key, velocity_key
 from fmrc.launch import stop_process
 from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 from fmrc.results import load
@@ -94,6 +94,8 @@ def test_every_bad_velocity_command_is_rejected_and_recorded_and_nothing_crashes
     assert trial["end_reason"] == "duration" and trial["steps"] == 40
     assert trial["seed"] == 7 and trial["time_to_begin_s"] > 0.3
     assert trial["monitor"] is None  # no monitor on this bus: the scorer recomputes it
+    assert "no monitor on the bus" in trial["monitor_missing"] and "no monitor report" in log.read_text()
+    assert trial["controller"] == ctl.sender_id and trial["time_base"] == "simulated"
     speeds = {round(s.twist[0].linear.x, 6) for s in states}
     assert 0.3 in speeds and all(abs(v) <= 0.7 for v in speeds)
     assert "rejected (malformed)" in log.read_text()
@@ -106,5 +108,8 @@ def test_bad_mode_requests_do_not_crash_the_maestro(maestro, bus_factory):
     assert mode(ctl, 42) is False and mode(ctl, Mode.RESTART) is False
     with pytest.raises(BusError, match="refused"):
         ctl.call(MODE, {"mode": "start"}, ModeReply)
-    assert mode(ctl, Mode.RESET) is True  # redraws the unseen instance
+    # RESET is the organiser's: refused on the controller's key, served on the organiser's
+    assert mode(ctl, Mode.RESET) is False
+    assert ctl.call(ORGANISER_MODE, ModeRequest(int(Mode.RESET)), ModeReply, timeout=3.0).result is True
     assert proc.poll() is None and _ready(ctl)
+    assert "RESET and RESTART are served on dubins_traffic_maestro/organiser/mode" in log.read_text()
