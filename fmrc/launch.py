@@ -8,11 +8,57 @@ then SIGKILL), newest first, so that the router goes last.
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
 import time
 from dataclasses import dataclass
+
+
+class StopFlag:
+    """A stop request (SIGINT/SIGTERM, or ``set()`` from any thread) that is safe to raise
+    from a signal handler.
+
+    The handler only sets a plain attribute and writes one byte to a non-blocking pipe; it
+    never takes a lock.  ``threading.Event.set()`` in a handler can deadlock: the handler runs
+    on the main thread, which may be holding that Event's lock inside ``wait()`` when the
+    signal lands.  ``wait()`` blocks in ``select`` on the pipe (no lock either), so it returns
+    as soon as the request arrives, in any thread.  The flag stays raised once raised.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._raised = False
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._r, False)
+        os.set_blocking(self._w, False)
+
+    def install(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> "StopFlag":
+        """Make ``signals`` raise this flag (call from the main thread)."""
+        for sig in signals:
+            signal.signal(sig, self._on_signal)
+        return self
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self.signum = signum
+        self.set()
+
+    def set(self) -> None:
+        self._raised = True
+        try:
+            os.write(self._w, b"!")
+        except OSError:  # the pipe is full: a wake-up is pending already
+            pass
+
+    def is_set(self) -> bool:
+        return self._raised
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """True as soon as the flag is raised, False after ``timeout`` seconds without."""
+        if not self._raised:
+            select.select([self._r], [], [], timeout)  # the byte is never read: every waiter wakes
+        return self._raised
 
 
 @dataclass
@@ -101,7 +147,6 @@ class Session:
     """
 
     def __init__(self, bus_config, results: str, summary_key: str, total: int | None):
-        import threading
         from pathlib import Path
 
         from rich.console import Console
@@ -137,9 +182,7 @@ class Session:
             # on one machine every node is a peer with a loopback listener of its own: the router
             # introduces them (gossip) and they then talk directly, which halves a round trip
             self.bus_argv += ["--listen", "tcp/127.0.0.1:0"]
-        self.stopping = threading.Event()
-        signal.signal(signal.SIGINT, lambda *_: self.stopping.set())
-        signal.signal(signal.SIGTERM, lambda *_: self.stopping.set())
+        self.stopping = StopFlag().install()
         self._summary_key, self._total = summary_key, total
         self.watcher = None
 
@@ -224,8 +267,9 @@ def serve_runner_node(bus, node, log, what: str) -> None:
     import gc
 
     try:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: node.stop_event.set())
+        # the node's main loop reads stop_event.is_set() at least every step budget, step period
+        # or 0.1 s; a StopFlag gives it that without a lock in the signal handler
+        node.stop_event = StopFlag().install()
         # what exists now lives for the whole run: keep the collector's full passes from walking it
         gc.collect()
         gc.freeze()

@@ -1,7 +1,14 @@
-"""JSON codec of messages: msgspec Structs in, bytes out, and back with validation."""
+"""JSON codec of messages: msgspec Structs in, bytes out, and back with validation.
+
+Every payload a node receives is checked before it is decoded (docs/protocol.md, "Limits"):
+at most MAX_PAYLOAD_BYTES bytes, arrays and objects nested at most MAX_DEPTH deep, and no
+object with the same key twice (msgspec would keep the last value silently).
+"""
 
 from __future__ import annotations
 
+import json
+import re
 from typing import Any, TypeVar
 
 import msgspec
@@ -23,8 +30,72 @@ _encoder = msgspec.json.Encoder(enc_hook=_enc_hook)
 _decoders: dict[type, msgspec.json.Decoder] = {}
 
 
+MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
+MAX_DEPTH = 32
+
+_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"')
+_NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
+
+
 class DecodeError(ValueError):
     """A payload that is not valid JSON of the expected message type."""
+
+
+def check_size(size: int, limit: int = MAX_PAYLOAD_BYTES) -> None:
+    """Raise DecodeError when a payload of ``size`` bytes is over the limit (checked before
+    the payload is even copied out of Zenoh's buffer)."""
+    if size > limit:
+        raise DecodeError(f"payload of {size} bytes is over the limit of {limit} bytes")
+
+
+def check_structure(data: bytes, max_depth: int = MAX_DEPTH) -> None:
+    """Refuse nesting deeper than ``max_depth`` and duplicate keys (msgspec keeps the last value
+    of a repeated key silently).  The text outside strings tells the nesting and the number of
+    keys (one colon each); an untyped decode tells how many distinct keys there were."""
+    if b"\\" in data:
+        outside = _STRING.sub(b"", data)
+    else:  # no escapes: every quote opens or closes a string
+        outside = b"".join(data.split(b'"')[::2])
+    brackets = outside.translate(None, _NOT_BRACKETS)
+    if len(brackets) > 2 * max_depth:  # fewer brackets cannot nest deeper
+        opens = np.frombuffer(brackets, np.uint8)
+        depth = np.cumsum(np.where((opens == ord("[")) | (opens == ord("{")), 1, -1)).max()
+        if depth > max_depth:
+            raise DecodeError(f"JSON nested deeper than {max_depth} levels")
+    keys = outside.count(b":")
+    if keys:
+        try:
+            tree = msgspec.json.decode(data)
+        except (msgspec.DecodeError, RecursionError):
+            return  # the typed decode says what is wrong with it
+        opened = brackets.count(b"[") + brackets.count(b"{")
+        if _distinct_keys(tree, opened) != keys:
+            raise DecodeError("a JSON object has the same key twice")
+
+
+def _distinct_keys(tree: Any, containers: int) -> int:
+    """How many keys the objects of ``tree`` hold.  ``tree`` has ``containers`` objects and
+    arrays; objects are walked before arrays and the walk stops once it has found them all, so
+    that a long array of numbers is not walked."""
+    keys, unseen = 0, containers - 1
+    objects, arrays = ([tree], []) if isinstance(tree, dict) else ([], [tree])
+    while objects or arrays:
+        if objects:
+            node = objects.pop()
+            keys += len(node)
+            values = node.values()
+        else:
+            values = arrays.pop()
+        for v in values:
+            if not unseen:
+                break
+            if isinstance(v, dict):
+                objects.append(v)
+                unseen -= 1
+            elif isinstance(v, list):
+                arrays.append(v)
+                unseen -= 1
+    return keys
 
 
 def encode(msg: Any) -> bytes:
@@ -34,7 +105,12 @@ def encode(msg: Any) -> bytes:
 
 
 def decode(data: bytes | bytearray | memoryview | str, type_: type[T]) -> T:
-    """Decode and validate; raise :class:`DecodeError` with a readable reason."""
+    """Check the limits, decode and validate; raise :class:`DecodeError` with a readable reason."""
+    if isinstance(data, str):
+        data = data.encode()
+    data = bytes(data)
+    check_size(len(data))
+    check_structure(data)
     dec = _decoders.get(type_)
     if dec is None:
         dec = _decoders[type_] = msgspec.json.Decoder(type_)
@@ -44,6 +120,8 @@ def decode(data: bytes | bytearray | memoryview | str, type_: type[T]) -> T:
         raise DecodeError(f"invalid {type_.__name__}: {exc}") from None
     except msgspec.DecodeError as exc:
         raise DecodeError(f"malformed JSON: {exc}") from None
+    except RecursionError:  # deep nesting on an already deep stack
+        raise DecodeError("JSON nested too deep") from None
 
 
 def schema(type_: type) -> dict:

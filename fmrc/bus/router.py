@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import signal
 import threading
 
 import zenoh
@@ -10,8 +9,11 @@ import zenoh
 from .config import BusConfig, BusError
 
 
-def run_router(config: BusConfig, ready: threading.Event | None = None, stop: threading.Event | None = None) -> None:
-    """Serve until SIGINT/SIGTERM (or ``stop``). Routers route between clients and peers."""
+def run_router(config: BusConfig, ready: threading.Event | None = None, stop=None) -> None:
+    """Serve until SIGINT/SIGTERM (or ``stop``, a ``fmrc.launch.StopFlag``, is raised).
+    Routers route between clients and peers."""
+    from ..launch import StopFlag
+
     router_config = BusConfig(
         listen=config.listen, connect=config.connect, mode="router", config_file=config.config_file
     )
@@ -21,13 +23,13 @@ def run_router(config: BusConfig, ready: threading.Event | None = None, stop: th
         raise
     except Exception as exc:
         raise BusError(f"cannot start the router on {', '.join(router_config.listen) or 'its default endpoint'}: {exc}") from None
-    stop = stop or threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
-    if ready is not None:
-        ready.set()
     try:
+        if stop is None:
+            stop = StopFlag()
+            if threading.current_thread() is threading.main_thread():
+                stop.install()
+        if ready is not None:
+            ready.set()
         stop.wait()
     finally:
         session.close()

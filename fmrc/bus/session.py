@@ -133,9 +133,11 @@ class Bus:
         key = self.key(name)
 
         def callback(sample: "zenoh.Sample") -> None:
-            data = sample.payload.to_bytes()
             sender = sender_of(sample.attachment)
+            data = b""  # an oversized payload is not even copied: its size is the reason
             try:
+                codec.check_size(len(sample.payload))
+                data = sample.payload.to_bytes()
                 msg = codec.decode(data, type_)
             except codec.DecodeError as exc:
                 bad = BadMessage(str(sample.key_expr), data, str(exc), sender)
@@ -180,9 +182,12 @@ class Bus:
         key = self.key(name)
 
         def callback(query: "zenoh.Query") -> None:
-            data = query.payload.to_bytes() if query.payload is not None else b""
             sender = sender_of(query.attachment)
+            data = b""
             try:
+                if query.payload is not None:  # requests are bounded like messages (codec's limits)
+                    codec.check_size(len(query.payload))
+                    data = query.payload.to_bytes()
                 request = codec.decode(data, request_type)
             except codec.DecodeError as exc:
                 if on_error is not None:

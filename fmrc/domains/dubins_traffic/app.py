@@ -13,7 +13,6 @@ import argparse
 import json
 import logging
 import secrets
-import signal
 import threading
 import time
 from datetime import datetime
@@ -22,7 +21,7 @@ from typing import Any
 
 from ... import __version__
 from ...bus import Bus, BusConfig
-from ...launch import Session, run_bundled_controller, serve_runner_node
+from ...launch import Session, StopFlag, run_bundled_controller, serve_runner_node
 from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
 from .generator import EGO, TrialsConfig, load_trialconf
@@ -80,12 +79,10 @@ def default_results_path() -> str:
     return f"results/dubins_traffic-{datetime.now().strftime('%Y%m%d-%H%M%S')}.json"
 
 
-def _serve(bus: Bus, stop: threading.Event) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+def _serve(bus: Bus, stop: StopFlag) -> None:
+    stop.install()  # a signal handler that takes no lock (see StopFlag)
     try:
-        while not stop.wait(0.2):
-            pass
+        stop.wait()
     finally:
         bus.close()
 
@@ -144,7 +141,7 @@ def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
     node = MonitorNode(bus)
     _catch_up(bus, node._on_instance)
     log.info("monitor ready")
-    stop = threading.Event()
+    stop = StopFlag()
     threading.Thread(target=lambda: [node.tick() for _ in iter(lambda: stop.wait(0.2), True)], daemon=True).start()
     _serve(bus, stop)
     return 0
@@ -159,7 +156,7 @@ def serve_tracker(args: argparse.Namespace, bus_config: BusConfig) -> int:
     node = TrackerNode(bus, config)
     _catch_up(bus, node._on_instance)
     log.info("tracker ready: %s", config)
-    _serve(bus, threading.Event())
+    _serve(bus, StopFlag())
     return 0
 
 
@@ -170,7 +167,7 @@ def serve_eagent(args: argparse.Namespace, bus_config: BusConfig) -> int:
     node = EAgentNode(bus, args.name)
     _catch_up(bus, node._on_instance)
     log.info("e-agent %s ready", args.name)
-    _serve(bus, threading.Event())
+    _serve(bus, StopFlag())
     return 0
 
 
@@ -210,7 +207,7 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     return code
 
 
-def _wait_alive(bus: Bus, nodes: list[str], timeout: float, stopping: threading.Event) -> bool:
+def _wait_alive(bus: Bus, nodes: list[str], timeout: float, stopping: StopFlag) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and not stopping.is_set():
         alive = {a.rsplit("/", 1)[0] for a in bus.alive_nodes(0.5)}
