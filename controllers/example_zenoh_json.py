@@ -122,23 +122,45 @@ class Controller:
         return played
 
 
+def zenoh_config(args):
+    """The Zenoh configuration of every documented way to connect (docs/protocol.md, "Connecting")."""
+    conf = zenoh.Config()
+    # a client talks through the router; a peer gets direct links to the other peers it learns
+    # of by gossip (with --no-gossip it learns of none and talks through the router)
+    mode = args.mode or ("peer" if args.listen else "client")
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("listen/endpoints", json.dumps(args.listen))
+    conf.insert_json5("connect/endpoints", json.dumps(args.connect or ["tcp/127.0.0.1:7447"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if args.no_gossip:
+        conf.insert_json5("scouting/gossip/enabled", "false")
+    # announce a 1 s lease, as fmrc's nodes do: the runner then notices within about a second
+    # that this controller froze or lost its link (Zenoh's default lease is 10 s)
+    conf.insert_json5("transport/link/tx/lease", "1000")
+    conf.insert_json5("transport/link/tx/keep_alive", "4")
+    return conf
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--connect", action="append", default=[])
     p.add_argument("--listen", action="append", default=[], help="listen too (as a peer), e.g. tcp/127.0.0.1:0")
+    p.add_argument("--mode", choices=["client", "peer"], help="Zenoh mode (default: peer with --listen, else client)")
+    p.add_argument("--no-gossip", action="store_true", help="a peer that does not take part in gossip scouting")
     p.add_argument("--namespace", default="")
     p.add_argument("--trials", type=int)
     args, _ = p.parse_known_args()
-    conf = zenoh.Config()
-    # a client talks through the router; a peer (when given --listen) gets direct links to the others
-    conf.insert_json5("mode", '"peer"' if args.listen else '"client"')
-    conf.insert_json5("listen/endpoints", json.dumps(args.listen))
-    conf.insert_json5("connect/endpoints", json.dumps(args.connect or ["tcp/127.0.0.1:7447"]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf = zenoh_config(args)
     session = zenoh.open(conf)
     try:
         played = Controller(session, args.namespace).play(args.trials)
         print(f"played {played} trials", file=sys.stderr)
+        if played == 0:
+            print(f"no runner answered on {args.connect or ['tcp/127.0.0.1:7447']}" + (
+                  ": this peer does not gossip, and a Zenoh router does not forward between peers, so it"
+                  " hears only the peers it connects to itself; connect as a client (--mode client) or"
+                  " as a peer with gossip" if args.no_gossip and conf.get_json("mode") == '"peer"' else ""),
+                  file=sys.stderr)
     except KeyboardInterrupt:
         pass
     finally:

@@ -151,28 +151,33 @@ class Session:
 
         from rich.console import Console
 
-        from .bus import DEFAULT_ENDPOINT, BusError, wait_for_endpoint
+        from .bus import DEFAULT_ENDPOINT
         from .results import ResultsError
 
         if Path(results).exists():
             raise ResultsError(f"results file {results} exists; choose another --results or remove it")
+        self.stopping = StopFlag().install()
         self.console = Console(stderr=True)
         self.results = results
         self.log_dir = str(Path(results).with_suffix("")) + ".logs"
         self.launcher = Launcher(log_dir=self.log_dir)
         self.bus_config = bus_config
+        self.router: Child | None = None
         common = ["--namespace", bus_config.namespace] if bus_config.namespace else []
-        if bus_config.config_file:
-            common += ["--zenoh-config", bus_config.config_file]
+        config = ["--zenoh-config", bus_config.config_file] if bus_config.config_file else []
+        common += config
         if bus_config.connect:  # an external router or peer: join it
             self.hub = bus_config.connect[0]
             endpoints = [a for ep in bus_config.connect for a in ("--connect", ep)]
         else:
             self.hub = (bus_config.listen or [DEFAULT_ENDPOINT])[0]
-            self.launcher.python("router", "fmrc", ["router", "--listen", self.hub])
-            if not wait_for_endpoint(self.hub, timeout=10):
+            self._refuse_if_served()
+            self.router = self.launcher.python("router", "fmrc", ["router", "--listen", self.hub, *config])
+            try:
+                self._wait_for_own_router()
+            except BaseException:
                 self.launcher.stop_all()
-                raise BusError(f"the router did not come up on {self.hub}; see {self.log_dir}/router.log")
+                raise
             endpoints = ["--connect", self.hub]
         self.bus_argv = endpoints + common
         from .bus.config import tcp_host_port
@@ -182,9 +187,45 @@ class Session:
             # on one machine every node is a peer with a loopback listener of its own: the router
             # introduces them (gossip) and they then talk directly, which halves a round trip
             self.bus_argv += ["--listen", "tcp/127.0.0.1:0"]
-        self.stopping = StopFlag().install()
         self._summary_key, self._total = summary_key, total
         self.watcher = None
+
+    def _refuse_if_served(self) -> None:
+        """Never join a foreign session: an endpoint that is already served is an error that
+        names what holds it (the liveliness tokens, as `fmrc nodes --connect EP` lists them)."""
+        from .bus import BusError
+        from .bus.session import nodes_at
+
+        held = nodes_at(self.hub, self.bus_config.config_file)
+        if held is not None:
+            who = ", ".join(held) if held else "something that shows no fmrc node (not an fmrc bus, or one " \
+                                                "this configuration cannot join)"
+            raise BusError(f"{self.hub} is already served, by {who}; stop that session, join it with "
+                           f"--connect {self.hub}, or choose another --listen endpoint")
+
+    def _wait_for_own_router(self, timeout: float = 15.0) -> None:
+        """Until this session's router (and not another that won the port meanwhile) serves."""
+        from .bus import BusError
+        from .bus.router import ROUTER_NODE
+        from .bus.session import nodes_at
+
+        own = f"{ROUTER_NODE}/{self.router.pid}@"
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not self.stopping.is_set():
+            if self.router.proc.poll() is not None:
+                held = nodes_at(self.hub, self.bus_config.config_file)
+                why = f"; {self.hub} is served by {', '.join(held)}" if held else ""
+                raise BusError(f"the router could not start on {self.hub} (code {self.router.proc.returncode})"
+                               f"{why}; see {self.log_dir}/router.log")
+            held = nodes_at(self.hub, self.bus_config.config_file, timeout=0.5)
+            if held and any(n.startswith(own) for n in held):
+                return
+            if held and any(n.startswith(ROUTER_NODE + "/") for n in held):
+                raise BusError(f"{self.hub} is already served, by {', '.join(held)}; not joining that session")
+            time.sleep(0.05)
+        if self.stopping.is_set():
+            raise KeyboardInterrupt
+        raise BusError(f"the router did not come up on {self.hub}; see {self.log_dir}/router.log")
 
     def __enter__(self) -> "Session":
         from .bus import Bus, BusConfig
@@ -223,8 +264,14 @@ class Session:
         code = 0
         with progress:
             while not self.stopping.is_set():
-                ended = wait_any([runner] + ([controller] if controller else []), timeout=0.2)
+                watched = [runner] + ([controller] if controller else []) + ([self.router] if self.router else [])
+                ended = wait_any(watched, timeout=0.2)
                 if ended is runner:
+                    break
+                if ended is not None and ended is self.router:
+                    self.console.print(f"[red]the router exited mid-session (code {ended.proc.returncode}); "
+                                       f"every node is stopped; see {self.log_dir}/router.log")
+                    code = 1
                     break
                 if ended is not None:
                     self.console.print(f"[red]the controller exited (code {ended.proc.returncode}); "

@@ -19,6 +19,20 @@ import zenoh
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 _MODES = ("peer", "client", "router")
 
+# Embedded transport defaults (docs/protocol.md, "Identity and liveliness"): a node announces a
+# lease of LEASE_MS and sends KEEP_ALIVE keep-alives per lease, so that a frozen or unplugged
+# peer's link (and its liveliness token) is gone about a second after its last sign of life
+# instead of Zenoh's 10 s.  A publisher blocked by a full queue (congestion control BLOCK, a
+# stopped subscriber) gives up on that link after BLOCK_WAIT_US and closes it, instead of 5 s.
+LEASE_MS = 1000
+KEEP_ALIVE = 4
+BLOCK_WAIT_US = 250_000
+TRANSPORT_DEFAULTS = {
+    "transport/link/tx/lease": LEASE_MS,
+    "transport/link/tx/keep_alive": KEEP_ALIVE,
+    "transport/link/tx/queue/congestion_control/block/wait_before_close": BLOCK_WAIT_US,
+}
+
 
 class BusError(RuntimeError):
     """The bus could not be configured, joined or used."""
@@ -71,6 +85,8 @@ class BusConfig:
         conf.insert_json5("listen/endpoints", json.dumps(listen))
         conf.insert_json5("connect/endpoints", json.dumps(connect))
         conf.insert_json5("scouting/multicast/enabled", "false")
+        for key, value in TRANSPORT_DEFAULTS.items():
+            conf.insert_json5(key, json.dumps(value))
         return conf
 
 

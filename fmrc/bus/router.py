@@ -7,6 +7,9 @@ import threading
 import zenoh
 
 from .config import BusConfig, BusError
+from .session import NODES_PREFIX, identity
+
+ROUTER_NODE = "fmrc_router"
 
 
 def run_router(config: BusConfig, ready: threading.Event | None = None, stop=None) -> None:
@@ -23,6 +26,9 @@ def run_router(config: BusConfig, ready: threading.Event | None = None, stop=Non
         raise
     except Exception as exc:
         raise BusError(f"cannot start the router on {', '.join(router_config.listen) or 'its default endpoint'}: {exc}") from None
+    # the router is a node too: `fmrc nodes` lists it, and `fmrc run` tells its own router apart
+    # from one that was already serving the endpoint
+    token = session.liveliness().declare_token(f"{NODES_PREFIX}/{identity(ROUTER_NODE)}")
     try:
         if stop is None:
             stop = StopFlag()
@@ -32,4 +38,5 @@ def run_router(config: BusConfig, ready: threading.Event | None = None, stop=Non
             ready.set()
         stop.wait()
     finally:
+        token.undeclare()
         session.close()

@@ -42,6 +42,30 @@ class BadMessage:
     sender: str | None = None  # the sender's identity from the sample's attachment, if it gave one
 
 
+def identity(node_key: str) -> str:
+    """``<node-key>/<pid>@<host>``: this process's identity on the bus (its liveliness token is
+    NODES_PREFIX/<identity>)."""
+    return f"{node_key}/{os.getpid()}@{_hostname()}"
+
+
+def nodes_at(endpoint: str, config_file: str | None = None, timeout: float = 1.0) -> list[str] | None:
+    """Who serves ``endpoint``: None when nothing accepts connections there, else the identities
+    of the fmrc nodes alive behind it (empty when it is not an fmrc bus or it cannot be joined)."""
+    from .config import tcp_host_port
+
+    hp = tcp_host_port(endpoint)
+    if hp is not None:
+        try:
+            socket.create_connection(hp, timeout=0.5).close()
+        except OSError:
+            return None
+    try:
+        with Bus(BusConfig(connect=[endpoint], mode="client", config_file=config_file), "fmrc_probe") as bus:
+            return [n for n in bus.alive_nodes(timeout) if n != bus.sender_id]
+    except BusError:
+        return [] if hp is not None else None
+
+
 def sender_of(attachment: "zenoh.ZBytes | None") -> str | None:
     """The identity a message's sender attached to it (see ``Bus.sender_id``), or None."""
     if attachment is None:
@@ -93,8 +117,12 @@ class Bus:
         self.config = config
         self.namespace = config.namespace
         self.node = ros_to_key(node, config.namespace)
+        conf = config.to_zenoh()
+        if conf.get_json("mode") in ('"peer"', "null") and conf.get_json("scouting/gossip/enabled") == "false":
+            log.warning("%s: a peer without gossip hears only the peers it connects to itself (a Zenoh "
+                        "router does not forward between peers); be a client, or keep gossip on", self.node)
         try:
-            self._session = zenoh.open(config.to_zenoh())
+            self._session = zenoh.open(conf)
         except BusError:
             raise
         except Exception as exc:
@@ -105,7 +133,7 @@ class Bus:
         # who this node is on the bus: its liveliness token is NODES_PREFIX/<sender_id>, and every
         # message it sends carries <sender_id> as its Zenoh attachment, so that a receiver can tell
         # which node sent a message and notice when that node goes away (watch_nodes)
-        self.sender_id = f"{self.node}/{os.getpid()}@{_hostname()}"
+        self.sender_id = identity(self.node)
         self._token = self._session.liveliness().declare_token(f"{NODES_PREFIX}/{self.sender_id}")
 
     # -- names -------------------------------------------------------------
