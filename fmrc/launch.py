@@ -82,9 +82,10 @@ class Launcher:
         if self.log_dir:
             os.makedirs(self.log_dir, exist_ok=True)
             stderr = open(os.path.join(self.log_dir, f"{name}.log"), "ab")
+        launcher = os.getpid()
         proc = subprocess.Popen(
             argv, env=self.env, stdin=subprocess.DEVNULL, stdout=stderr or subprocess.DEVNULL,
-            stderr=stderr, start_new_session=True, preexec_fn=_die_with_parent,
+            stderr=stderr, start_new_session=True, preexec_fn=lambda: _die_with_parent(launcher),
         )
         child = Child(name, proc)
         self.children.append(child)
@@ -98,7 +99,7 @@ class Launcher:
             stop_process(child.proc, grace)
 
 
-def _die_with_parent() -> None:
+def _die_with_parent(launcher: int) -> None:
     """In the child, before exec: SIGTERM when the launcher dies, even by SIGKILL (Linux only),
     so that no node outlives a killed `fmrc run`."""
     try:
@@ -108,6 +109,8 @@ def _die_with_parent() -> None:
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
+    if os.getppid() != launcher:  # the launcher died before prctl: nobody will send the signal
+        os._exit(1)
 
 
 def stop_process(proc: subprocess.Popen, grace: float = 5.0) -> int | None:

@@ -1,0 +1,149 @@
+"""Issue 15: every fmrc process ends within 2 s of SIGTERM or SIGINT, whenever it arrives, and a
+`fmrc run` killed with SIGKILL leaves no process (router included) behind.
+
+Each node kind is started many times and signalled at a random instant of its life (while it
+imports, joins the bus, catches up, serves), sometimes twice in quick succession (an impatient
+Ctrl-C); the test counts the signals it sent and prints the count.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import psutil
+import pytest
+
+from fmrc.bus import free_tcp_endpoint, wait_for_endpoint
+from fmrc.bus.session import nodes_at
+from fmrc.launch import stop_process
+
+from .conftest import start
+
+EXIT_BOUND_S = 2.0
+ROUNDS = 6  # per node kind: half SIGTERM, half SIGINT
+LIFE_S = 3.0  # signals land uniformly within this many seconds of the start
+FMRC = [sys.executable, "-m", "fmrc"]
+
+
+def _node_kinds(hub: str, tmp: Path) -> dict:
+    """argv of one instance of each kind; runners in namespaces of their own, so that they are not
+    a second runner on the bus of the background runners the controllers and helpers talk to."""
+    bus = ["--connect", hub, "--listen", "tcp/127.0.0.1:0"]
+    return {
+        "router": lambda k: [*FMRC, "router", "--listen", free_tcp_endpoint()],
+        "dynamaestro": lambda k: [*FMRC, "node", "dynamaestro", "--results", str(tmp / f"ic{k}.json"),
+                                  "--namespace", f"sig{k}", *bus],
+        "ic-controller": lambda k: [*FMRC, "node", "ic-controller", "reference", *bus],
+        "dubins-maestro": lambda k: [*FMRC, "node", "dubins-maestro", "--results", str(tmp / f"dt{k}.json"),
+                                     "--namespace", f"sig{k}", *bus],
+        "dubins-monitor": lambda k: [*FMRC, "node", "dubins-monitor", *bus],
+        "dubins-tracker": lambda k: [*FMRC, "node", "dubins-tracker", *bus],
+        "dubins-eagent": lambda k: [*FMRC, "node", "dubins-eagent", "agent0", *bus],
+        "dubins-controller": lambda k: [*FMRC, "node", "dubins-controller", "reference", *bus],
+    }
+
+
+def _signal_rounds(kind: str, argv_of, tmp: Path, seed: int) -> tuple[int, list[str]]:
+    """Start ``kind`` ROUNDS times and signal each at a random instant; (signals sent, failures)."""
+    rng = random.Random(seed)
+    sent, failures = 0, []
+    for k in range(ROUNDS):
+        sig = (signal.SIGTERM, signal.SIGINT)[k % 2]
+        log = tmp / f"{kind}-{k}.log"
+        proc = start(argv_of(f"{seed}_{k}"), log)
+        time.sleep(rng.uniform(0.0, LIFE_S))
+        if proc.poll() is not None:
+            failures.append(f"{kind} #{k} exited by itself (code {proc.returncode}) before the signal: "
+                            f"{log.read_text()[-800:]}")
+            continue
+        os.kill(proc.pid, sig)
+        sent += 1
+        signalled = time.monotonic()
+        if rng.random() < 0.5:  # a second signal right after the first (the handler runs again)
+            time.sleep(rng.uniform(0.0, 0.05))
+            if proc.poll() is None:
+                os.kill(proc.pid, sig)
+                sent += 1
+        try:
+            proc.wait(timeout=EXIT_BOUND_S - (time.monotonic() - signalled))
+        except (subprocess.TimeoutExpired, ValueError):
+            pass
+        took = time.monotonic() - signalled
+        if proc.poll() is None or took > EXIT_BOUND_S:
+            failures.append(f"{kind} #{k} still alive {took:.2f} s after {sig.name}: {log.read_text()[-800:]}")
+            stop_process(proc, grace=1)
+    return sent, failures
+
+
+@pytest.fixture(scope="module")
+def background(tmp_path_factory):
+    """A router with an integrator-chains and a Dubins runner on it, for the controllers and the
+    Dubins helper nodes to talk to while they are signalled."""
+    tmp = tmp_path_factory.mktemp("background")
+    hub = free_tcp_endpoint()
+    procs = [start([*FMRC, "router", "--listen", hub], tmp / "router.log")]
+    assert wait_for_endpoint(hub, timeout=15)
+    bus = ["--connect", hub, "--listen", "tcp/127.0.0.1:0"]
+    procs.append(start([*FMRC, "node", "dynamaestro", "--trials", "10000", "--results", str(tmp / "ic.json"), *bus],
+                       tmp / "dynamaestro.log"))
+    procs.append(start([*FMRC, "node", "dubins-maestro", "--trials", "10000", "--results", str(tmp / "dt.json"),
+                        *bus], tmp / "maestro.log"))
+    time.sleep(2.0)
+    yield hub
+    for proc in reversed(procs):
+        stop_process(proc, grace=5)
+
+
+def test_every_node_kind_exits_within_2_s_of_sigterm_or_sigint(background, tmp_path):
+    kinds = _node_kinds(background, tmp_path)
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        outcomes = list(pool.map(lambda item: _signal_rounds(item[1][0], item[1][1], tmp_path, item[0]),
+                                 enumerate(kinds.items())))
+    sent = sum(n for n, _ in outcomes)
+    failures = [f for _, fs in outcomes for f in fs]
+    print(f"\n{sent} signals (SIGTERM and SIGINT) to {len(kinds)} node kinds x {ROUNDS} lives; "
+          f"{len(failures)} failures")
+    assert not failures, "\n\n".join(failures)
+    assert sent >= len(kinds) * ROUNDS
+
+
+def _descendants(pid: int) -> list[psutil.Process]:
+    try:
+        return psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+
+
+def test_fmrc_run_killed_with_sigkill_leaves_nothing_behind(tmp_path):
+    rng = random.Random(15)
+    kills, with_children = 0, 0
+    for k in range(4):
+        hub = free_tcp_endpoint()
+        proc = start([*FMRC, "run", "integrator-chains", "--controller", "reference", "--trials", "50",
+                      "--listen", hub, "--results", str(tmp_path / f"run{k}.json")], tmp_path / f"run{k}.log")
+        # from the router's start (the launcher's first child) to trials being played
+        time.sleep(rng.uniform(0.5, 5.0))
+        children = _descendants(proc.pid)
+        with_children += bool(children)
+        os.kill(proc.pid, signal.SIGKILL)
+        kills += 1
+        killed = time.monotonic()
+        proc.wait(timeout=10)
+        _, alive = psutil.wait_procs(children, timeout=EXIT_BOUND_S)
+        left = [f"{p.pid} {p.name()}" for p in alive if p.is_running()]
+        for p in alive:
+            p.kill()
+        assert not left, f"alive {time.monotonic() - killed:.2f} s after the launcher's SIGKILL: {left}"
+        while nodes_at(hub) is not None and time.monotonic() - killed < EXIT_BOUND_S:
+            time.sleep(0.05)
+        assert nodes_at(hub) is None, f"{hub} still served {EXIT_BOUND_S} s after the launcher's SIGKILL"
+    print(f"\n{kills} SIGKILLs of `fmrc run` at random instants ({with_children} with nodes running); "
+          "nothing left behind")
+    assert with_children >= 2
