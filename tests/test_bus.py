@@ -235,3 +235,207 @@ def test_watch_nodes_sees_a_node_come_and_go(bus_factory, router):
     other.close()
     assert gone.wait(3), changes
     assert (watcher.sender_id, True) in changes and (sender, True) in changes and (sender, False) in changes
+
+
+# -- limits (docs/protocol.md, "Limits") -----------------------------------------------
+STATE = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "map"}, "v": {"point": [1.0]}}'
+
+
+@pytest.mark.parametrize("payload, reason", [
+    (b'{"header": {"stamp": {"sec": 0, "nanosec": 0}}, "v": {"point": [1.0]}, "v": {"point": [2.0]}}',
+     "same key twice"),
+    (b'{"header": {"stamp": {"sec": 0, "nanosec": 0, "sec": 5}}, "v": {"point": [1.0]}}', "same key twice"),
+    (b'{"header": {"stamp": {"sec": 0, "nanosec": 0, "s\\u0065c": 5}}, "v": {"point": [1.0]}}', "same key twice"),
+    (b'{"header": ' + b"[" * 1000 + b"]" * 1000 + b', "v": {"point": [1.0]}}', "nested deeper than 32"),
+    (b'{"header": ' + b"[" * 100_000 + b"]" * 100_000 + b', "v": {"point": [1.0]}}', "nested deeper than 32"),
+    (b'{"v": {"point": [' + b"1.0," * 3_000_000 + b'1.0]}}', "over the limit of 8388608 bytes"),
+])
+def test_codec_limits_are_decode_errors(payload, reason):
+    with pytest.raises(DecodeError, match=reason):
+        decode(payload, VectorStamped)
+
+
+def test_codec_limits_do_not_refuse_what_is_inside_strings():
+    # brackets, colons and quotes inside strings are neither nesting nor keys
+    tricky = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "{[[:\\"{:}\\"]]"}, "v": {"point": [1.0]}}'
+    assert decode(tricky, VectorStamped).header.frame_id == '{[[:"{:}"]]'
+    deep_but_allowed = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}}, "v": {"point": [1.0]}, "x": ' + \
+        b"[" * 29 + b"]" * 29 + b"}"
+    assert decode(deep_but_allowed, VectorStamped).v.point == [1.0]
+    assert decode(b'{"v": {"point": [' + b"0.5," * 100_000 + b'0.5]}, "header": {"stamp": {"sec": 1, "nanosec": 0}}}',
+                  VectorStamped).header.stamp.sec == 1
+
+
+def test_oversized_deep_and_duplicate_payloads_reach_on_error_and_services_reply_errors(bus_factory):
+    a, b = bus_factory("a"), bus_factory("b")
+    got, bad = [], []
+    b.subscribe("/state", VectorStamped, got.append, on_error=bad.append)
+    bad_requests = []
+    b.serve("/svc", ModeRequest, lambda r: ModeReply(True), on_error=bad_requests.append)
+    time.sleep(0.3)
+    raw = a.publisher("/state")
+    raw.put_bytes(b'{"pad": "' + b"x" * (9 << 20) + b'"}')
+    raw.put_bytes(b'{"header": ' + b"[" * 1000 + b"]" * 1000 + b"}")
+    raw.put_bytes(b'{"header": {"stamp": {"sec": 0, "nanosec": 0}}, "v": {"point": [1.0]}, "v": {"point": [2.0]}}')
+    raw.put_bytes(STATE)
+    assert wait_until(lambda: len(bad) == 3 and len(got) == 1, timeout=15), (got, [x.reason for x in bad])
+    reasons = [x.reason for x in bad]
+    assert "over the limit" in reasons[0] and bad[0].payload == b"" and bad[0].sender == a.sender_id
+    assert "nested deeper" in reasons[1] and "same key twice" in reasons[2]
+    # a mode request nested 1000 deep, duplicated or oversized gets an error reply, not silence
+    for request, reason in ((b'{"mode": ' + b"[" * 1000 + b"]" * 1000 + b"}", "nested deeper"),
+                            (b'{"mode": 4, "mode": 5}', "same key twice"),
+                            (b'{"mode": 4, "pad": "' + b"x" * (9 << 20) + b'"}', "over the limit")):
+        with pytest.raises(BusError, match=reason):
+            a.call("/svc", msgspec_raw(request), ModeReply, timeout=10)
+    assert len(bad_requests) == 3
+    assert a.call("/svc", ModeRequest(4), ModeReply).result is True
+
+
+def msgspec_raw(data: bytes):
+    import msgspec
+
+    return msgspec.Raw(data)  # sent as it is: Bus.call encodes its request with the codec
+
+
+# -- the router, `fmrc run` and the endpoint it serves -------------------------------
+def _run_argv(hub, results, *extra):
+    return [sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", hub, "--results", str(results),
+            *extra]
+
+
+def test_fmrc_run_refuses_an_endpoint_that_is_already_served(tmp_path):
+    from fmrc.bus import free_tcp_endpoint, wait_for_endpoint
+    from fmrc.launch import stop_process
+
+    from .conftest import start
+
+    hub = free_tcp_endpoint()
+    first = start(_run_argv(hub, tmp_path / "first.json", "--controller", "none"), tmp_path / "first.log")
+    try:
+        assert wait_for_endpoint(hub, timeout=30)
+        assert wait_until(lambda: any("dynamaestro/" in n for n in _nodes(hub)), timeout=30)
+        second = subprocess.run(_run_argv(hub, tmp_path / "second.json", "--controller", "reference"),
+                                capture_output=True, text=True, timeout=60, cwd=REPO)
+        assert second.returncode == 2, second.stderr
+        assert f"{hub} is already served" in second.stderr and "fmrc_router/" in second.stderr
+        assert "dynamaestro/" in second.stderr, second.stderr
+        assert not (tmp_path / "second.json").exists()
+        # the first session is untouched: still one runner, and it still serves
+        assert [n for n in _nodes(hub) if n.startswith("dynamaestro/")].__len__() == 1
+        assert first.poll() is None
+        # `fmrc nodes` shows the same holders
+        assert any(n.startswith("fmrc_router/") for n in _nodes(hub))
+    finally:
+        stop_process(first, grace=5)
+    # something that is not an fmrc bus holds the port: refused too, and said so
+    import socket
+
+    with socket.socket() as squatter:
+        squatter.bind(("127.0.0.1", 0))
+        squatter.listen()
+        port = squatter.getsockname()[1]
+        out = subprocess.run(_run_argv(f"tcp/127.0.0.1:{port}", tmp_path / "third.json"), capture_output=True,
+                             text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 2 and "already served" in out.stderr and "no fmrc node" in out.stderr, out.stderr
+
+
+def _nodes(hub: str, *extra: str) -> list[str]:
+    out = subprocess.run([sys.executable, "-m", "fmrc", "nodes", "--connect", hub, *extra], capture_output=True,
+                         text=True, timeout=60, cwd=REPO)
+    return out.stdout.split()
+
+
+def test_zenoh_config_reaches_the_router_of_fmrc_run(tmp_path):
+    """An authenticated configuration: the router, every node and the controller use it; a node
+    without the credentials cannot join."""
+    from fmrc.bus import free_tcp_endpoint
+
+    (tmp_path / "users.txt").write_text("fmrc:s3cret\n")
+    conf = tmp_path / "auth.json5"
+    conf.write_text('{ mode: "client", scouting: { multicast: { enabled: false } }, transport: { auth: { usrpwd: '
+                    '{ user: "fmrc", password: "s3cret", dictionary_file: "%s" } } } }' % (tmp_path / "users.txt"))
+    trialconf = tmp_path / "trials.json"
+    trialconf.write_text(json.dumps({"version": 0, "duration_bounds": [1, 2]}))
+    hub, results = free_tcp_endpoint(), tmp_path / "results.json"
+    proc = subprocess.Popen(_run_argv(hub, results, "--controller", "reference", "--trials", "2", "--trialconf",
+                                      str(trialconf), "--zenoh-config", str(conf)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        assert wait_until(lambda: any(n.startswith("dynamaestro/") for n in _nodes(hub, "--zenoh-config", str(conf))),
+                          timeout=60)
+        intruder = subprocess.run([sys.executable, "-m", "fmrc", "nodes", "--connect", hub], capture_output=True,
+                                  text=True, timeout=60, cwd=REPO)
+        assert intruder.returncode == 2 and "cannot join the bus" in intruder.stderr, intruder
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert len(json.loads(results.read_text())["trials"]) == 2
+
+
+def test_the_session_ends_with_a_clear_message_when_its_router_dies(tmp_path):
+    import psutil
+
+    from fmrc.bus import free_tcp_endpoint
+    from fmrc.bus.session import nodes_at
+
+    hub = free_tcp_endpoint()
+    proc = subprocess.Popen(_run_argv(hub, tmp_path / "r.json", "--controller", "reference", "--trials", "1000"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        assert wait_until(lambda: any(n.startswith("ic_reference") or n.startswith("controller") or "/" in n
+                                      and not n.startswith(("fmrc_", "dynamaestro/")) for n in _nodes(hub)),
+                          timeout=60)
+        children = psutil.Process(proc.pid).children()
+        router = next(c for c in children if "router" in c.cmdline())
+        router.kill()
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1 and "the router exited mid-session" in err, err
+    _, alive = psutil.wait_procs(children, timeout=5)
+    assert not [p for p in alive if p.is_running()], alive
+    assert nodes_at(hub) is None
+
+
+def test_a_frozen_peer_is_seen_gone_within_about_a_second_and_does_not_block_publishers(bus_factory, router):
+    """The embedded lease (1 s) and BLOCK wait (250 ms), between peers as `fmrc run` starts them: a
+    SIGSTOPped subscriber's token goes away and a reliable BLOCK publisher keeps going."""
+    import os
+    import signal
+    import threading
+
+    from .conftest import start
+
+    peer = ["tcp/127.0.0.1:0"]
+    frozen = start([sys.executable, "-c", "import time\nfrom fmrc.bus import Bus, BusConfig\n"
+                    f"b = Bus(BusConfig(connect=['{router}'], listen={peer!r}), 'bystander')\n"
+                    "b.subscribe_raw('/state', lambda d: None)\ntime.sleep(600)"])
+    runner = Bus(BusConfig(connect=[router], listen=peer), "runner")
+    try:
+        watcher = bus_factory("watcher")
+        gone = threading.Event()
+        watcher.watch_nodes(lambda n, alive: n.startswith("bystander/") and not alive and gone.set())
+        assert wait_until(lambda: watcher.is_alive("bystander"), timeout=30)
+        pub = runner.publisher("/state")
+        time.sleep(1.0)  # the peers link to each other
+        os.kill(frozen.pid, signal.SIGSTOP)
+        stopped = time.monotonic()
+        data = STATE * 20
+        while not gone.is_set() and time.monotonic() - stopped < 10:
+            pub.put_bytes(data)  # fills the frozen subscriber's queue: BLOCK must not hold for long
+        # Zenoh's default lease would take 10 s (and a blocked put 5 s each); the embedded 1 s lease
+        # about one second
+        assert gone.is_set(), "the frozen node's token is still there 10 s later"
+        assert time.monotonic() - stopped < 5.0, "seen gone only after Zenoh's default lease"
+        t0 = time.monotonic()
+        for _ in range(1000):
+            pub.put_bytes(data)
+        assert time.monotonic() - t0 < 4.0
+    finally:
+        runner.close()
+        os.kill(frozen.pid, signal.SIGKILL)
+        frozen.wait()

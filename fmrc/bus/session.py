@@ -252,7 +252,7 @@ class Bus:
         for reply in self._session.liveliness().get(f"{NODES_PREFIX}/**", timeout=timeout):
             if reply.ok is not None:
                 found.append(str(reply.ok.key_expr)[len(NODES_PREFIX) + 1:])
-        return sorted(found)
+        return sorted(set(found))  # a token can be reported by more than one route
 
     def watch_nodes(self, on_change: Callable[[str, bool], None]) -> None:
         """Call ``on_change(sender_id, alive)`` for every node on the bus now (alive=True) and
