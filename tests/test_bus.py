@@ -439,3 +439,49 @@ def test_a_frozen_peer_is_seen_gone_within_about_a_second_and_does_not_block_pub
         runner.close()
         os.kill(frozen.pid, signal.SIGKILL)
         frozen.wait()
+
+
+def test_the_runner_records_inputs_over_the_limits_as_malformed_and_answers_such_requests(router, bus_factory,
+                                                                                           tmp_path):
+    from fmrc.domains.integrator_chains.protocol import INPUT, INSTANCE, MODE
+    from fmrc.launch import stop_process
+    from fmrc.msgs import ProblemInstanceJSON
+    from fmrc.results import load
+
+    from .conftest import start
+
+    results = tmp_path / "results.json"
+    proc = start([sys.executable, "-m", "fmrc", "node", "dynamaestro", "--connect", router, "--trials", "1",
+                  "--seed", "3", "--results", str(results)], tmp_path / "runner.log")
+    try:
+        ctl = bus_factory("limits_controller")
+        instances = []
+        ctl.subscribe(INSTANCE, ProblemInstanceJSON, instances.append)
+        raw = ctl.publisher(INPUT)
+
+        def ready():
+            try:
+                return ctl.call(MODE, ModeRequest(4), ModeReply, timeout=2).result
+            except BusError:
+                return False
+
+        assert wait_until(ready, timeout=30), (tmp_path / "runner.log").read_text()
+        with pytest.raises(BusError, match="nested deeper"):
+            ctl.call(MODE, msgspec_raw(b'{"mode": ' + b"[" * 1000 + b"]" * 1000 + b"}"), ModeReply, timeout=5)
+        with pytest.raises(BusError, match="same key twice"):
+            ctl.call(MODE, msgspec_raw(b'{"mode": 4, "mode": 5}'), ModeReply, timeout=5)
+        assert ctl.call(MODE, ModeRequest(5), ModeReply).result is True  # START
+        assert wait_until(lambda: instances, timeout=10)
+        raw.put_bytes(b'{"pad": "' + b"x" * (9 << 20) + b'"}')
+        raw.put_bytes(b'{"header": ' + b"[" * 1000 + b"]" * 1000 + b', "v": {"point": []}}')
+        raw.put_bytes(b'{"header": {"stamp": {"sec": 0, "nanosec": 0}}, "v": {"point": [1.0]}, "v": {"point": []}}')
+        time.sleep(1.0)
+        raw.put(VectorStamped(Header(instances[0].stamp), Vector([])))  # "unrealizable": the trial ends
+        proc.wait(timeout=30)
+    finally:
+        stop_process(proc, grace=5)
+    trial = load(results)["trials"][0]
+    assert trial["rejected_input_counts"].get("malformed") == 3, trial["rejected_input_counts"]
+    details = " | ".join(r["detail"] for r in trial["rejected_inputs"])
+    for reason in ("over the limit of 8388608 bytes", "nested deeper than 32", "same key twice"):
+        assert reason in details, details
