@@ -186,12 +186,14 @@ class Session:
         from .bus.config import tcp_host_port
 
         hub = tcp_host_port(self.hub)
-        if hub is not None and hub[0] in ("127.0.0.1", "localhost") and not bus_config.config_file:
+        self.peers = hub is not None and hub[0] in ("127.0.0.1", "localhost") and not bus_config.config_file
+        if self.peers:
             # on one machine every node is a peer with a loopback listener of its own: the router
             # introduces them (gossip) and they then talk directly, which halves a round trip
             self.bus_argv += ["--listen", "tcp/127.0.0.1:0"]
         self._summary_key, self._total = summary_key, total
-        self.watcher = None
+        self.watcher = self.peer_view = None
+        self._closing = StopFlag()
 
     def _refuse_if_served(self) -> None:
         """Never join a foreign session: an endpoint that is already served is an error that
@@ -235,12 +237,41 @@ class Session:
 
         c = self.bus_config
         self.watcher = Bus(BusConfig(connect=[self.hub], namespace=c.namespace, config_file=c.config_file), "fmrc_run")
+        if self.peers:
+            # the nodes' own view of the bus, to tell who is on the router but out of their reach
+            self.peer_view = Bus(BusConfig(connect=[self.hub], listen=["tcp/127.0.0.1:0"], namespace=c.namespace),
+                                 "fmrc_run_peer_view")
+            import threading
+
+            threading.Thread(target=self._warn_unreachable, daemon=True).start()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self.watcher is not None:
-            self.watcher.close()
+        self._closing.set()  # ends the reachability check
+        for bus in (self.peer_view, self.watcher):
+            if bus is not None:
+                bus.close()
         self.launcher.stop_all()
+
+    def _warn_unreachable(self, every_s: float = 2.0) -> None:
+        """Say which node is on the router but unheard by the session's peers: a Zenoh peer
+        that does not gossip (a router does not forward between peers), which would otherwise
+        wait for answers that never come with nobody saying why."""
+        suspects: set[str] = set()
+        warned: set[str] = set()
+        own = (self.watcher.sender_id, self.peer_view.sender_id)
+        while not self._closing.wait(every_s):
+            try:
+                unheard = set(self.watcher.alive_nodes(0.5)) - set(self.peer_view.alive_nodes(0.5)) - set(own)
+            except Exception:  # the session is closing
+                return
+            for node in sorted((unheard & suspects) - warned):  # twice in a row: not a node just arriving
+                self.console.print(f"[yellow]{node} is on the router but out of the session's reach: it is "
+                                   "a Zenoh peer that does not gossip, and a router does not forward between "
+                                   "peers; it must connect as a client or keep gossip on (docs/protocol.md, "
+                                   "Connecting)")
+                warned.add(node)
+            suspects = unheard
 
     def node(self, name: str, argv: list[str]) -> Child:
         """``fmrc node ARGV...`` on this session's bus."""

@@ -27,6 +27,21 @@ MODES = {
 }
 
 
+MUTE_PEER_WITH_TOKEN = """
+import os, time, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"peer"')
+conf.insert_json5("connect/endpoints", '["%s"]')
+conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("scouting/gossip/enabled", "false")
+session = zenoh.open(conf)
+token = session.liveliness().declare_token(f"fmrc/nodes/mute_controller/{os.getpid()}@host")
+time.sleep(7)
+token.undeclare()
+session.close()
+"""
+
+
 def _example(hub: str, argv: list[str], trials: int) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, EXAMPLE, "--connect", hub, "--trials", str(trials), *argv],
                           capture_output=True, text=True, timeout=90, cwd=REPO)
@@ -45,10 +60,18 @@ def test_the_example_controller_plays_in_every_documented_mode(tmp_path):
         mute = _example(hub, ["--mode", "peer", "--no-gossip"], trials=1)
         assert "played 0 trials" in mute.stderr, mute.stderr
         assert "does not gossip" in mute.stderr and "--mode client" in mute.stderr, mute.stderr
+        # one that declares its liveliness token: `fmrc run` names it as out of reach, and why
+        token = subprocess.run([sys.executable, "-c", MUTE_PEER_WITH_TOKEN % hub], capture_output=True, text=True,
+                               timeout=60, cwd=REPO)
+        assert token.returncode == 0, token.stderr
+        log = (tmp_path / "run.log").read_text()
+        assert "mute_controller/" in log and "does not gossip" in log, log
+        assert log.count("out of the session's reach") == 1, log  # nobody else: the runner, router, ...
         for name, argv in MODES.items():
             out = _example(hub, argv, trials=2)
             assert out.returncode == 0 and "played 2 trials" in out.stderr, f"{name}: {out.stderr}"
         assert run.wait(timeout=60) == 0, (tmp_path / "run.log").read_text()
+        assert (tmp_path / "run.log").read_text().count("out of the session's reach") == 1
     finally:
         stop_process(run, grace=5)
     trials = json.loads(results.read_text())["trials"]
