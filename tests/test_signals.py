@@ -47,6 +47,9 @@ def _node_kinds(hub: str, tmp: Path) -> dict:
         "dubins-tracker": lambda k: [*FMRC, "node", "dubins-tracker", *bus],
         "dubins-eagent": lambda k: [*FMRC, "node", "dubins-eagent", "agent0", *bus],
         "dubins-controller": lambda k: [*FMRC, "node", "dubins-controller", "reference", *bus],
+        # the launcher: it stops every child of its own before it exits
+        "fmrc run": lambda k: [*FMRC, "run", "integrator-chains", "--trials", "50", "--listen", free_tcp_endpoint(),
+                               "--results", str(tmp / f"run{k}.json")],
     }
 
 

@@ -7,7 +7,7 @@ import threading
 import zenoh
 
 from .config import BusConfig, BusError
-from .session import NODES_PREFIX, identity
+from .session import NODES_PREFIX, close_at_exit, identity
 
 ROUTER_NODE = "fmrc_router"
 
@@ -26,10 +26,11 @@ def run_router(config: BusConfig, ready: threading.Event | None = None, stop=Non
         raise
     except Exception as exc:
         raise BusError(f"cannot start the router on {', '.join(router_config.listen) or 'its default endpoint'}: {exc}") from None
-    # the router is a node too: `fmrc nodes` lists it, and `fmrc run` tells its own router apart
-    # from one that was already serving the endpoint
-    token = session.liveliness().declare_token(f"{NODES_PREFIX}/{identity(ROUTER_NODE)}")
+    close_at_exit(session)
     try:
+        # the router is a node too: `fmrc nodes` lists it, and `fmrc run` tells its own router
+        # apart from one that was already serving the endpoint
+        token = session.liveliness().declare_token(f"{NODES_PREFIX}/{identity(ROUTER_NODE)}")  # noqa: F841 (held: dropping it undeclares it)
         if stop is None:
             stop = StopFlag()
             if threading.current_thread() is threading.main_thread():
@@ -38,5 +39,4 @@ def run_router(config: BusConfig, ready: threading.Event | None = None, stop=Non
             ready.set()
         stop.wait()
     finally:
-        token.undeclare()
-        session.close()
+        session.close()  # undeclares the token

@@ -32,6 +32,33 @@ MAX_SENDER_BYTES = 256  # a longer attachment is cut: it is an identity, not dat
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
 
+# Every open session, closed before the interpreter waits for its threads at exit: zenoh-python
+# starts a non-daemon thread with each session, so a session left open (an exception, a Ctrl-C
+# during start-up) would keep the process alive for ever.
+_open_sessions: dict[int, Any] = {}
+
+
+def close_at_exit(closable: Any) -> None:
+    """Have ``closable.close()`` called at interpreter exit (unless ``forget_at_exit``), before
+    threads are joined."""
+    _open_sessions[id(closable)] = closable
+
+
+def forget_at_exit(closable: Any) -> None:
+    _open_sessions.pop(id(closable), None)
+
+
+def _close_open_sessions() -> None:
+    for closable in list(_open_sessions.values()):
+        try:
+            closable.close()
+        except Exception:
+            pass
+
+
+threading._register_atexit(_close_open_sessions)  # runs before threading joins non-daemon threads
+
+
 @dataclass(frozen=True)
 class BadMessage:
     """A payload that arrived but could not be decoded; kept for the record."""
@@ -121,15 +148,17 @@ class Bus:
         if conf.get_json("mode") in ('"peer"', "null") and conf.get_json("scouting/gossip/enabled") == "false":
             log.warning("%s: a peer without gossip hears only the peers it connects to itself (a Zenoh "
                         "router does not forward between peers); be a client, or keep gossip on", self.node)
+        self._closed = False
+        self._lock = threading.Lock()
+        self._entities: list[Any] = []
+        self._token = None
         try:
             self._session = zenoh.open(conf)
         except BusError:
             raise
         except Exception as exc:
             raise BusError(f"cannot join the bus ({_describe(config)}): {exc}") from None
-        self._closed = False
-        self._lock = threading.Lock()
-        self._entities: list[Any] = []
+        close_at_exit(self)
         # who this node is on the bus: its liveliness token is NODES_PREFIX/<sender_id>, and every
         # message it sends carries <sender_id> as its Zenoh attachment, so that a receiver can tell
         # which node sent a message and notice when that node goes away (watch_nodes)
@@ -288,10 +317,12 @@ class Bus:
             except Exception:
                 pass
         try:
-            self._token.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
         except Exception:
             pass
         self._session.close()
+        forget_at_exit(self)
 
     def __enter__(self) -> "Bus":
         return self
