@@ -7,7 +7,6 @@ object with the same key twice (msgspec would keep the last value silently).
 
 from __future__ import annotations
 
-import json
 import re
 from typing import Any, TypeVar
 
