@@ -8,11 +8,57 @@ then SIGKILL), newest first, so that the router goes last.
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
 import time
 from dataclasses import dataclass
+
+
+class StopFlag:
+    """A stop request (SIGINT/SIGTERM, or ``set()`` from any thread) that is safe to raise
+    from a signal handler.
+
+    The handler only sets a plain attribute and writes one byte to a non-blocking pipe; it
+    never takes a lock.  ``threading.Event.set()`` in a handler can deadlock: the handler runs
+    on the main thread, which may be holding that Event's lock inside ``wait()`` when the
+    signal lands.  ``wait()`` blocks in ``select`` on the pipe (no lock either), so it returns
+    as soon as the request arrives, in any thread.  The flag stays raised once raised.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._raised = False
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._r, False)
+        os.set_blocking(self._w, False)
+
+    def install(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> "StopFlag":
+        """Make ``signals`` raise this flag (call from the main thread)."""
+        for sig in signals:
+            signal.signal(sig, self._on_signal)
+        return self
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self.signum = signum
+        self.set()
+
+    def set(self) -> None:
+        self._raised = True
+        try:
+            os.write(self._w, b"!")
+        except OSError:  # the pipe is full: a wake-up is pending already
+            pass
+
+    def is_set(self) -> bool:
+        return self._raised
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """True as soon as the flag is raised, False after ``timeout`` seconds without."""
+        if not self._raised:
+            select.select([self._r], [], [], timeout)  # the byte is never read: every waiter wakes
+        return self._raised
 
 
 @dataclass
@@ -36,9 +82,10 @@ class Launcher:
         if self.log_dir:
             os.makedirs(self.log_dir, exist_ok=True)
             stderr = open(os.path.join(self.log_dir, f"{name}.log"), "ab")
+        launcher = os.getpid()
         proc = subprocess.Popen(
             argv, env=self.env, stdin=subprocess.DEVNULL, stdout=stderr or subprocess.DEVNULL,
-            stderr=stderr, start_new_session=True, preexec_fn=_die_with_parent,
+            stderr=stderr, start_new_session=True, preexec_fn=lambda: _die_with_parent(launcher),
         )
         child = Child(name, proc)
         self.children.append(child)
@@ -52,7 +99,7 @@ class Launcher:
             stop_process(child.proc, grace)
 
 
-def _die_with_parent() -> None:
+def _die_with_parent(launcher: int) -> None:
     """In the child, before exec: SIGTERM when the launcher dies, even by SIGKILL (Linux only),
     so that no node outlives a killed `fmrc run`."""
     try:
@@ -62,6 +109,8 @@ def _die_with_parent() -> None:
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
+    if os.getppid() != launcher:  # the launcher died before prctl: nobody will send the signal
+        os._exit(1)
 
 
 def stop_process(proc: subprocess.Popen, grace: float = 5.0) -> int | None:
@@ -101,59 +150,128 @@ class Session:
     """
 
     def __init__(self, bus_config, results: str, summary_key: str, total: int | None):
-        import threading
         from pathlib import Path
 
         from rich.console import Console
 
-        from .bus import DEFAULT_ENDPOINT, BusError, wait_for_endpoint
+        from .bus import DEFAULT_ENDPOINT
         from .results import ResultsError
 
         if Path(results).exists():
             raise ResultsError(f"results file {results} exists; choose another --results or remove it")
+        self.stopping = StopFlag().install()
         self.console = Console(stderr=True)
         self.results = results
         self.log_dir = str(Path(results).with_suffix("")) + ".logs"
         self.launcher = Launcher(log_dir=self.log_dir)
         self.bus_config = bus_config
+        self.router: Child | None = None
         common = ["--namespace", bus_config.namespace] if bus_config.namespace else []
-        if bus_config.config_file:
-            common += ["--zenoh-config", bus_config.config_file]
+        config = ["--zenoh-config", bus_config.config_file] if bus_config.config_file else []
+        common += config
         if bus_config.connect:  # an external router or peer: join it
             self.hub = bus_config.connect[0]
             endpoints = [a for ep in bus_config.connect for a in ("--connect", ep)]
         else:
             self.hub = (bus_config.listen or [DEFAULT_ENDPOINT])[0]
-            self.launcher.python("router", "fmrc", ["router", "--listen", self.hub])
-            if not wait_for_endpoint(self.hub, timeout=10):
+            self._refuse_if_served()
+            self.router = self.launcher.python("router", "fmrc", ["router", "--listen", self.hub, *config])
+            try:
+                self._wait_for_own_router()
+            except BaseException:
                 self.launcher.stop_all()
-                raise BusError(f"the router did not come up on {self.hub}; see {self.log_dir}/router.log")
+                raise
             endpoints = ["--connect", self.hub]
         self.bus_argv = endpoints + common
         from .bus.config import tcp_host_port
 
         hub = tcp_host_port(self.hub)
-        if hub is not None and hub[0] in ("127.0.0.1", "localhost") and not bus_config.config_file:
+        self.peers = hub is not None and hub[0] in ("127.0.0.1", "localhost") and not bus_config.config_file
+        if self.peers:
             # on one machine every node is a peer with a loopback listener of its own: the router
             # introduces them (gossip) and they then talk directly, which halves a round trip
             self.bus_argv += ["--listen", "tcp/127.0.0.1:0"]
-        self.stopping = threading.Event()
-        signal.signal(signal.SIGINT, lambda *_: self.stopping.set())
-        signal.signal(signal.SIGTERM, lambda *_: self.stopping.set())
         self._summary_key, self._total = summary_key, total
-        self.watcher = None
+        self.watcher = self.peer_view = None
+        self._closing = StopFlag()
+
+    def _refuse_if_served(self) -> None:
+        """Never join a foreign session: an endpoint that is already served is an error that
+        names what holds it (the liveliness tokens, as `fmrc nodes --connect EP` lists them)."""
+        from .bus import BusError
+        from .bus.session import nodes_at
+
+        held = nodes_at(self.hub, self.bus_config.config_file)
+        if held is not None:
+            who = ", ".join(held) if held else "something that shows no fmrc node (not an fmrc bus, or one " \
+                                                "this configuration cannot join)"
+            raise BusError(f"{self.hub} is already served, by {who}; stop that session, join it with "
+                           f"--connect {self.hub}, or choose another --listen endpoint")
+
+    def _wait_for_own_router(self, timeout: float = 15.0) -> None:
+        """Until this session's router (and not another that won the port meanwhile) serves."""
+        from .bus import BusError
+        from .bus.router import ROUTER_NODE
+        from .bus.session import nodes_at
+
+        own = f"{ROUTER_NODE}/{self.router.pid}@"
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not self.stopping.is_set():
+            if self.router.proc.poll() is not None:
+                held = nodes_at(self.hub, self.bus_config.config_file)
+                why = f"; {self.hub} is served by {', '.join(held)}" if held else ""
+                raise BusError(f"the router could not start on {self.hub} (code {self.router.proc.returncode})"
+                               f"{why}; see {self.log_dir}/router.log")
+            held = nodes_at(self.hub, self.bus_config.config_file, timeout=0.5)
+            if held and any(n.startswith(own) for n in held):
+                return
+            if held and any(n.startswith(ROUTER_NODE + "/") for n in held):
+                raise BusError(f"{self.hub} is already served, by {', '.join(held)}; not joining that session")
+            time.sleep(0.05)
+        if self.stopping.is_set():
+            raise KeyboardInterrupt
+        raise BusError(f"the router did not come up on {self.hub}; see {self.log_dir}/router.log")
 
     def __enter__(self) -> "Session":
         from .bus import Bus, BusConfig
 
         c = self.bus_config
         self.watcher = Bus(BusConfig(connect=[self.hub], namespace=c.namespace, config_file=c.config_file), "fmrc_run")
+        if self.peers:
+            # the nodes' own view of the bus, to tell who is on the router but out of their reach
+            self.peer_view = Bus(BusConfig(connect=[self.hub], listen=["tcp/127.0.0.1:0"], namespace=c.namespace),
+                                 "fmrc_run_peer_view")
+            import threading
+
+            threading.Thread(target=self._warn_unreachable, daemon=True).start()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self.watcher is not None:
-            self.watcher.close()
+        self._closing.set()  # ends the reachability check
+        for bus in (self.peer_view, self.watcher):
+            if bus is not None:
+                bus.close()
         self.launcher.stop_all()
+
+    def _warn_unreachable(self, every_s: float = 2.0) -> None:
+        """Say which node is on the router but unheard by the session's peers: a Zenoh peer
+        that does not gossip (a router does not forward between peers), which would otherwise
+        wait for answers that never come with nobody saying why."""
+        suspects: set[str] = set()
+        warned: set[str] = set()
+        own = (self.watcher.sender_id, self.peer_view.sender_id)
+        while not self._closing.wait(every_s):
+            try:
+                unheard = set(self.watcher.alive_nodes(0.5)) - set(self.peer_view.alive_nodes(0.5)) - set(own)
+            except Exception:  # the session is closing
+                return
+            for node in sorted((unheard & suspects) - warned):  # twice in a row: not a node just arriving
+                self.console.print(f"[yellow]{node} is on the router but out of the session's reach: it is "
+                                   "a Zenoh peer that does not gossip, and a router does not forward between "
+                                   "peers; it must connect as a client or keep gossip on (docs/protocol.md, "
+                                   "Connecting)")
+                warned.add(node)
+            suspects = unheard
 
     def node(self, name: str, argv: list[str]) -> Child:
         """``fmrc node ARGV...`` on this session's bus."""
@@ -180,8 +298,14 @@ class Session:
         code = 0
         with progress:
             while not self.stopping.is_set():
-                ended = wait_any([runner] + ([controller] if controller else []), timeout=0.2)
+                watched = [runner] + ([controller] if controller else []) + ([self.router] if self.router else [])
+                ended = wait_any(watched, timeout=0.2)
                 if ended is runner:
+                    break
+                if ended is not None and ended is self.router:
+                    self.console.print(f"[red]the router exited mid-session (code {ended.proc.returncode}); "
+                                       f"every node is stopped; see {self.log_dir}/router.log")
+                    code = 1
                     break
                 if ended is not None:
                     self.console.print(f"[red]the controller exited (code {ended.proc.returncode}); "
@@ -224,8 +348,9 @@ def serve_runner_node(bus, node, log, what: str) -> None:
     import gc
 
     try:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: node.stop_event.set())
+        # the node's main loop reads stop_event.is_set() at least every step budget, step period
+        # or 0.1 s; a StopFlag gives it that without a lock in the signal handler
+        node.stop_event = StopFlag().install()
         # what exists now lives for the whole run: keep the collector's full passes from walking it
         gc.collect()
         gc.freeze()

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
-import signal
 import threading
 
 import zenoh
 
 from .config import BusConfig, BusError
+from .session import NODES_PREFIX, close_at_exit, identity
+
+ROUTER_NODE = "fmrc_router"
 
 
-def run_router(config: BusConfig, ready: threading.Event | None = None, stop: threading.Event | None = None) -> None:
-    """Serve until SIGINT/SIGTERM (or ``stop``). Routers route between clients and peers."""
+def run_router(config: BusConfig, ready: threading.Event | None = None, stop=None) -> None:
+    """Serve until SIGINT/SIGTERM (or ``stop``, a ``fmrc.launch.StopFlag``, is raised).
+    Routers route between clients and peers."""
+    from ..launch import StopFlag
+
     router_config = BusConfig(
         listen=config.listen, connect=config.connect, mode="router", config_file=config.config_file
     )
@@ -21,13 +26,17 @@ def run_router(config: BusConfig, ready: threading.Event | None = None, stop: th
         raise
     except Exception as exc:
         raise BusError(f"cannot start the router on {', '.join(router_config.listen) or 'its default endpoint'}: {exc}") from None
-    stop = stop or threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
-    if ready is not None:
-        ready.set()
+    close_at_exit(session)
     try:
+        # the router is a node too: `fmrc nodes` lists it, and `fmrc run` tells its own router
+        # apart from one that was already serving the endpoint
+        token = session.liveliness().declare_token(f"{NODES_PREFIX}/{identity(ROUTER_NODE)}")  # noqa: F841 (held: dropping it undeclares it)
+        if stop is None:
+            stop = StopFlag()
+            if threading.current_thread() is threading.main_thread():
+                stop.install()
+        if ready is not None:
+            ready.set()
         stop.wait()
     finally:
-        session.close()
+        session.close()  # undeclares the token

@@ -32,6 +32,33 @@ MAX_SENDER_BYTES = 256  # a longer attachment is cut: it is an identity, not dat
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
 
+# Every open session, closed before the interpreter waits for its threads at exit: zenoh-python
+# starts a non-daemon thread with each session, so a session left open (an exception, a Ctrl-C
+# during start-up) would keep the process alive for ever.
+_open_sessions: dict[int, Any] = {}
+
+
+def close_at_exit(closable: Any) -> None:
+    """Have ``closable.close()`` called at interpreter exit (unless ``forget_at_exit``), before
+    threads are joined."""
+    _open_sessions[id(closable)] = closable
+
+
+def forget_at_exit(closable: Any) -> None:
+    _open_sessions.pop(id(closable), None)
+
+
+def _close_open_sessions() -> None:
+    for closable in list(_open_sessions.values()):
+        try:
+            closable.close()
+        except Exception:
+            pass
+
+
+threading._register_atexit(_close_open_sessions)  # runs before threading joins non-daemon threads
+
+
 @dataclass(frozen=True)
 class BadMessage:
     """A payload that arrived but could not be decoded; kept for the record."""
@@ -40,6 +67,30 @@ class BadMessage:
     payload: bytes
     reason: str
     sender: str | None = None  # the sender's identity from the sample's attachment, if it gave one
+
+
+def identity(node_key: str) -> str:
+    """``<node-key>/<pid>@<host>``: this process's identity on the bus (its liveliness token is
+    NODES_PREFIX/<identity>)."""
+    return f"{node_key}/{os.getpid()}@{_hostname()}"
+
+
+def nodes_at(endpoint: str, config_file: str | None = None, timeout: float = 1.0) -> list[str] | None:
+    """Who serves ``endpoint``: None when nothing accepts connections there, else the identities
+    of the fmrc nodes alive behind it (empty when it is not an fmrc bus or it cannot be joined)."""
+    from .config import tcp_host_port
+
+    hp = tcp_host_port(endpoint)
+    if hp is not None:
+        try:
+            socket.create_connection(hp, timeout=0.5).close()
+        except OSError:
+            return None
+    try:
+        with Bus(BusConfig(connect=[endpoint], mode="client", config_file=config_file), "fmrc_probe") as bus:
+            return [n for n in bus.alive_nodes(timeout) if n != bus.sender_id]
+    except BusError:
+        return [] if hp is not None else None
 
 
 def sender_of(attachment: "zenoh.ZBytes | None") -> str | None:
@@ -93,19 +144,25 @@ class Bus:
         self.config = config
         self.namespace = config.namespace
         self.node = ros_to_key(node, config.namespace)
+        conf = config.to_zenoh()
+        if conf.get_json("mode") in ('"peer"', "null") and conf.get_json("scouting/gossip/enabled") == "false":
+            log.warning("%s: a peer without gossip hears only the peers it connects to itself (a Zenoh "
+                        "router does not forward between peers); be a client, or keep gossip on", self.node)
+        self._closed = False
+        self._lock = threading.Lock()
+        self._entities: list[Any] = []
+        self._token = None
         try:
-            self._session = zenoh.open(config.to_zenoh())
+            self._session = zenoh.open(conf)
         except BusError:
             raise
         except Exception as exc:
             raise BusError(f"cannot join the bus ({_describe(config)}): {exc}") from None
-        self._closed = False
-        self._lock = threading.Lock()
-        self._entities: list[Any] = []
+        close_at_exit(self)
         # who this node is on the bus: its liveliness token is NODES_PREFIX/<sender_id>, and every
         # message it sends carries <sender_id> as its Zenoh attachment, so that a receiver can tell
         # which node sent a message and notice when that node goes away (watch_nodes)
-        self.sender_id = f"{self.node}/{os.getpid()}@{_hostname()}"
+        self.sender_id = identity(self.node)
         self._token = self._session.liveliness().declare_token(f"{NODES_PREFIX}/{self.sender_id}")
 
     # -- names -------------------------------------------------------------
@@ -133,9 +190,11 @@ class Bus:
         key = self.key(name)
 
         def callback(sample: "zenoh.Sample") -> None:
-            data = sample.payload.to_bytes()
             sender = sender_of(sample.attachment)
+            data = b""  # an oversized payload is not even copied: its size is the reason
             try:
+                codec.check_size(len(sample.payload))
+                data = sample.payload.to_bytes()
                 msg = codec.decode(data, type_)
             except codec.DecodeError as exc:
                 bad = BadMessage(str(sample.key_expr), data, str(exc), sender)
@@ -180,9 +239,12 @@ class Bus:
         key = self.key(name)
 
         def callback(query: "zenoh.Query") -> None:
-            data = query.payload.to_bytes() if query.payload is not None else b""
             sender = sender_of(query.attachment)
+            data = b""
             try:
+                if query.payload is not None:  # requests are bounded like messages (codec's limits)
+                    codec.check_size(len(query.payload))
+                    data = query.payload.to_bytes()
                 request = codec.decode(data, request_type)
             except codec.DecodeError as exc:
                 if on_error is not None:
@@ -219,7 +281,7 @@ class Bus:
         for reply in self._session.liveliness().get(f"{NODES_PREFIX}/**", timeout=timeout):
             if reply.ok is not None:
                 found.append(str(reply.ok.key_expr)[len(NODES_PREFIX) + 1:])
-        return sorted(found)
+        return sorted(set(found))  # a token can be reported by more than one route
 
     def watch_nodes(self, on_change: Callable[[str, bool], None]) -> None:
         """Call ``on_change(sender_id, alive)`` for every node on the bus now (alive=True) and
@@ -255,10 +317,12 @@ class Bus:
             except Exception:
                 pass
         try:
-            self._token.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
         except Exception:
             pass
         self._session.close()
+        forget_at_exit(self)
 
     def __enter__(self) -> "Bus":
         return self
