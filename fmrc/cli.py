@@ -11,6 +11,7 @@ import time
 
 from . import __version__
 from .bus import DEFAULT_ENDPOINT, BusConfig, BusError
+from .config import ConfigError
 from .results import ResultsError
 
 
@@ -101,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return _dispatch(args)
-    except (BusError, ValueError, OSError, ResultsError) as exc:
+    except (ConfigError, BusError, OSError, ResultsError) as exc:
+        # bad input: one line, exit 2; any other exception (a bug) keeps its traceback
         print(f"fmrc {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -178,7 +180,7 @@ def _score(args: argparse.Namespace) -> int:
         path = spec.split("=", 1)[1] if "=" in spec and not os.path.exists(spec) else spec
         domain = (load(path).get("trialconf") or {}).get("problem_domain", "integrator_chains")
         if domain not in apps or not hasattr(apps[domain], "score_files"):
-            raise ValueError(f"{path}: no scorer for problem domain {domain!r}")
+            raise ConfigError(f"{path}: no scorer for problem domain {domain!r}")
         groups.setdefault(domain, []).append(spec)
     for domain, specs in groups.items():
         app = apps[domain]
@@ -200,7 +202,7 @@ def _plot(args: argparse.Namespace) -> int:
         try:
             data = json.loads(Path(args.file).read_text())
         except json.JSONDecodeError as exc:
-            raise ValueError(f"{args.file} is not JSON: {exc}") from None
+            raise ConfigError(f"{args.file} is not JSON: {exc}") from None
     if isinstance(data, dict) and (data.get("trialconf") or {}).get("problem_domain", "") == "integrator_chains":
         from .domains.integrator_chains import stat as ic_stat
 

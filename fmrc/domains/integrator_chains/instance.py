@@ -8,17 +8,17 @@ derivative of output axis j, so ``y = x[0:n]`` and input ``u_j`` drives
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
+import msgspec
 import numpy as np
+from msgspec import Meta
+
+from ...config import ConfigError, decode, dump, load_config
 
 from .polytope import Polytope
-
-_INSTANCE_KEYS = {"version", "Xinit", "goals", "obstacles", "Y", "U", "period"}
-
 
 @dataclass(frozen=True, eq=False)
 class Region:
@@ -37,7 +37,7 @@ class ProblemInstance:
     Y: Polytope | None
     U: Polytope | None
     period: float
-    extra: dict[str, Any] = field(default_factory=dict)  # keys newer than version 0, kept verbatim
+    extra: dict[str, Any] = field(default_factory=dict)  # fmrc's optional keys (only "spec")
 
     @property
     def n(self) -> int:
@@ -57,44 +57,8 @@ class ProblemInstance:
 
     # -- JSON -----------------------------------------------------------
     @classmethod
-    def from_json(cls, obj: Any) -> "ProblemInstance":
-        if isinstance(obj, (str, bytes)):
-            try:
-                obj = json.loads(obj)
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"problem instance is not JSON: {exc}") from None
-        if not isinstance(obj, dict):
-            raise ValueError("problem instance must be a JSON object")
-        missing = [k for k in ("Xinit", "goals", "period") if k not in obj]
-        if missing:
-            raise ValueError(f"problem instance lacks {', '.join(missing)}")
-        if obj.get("version", 0) != 0:
-            raise ValueError(f"problem instance version {obj.get('version')!r} is not supported (expected 0)")
-        try:
-            xinit = np.array(obj["Xinit"], dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise ValueError("Xinit must be a flat list of numbers") from None
-        if not np.all(np.isfinite(xinit)):
-            raise ValueError("Xinit must be finite")
-        goals = [_region(g, f"goals[{i}]") for i, g in enumerate(obj.get("goals") or [])]
-        obstacles = [_region(o, f"obstacles[{i}]") for i, o in enumerate(obj.get("obstacles") or [])]
-        Y = None if obj.get("Y") is None else Polytope.from_json(obj["Y"], "Y")
-        U = None if obj.get("U") is None else Polytope.from_json(obj["U"], "U")
-        period = obj["period"]
-        if not isinstance(period, (int, float)) or not math.isfinite(period) or period <= 0:
-            raise ValueError(f"period must be a positive number, got {period!r}")
-        extra = {k: v for k, v in obj.items() if k not in _INSTANCE_KEYS}
-        inst = cls(xinit, goals, obstacles, Y, U, float(period), extra)
-        n = inst.n
-        if xinit.size == 0 or xinit.size % n:
-            raise ValueError(f"Xinit has {xinit.size} entries, not a positive multiple of n={n}")
-        for r in inst.goals + inst.obstacles:
-            if r.poly.dim != n:
-                raise ValueError(f"{r.label} has dimension {r.poly.dim}, expected n={n}")
-        for name, p in (("Y", Y), ("U", U)):
-            if p is not None and p.dim != n:
-                raise ValueError(f"{name} has dimension {p.dim}, expected n={n}")
-        return inst
+    def from_json(cls, obj: Any, source: str = "problem instance") -> "ProblemInstance":
+        return decode(obj, InstanceFile, source).instance()
 
     def to_json(self) -> dict:
         return {
@@ -112,110 +76,129 @@ class ProblemInstance:
         return json.dumps(self.to_json())
 
 
-def _region(obj: Any, what: str) -> Region:
-    if not isinstance(obj, dict) or not isinstance(obj.get("label"), str):
-        raise ValueError(f"{what} must be an object with a string label")
-    return Region(obj["label"], Polytope.from_json(obj, f"{what} ({obj['label']})"))
+class PolytopeFile(msgspec.Struct, forbid_unknown_fields=True):
+    """{y : H y <= K}."""
+
+    H: Annotated[list[list[float]], Meta(description="matrix, one row per inequality")]
+    K: Annotated[list[float], Meta(description="one bound per row of H")]
+
+    def polytope(self, what: str) -> Polytope:
+        if len({len(r) for r in self.H}) > 1:
+            raise ConfigError(f"{what}: rows of H have different lengths")
+        try:
+            return Polytope(np.array(self.H, dtype=float).reshape(len(self.H), -1), np.array(self.K, dtype=float))
+        except ValueError as exc:
+            raise ConfigError(f"{what}: {exc}") from None
+
+
+class RegionFile(PolytopeFile, forbid_unknown_fields=True):
+    label: Annotated[str, Meta(description="the atomic proposition published while the output is inside")]
+
+
+class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """A version-0 problem instance; ``spec`` is fmrc's optional key (spec.py) that
+    version-0 readers ignore."""
+
+    version: Literal[0] = 0
+    Xinit: Annotated[list[float], Meta(min_length=1, description=(
+        "initial state, interleaved: entry i*n + j is the i-th derivative of output axis j"))]
+    goals: Annotated[list[RegionFile], Meta(description="goal regions (labelled polytopes of dimension n)")]
+    obstacles: Annotated[list[RegionFile], Meta(description="obstacle regions")] = []
+    Y: Annotated[PolytopeFile | None, Meta(description="the output space; its columns give n")] = None
+    U: Annotated[PolytopeFile | None, Meta(description="the input space")] = None
+    period: Annotated[float, Meta(gt=0, description="period (s) of the input")]
+    spec: Annotated[dict[str, Any] | None, Meta(description="task form (8) and its deadlines; absent: form (7)")] = None
+
+    def __post_init__(self) -> None:
+        self.instance()  # dimensions agree
+
+    def instance(self) -> ProblemInstance:
+        goals = [Region(g.label, g.polytope(f"goals[{i}] ({g.label})")) for i, g in enumerate(self.goals)]
+        obstacles = [Region(o.label, o.polytope(f"obstacles[{i}] ({o.label})")) for i, o in enumerate(self.obstacles)]
+        Y = None if self.Y is None else self.Y.polytope("Y")
+        U = None if self.U is None else self.U.polytope("U")
+        xinit = np.array(self.Xinit, dtype=float)
+        extra = {} if self.spec is None else {"spec": self.spec}
+        inst = ProblemInstance(xinit, goals, obstacles, Y, U, float(self.period), extra)
+        try:
+            n = inst.n
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        if xinit.size % n:
+            raise ConfigError(f"Xinit has {xinit.size} entries, not a positive multiple of n={n}")
+        for r in inst.goals + inst.obstacles:
+            if r.poly.dim != n:
+                raise ConfigError(f"{r.label} has dimension {r.poly.dim}, expected n={n}")
+        for name, p in (("Y", Y), ("U", U)):
+            if p is not None and p.dim != n:
+                raise ConfigError(f"{name} has dimension {p.dim}, expected n={n}")
+        return inst
 
 
 # -- trials configuration -------------------------------------------------
-_BOUNDS_DEFAULTS: dict[str, tuple[float, float]] = {
-    "output_dim_bounds": (1, 3),
-    "number_integrators_bounds": (1, 3),
-    "number_goals_bounds": (1, 4),
-    "number_obstacles_bounds": (0, 4),
-    "period_bounds": (0.01, 0.05),
-    "duration_bounds": (30, 90),
-}
-_INTEGER_BOUNDS = {"output_dim_bounds", "number_integrators_bounds", "number_goals_bounds",
-                   "number_obstacles_bounds", "duration_bounds"}
-_MINIMUM = {"output_dim_bounds": 1, "number_integrators_bounds": 1, "number_goals_bounds": 0,
-            "number_obstacles_bounds": 0, "duration_bounds": 1}
+def _bound(type_: type, description: str, **limits: Any) -> Any:
+    item = Annotated[type_, Meta(**limits)]
+    return Annotated[tuple[item, item], Meta(description=description)]
 
 
-@dataclass
-class TrialsConfig:
-    """The reference's trials configuration; absent keys take the reference's defaults."""
+Ratio = Annotated[float, Meta(ge=0, le=1)]
+Radius = Annotated[float, Meta(gt=0)]
 
-    number_trials: int | None = None  # None: run until stopped
-    output_dim_bounds: tuple[int, int] = (1, 3)
-    number_integrators_bounds: tuple[int, int] = (1, 3)
-    number_goals_bounds: tuple[int, int] = (1, 4)
-    number_obstacles_bounds: tuple[int, int] = (0, 4)
-    period_bounds: tuple[float, float] = (0.01, 0.05)
-    duration_bounds: tuple[int, int] = (30, 90)
-    Y: float = 10.0
-    U: float = 1.0
-    raw: dict[str, Any] = field(default_factory=dict)  # as read, written back into results files
+
+class TrialsConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The reference's version-0 trials configuration plus fmrc's optional keys (which
+    version-0 readers ignore); absent keys take these defaults."""
+
+    version: Annotated[Literal[0], Meta(description="format version")] = 0
+    problem_domain: Literal["integrator_chains"] = "integrator_chains"
+    number_trials: Annotated[int, Meta(ge=0)] | None = None  # None: run until stopped
+    output_dim_bounds: _bound(int, "[low, high] of n, the output dimension", ge=1) = (1, 3)
+    number_integrators_bounds: _bound(int, "[low, high] of m, the chain's order", ge=1) = (1, 3)
+    number_goals_bounds: _bound(int, "[low, high] of the number of goals", ge=0) = (1, 4)
+    number_obstacles_bounds: _bound(int, "[low, high] of the number of obstacles", ge=0) = (0, 4)
+    period_bounds: _bound(float, "[low, high] of the period (s) of the input, uniform", gt=0) = (0.01, 0.05)
+    duration_bounds: _bound(int, "[low, high] of the trial duration (s), hidden from the controller", ge=1) = (30, 90)
+    Y: Annotated[Radius | Annotated[list[Radius], Meta(min_length=1, max_length=1)],
+                 Meta(description="r (or [r]): Y is the box [-r, r] on every output axis")] = 10.0
+    U: Annotated[Radius | Annotated[list[Radius], Meta(min_length=1, max_length=1)],
+                 Meta(description="r (or [r]): U is the box [-r, r] on every input axis")] = 1.0
+    # fmrc's keys (see spec.py, hardcases.py, runner.py)
+    spec_forms: Annotated[list[Literal[7, 8]], Meta(min_length=1, description=(
+        "task forms drawn uniformly per trial; absent: [7], or [8] when deadline_bounds is given"))] | None = None
+    deadline_bounds: _bound(float, "[low, high] of the form (8) deadlines T_i (counter ticks); absent: [10, 60]",
+                            ge=0) | None = None
+    counter_init_bounds: _bound(float, "[low, high] of counter_init (s); absent: [0, 0]", ge=0) | None = None
+    counter_rate_bounds: _bound(float, "[low, high] of counter_rate (ticks/s); absent: [1, 1]", gt=0) | None = None
+    unrealizable_ratio: Annotated[Ratio, Meta(description=(
+        "fraction of instances built unrealizable by construction, of known realizability; "
+        "absent: plain random instances"))] | None = None
+    hard_realizable_fraction: Annotated[Ratio, Meta(description=(
+        "with unrealizable_ratio: fraction of the realizable ones built hard"))] = 0.5
+    max_execution_time: Annotated[float, Meta(gt=0, description=(
+        "cap (s) on a trial's run time after the decision; absent: the drawn duration"))] | None = None
+
+    def __post_init__(self) -> None:
+        for f in msgspec.structs.fields(self):
+            value = getattr(self, f.name)
+            if f.name.endswith("_bounds") and value is not None and value[0] > value[1]:
+                raise ConfigError(f"{f.name}: low {value[0]} is above high {value[1]}")
+        # the reference writes Y and U as [r]; the numeric attribute is r
+        self.Y, self.U = (v[0] if isinstance(v, list) else float(v) for v in (self.Y, self.U))
+
+    @property
+    def raw(self) -> dict[str, Any]:
+        """The keys given (fmrc's optional keys only when set), as builtins."""
+        return {k: v for k, v in dump(self).items() if v is not None}
 
     @classmethod
-    def from_json(cls, obj: Any) -> "TrialsConfig":
-        if not isinstance(obj, dict):
-            raise ValueError("trials configuration must be a JSON object")
-        if obj.get("version", 0) != 0:
-            raise ValueError(f"trials configuration version {obj.get('version')!r} is not supported (expected 0)")
-        domain = obj.get("problem_domain", "integrator_chains")
-        if domain != "integrator_chains":
-            raise ValueError(f"trials configuration is for problem domain {domain!r}, not integrator_chains")
-        kwargs: dict[str, Any] = {}
-        nt = obj.get("number_trials")
-        if nt is not None:
-            if not isinstance(nt, int) or isinstance(nt, bool) or nt < 0:
-                raise ValueError(f"number_trials must be a non-negative integer, got {nt!r}")
-            kwargs["number_trials"] = nt
-        for key in _BOUNDS_DEFAULTS:
-            if key in obj:
-                kwargs[key] = _bounds(obj[key], key)
-        for key in ("Y", "U"):
-            if key in obj:
-                kwargs[key] = _radius(obj[key], key)
-        return cls(**kwargs, raw=dict(obj))
+    def from_json(cls, obj: Any, source: str = "trials configuration") -> "TrialsConfig":
+        return decode(obj, cls, source)
 
     @classmethod
     def load(cls, path: str | Path) -> "TrialsConfig":
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ValueError(f"cannot read trials configuration {path}: {exc.strerror}") from None
-        try:
-            return cls.from_json(json.loads(text))
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"trials configuration {path} is not JSON: {exc}") from None
+        return load_config(path, cls)
 
     def to_json(self) -> dict:
-        out = {"version": 0, "problem_domain": "integrator_chains"}
-        out.update(self.raw)
-        if self.number_trials is not None:
-            out["number_trials"] = self.number_trials
-        for key in _BOUNDS_DEFAULTS:
-            out[key] = list(getattr(self, key))
-        out["Y"], out["U"] = [self.Y], [self.U]
+        out = self.raw
+        out["Y"], out["U"] = [self.Y], [self.U]  # the reference's form
         return out
-
-
-def _bounds(value: Any, key: str) -> tuple:
-    if not (isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value)):
-        raise ValueError(f"{key} must be a list [low, high] of two numbers, got {value!r}")
-    lo, hi = value
-    if key in _INTEGER_BOUNDS:
-        if not all(float(v).is_integer() for v in value):
-            raise ValueError(f"{key} must hold integers, got {value!r}")
-        lo, hi = int(lo), int(hi)
-    if lo > hi:
-        raise ValueError(f"{key}: low {lo} is above high {hi}")
-    if lo < _MINIMUM.get(key, 0) or (key == "period_bounds" and lo <= 0):
-        raise ValueError(f"{key}: {lo} is below the smallest meaningful value")
-    return (lo, hi)
-
-
-def _radius(value: Any, key: str) -> float:
-    if isinstance(value, list) and len(value) == 1:
-        value = value[0]
-    if not _is_number(value) or value <= 0:
-        raise ValueError(f"{key} must be a positive number r (or [r]) meaning [-r, r] on every axis, got {value!r}")
-    return float(value)
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)

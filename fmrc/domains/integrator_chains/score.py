@@ -70,7 +70,7 @@ would break them (a non-positive penalty, a violation group left out of
 ``organisers_2016.violations``) are refused.  ``malformed`` is accepted in the
 lists for older rules files; malformed records are ``invalid`` in any case.
 
-Rules file (JSON; every key optional, defaults in ``DEFAULT_RULES``)::
+Rules file (JSON; every key optional, defaults and constraints in ``Rules``)::
 
     {"primary": "organisers_2016" | "weighted",
      "organisers_2016": {"violations": ["obstacle", "goal_never_reached"],
@@ -87,16 +87,18 @@ Rules file (JSON; every key optional, defaults in ``DEFAULT_RULES``)::
 
 from __future__ import annotations
 
-import copy
 import io
 import json
 import math
 import statistics
+import typing
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Annotated, Any, Iterable, Literal, Mapping, Sequence
 
 import msgspec
+from msgspec import Meta
 
+from ...config import ConfigError, decode, dump, load_config
 from . import checker as ck
 from .instance import ProblemInstance
 from .oracle import Answer, Unrealizable, decide, is_realizable
@@ -119,69 +121,74 @@ ALL_GROUPS = frozenset(GROUPS.values())
 # groups a weighted rule must weight; "malformed" records are invalid whatever the rules say
 VIOLATION_GROUPS = ALL_GROUPS - {"malformed"}
 
-DEFAULT_RULES: dict[str, Any] = {
-    "primary": "organisers_2016",
-    "organisers_2016": {"violations": ["obstacle", "goal_never_reached"], "min_decision_time": 0.001,
-                        "unknown_unrealizable": 0.0},
-    "weighted": {"correct_answer": 1.0, "wrong_answer": 2.0, "violation": 1.0,
-                 "decision_time": 1.0, "time_scale": 1.0,
-                 "integrators_exponent": 1.0, "dims_exponent": 1.0,
-                 "goals_exponent": 0.0, "obstacles_exponent": 0.0,
-                 "cycle_time": 0.0, "cycle_time_scale": 10.0,
-                 "violations": ["obstacle", "outside_Y", "input_outside_U", "goal_never_reached",
-                                "deadline", "malformed"],
-                 "unknown_unrealizable": 0.0},
-}
+Group = Literal["obstacle", "outside_Y", "input_outside_U", "goal_never_reached", "deadline", "malformed"]
+assert set(typing.get_args(Group)) == ALL_GROUPS
+NonNegative = Annotated[float, Meta(ge=0)]
+Positive = Annotated[float, Meta(gt=0)]
+
+
+def _need(violations: list[str], need: frozenset[str], where: str) -> None:
+    if not need <= set(violations):
+        raise ConfigError(f"{where}.violations must include {sorted(need - set(violations))} (every violation "
+                          "must cost, so that it never scores above a skipped trial)")
+
+
+class Organisers2016Rules(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    violations: Annotated[list[Group], Meta(description=(
+        "violation groups that give -1; must include obstacle and goal_never_reached"))] = \
+        msgspec.field(default_factory=lambda: ["obstacle", "goal_never_reached"])
+    min_decision_time: Annotated[Positive, Meta(description="floor (s) of the decision time in 1/t")] = 0.001
+    unknown_unrealizable: Annotated[float, Meta(description=(
+        "score of a declared unrealizable the oracle cannot decide"))] = 0.0
+
+    def __post_init__(self) -> None:
+        _need(self.violations, REQUIRED_2016, "organisers_2016")
+
+
+class WeightedRules(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    correct_answer: NonNegative = 1.0
+    wrong_answer: Positive = 2.0
+    violation: Positive = 1.0
+    decision_time: NonNegative = 1.0
+    time_scale: Positive = 1.0
+    integrators_exponent: float = 1.0
+    dims_exponent: float = 1.0
+    goals_exponent: float = 0.0
+    obstacles_exponent: float = 0.0
+    cycle_time: NonNegative = 0.0
+    cycle_time_scale: Positive = 10.0
+    violations: Annotated[list[Group], Meta(description="violation groups that cost; must include every group")] = \
+        msgspec.field(default_factory=lambda: ["obstacle", "outside_Y", "input_outside_U", "goal_never_reached",
+                                               "deadline", "malformed"])
+    unknown_unrealizable: Annotated[float, Meta(description=(
+        "score of an undecidable unrealizable; between -wrong_answer and correct_answer"))] = 0.0
+
+    def __post_init__(self) -> None:
+        _need(self.violations, VIOLATION_GROUPS, "weighted")
+        if not -self.wrong_answer <= self.unknown_unrealizable <= self.correct_answer:
+            raise ConfigError("weighted.unknown_unrealizable must lie between -wrong_answer and correct_answer")
+
+
+class Rules(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The rules file; every key optional (defaults here, the one place they live)."""
+
+    version: Literal[0] = 0
+    primary: Annotated[Literal["organisers_2016", "weighted"], Meta(description="the score that ranks")] = \
+        "organisers_2016"
+    organisers_2016: Organisers2016Rules = msgspec.field(default_factory=Organisers2016Rules)
+    weighted: WeightedRules = msgspec.field(default_factory=WeightedRules)
+
+
+DEFAULT_RULES: dict[str, Any] = dump(Rules())
 
 
 def load_rules(rules: str | Path | Mapping[str, Any] | None) -> dict[str, Any]:
-    """Defaults overlaid by a rules dict or JSON file; unknown keys and orderings-breaking
-    weights are errors."""
-    out = copy.deepcopy(DEFAULT_RULES)
+    """The rules (a file or a dict; None: the defaults) checked by ``Rules``, as a dict."""
     if rules is None:
-        return out
-    if not isinstance(rules, Mapping):
-        try:
-            rules = json.loads(Path(rules).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"cannot read rules file {rules}: {exc}") from None
-    if not isinstance(rules, Mapping):
-        raise ValueError("rules must be a JSON object")
-    for key, value in rules.items():
-        if key not in out:
-            raise ValueError(f"unknown rules key {key!r}")
-        if key == "primary":
-            if value not in ("organisers_2016", "weighted"):
-                raise ValueError("primary must be 'organisers_2016' or 'weighted'")
-            out[key] = value
-            continue
-        if not isinstance(value, Mapping):
-            raise ValueError(f"rules[{key!r}] must be an object")
-        for k, v in value.items():
-            if k not in out[key]:
-                raise ValueError(f"unknown rules key {key}.{k}")
-            if k == "violations":
-                if not (isinstance(v, list) and all(isinstance(g, str) for g in v) and set(v) <= ALL_GROUPS):
-                    raise ValueError(f"{key}.violations must be a list drawn from {sorted(ALL_GROUPS)}")
-                need = VIOLATION_GROUPS if key == "weighted" else REQUIRED_2016
-                if not need <= set(v):
-                    raise ValueError(f"{key}.violations must include {sorted(need - set(v))} (every violation "
-                                     "must cost, so that it never scores above a skipped trial)")
-            elif not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
-                raise ValueError(f"{key}.{k} must be a number")
-            out[key][k] = v
-    w = out["weighted"]
-    for k in ("wrong_answer", "violation", "time_scale", "cycle_time_scale"):
-        if w[k] <= 0:
-            raise ValueError(f"weighted.{k} must be > 0 (it keeps the seed's orderings)")
-    for k in ("correct_answer", "decision_time", "cycle_time"):
-        if w[k] < 0:
-            raise ValueError(f"weighted.{k} must be >= 0 (it keeps the seed's orderings)")
-    if w["unknown_unrealizable"] > w["correct_answer"] or w["unknown_unrealizable"] < -w["wrong_answer"]:
-        raise ValueError("weighted.unknown_unrealizable must lie between -wrong_answer and correct_answer")
-    if out["organisers_2016"]["min_decision_time"] <= 0:
-        raise ValueError("organisers_2016.min_decision_time must be > 0")
-    return out
+        return dump(Rules())
+    if isinstance(rules, Mapping):
+        return dump(decode(dict(rules), Rules, "rules"))
+    return dump(load_config(rules, Rules))
 
 
 # -- outcomes ----------------------------------------------------------------------------

@@ -40,7 +40,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .instance import ProblemInstance
+from .instance import ProblemInstance, TrialsConfig
 
 SPEC_KEY = "spec"
 FORMS = (7, 8)
@@ -147,25 +147,16 @@ class SpecConfig:
     counter_rate_bounds: tuple[float, float] = (1.0, 1.0)
 
     @classmethod
-    def from_trialconf(cls, raw: Mapping[str, Any]) -> "SpecConfig":
-        """Read the optional spec keys of a trials configuration (``TrialsConfig.raw``)."""
-        kwargs: dict[str, Any] = {}
-        if "spec_forms" in raw:
-            forms = raw["spec_forms"]
-            if not (isinstance(forms, list) and forms and all(f in FORMS for f in forms)):
-                raise ValueError(f"spec_forms must be a non-empty list of 7 and/or 8, got {forms!r}")
-            kwargs["forms"] = tuple(int(f) for f in forms)
-        elif "deadline_bounds" in raw:
-            kwargs["forms"] = (8,)
-        for key in ("deadline_bounds", "counter_init_bounds", "counter_rate_bounds"):
-            if key in raw:
-                v = raw[key]
-                if not (isinstance(v, list) and len(v) == 2 and all(_finite(x) for x in v) and v[0] <= v[1]):
-                    raise ValueError(f"{key} must be [low, high] with low <= high, got {v!r}")
-                if v[0] < 0 or (key == "counter_rate_bounds" and v[0] <= 0):
-                    raise ValueError(f"{key}: {v[0]} is out of range")
-                kwargs[key] = (float(v[0]), float(v[1]))
-        return cls(**kwargs)
+    def from_trialconf(cls, conf: TrialsConfig | Mapping[str, Any]) -> "SpecConfig":
+        """The spec keys of a trials configuration (a ``TrialsConfig`` or its ``raw`` dict),
+        whose field declarations check them; absent keys take these defaults."""
+        if not isinstance(conf, TrialsConfig):
+            conf = TrialsConfig.from_json(dict(conf))
+        forms = conf.spec_forms or ([8] if conf.deadline_bounds is not None else list(cls.forms))
+        given = {key: tuple(float(v) for v in getattr(conf, key))
+                 for key in ("deadline_bounds", "counter_init_bounds", "counter_rate_bounds")
+                 if getattr(conf, key) is not None}
+        return cls(forms=tuple(int(f) for f in forms), **given)
 
 
 def draw_spec(conf: SpecConfig, instance: ProblemInstance, rng: np.random.Generator) -> Spec:
@@ -177,6 +168,3 @@ def draw_spec(conf: SpecConfig, instance: ProblemInstance, rng: np.random.Genera
     return Spec(8, deadlines, float(rng.uniform(*conf.counter_init_bounds)),
                 float(rng.uniform(*conf.counter_rate_bounds)))
 
-
-def _finite(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ...config import ConfigError
 from ...results import load
 from .instance import ProblemInstance
 from .labeler import Labeler
@@ -88,10 +89,10 @@ def _indices(text: str, size: int, what: str) -> list[int]:
     try:
         idx = [int(v) for v in text.split(",")]
     except ValueError:
-        raise ValueError(f"--{what} takes comma-separated integers or '*', got {text!r}") from None
+        raise ConfigError(f"--{what} takes comma-separated integers or '*', got {text!r}") from None
     bad = [i for i in idx if not 0 <= i < size]
     if bad:
-        raise ValueError(f"--{what} indices {bad} are outside [0, {size - 1}]")
+        raise ConfigError(f"--{what} indices {bad} are outside [0, {size - 1}]")
     return idx
 
 
@@ -128,9 +129,9 @@ def run(args: argparse.Namespace) -> int:
         print(summary(data, args.per_trial))
         return 0
     if not 0 <= args.trial < len(trials):
-        raise ValueError(f"trial {args.trial} is outside the valid range [0, {len(trials) - 1}]")
+        raise ConfigError(f"trial {args.trial} is outside the valid range [0, {len(trials) - 1}]")
     if args.word and args.wordmodrep:
-        raise ValueError("--word and --wordmodrep cannot be used together")
+        raise ConfigError("--word and --wordmodrep cannot be used together")
     trial = trials[args.trial]
     inst = ProblemInstance.from_json(trial["problem_instance"])
     if args.instance:
@@ -163,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
 
         axes = _indices(args.state, inst.n, "state") or None
         if axes is not None and len(axes) > 3:
-            raise ValueError("--traj draws 1, 2 or 3 output axes at a time")
+            raise ConfigError("--traj draws 1, 2 or 3 output axes at a time")
         out = base if args.output else base.with_name(f"{base.name}-trial{args.trial}-traj.png")
         for f in trajectory_figures(inst, rows, out, axes):
             print(f)
