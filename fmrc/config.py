@@ -51,7 +51,7 @@ def dump(obj: Any) -> Any:
 
 def _one_line(exc: Exception) -> str:
     text = " ".join(str(exc).split())
-    if text.startswith("Object contains unknown field") and " - at " not in text:
+    if " - at `$" not in text:  # msgspec leaves out the path of the top level
         text += " - at `$`"
     return text
 

@@ -165,25 +165,25 @@ BASE = {"version": 0, "length": 3, "transform": [0, 0, 0]}
 @pytest.mark.parametrize(
     "data, message",
     [
-        ({"length": 3, "transform": [0, 0, 0], "shape": [2, 2]}, "missing the key 'version'"),
-        ({"version": 0, "transform": [0, 0, 0], "shape": [2, 2]}, "missing the key 'length'"),
-        ({"version": 0, "length": 3, "shape": [2, 2]}, "missing the key 'transform'"),
+        ({"length": 3, "transform": [0, 0, 0], "shape": [2, 2]}, r"missing required field `version` - at `\$`"),
+        ({"version": 0, "transform": [0, 0, 0], "shape": [2, 2]}, r"missing required field `length`"),
+        ({"version": 0, "length": 3, "shape": [2, 2]}, r"missing required field `transform`"),
         (BASE, "needs 'shape', 'segments'"),
-        ({**BASE, "version": 1, "shape": [2, 2]}, "version must be 0"),
-        ({**BASE, "length": -1, "shape": [2, 2]}, "length must be a finite number > 0"),
-        ({**BASE, "length": 0, "shape": [2, 2]}, "length must be a finite number > 0"),
-        ({**BASE, "length": "3", "shape": [2, 2]}, "length must be a number"),
-        ({**BASE, "length": True, "shape": [2, 2]}, "length must be a number"),
+        ({**BASE, "version": 1, "shape": [2, 2]}, r"Invalid enum value 1 - at `\$\.version`"),
+        ({**BASE, "length": -1, "shape": [2, 2]}, r"Expected `float` > 0\.0 - at `\$\.length`"),
+        ({**BASE, "length": 0, "shape": [2, 2]}, r"> 0\.0 - at `\$\.length`"),
+        ({**BASE, "length": "3", "shape": [2, 2]}, r"Expected `float`, got `str` - at `\$\.length`"),
+        ({**BASE, "length": True, "shape": [2, 2]}, r"got `bool` - at `\$\.length`"),
         ({**BASE, "transform": [0, 0], "shape": [2, 2]}, "transform"),
         ({**BASE, "transform": [0, 0, "x"], "shape": [2, 2]}, "transform"),
         ({**BASE, "shape": [2]}, "shape"),
-        ({**BASE, "shape": [2, 0]}, "shape entries must be >= 1"),
-        ({**BASE, "shape": [2.5, 2]}, "must be an integer"),
+        ({**BASE, "shape": [2, 0]}, r"Expected `int` >= 1 - at `\$\.shape\[1\]`"),
+        ({**BASE, "shape": [2.5, 2]}, r"Expected `int`, got `float` - at `\$\.shape\[0\]`"),
         ({**BASE, "shape": [1, 1]}, "at least one segment"),
-        ({**BASE, "segments": []}, "at least one segment"),
-        ({**BASE, "segments": "0 0 1 0"}, "list of"),
-        ({**BASE, "segments": [[0, 0, 1]]}, "row"),
-        ({**BASE, "segments": [[0, 0, 0.5, 0]]}, "integer grid coordinates"),
+        ({**BASE, "segments": []}, r"length >= 1 - at `\$\.segments`"),
+        ({**BASE, "segments": "0 0 1 0"}, r"got `str` - at `\$\.segments`"),
+        ({**BASE, "segments": [[0, 0, 1]]}, r"length 4, got 3 - at `\$\.segments\[0\]`"),
+        ({**BASE, "segments": [[0, 0, 0.5, 0]]}, r"Expected `int`, got `float` - at `\$\.segments\[0\]\[2\]`"),
         ({**BASE, "segments": [[0, 0, 0, 0]]}, "zero length"),
         ({**BASE, "segments": [[0, 0, 1, 1]]}, "diagonal"),
         ({**BASE, "segments": [[0, 0, 1, 0], [0, 0, 1, 0]]}, "duplicates"),
@@ -191,7 +191,7 @@ BASE = {"version": 0, "length": 3, "transform": [0, 0, 0]}
         ({**BASE, "segments": [[0, 1, 2, 1], [1, 0, 1, 2]]}, "cross or overlap"),
         ({**BASE, "segments": [[0, 0, 0, 2], [0, 1, 0, 3]]}, "passes through intersection"),
         ({**BASE, "segments": [[0, 0, 2, 0], [1, 0, 1, 1]]}, "passes through intersection"),
-        ({**BASE, "shape": [2, 2], "colour": "red"}, "unknown keys"),
+        ({**BASE, "shape": [2, 2], "colour": "red"}, "unknown field `colour`"),
     ],
 )
 def test_bad_rnd_is_rejected(data, message):
@@ -218,7 +218,7 @@ def test_bad_plaintext_is_rejected(text, message):
 
 
 def test_bad_json_and_file_errors_name_the_file(tmp_path):
-    with pytest.raises(ValueError, match="not valid JSON"):
+    with pytest.raises(ValueError, match="RND: Input data was truncated"):
         RoadNetwork.from_json_text("{")
     path = tmp_path / "bad.rnd"
     path.write_text("version: 0\nlength: 3\ntransform: 0 0 0\nsegments:\n0 0 1 1\n")

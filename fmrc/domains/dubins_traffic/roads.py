@@ -23,9 +23,13 @@ from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
+import msgspec
 import numpy as np
+from msgspec import Meta
+
+from ...config import ConfigError, decode
 
 Vertex = tuple[int, int]
 Segment = tuple[int, int, int, int]
@@ -114,6 +118,39 @@ def _interior_points(seg: Segment) -> Iterable[Vertex]:
     return ((x0 + k * dx, y0 + k * dy) for k in range(1, n))
 
 
+GridInt = Annotated[int, Meta(ge=1)]
+
+
+class RNDFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The RND object (JSON form; the plaintext form parses to the same keys)."""
+
+    version: Literal[0]
+    length: Annotated[float, Meta(gt=0, description="world length (m) of one grid edge")]
+    transform: Annotated[tuple[float, float, float], Meta(description="[x, y, theta]: rigid placement of the grid")]
+    shape: Annotated[tuple[GridInt, GridInt], Meta(description=(
+        "[rows, cols]; alone it denotes the complete grid; with segments it must agree"))] | None = None
+    segments: Annotated[list[tuple[int, int, int, int]], Meta(min_length=1, description=(
+        "[x0, y0, x1, y1] rows, integer grid coordinates, one road each"))] | None = None
+
+    def __post_init__(self) -> None:
+        if self.shape is None and self.segments is None:
+            raise ConfigError("RND needs 'shape', 'segments' or both")
+        self.network()  # segments and shape agree
+
+    def network(self) -> RoadNetwork:
+        try:
+            if self.segments is None:
+                assert self.shape is not None
+                return RoadNetwork.grid(*self.shape, self.length, self.transform)
+            segments = tuple(tuple(s) for s in self.segments)
+            return RoadNetwork(length=self.length, transform=self.transform, segments=segments,
+                               shape=self.shape if self.shape is not None else shape_of(segments))
+        except ConfigError:
+            raise
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+
+
 @dataclass(frozen=True)
 class RoadNetwork:
     """A validated RND; `segments` and `shape` are always both filled in.
@@ -180,54 +217,9 @@ class RoadNetwork:
         )
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> RoadNetwork:
+    def from_dict(cls, data: Mapping[str, Any], source: str = "RND") -> RoadNetwork:
         """Read the RND object of either container (already parsed)."""
-        if not isinstance(data, Mapping):
-            raise ValueError(f"an RND must be an object, got {type(data).__name__}")
-        unknown = sorted(set(data) - set(RND_KEYS))
-        if unknown:
-            raise ValueError(f"RND has unknown keys {unknown}; known keys are {list(RND_KEYS)}")
-        for key in ("version", "length", "transform"):
-            if key not in data:
-                raise ValueError(f"RND is missing the key '{key}'")
-        if "shape" not in data and "segments" not in data:
-            raise ValueError("RND needs 'shape', 'segments' or both")
-        version = as_int(data["version"], "RND version")
-        length = as_number(data["length"], "RND length")
-        transform = _number_list(data["transform"], 3, "RND transform [x, y, theta]")
-        shape: tuple[int, int] | None = None
-        if "shape" in data:
-            rows, cols = (
-                as_int(v, "RND shape entry") for v in _sized_list(data["shape"], 2, "RND shape [rows, cols]")
-            )
-            if rows < 1 or cols < 1:
-                raise ValueError(f"RND shape entries must be >= 1, got {[rows, cols]}")
-            shape = (rows, cols)
-        if "segments" not in data:
-            assert shape is not None
-            return cls(
-                length=length,
-                transform=transform,
-                segments=tuple(grid_segments(*shape)),
-                shape=shape,
-                version=version,
-                explicit_segments=False,
-            )
-        raw = data["segments"]
-        if not isinstance(raw, (list, tuple)):
-            raise ValueError(
-                f"RND segments must be a list of [x0, y0, x1, y1] rows, got {type(raw).__name__}"
-            )
-        segments = tuple(_segment_tuple(row, i) for i, row in enumerate(raw))
-        if not segments:
-            raise ValueError("RND segments is empty; a road network needs at least one segment")
-        return cls(
-            length=length,
-            transform=transform,
-            segments=segments,
-            shape=shape if shape is not None else shape_of(segments),
-            version=version,
-        )
+        return decode(data, RNDFile, source).network()
 
     # -- serialisation -------------------------------------------------------
 
@@ -248,11 +240,7 @@ class RoadNetwork:
 
     @classmethod
     def from_json_text(cls, text: str) -> RoadNetwork:
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"RND is not valid JSON: {exc}") from exc
-        return cls.from_dict(data)
+        return decode(text, RNDFile, "RND").network()
 
     def to_rnd_text(self, with_segments: bool | None = None) -> str:
         """Plaintext container: `key: value` lines, `segments:` last."""
@@ -403,7 +391,7 @@ def load_rnd(path: str | Path) -> RoadNetwork:
             return RoadNetwork.from_json_text(text)
         return RoadNetwork.from_rnd_text(text)
     except ValueError as exc:
-        raise ValueError(f"{p}: {exc}") from exc
+        raise ConfigError(f"{p}: {exc}") from None
 
 
 def save_rnd(network: RoadNetwork, path: str | Path, with_segments: bool | None = None) -> None:
