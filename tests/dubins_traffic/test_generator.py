@@ -211,13 +211,13 @@ def test_the_rules_example_instance_parses_with_defaults():
     [
         ({"goals": [[1, 0], [1, 0]]}, "distinct"),
         ({"goals": [[7, 7]]}, "not an intersection"),
-        ({"goals": []}, "at least one goal"),
-        ({"goals": [[0.5, 0]]}, "integer"),
-        ({"intersection_radius": 0}, "intersection_radius must be > 0"),
-        ({"umax": -1}, "umax must be > 0"),
+        ({"goals": []}, r"length >= 1 - at `\$\.goals`"),
+        ({"goals": [[0.5, 0]]}, r"Expected `int`, got `float` - at `\$\.goals\[0\]\[0\]`"),
+        ({"intersection_radius": 0}, r"Expected `float` > 0\.0 - at `\$\.intersection_radius`"),
+        ({"umax": -1}, r"Expected `float` > 0\.0 - at `\$\.umax`"),
         ({"vehicle": {"shape": "circle", "width": 1.0}}, "road width"),
         ({"e-agents": [{"type": "wander/wander", "name": "a"}, {"type": "x/y", "name": "a"}]}, "distinct"),
-        ({"colour": 1}, "unknown keys"),
+        ({"colour": 1}, r"unknown field `colour` - at `\$`"),
     ],
 )
 def test_bad_instances_are_rejected(change, message):
@@ -231,7 +231,7 @@ def test_bad_instances_are_rejected(change, message):
         ProblemInstance.from_dict({**base, **change})
     missing = dict(base)
     del missing["intersection_radius"]
-    with pytest.raises(ValueError, match="missing the key 'intersection_radius'"):
+    with pytest.raises(ValueError, match=r"missing required field `intersection_radius` - at `\$`"):
         ProblemInstance.from_dict(missing)
 
 
@@ -330,9 +330,9 @@ BASE_CONF = {
     "change, message",
     [
         ({"problem_domain": "integrator_chains"}, "problem_domain"),
-        ({"version": 1}, "version must be 0"),
+        ({"version": 1}, r"Invalid enum value 1 - at `\$\.version`"),
         ({"road_network": {}}, "exactly one of 'rnd' and 'road_network'"),
-        ({"rnd": None}, "must be an object"),
+        ({"rnd": None}, "exactly one of 'rnd' and 'road_network'"),
         ({"duration_bounds": [10, 5]}, "duration_bounds"),
         ({"duration_bounds": [0, 5]}, "duration_bounds"),
         ({"duration_bounds": 30}, "duration_bounds"),
@@ -343,15 +343,15 @@ BASE_CONF = {
         ({"umax": 0}, "umax"),
         ({"omega_max": "fast"}, "omega_max"),
         ({"sensing_radius": -2}, "sensing_radius"),
-        ({"e-agents": {"type": "wander/wander", "name": "agent0"}}, "e-agents must be a list"),
-        ({"e-agents": [{"type": "wander/wander"}]}, "'name' must be a non-empty string"),
+        ({"e-agents": {"type": "wander/wander", "name": "agent0"}}, r"Expected `array`, got `object` - at `\$\.e-agents`"),
+        ({"e-agents": [{"type": "wander/wander"}]}, r"missing required field `name` - at `\$\.e-agents\[0\]`"),
         ({"e-agents": [{"type": "wander/wander", "name": "ego"}]}, "not be 'ego'"),
-        ({"e-agents": [{"type": "wander/wander", "name": "a/b"}]}, "must start with a letter"),
-        ({"e-agents": [{"type": "w/w", "name": "a", "params": []}]}, "params must be an object"),
-        ({"e-agents": [{"type": "w/w", "name": "a", "colour": 1}]}, "unknown keys"),
+        ({"e-agents": [{"type": "wander/wander", "name": "a/b"}]}, r"matching regex .* - at `\$\.e-agents\[0\]\.name`"),
+        ({"e-agents": [{"type": "w/w", "name": "a", "params": []}]}, r"Expected `object`, got `array` - at `\$\.e-agents\[0\]\.params`"),
+        ({"e-agents": [{"type": "w/w", "name": "a", "colour": 1}]}, r"unknown field `colour` - at `\$\.e-agents\[0\]`"),
         ({"e-agents": [{"type": "w/w", "name": "a"}], "number_e_agents_bounds": [0, 2]}, "exceeds"),
         ({"vehicle": {"shape": "rectangle", "length": 0.5, "width": 0.9}}, "road width"),
-        ({"e_agents": []}, "unknown keys"),
+        ({"e_agents": []}, r"unknown field `e_agents` - at `\$`"),
     ],
 )
 def test_bad_trialconfs_are_rejected(change, message):
@@ -367,7 +367,7 @@ def test_bad_trialconfs_are_rejected(change, message):
         ({"keep_fraction": 2}, "keep_fraction"),
         ({"length": -3}, "length"),
         ({"transform": [0, 0]}, "transform"),
-        ({"size": 3}, "unknown keys"),
+        ({"size": 3}, r"road_network: Object contains unknown field `size` - at `\$`"),
     ],
 )
 def test_bad_road_network_params_are_rejected(params, message):

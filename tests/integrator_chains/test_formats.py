@@ -44,9 +44,11 @@ def test_reference_results_instances_and_trialconf_load():
     assert ref.duration_bounds == (15, 25)
 
 
-def test_unknown_instance_keys_are_kept_for_newer_tools():
+def test_the_spec_key_is_kept_and_other_keys_are_refused():
     obj = dict(RULES_EXAMPLE, spec={"form": 8})
     assert ProblemInstance.from_json(obj).to_json()["spec"] == {"form": 8}
+    with pytest.raises(ValueError, match=r"unknown field `specs` - at `\$`"):
+        ProblemInstance.from_json(dict(RULES_EXAMPLE, specs={"form": 8}))
 
 
 @pytest.mark.parametrize("change, message", [
@@ -57,24 +59,30 @@ def test_unknown_instance_keys_are_kept_for_newer_tools():
     ({"version": 3}, "version"),
     ({"Y": {"H": [[1, 0]], "K": [1, 2]}}, "rows but K has"),
     ({"U": {"H": [[1]], "K": [1]}}, "dimension"),
-    ({"goals": [{"H": [[1, 0]], "K": [1]}]}, "string label"),
+    ({"goals": [{"H": [[1, 0]], "K": [1]}]}, r"missing required field `label` - at `\$\.goals\[0\]`"),
+    ({"period": 0}, r"Expected `float` > 0\.0 - at `\$\.period`"),
+    ({"colour": 1}, r"unknown field `colour` - at `\$`"),
 ])
 def test_bad_instances_are_refused_with_a_reason(change, message):
     with pytest.raises(ValueError, match=message):
         ProblemInstance.from_json({**RULES_EXAMPLE, **change})
-    with pytest.raises(ValueError, match="not JSON"):
+    with pytest.raises(ValueError, match="problem instance: JSON is malformed"):
         ProblemInstance.from_json("{oops")
 
 
 @pytest.mark.parametrize("conf, message", [
-    ({"problem_domain": "dubins_traffic"}, "dubins_traffic"),
-    ({"number_trials": -2}, "number_trials"),
-    ({"period_bounds": [0.05, 0.01]}, "above"),
-    ({"output_dim_bounds": [1.5, 2]}, "integers"),
-    ({"output_dim_bounds": [0, 2]}, "below"),
-    ({"Y": [-3]}, "positive"),
-    ({"U": [1, 2]}, "meaning"),
-    ({"duration_bounds": "long"}, "two numbers"),
+    ({"problem_domain": "dubins_traffic"}, r"Invalid enum value 'dubins_traffic' - at `\$\.problem_domain`"),
+    ({"number_trials": -2}, r"Expected `int` >= 0 - at `\$\.number_trials`"),
+    ({"period_bounds": [0.05, 0.01]}, "period_bounds: low 0.05 is above high 0.01"),
+    ({"output_dim_bounds": [1.5, 2]}, r"Expected `int`, got `float` - at `\$\.output_dim_bounds\[0\]`"),
+    ({"output_dim_bounds": [0, 2]}, r"Expected `int` >= 1 - at `\$\.output_dim_bounds\[0\]`"),
+    ({"Y": [-3]}, r"Expected `float` > 0\.0 - at `\$\.Y\[0\]`"),
+    ({"U": [1, 2]}, r"length <= 1 - at `\$\.U`"),
+    ({"duration_bounds": "long"}, r"Expected `array`, got `str` - at `\$\.duration_bounds`"),
+    ({"unrealizable_ratio": 1.5}, r"Expected `float` <= 1\.0 - at `\$\.unrealizable_ratio`"),
+    ({"max_execution_time": 0}, r"Expected `float` > 0\.0 - at `\$\.max_execution_time`"),
+    ({"spec_forms": [6]}, r"Invalid enum value 6 - at `\$\.spec_forms\[0\]`"),
+    ({"number_trails": 3}, r"unknown field `number_trails` - at `\$`"),
 ])
 def test_bad_trials_configurations_are_refused(conf, message):
     with pytest.raises(ValueError, match=message):
@@ -82,7 +90,7 @@ def test_bad_trials_configurations_are_refused(conf, message):
 
 
 def test_missing_trialconf_file_is_a_clear_error(tmp_path):
-    with pytest.raises(ValueError, match="cannot read"):
+    with pytest.raises(FileNotFoundError, match="absent.json"):
         TrialsConfig.load(tmp_path / "absent.json")
 
 

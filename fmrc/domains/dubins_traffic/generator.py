@@ -45,18 +45,20 @@ first k listed e-agents, k uniform; default all of them), and
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
+import msgspec
 import numpy as np
+from msgspec import Meta
 
 from fmrc.domains.dubins_traffic.collision import CarBody
-from fmrc.domains.dubins_traffic.roads import RoadNetwork, Vertex, as_int, as_number, grid_segments, load_rnd
+from fmrc.config import ConfigError, decode, load_config
+from fmrc.domains.dubins_traffic.roads import RNDFile, RoadNetwork, Vertex, as_number, grid_segments, load_rnd
 
 PROBLEM_DOMAIN = "dubins_traffic"
 DEFAULT_UMAX = 0.7
@@ -153,31 +155,7 @@ class RoadNetworkParams:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RoadNetworkParams:
-        _check_keys(data, {f.name for f in cls.__dataclass_fields__.values()}, "road_network")
-        defaults = cls()
-        rows = _int_bounds(data.get("rows_bounds", defaults.rows_bounds), "road_network rows_bounds", 1)
-        cols = _int_bounds(data.get("cols_bounds", defaults.cols_bounds), "road_network cols_bounds", 1)
-        if rows[0] * cols[0] < 2:
-            raise ValueError("road_network bounds allow a 1 x 1 grid, which has no road")
-        keep = _number_bounds(
-            data.get("keep_fraction", defaults.keep_fraction), "road_network keep_fraction", 0.0
-        )
-        if keep[1] > 1:
-            raise ValueError(f"road_network keep_fraction must be in [0, 1], got {list(keep)}")
-        length = as_number(data.get("length", defaults.length), "road_network length")
-        if length <= 0:
-            raise ValueError(f"road_network length must be > 0, got {length}")
-        transform = data.get("transform")
-        if transform is not None:
-            if not isinstance(transform, (list, tuple)) or len(transform) != 3:
-                raise ValueError(f"road_network transform must be [x, y, theta] or null, got {transform!r}")
-            transform = tuple(as_number(v, "road_network transform") for v in transform)
-        max_translation = as_number(
-            data.get("max_translation", defaults.max_translation), "road_network max_translation"
-        )
-        if max_translation < 0:
-            raise ValueError(f"road_network max_translation must be >= 0, got {max_translation}")
-        return cls(rows, cols, keep, length, transform, max_translation)
+        return decode(data, RoadNetworkFile, "road_network").params()
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -204,6 +182,169 @@ class RoadNetworkParams:
         )
 
 
+# -- the file formats (one Struct each; defaults and constraints live here) -----------
+
+Positive = Annotated[float, Meta(gt=0)]
+CountBounds = Annotated[tuple[Annotated[int, Meta(ge=0)], Annotated[int, Meta(ge=0)]], Meta(description="[lo, hi]")]
+PositiveBounds = Annotated[tuple[Annotated[int, Meta(ge=1)], Annotated[int, Meta(ge=1)]], Meta(description="[lo, hi]")]
+Pose = tuple[float, float, float]
+Fraction = Annotated[float, Meta(ge=0, le=1)]
+
+
+def _ordered(struct: msgspec.Struct) -> None:
+    """Every ``[lo, hi]`` field of `struct` has lo <= hi."""
+    for f in msgspec.structs.fields(struct):
+        value = getattr(struct, f.name)
+        if isinstance(value, tuple) and len(value) == 2 and value[0] > value[1]:
+            raise ConfigError(f"{f.encode_name}: lo {value[0]} is above hi {value[1]}")
+
+
+def _range(value: float | list[float]) -> tuple[float, float]:
+    """A number r means [r, r]."""
+    return (float(value[0]), float(value[1])) if isinstance(value, list) else (float(value), float(value))
+
+
+class CircleFile(msgspec.Struct, tag_field="shape", tag="circle", forbid_unknown_fields=True):
+    width: Annotated[Positive, Meta(description="diameter (m)")]
+
+
+class RectangleFile(msgspec.Struct, tag_field="shape", tag="rectangle", forbid_unknown_fields=True):
+    length: Annotated[Positive, Meta(description="length (m), along the heading")]
+    width: Annotated[Positive, Meta(description="width (m)")]
+
+
+VehicleFile = Annotated[CircleFile | RectangleFile, Meta(description=(
+    '{"shape": "circle", "width": w} or {"shape": "rectangle", "length": l, "width": w}; '
+    "default a 0.3 m circle"))]
+
+
+def _vehicle(v: CircleFile | RectangleFile) -> CarBody:
+    return CarBody.circle(v.width) if isinstance(v, CircleFile) else CarBody.rectangle(v.length, v.width)
+
+
+def _vehicle_file(body: CarBody) -> CircleFile | RectangleFile:
+    return CircleFile(body.width) if body.shape == "circle" else RectangleFile(body.length, body.width)
+
+
+class EAgentFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    name: Annotated[str, Meta(pattern=_NAME.pattern, description=f"namespace of the car (not {EGO!r})")]
+    type: Annotated[str, Meta(min_length=1, description='launcher, e.g. "wander/wander"')]
+    strategy: Annotated[str, Meta(min_length=1, description=(
+        "default: the executable part of type"))] | None = None
+    params: Annotated[dict[str, Any], Meta(description="passed to the strategy")] = {}
+
+    def __post_init__(self) -> None:
+        if self.name == EGO:
+            raise ConfigError(f"e-agent name must not be {EGO!r}")
+
+
+class RoadNetworkFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The ``road_network`` key: sizes of the random network drawn for each trial."""
+
+    rows_bounds: PositiveBounds = (3, 5)
+    cols_bounds: PositiveBounds = (3, 5)
+    # a number or [lo, hi] drawn per trial: fraction of the non-tree grid edges kept
+    keep_fraction: Fraction | Annotated[list[Fraction], Meta(min_length=2, max_length=2)] = 0.5
+    length: Annotated[Positive, Meta(description="grid edge length (m)")] = 3.0
+    transform: Annotated[Pose, Meta(description="[x, y, theta]; null: a random placement")] | None = None
+    max_translation: Annotated[float, Meta(ge=0, description="bound of the random translation (m)")] = 10.0
+
+    def __post_init__(self) -> None:
+        _ordered(self)
+        lo, hi = _range(self.keep_fraction)
+        if lo > hi:
+            raise ConfigError(f"keep_fraction: lo {lo} is above hi {hi}")
+        if self.rows_bounds[0] * self.cols_bounds[0] < 2:
+            raise ConfigError("road_network bounds allow a 1 x 1 grid, which has no road")
+
+    def params(self) -> RoadNetworkParams:
+        return RoadNetworkParams(self.rows_bounds, self.cols_bounds, _range(self.keep_fraction), self.length,
+                                 self.transform, self.max_translation)
+
+
+EAgents = Annotated[list[EAgentFile], Meta(description="the adversaries: [{name, type, strategy, params}]")]
+# a number or [lo, hi] drawn per trial (a list: msgspec 0.23 crashes on `float | tuple[Annotated...]`)
+Rate = Positive | Annotated[list[Positive], Meta(min_length=2, max_length=2)]
+
+
+class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """A problem instance (see the module docstring)."""
+
+    version: Literal[0]
+    goals: Annotated[list[tuple[int, int]], Meta(min_length=1, description="[x, y] intersections to visit")]
+    rnd: RNDFile
+    intersection_radius: Annotated[Positive, Meta(description="labelling radius (m) of an intersection")]
+    umax: Annotated[Positive, Meta(description="|u| bound (m/s)")] = DEFAULT_UMAX
+    omega_max: Annotated[Positive, Meta(description="|omega| bound (rad/s)")] = DEFAULT_OMEGA_MAX
+    vehicle: VehicleFile = msgspec.field(default_factory=lambda: _vehicle_file(DEFAULT_VEHICLE))
+    sensing_radius: Annotated[Positive, Meta(description="range (m) within which other cars are known")] = \
+        DEFAULT_SENSING_RADIUS
+    e_agents: EAgents = msgspec.field(default_factory=list, name="e-agents")
+    spawn: Annotated[dict[str, Pose], Meta(description="{car: [x, y, theta]} at the trial start")] | None = None
+
+    def __post_init__(self) -> None:
+        self.instance()
+
+    def instance(self) -> ProblemInstance:
+        try:
+            return ProblemInstance(
+                goals=tuple(self.goals), rnd=self.rnd.network(), intersection_radius=self.intersection_radius,
+                umax=self.umax, omega_max=self.omega_max, vehicle=_vehicle(self.vehicle),
+                sensing_radius=self.sensing_radius, e_agents=_e_agents(self.e_agents), spawn=self.spawn)
+        except ConfigError:
+            raise
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+
+
+class TrialsConfFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """A trials configuration (see the module docstring); exactly one of rnd and road_network."""
+
+    version: Literal[0]
+    problem_domain: Literal["dubins_traffic"]
+    rnd: Annotated[RNDFile | str, Meta(description=(
+        "the road network, or the path of a .json/.rnd file relative to this file"))] | None = None
+    road_network: RoadNetworkFile | None = None
+    e_agents: EAgents = msgspec.field(default_factory=list, name="e-agents")
+    number_trials: Annotated[int, Meta(ge=0, description="absent: run until stopped")] | None = None
+    duration_bounds: Annotated[PositiveBounds, Meta(description="[lo, hi] trial duration (s), hidden")] = \
+        DEFAULT_DURATION_BOUNDS
+    number_goals_bounds: Annotated[PositiveBounds, Meta(description=(
+        "[lo, hi] goals per trial, clipped to the intersections"))] = DEFAULT_NUMBER_GOALS_BOUNDS
+    intersection_radius: Positive = DEFAULT_INTERSECTION_RADIUS
+    umax: Rate = DEFAULT_UMAX
+    omega_max: Rate = DEFAULT_OMEGA_MAX
+    vehicle: VehicleFile = msgspec.field(default_factory=lambda: _vehicle_file(DEFAULT_VEHICLE))
+    sensing_radius: Positive = DEFAULT_SENSING_RADIUS
+    number_e_agents_bounds: Annotated[CountBounds, Meta(description=(
+        "[lo, hi]: each trial uses the first k listed e-agents; absent: all"))] | None = None
+
+    def __post_init__(self) -> None:
+        _ordered(self)
+        for key in ("umax", "omega_max"):
+            lo, hi = _range(getattr(self, key))
+            if lo > hi:
+                raise ConfigError(f"{key}: lo {lo} is above hi {hi}")
+        if (self.rnd is None) == (self.road_network is None):
+            raise ConfigError("a trials configuration needs exactly one of 'rnd' and 'road_network'")
+
+    def config(self, base_dir: str | Path | None = None) -> TrialsConfig:
+        rnd = self.rnd.network() if isinstance(self.rnd, RNDFile) else None
+        if isinstance(self.rnd, str):
+            path = Path(self.rnd)
+            rnd = load_rnd(path if path.is_absolute() or base_dir is None else Path(base_dir) / path)
+        try:
+            return TrialsConfig(
+                rnd=rnd, road_network=None if self.road_network is None else self.road_network.params(),
+                e_agents=_e_agents(self.e_agents), number_trials=self.number_trials,
+                duration_bounds=self.duration_bounds, number_goals_bounds=self.number_goals_bounds,
+                intersection_radius=self.intersection_radius, umax=_range(self.umax),
+                omega_max=_range(self.omega_max), vehicle=_vehicle(self.vehicle), sensing_radius=self.sensing_radius,
+                number_e_agents_bounds=self.number_e_agents_bounds)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+
+
 # -- e-agents, instances, trials configuration --------------------------------------
 
 
@@ -218,38 +359,22 @@ class EAgentSpec:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> EAgentSpec:
-        if not isinstance(data, Mapping):
-            raise ValueError(f"an e-agent must be an object {{'type', 'name'}}, got {data!r}")
-        _check_keys(data, {"name", "type", "strategy", "params"}, "e-agent")
-        for key in ("type", "name"):
-            if not isinstance(data.get(key), str) or not data[key]:
-                raise ValueError(f"e-agent {key!r} must be a non-empty string, got {data.get(key)!r}")
-        name, type_ = data["name"], data["type"]
-        if not _NAME.match(name) or name == EGO:
-            raise ValueError(
-                f"e-agent name {name!r} must start with a letter, use only letters, digits, '_' and '-', "
-                f"and not be {EGO!r}"
-            )
-        strategy = data.get("strategy", type_.rsplit("/", 1)[-1])
-        if not isinstance(strategy, str) or not strategy:
-            raise ValueError(f"e-agent {name!r} strategy must be a non-empty string, got {strategy!r}")
-        params = data.get("params", {})
-        if not isinstance(params, Mapping):
-            raise ValueError(f"e-agent {name!r} params must be an object, got {params!r}")
-        return cls(name, type_, strategy, dict(params))
+        return cls.from_file(decode(data, EAgentFile, "e-agent"))
+
+    @classmethod
+    def from_file(cls, f: EAgentFile) -> EAgentSpec:
+        return cls(f.name, f.type, f.strategy or f.type.rsplit("/", 1)[-1], dict(f.params))
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "type": self.type, "strategy": self.strategy, "params": dict(self.params)}
 
 
-def _e_agents(value: Any) -> tuple[EAgentSpec, ...]:
-    if not isinstance(value, (list, tuple)):
-        raise ValueError(f"e-agents must be a list of {{'type', 'name'}} objects, got {value!r}")
-    agents = tuple(EAgentSpec.from_dict(a) for a in value)
+def _e_agents(files: Sequence[EAgentFile]) -> tuple[EAgentSpec, ...]:
+    agents = tuple(EAgentSpec.from_file(f) for f in files)
     names = [a.name for a in agents]
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
-        raise ValueError(f"e-agent names must be distinct, repeated: {duplicates}")
+        raise ConfigError(f"e-agent names must be distinct, repeated: {duplicates}")
     return agents
 
 
@@ -307,48 +432,8 @@ class ProblemInstance:
         _check_fits(self.rnd.length, self.vehicle)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> ProblemInstance:
-        if not isinstance(data, Mapping):
-            raise ValueError(f"a problem instance must be an object, got {type(data).__name__}")
-        _check_keys(
-            data,
-            {
-                "version",
-                "goals",
-                "rnd",
-                "intersection_radius",
-                "umax",
-                "omega_max",
-                "vehicle",
-                "sensing_radius",
-                "e-agents",
-                "spawn",
-            },
-            "problem instance",
-        )
-        for key in ("version", "goals", "rnd", "intersection_radius"):
-            if key not in data:
-                raise ValueError(f"problem instance is missing the key '{key}'")
-        goals = data["goals"]
-        if not isinstance(goals, (list, tuple)):
-            raise ValueError(f"goals must be a list of [x, y], got {goals!r}")
-        parsed_goals = []
-        for g in goals:
-            if not isinstance(g, (list, tuple)) or len(g) != 2:
-                raise ValueError(f"a goal must be [x, y], got {g!r}")
-            parsed_goals.append((as_int(g[0], "goal x"), as_int(g[1], "goal y")))
-        return cls(
-            goals=tuple(parsed_goals),
-            rnd=RoadNetwork.from_dict(data["rnd"]),
-            intersection_radius=as_number(data["intersection_radius"], "intersection_radius"),
-            umax=as_number(data.get("umax", DEFAULT_UMAX), "umax"),
-            omega_max=as_number(data.get("omega_max", DEFAULT_OMEGA_MAX), "omega_max"),
-            vehicle=CarBody.from_dict(data["vehicle"]) if "vehicle" in data else DEFAULT_VEHICLE,
-            sensing_radius=as_number(data.get("sensing_radius", DEFAULT_SENSING_RADIUS), "sensing_radius"),
-            e_agents=_e_agents(data.get("e-agents", [])),
-            version=as_int(data["version"], "problem instance version"),
-            spawn=data.get("spawn"),
-        )
+    def from_dict(cls, data: Mapping[str, Any], source: str = "problem instance") -> ProblemInstance:
+        return decode(data, InstanceFile, source).instance()
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -363,13 +448,6 @@ class ProblemInstance:
             "e-agents": [a.to_dict() for a in self.e_agents],
             **({"spawn": {k: list(v) for k, v in self.spawn.items()}} if self.spawn is not None else {}),
         }
-
-
-_TRIALCONF_KEYS = {
-    "version", "problem_domain", "rnd", "road_network", "e-agents", "number_trials", "duration_bounds",
-    "number_goals_bounds", "intersection_radius", "umax", "omega_max", "vehicle", "sensing_radius",
-    "number_e_agents_bounds",
-}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -404,57 +482,10 @@ class TrialsConfig:
             )
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], base_dir: str | Path | None = None) -> TrialsConfig:
+    def from_dict(cls, data: Mapping[str, Any], base_dir: str | Path | None = None,
+                  source: str = "trials configuration") -> TrialsConfig:
         """Read a configuration; a string `rnd` is a file path relative to `base_dir`."""
-        if not isinstance(data, Mapping):
-            raise ValueError(f"a trials configuration must be an object, got {type(data).__name__}")
-        _check_keys(data, _TRIALCONF_KEYS, "trials configuration")
-        if "version" not in data:
-            raise ValueError("trials configuration is missing the key 'version'")
-        version = as_int(data["version"], "trials configuration version")
-        if version != 0:
-            raise ValueError(f"trials configuration version must be 0, got {version}")
-        if data.get("problem_domain") != PROBLEM_DOMAIN:
-            raise ValueError(f"problem_domain must be {PROBLEM_DOMAIN!r}, got {data.get('problem_domain')!r}")
-        rnd = None
-        if "rnd" in data:
-            raw = data["rnd"]
-            if isinstance(raw, str):
-                path = Path(raw)
-                rnd = load_rnd(path if path.is_absolute() or base_dir is None else Path(base_dir) / path)
-            else:
-                rnd = RoadNetwork.from_dict(raw)
-        road_network = RoadNetworkParams.from_dict(data["road_network"]) if "road_network" in data else None
-        number_trials = data.get("number_trials")
-        if number_trials is not None:
-            number_trials = as_int(number_trials, "number_trials")
-            if number_trials < 0:
-                raise ValueError(f"number_trials must be >= 0, got {number_trials}")
-        return cls(
-            rnd=rnd,
-            road_network=road_network,
-            e_agents=_e_agents(data.get("e-agents", [])),
-            number_trials=number_trials,
-            duration_bounds=_int_bounds(
-                data.get("duration_bounds", DEFAULT_DURATION_BOUNDS), "duration_bounds", 1
-            ),
-            number_goals_bounds=_int_bounds(
-                data.get("number_goals_bounds", DEFAULT_NUMBER_GOALS_BOUNDS), "number_goals_bounds", 1
-            ),
-            intersection_radius=_positive(
-                data.get("intersection_radius", DEFAULT_INTERSECTION_RADIUS), "intersection_radius"
-            ),
-            umax=_number_bounds(data.get("umax", DEFAULT_UMAX), "umax", 0.0, strict=True),
-            omega_max=_number_bounds(data.get("omega_max", DEFAULT_OMEGA_MAX), "omega_max", 0.0, strict=True),
-            vehicle=CarBody.from_dict(data["vehicle"]) if "vehicle" in data else DEFAULT_VEHICLE,
-            sensing_radius=_positive(data.get("sensing_radius", DEFAULT_SENSING_RADIUS), "sensing_radius"),
-            number_e_agents_bounds=(
-                _int_bounds(data["number_e_agents_bounds"], "number_e_agents_bounds", 0)
-                if "number_e_agents_bounds" in data
-                else None
-            ),
-            version=version,
-        )
+        return decode(data, TrialsConfFile, source).config(base_dir)
 
     def to_dict(self) -> dict[str, Any]:
         """The configuration with `rnd` inlined, so that a results file is self-contained."""
@@ -484,10 +515,9 @@ def load_trialconf(path: str | Path) -> TrialsConfig:
     """Read a JSON trials configuration; a relative `rnd` path is relative to the file."""
     p = Path(path)
     try:
-        data = json.loads(p.read_text())
-        return TrialsConfig.from_dict(data, base_dir=p.parent)
-    except ValueError as exc:
-        raise ValueError(f"{p}: {exc}") from exc
+        return load_config(p, TrialsConfFile).config(base_dir=p.parent)
+    except ConfigError as exc:
+        raise ConfigError(exc.args[0] if str(exc).startswith(str(p)) else f"{p}: {exc}") from None
 
 
 def random_instance(conf: TrialsConfig, seed: Seed) -> ProblemInstance:
@@ -528,46 +558,6 @@ def draw_trial(conf: TrialsConfig, seed: int) -> TrialDraw:
 
 
 # -- validation helpers --------------------------------------------------------------
-
-
-def _check_keys(data: Mapping[str, Any], allowed: set[str], what: str) -> None:
-    unknown = sorted(set(data) - allowed)
-    if unknown:
-        raise ValueError(f"{what} has unknown keys {unknown}; known keys are {sorted(allowed)}")
-
-
-def _positive(value: Any, what: str) -> float:
-    number = as_number(value, what)
-    if number <= 0:
-        raise ValueError(f"{what} must be > 0, got {value!r}")
-    return number
-
-
-def _pair(value: Any, what: str) -> Sequence[Any]:
-    if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise ValueError(f"{what} must be [lo, hi], got {value!r}")
-    return value
-
-
-def _int_bounds(value: Any, what: str, minimum: int) -> tuple[int, int]:
-    lo, hi = (as_int(v, what) for v in _pair(value, what))
-    if lo < minimum or lo > hi:
-        raise ValueError(f"{what} must be [lo, hi] with {minimum} <= lo <= hi, got {list(value)}")
-    return (lo, hi)
-
-
-def _number_bounds(value: Any, what: str, minimum: float, strict: bool = False) -> tuple[float, float]:
-    """A number r (meaning [r, r]) or [lo, hi], with lo >= minimum (> when strict)."""
-    if isinstance(value, (list, tuple)):
-        lo, hi = (as_number(v, what) for v in _pair(value, what))
-    else:
-        lo = hi = as_number(value, what)
-    if lo < minimum or (strict and lo == minimum) or lo > hi:
-        bound = ">" if strict else ">="
-        raise ValueError(
-            f"{what} must be a number or [lo, hi] with lo <= hi and lo {bound} {minimum}, got {value!r}"
-        )
-    return (lo, hi)
 
 
 def _bounds_out(bounds: tuple[float, float]) -> float | list[float]:
