@@ -113,7 +113,7 @@ def test_scores_the_2016_rule_the_weights_and_curves():
     assert rule_2016({**crit, "started": False}) == 0
     assert weighted_score(crit) == pytest.approx(-0.1 + 10 - 1.0 - 0.1)
     assert weighted_score(crit, {"lane_departures": 0.0}) == pytest.approx(-0.1 + 10 - 0.1)
-    with pytest.raises(ValueError, match="unknown criteria"):
+    with pytest.raises(ValueError, match=r"weights: Object contains unknown field `speed` - at `\$`"):
         weighted_score(crit, {"speed": 1})
     trial = simulated_trial(seconds=5, ego="still")
     scores = score_results([{"trials": [trial, trial]}])

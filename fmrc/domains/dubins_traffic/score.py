@@ -11,9 +11,9 @@ core when the report is missing):
 5. ``off_road_fraction``: time with the ego car's centre off every road / trial time.
 6. ``wrong_lane_fraction``: time against the traffic when its lane was not blocked / trial time.
 
-The weighted score is sum_i weight_i * criterion_i with ``DEFAULT_WEIGHTS``
-(costs negative, goals positive); pass ``rules={"weights": {...}}`` to change
-any of them.  The organisers' 2016 rule per trial: -1 if the ego car collided
+The weighted score is sum_i weight_i * criterion_i with the weights of
+``Weights`` (costs negative, goals positive); a rules file
+``{"version": 0, "weights": {...}}`` (``Rules``) changes any of them.  The organisers' 2016 rule per trial: -1 if the ego car collided
 with a vehicle, else (#e-agents x rows x cols x unique goal visits) /
 max(1, seconds off-road), where a unique goal visit is an entry into a goal
 other than the last goal entered (so shuttling between goals counts, idling
@@ -24,20 +24,50 @@ criterion and score grouped by the number of e-agents and by the road size.
 from __future__ import annotations
 
 from collections import defaultdict
-from typing import Any
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
 
+import msgspec
 import numpy as np
+
+from ...config import decode, dump, load_config
 
 CRITERIA = ("time_to_begin_s", "collisions", "goals_fraction", "lane_departures", "off_road_fraction",
             "wrong_lane_fraction")
-DEFAULT_WEIGHTS = {
-    "time_to_begin_s": -0.1,
-    "collisions": -10.0,
-    "goals_fraction": 10.0,
-    "lane_departures": -0.5,
-    "off_road_fraction": -10.0,
-    "wrong_lane_fraction": -10.0,
-}
+
+
+class Weights(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Weight of each criterion in the weighted score (costs negative, goals positive)."""
+
+    time_to_begin_s: float = -0.1
+    collisions: float = -10.0
+    goals_fraction: float = 10.0
+    lane_departures: float = -0.5
+    off_road_fraction: float = -10.0
+    wrong_lane_fraction: float = -10.0
+
+
+assert tuple(f.name for f in msgspec.structs.fields(Weights)) == CRITERIA
+
+
+class Rules(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The rules file of ``fmrc score`` for Dubins traffic; every key optional."""
+
+    version: Literal[0] = 0
+    weights: Weights = msgspec.field(default_factory=Weights)
+
+
+DEFAULT_WEIGHTS = dump(Weights())
+
+
+def load_rules(rules: str | Path | Mapping[str, Any] | None) -> dict[str, Any]:
+    """The rules (a file or a dict; None: the defaults) checked by ``Rules``, as a dict."""
+    if rules is None:
+        return dump(Rules())
+    if isinstance(rules, Mapping):
+        return dump(decode(dict(rules), Rules, "rules"))
+    return dump(load_config(rules, Rules))
 
 
 def monitor_summary(record: dict) -> dict[str, Any]:
@@ -79,10 +109,7 @@ def trial_criteria(record: dict) -> dict[str, Any]:
 def weighted_score(criteria: dict[str, Any], weights: dict[str, float] | None = None) -> float | None:
     if not criteria["started"]:
         return None
-    w = {**DEFAULT_WEIGHTS, **(weights or {})}
-    unknown = sorted(set(w) - set(CRITERIA))
-    if unknown:
-        raise ValueError(f"unknown criteria in weights: {unknown}; known: {list(CRITERIA)}")
+    w = dump(decode(weights or {}, Weights, "weights"))
     return float(sum(w[c] * criteria[c] for c in CRITERIA))
 
 
@@ -103,8 +130,9 @@ def score_trial(record: dict, rules: dict | None = None) -> dict[str, Any]:
     return c
 
 
-def score_results(results: list[dict], rules: dict | None = None) -> dict[str, Any]:
+def score_results(results: list[dict], rules: str | Path | Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Scores of whole results files (dicts as `fmrc.results.load` returns them)."""
+    rules = load_rules(rules)
     trials = [score_trial(t, rules) for r in results for t in r["trials"] if t.get("end_reason") != "restart"]
     started = [t for t in trials if t["started"]]
     totals = {
@@ -117,7 +145,7 @@ def score_results(results: list[dict], rules: dict | None = None) -> dict[str, A
         "wrong_lane_unnecessary_s": float(sum(t["wrong_lane_fraction"] * t["duration_s"] for t in started)),
         "lane_departures": int(sum(t["lane_departures"] for t in started)),
     }
-    return {"weights": {**DEFAULT_WEIGHTS, **((rules or {}).get("weights") or {})}, "trials": trials,
+    return {"weights": rules["weights"], "trials": trials,
             "totals": totals, "curves": {"e_agents": curve(started, lambda t: t["e_agents"]),
                                          "road_size": curve(started, lambda t: f"{t['rows']}x{t['cols']}")}}
 
