@@ -65,8 +65,9 @@ def fields_table(type_: type, prefix: str = "") -> list[tuple[str, str, str, str
     for f in msgspec.structs.fields(type_):
         key = prefix + f.encode_name
         hint = hints[f.name]
-        rows.append((key, _default(f), _constraint(hint), _description(hint)))
         inner = _struct_in(hint)
+        rows.append((key, "see below" if inner and not inner[1] else _default(f), _constraint(hint),
+                     _description(hint)))
         if inner is not None:
             rows += fields_table(inner[0], key + ("[]." if inner[1] else "."))
     return rows
@@ -83,8 +84,6 @@ def _default(f: msgspec.structs.FieldInfo) -> str:
     if f.required:
         return "required"
     value = f.default if f.default is not msgspec.NODEFAULT else f.default_factory()
-    if isinstance(value, msgspec.Struct):
-        return "see below"
     return "`" + json.dumps(dump(value)) + "`" if value is not None else "absent"
 
 
@@ -113,7 +112,7 @@ def _constraint(hint: Any) -> str:
 
 
 def _description(hint: Any) -> str:
-    return " ".join(m.description for m in _metas(hint)[:1] if m.description) or ""
+    return next((m.description for m in _metas(hint) if m.description), "")
 
 
 def _type_name(hint: Any) -> str:
@@ -139,14 +138,14 @@ def _type_name(hint: Any) -> str:
 
 
 def _struct_in(hint: Any) -> tuple[type, bool] | None:
-    """The Struct type inside `hint` (and whether it sits in a list), if any."""
+    """The one Struct type inside `hint` (and whether it sits in a list), if any; a union of
+    several Structs (a tagged union) is documented on its own."""
     if typing.get_origin(hint) is typing.Annotated:
         hint = typing.get_args(hint)[0]
     if isinstance(hint, type) and issubclass(hint, msgspec.Struct):
         return hint, False
     origin = typing.get_origin(hint)
-    for arg in typing.get_args(hint):
-        found = _struct_in(arg)
-        if found is not None:
-            return found[0], found[1] or origin in (list, tuple)
-    return None
+    found = [f for f in map(_struct_in, typing.get_args(hint)) if f is not None]
+    if len(found) != 1:
+        return None
+    return found[0][0], found[0][1] or origin in (list, tuple)

@@ -241,10 +241,11 @@ class EAgentFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 class RoadNetworkFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """The ``road_network`` key: sizes of the random network drawn for each trial."""
 
-    rows_bounds: PositiveBounds = (3, 5)
-    cols_bounds: PositiveBounds = (3, 5)
+    rows_bounds: Annotated[PositiveBounds, Meta(description="[lo, hi] grid rows")] = (3, 5)
+    cols_bounds: Annotated[PositiveBounds, Meta(description="[lo, hi] grid columns")] = (3, 5)
     # a number or [lo, hi] drawn per trial: fraction of the non-tree grid edges kept
-    keep_fraction: Fraction | Annotated[list[Fraction], Meta(min_length=2, max_length=2)] = 0.5
+    keep_fraction: Fraction | Annotated[list[Fraction], Meta(min_length=2, max_length=2, description=(
+        "fraction (or [lo, hi] drawn per trial) of the non-tree grid edges kept"))] = 0.5
     length: Annotated[Positive, Meta(description="grid edge length (m)")] = 3.0
     transform: Annotated[Pose, Meta(description="[x, y, theta]; null: a random placement")] | None = None
     max_translation: Annotated[float, Meta(ge=0, description="bound of the random translation (m)")] = 10.0
@@ -264,15 +265,16 @@ class RoadNetworkFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 EAgents = Annotated[list[EAgentFile], Meta(description="the adversaries: [{name, type, strategy, params}]")]
 # a number or [lo, hi] drawn per trial (a list: msgspec 0.23 crashes on `float | tuple[Annotated...]`)
-Rate = Positive | Annotated[list[Positive], Meta(min_length=2, max_length=2)]
+Rate = Positive | Annotated[list[Positive], Meta(min_length=2, max_length=2, description=(
+    "a number, or [lo, hi] drawn uniformly per trial"))]
 
 
 class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """A problem instance (see the module docstring)."""
 
-    version: Literal[0]
+    version: Annotated[Literal[0], Meta(description="format version")]
     goals: Annotated[list[tuple[int, int]], Meta(min_length=1, description="[x, y] intersections to visit")]
-    rnd: RNDFile
+    rnd: Annotated[RNDFile, Meta(description="the road network, with explicit segments")]
     intersection_radius: Annotated[Positive, Meta(description="labelling radius (m) of an intersection")]
     umax: Annotated[Positive, Meta(description="|u| bound (m/s)")] = DEFAULT_UMAX
     omega_max: Annotated[Positive, Meta(description="|omega| bound (rad/s)")] = DEFAULT_OMEGA_MAX
@@ -300,22 +302,26 @@ class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 class TrialsConfFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """A trials configuration (see the module docstring); exactly one of rnd and road_network."""
 
-    version: Literal[0]
-    problem_domain: Literal["dubins_traffic"]
+    version: Annotated[Literal[0], Meta(description="format version")]
+    problem_domain: Annotated[Literal["dubins_traffic"], Meta(description="the domain")]
     rnd: Annotated[RNDFile | str, Meta(description=(
         "the road network, or the path of a .json/.rnd file relative to this file"))] | None = None
-    road_network: RoadNetworkFile | None = None
+    road_network: Annotated[RoadNetworkFile, Meta(description="a random network per trial, instead of rnd")] | None = \
+        None
     e_agents: EAgents = msgspec.field(default_factory=list, name="e-agents")
     number_trials: Annotated[int, Meta(ge=0, description="absent: run until stopped")] | None = None
     duration_bounds: Annotated[PositiveBounds, Meta(description="[lo, hi] trial duration (s), hidden")] = \
         DEFAULT_DURATION_BOUNDS
     number_goals_bounds: Annotated[PositiveBounds, Meta(description=(
         "[lo, hi] goals per trial, clipped to the intersections"))] = DEFAULT_NUMBER_GOALS_BOUNDS
-    intersection_radius: Positive = DEFAULT_INTERSECTION_RADIUS
-    umax: Rate = DEFAULT_UMAX
-    omega_max: Rate = DEFAULT_OMEGA_MAX
+    intersection_radius: Annotated[Positive, Meta(description="labelling radius (m) of an intersection")] = \
+        DEFAULT_INTERSECTION_RADIUS
+    umax: Annotated[Rate, Meta(description="|u| bound (m/s): a number or [lo, hi] drawn per trial")] = DEFAULT_UMAX
+    omega_max: Annotated[Rate, Meta(description="|omega| bound (rad/s): a number or [lo, hi] drawn per trial")] = \
+        DEFAULT_OMEGA_MAX
     vehicle: VehicleFile = msgspec.field(default_factory=lambda: _vehicle_file(DEFAULT_VEHICLE))
-    sensing_radius: Positive = DEFAULT_SENSING_RADIUS
+    sensing_radius: Annotated[Positive, Meta(description="range (m) within which other cars are known")] = \
+        DEFAULT_SENSING_RADIUS
     number_e_agents_bounds: Annotated[CountBounds, Meta(description=(
         "[lo, hi]: each trial uses the first k listed e-agents; absent: all"))] | None = None
 

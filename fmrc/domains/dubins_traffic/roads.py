@@ -124,7 +124,7 @@ GridInt = Annotated[int, Meta(ge=1)]
 class RNDFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """The RND object (JSON form; the plaintext form parses to the same keys)."""
 
-    version: Literal[0]
+    version: Annotated[Literal[0], Meta(description="format version")]
     length: Annotated[float, Meta(gt=0, description="world length (m) of one grid edge")]
     transform: Annotated[tuple[float, float, float], Meta(description="[x, y, theta]: rigid placement of the grid")]
     shape: Annotated[tuple[GridInt, GridInt], Meta(description=(

@@ -26,10 +26,11 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
 import numpy as np
+from msgspec import Meta
 
 from ...config import decode, dump, load_config
 
@@ -40,12 +41,13 @@ CRITERIA = ("time_to_begin_s", "collisions", "goals_fraction", "lane_departures"
 class Weights(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Weight of each criterion in the weighted score (costs negative, goals positive)."""
 
-    time_to_begin_s: float = -0.1
-    collisions: float = -10.0
-    goals_fraction: float = 10.0
-    lane_departures: float = -0.5
-    off_road_fraction: float = -10.0
-    wrong_lane_fraction: float = -10.0
+    time_to_begin_s: Annotated[float, Meta(description="per second from the instance to START")] = -0.1
+    collisions: Annotated[float, Meta(description="per contact of the ego car with another car")] = -10.0
+    goals_fraction: Annotated[float, Meta(description="times the fraction of goals visited")] = 10.0
+    lane_departures: Annotated[float, Meta(description="per lane departure while another car moved")] = -0.5
+    off_road_fraction: Annotated[float, Meta(description="times the fraction of the trial off every road")] = -10.0
+    wrong_lane_fraction: Annotated[float, Meta(description=(
+        "times the fraction of the trial against the traffic in an unblocked lane"))] = -10.0
 
 
 assert tuple(f.name for f in msgspec.structs.fields(Weights)) == CRITERIA
@@ -54,7 +56,7 @@ assert tuple(f.name for f in msgspec.structs.fields(Weights)) == CRITERIA
 class Rules(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """The rules file of ``fmrc score`` for Dubins traffic; every key optional."""
 
-    version: Literal[0] = 0
+    version: Annotated[Literal[0], Meta(description="format version")] = 0
     weights: Weights = msgspec.field(default_factory=Weights)
 
 

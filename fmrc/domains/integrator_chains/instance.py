@@ -99,7 +99,7 @@ class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """A version-0 problem instance; ``spec`` is fmrc's optional key (spec.py) that
     version-0 readers ignore."""
 
-    version: Literal[0] = 0
+    version: Annotated[Literal[0], Meta(description="format version")] = 0
     Xinit: Annotated[list[float], Meta(min_length=1, description=(
         "initial state, interleaved: entry i*n + j is the i-th derivative of output axis j"))]
     goals: Annotated[list[RegionFile], Meta(description="goal regions (labelled polytopes of dimension n)")]
@@ -150,8 +150,8 @@ class TrialsConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     version-0 readers ignore); absent keys take these defaults."""
 
     version: Annotated[Literal[0], Meta(description="format version")] = 0
-    problem_domain: Literal["integrator_chains"] = "integrator_chains"
-    number_trials: Annotated[int, Meta(ge=0)] | None = None  # None: run until stopped
+    problem_domain: Annotated[Literal["integrator_chains"], Meta(description="the domain")] = "integrator_chains"
+    number_trials: Annotated[int, Meta(ge=0, description="absent: run until stopped")] | None = None
     output_dim_bounds: _bound(int, "[low, high] of n, the output dimension", ge=1) = (1, 3)
     number_integrators_bounds: _bound(int, "[low, high] of m, the chain's order", ge=1) = (1, 3)
     number_goals_bounds: _bound(int, "[low, high] of the number of goals", ge=0) = (1, 4)
@@ -175,7 +175,7 @@ class TrialsConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     hard_realizable_fraction: Annotated[Ratio, Meta(description=(
         "with unrealizable_ratio: fraction of the realizable ones built hard"))] = 0.5
     max_execution_time: Annotated[float, Meta(gt=0, description=(
-        "cap (s) on a trial's run time after the decision; absent: the drawn duration"))] | None = None
+        "cap (s) on the minimum execution time a controller may declare; absent: no cap"))] | None = None
 
     def __post_init__(self) -> None:
         for f in msgspec.structs.fields(self):

@@ -137,7 +137,7 @@ class Organisers2016Rules(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tr
     violations: Annotated[list[Group], Meta(description=(
         "violation groups that give -1; must include obstacle and goal_never_reached"))] = \
         msgspec.field(default_factory=lambda: ["obstacle", "goal_never_reached"])
-    min_decision_time: Annotated[Positive, Meta(description="floor (s) of the decision time in 1/t")] = 0.001
+    min_decision_time: Annotated[Positive, Meta(description="floor (s) of the decision time in n·m / t")] = 0.001
     unknown_unrealizable: Annotated[float, Meta(description=(
         "score of a declared unrealizable the oracle cannot decide"))] = 0.0
 
@@ -146,17 +146,17 @@ class Organisers2016Rules(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tr
 
 
 class WeightedRules(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    correct_answer: NonNegative = 1.0
-    wrong_answer: Positive = 2.0
-    violation: Positive = 1.0
-    decision_time: NonNegative = 1.0
-    time_scale: Positive = 1.0
-    integrators_exponent: float = 1.0
-    dims_exponent: float = 1.0
-    goals_exponent: float = 0.0
-    obstacles_exponent: float = 0.0
-    cycle_time: NonNegative = 0.0
-    cycle_time_scale: Positive = 10.0
+    correct_answer: Annotated[NonNegative, Meta(description="reward of a correct, violation-free trial")] = 1.0
+    wrong_answer: Annotated[Positive, Meta(description="penalty of a wrong realizability answer")] = 2.0
+    violation: Annotated[Positive, Meta(description="penalty of a violation or a trial cut short")] = 1.0
+    decision_time: Annotated[NonNegative, Meta(description="weight of decision_time · size · τ / (τ + t)")] = 1.0
+    time_scale: Annotated[Positive, Meta(description="τ (s) of the decision-time reward")] = 1.0
+    integrators_exponent: Annotated[float, Meta(description="size factor m^e")] = 1.0
+    dims_exponent: Annotated[float, Meta(description="size factor n^e")] = 1.0
+    goals_exponent: Annotated[float, Meta(description="size factor max(1, #goals)^e")] = 0.0
+    obstacles_exponent: Annotated[float, Meta(description="size factor (1 + #obstacles)^e")] = 0.0
+    cycle_time: Annotated[NonNegative, Meta(description="weight of cycle_time · τc / (τc + mean cycle time)")] = 0.0
+    cycle_time_scale: Annotated[Positive, Meta(description="τc (s) of the cycle-time reward")] = 10.0
     violations: Annotated[list[Group], Meta(description="violation groups that cost; must include every group")] = \
         msgspec.field(default_factory=lambda: ["obstacle", "outside_Y", "input_outside_U", "goal_never_reached",
                                                "deadline", "malformed"])
@@ -172,7 +172,7 @@ class WeightedRules(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 class Rules(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """The rules file; every key optional (defaults here, the one place they live)."""
 
-    version: Literal[0] = 0
+    version: Annotated[Literal[0], Meta(description="format version")] = 0
     primary: Annotated[Literal["organisers_2016", "weighted"], Meta(description="the score that ranks")] = \
         "organisers_2016"
     organisers_2016: Organisers2016Rules = msgspec.field(default_factory=Organisers2016Rules)
