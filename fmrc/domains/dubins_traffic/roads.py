@@ -386,12 +386,13 @@ def load_rnd(path: str | Path) -> RoadNetwork:
     """Read an RND file: `.json` is JSON, anything else is plaintext unless it starts with `{`."""
     p = Path(path)
     text = p.read_text()
+    if p.suffix.lower() == ".json" or text.lstrip().startswith("{"):
+        return decode(text, RNDFile, str(p)).network()
     try:
-        if p.suffix.lower() == ".json" or text.lstrip().startswith("{"):
-            return RoadNetwork.from_json_text(text)
-        return RoadNetwork.from_rnd_text(text)
+        data = parse_rnd_text(text)
     except ValueError as exc:
         raise ConfigError(f"{p}: {exc}") from None
+    return RoadNetwork.from_dict(data, str(p))
 
 
 def save_rnd(network: RoadNetwork, path: str | Path, with_segments: bool | None = None) -> None:
