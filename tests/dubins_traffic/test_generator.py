@@ -314,7 +314,7 @@ def test_goal_count_is_clipped_to_the_intersections():
 
 def test_road_network_params_defaults():
     params = RoadNetworkParams.from_dict({})
-    assert params == RoadNetworkParams()
+    assert params == RoadNetworkParams((3, 5), (3, 5), (0.5, 0.5), 3.0, None, 10.0)
     net = params.draw(5)
     assert 3 <= net.shape[0] <= 5 and 3 <= net.shape[1] <= 5 and net == params.draw(5)
 

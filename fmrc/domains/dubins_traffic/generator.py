@@ -3,44 +3,22 @@
 Everything random draws from a numpy Generator made from an integer seed, so
 that a recorded seed reproduces a trial (the reference seeded from the clock).
 
-Problem instance (JSON object).  Keys of the reference:
-
-- ``version``: 0.
-- ``goals``: ``[[x, y], ...]``, distinct intersections of the network.
-- ``rnd``: the road network, always written with ``shape`` and explicit ``segments``.
-- ``intersection_radius``: world distance (m) from an intersection within which
-  a car is labelled ``<car>_t_x_y``.
-
-Keys added by fmrc for what rules 7.1-7.2 vary (readers default them when absent):
-
-- ``umax`` (m/s) and ``omega_max`` (rad/s): bounds |u| <= umax, |omega| <= omega_max
-  of every car; defaults 0.7 and pi, the Kobuki's limits.
-- ``vehicle``: the body of every car, ``{"shape": "rectangle", "length": l, "width": w}``
-  or ``{"shape": "circle", "width": w}`` (w = diameter); default a 0.3 m circle, the
-  width for which the reference's 1.2 m road is 4w.
-- ``sensing_radius`` (m): other cars are known to the ego controller only within it;
-  default 3.
-- ``e-agents``: the adversaries of this trial, ``[{"name", "type", "strategy",
-  "params"}, ...]``; ``strategy`` defaults to the executable part of ``type``
-  ("wander/wander" -> "wander"), ``params`` (an object, default {}) is passed to it.
-- ``spawn``: ``{"<car>": [x, y, theta], ...}``, the world pose of every car at the
-  start of the trial (the ego car is ``ego``); set by the trial runner, optional.
-
-Trials configuration (JSON object).  Keys of the reference: ``version`` (0),
-``problem_domain`` ("dubins_traffic"), ``rnd`` (an RND object, or a path to a
-``.json`` or ``.rnd`` file relative to the configuration file), ``e-agents``
-(``[{"type", "name"}, ...]``, optionally with ``strategy`` and ``params`` as
-above; default []), ``number_trials`` (absent: run forever),
-``duration_bounds`` [30, 90] (integer seconds, hidden from the controller),
-``number_goals_bounds`` [1, 4] (clipped to the number of intersections).
-Added keys: ``intersection_radius`` (default 1), ``umax``, ``omega_max`` (a
-number or [lo, hi] drawn uniformly per trial), ``vehicle``,
-``sensing_radius``, ``number_e_agents_bounds`` ([lo, hi]: each trial uses the
-first k listed e-agents, k uniform; default all of them), and
-``road_network`` instead of ``rnd`` for a random network per trial:
-``{"rows_bounds": [3, 5], "cols_bounds": [3, 5], "keep_fraction": 0.5
-(number or [lo, hi]), "length": 3, "transform": [x, y, theta] or null
-(random), "max_translation": 10}``.
+The file formats are the Structs below (``InstanceFile``, ``TrialsConfFile``,
+``RoadNetworkFile``, ``EAgentFile``, ``CircleFile``/``RectangleFile``; the RND is
+``roads.RNDFile``): their fields hold every key, default and constraint, and
+docs/configuration.md is generated from them.  The reference's keys: instance
+``version``, ``goals``, ``rnd``, ``intersection_radius``; trials configuration
+``version``, ``problem_domain``, ``rnd`` (an RND object, or a path to a
+``.json`` or ``.rnd`` file relative to the configuration file), ``e-agents``,
+``number_trials``, ``duration_bounds``, ``number_goals_bounds``.  fmrc adds
+what rules 7.1-7.2 vary (readers default them when absent): ``umax``,
+``omega_max``, ``vehicle``, ``sensing_radius``, the e-agents' ``strategy`` and
+``params``, the instance's ``spawn`` (set by the trial runner), and in trials
+configurations ``intersection_radius``, ``number_e_agents_bounds`` and
+``road_network`` (a random network per trial, instead of ``rnd``).  The
+Structs are the file layer; the frozen dataclasses built from them
+(``ProblemInstance``, ``TrialsConfig``, ``RoadNetworkParams``, ``EAgentSpec``)
+are what the rest of the domain uses.
 """
 
 from __future__ import annotations
@@ -144,14 +122,15 @@ def random_road_network(
 
 @dataclass(frozen=True)
 class RoadNetworkParams:
-    """The `road_network` key: sizes of the random network drawn for each trial."""
+    """The `road_network` key, read by `RoadNetworkFile` (which holds its defaults):
+    sizes of the random network drawn for each trial."""
 
-    rows_bounds: tuple[int, int] = (3, 5)
-    cols_bounds: tuple[int, int] = (3, 5)
-    keep_fraction: tuple[float, float] = (0.5, 0.5)
-    length: float = 3.0
-    transform: tuple[float, float, float] | None = None
-    max_translation: float = 10.0
+    rows_bounds: tuple[int, int]
+    cols_bounds: tuple[int, int]
+    keep_fraction: tuple[float, float]
+    length: float
+    transform: tuple[float, float, float] | None
+    max_translation: float
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RoadNetworkParams:
