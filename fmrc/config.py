@@ -134,7 +134,8 @@ def _type_name(hint: Any) -> str:
         return "null"
     if isinstance(hint, type) and issubclass(hint, msgspec.Struct):
         return "object"
-    return {int: "integer", float: "number", str: "string", bool: "boolean"}.get(hint, getattr(hint, "__name__", str(hint)))
+    names = {int: "integer", float: "number", str: "string", bool: "boolean"}
+    return names.get(hint, getattr(hint, "__name__", str(hint)))
 
 
 def _struct_in(hint: Any) -> tuple[type, bool] | None:

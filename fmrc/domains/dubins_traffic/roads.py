@@ -433,14 +433,6 @@ def as_number(value: Any, what: str) -> float:
     return float(value)
 
 
-def as_int(value: Any, what: str) -> int:
-    """An integral JSON number (2 or 2.0) as int, or a ValueError naming `what`."""
-    number = as_number(value, what)
-    if not number.is_integer():
-        raise ValueError(f"{what} must be an integer, got {value!r}")
-    return int(number)
-
-
 def _sized_list(value: Any, size: int, what: str) -> Sequence[Any]:
     if not isinstance(value, (list, tuple)) or len(value) != size:
         raise ValueError(f"{what} must be a list of {size} numbers, got {value!r}")

@@ -13,7 +13,8 @@ core when the report is missing):
 
 The weighted score is sum_i weight_i * criterion_i with the weights of
 ``Weights`` (costs negative, goals positive); a rules file
-``{"version": 0, "weights": {...}}`` (``Rules``) changes any of them.  The organisers' 2016 rule per trial: -1 if the ego car collided
+``{"version": 0, "weights": {...}}`` (``Rules``) changes any of them.
+The organisers' 2016 rule per trial: -1 if the ego car collided
 with a vehicle, else (#e-agents x rows x cols x unique goal visits) /
 max(1, seconds off-road), where a unique goal visit is an entry into a goal
 other than the last goal entered (so shuttling between goals counts, idling

@@ -89,7 +89,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import statistics
 import typing
 from pathlib import Path
