@@ -19,6 +19,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from ...config import ConfigError
 from ... import __version__
 from ...bus import Bus, BusConfig
 from ...launch import Session, StopFlag, run_bundled_controller, serve_runner_node
@@ -46,7 +47,7 @@ def trialconf_from(args: argparse.Namespace) -> TrialsConfig:
     conf = load_trialconf(args.trialconf) if args.trialconf else TrialsConfig.from_dict(DEFAULT_TRIALCONF)
     if args.trials is not None:
         if args.trials < 0:
-            raise ValueError("--trials must be >= 0")
+            raise ConfigError("--trials must be >= 0")
         from dataclasses import replace
 
         conf = replace(conf, number_trials=args.trials)
@@ -123,7 +124,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     seed = args.seed if args.seed is not None else secrets.randbits(32)
     for opt in ("lost_after", "start_timeout", "monitor_wait"):
         if not getattr(args, opt) >= 0:
-            raise ValueError(f"--{opt.replace('_', '-')} must be >= 0, got {getattr(args, opt)}")
+            raise ConfigError(f"--{opt.replace('_', '-')} must be >= 0, got {getattr(args, opt)}")
     header = {"problem_domain": DOMAIN, "trialconf": conf.to_dict(), "seed": seed, "clock": args.clock,
               "period": args.period, "command_timeout": args.command_timeout, "start_timeout": args.start_timeout,
               "generator": "fmrc " + __version__}
@@ -249,11 +250,6 @@ def score_files(paths: list[str | Path], rules: str | Path | dict | None = None)
     per trial, totals, and curves over #e-agents and road size."""
     from .score import score_results
 
-    if rules is not None and not isinstance(rules, dict):
-        try:
-            rules = json.loads(Path(rules).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"cannot read scoring rules {rules}: {exc}") from None
     files = [str(p).split("=", 1)[1] if "=" in str(p) and not Path(p).exists() else p for p in paths]
     return score_results([load(p) for p in files], rules)
 

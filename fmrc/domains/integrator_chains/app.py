@@ -11,6 +11,7 @@ import threading
 from datetime import datetime
 from pathlib import Path
 
+from ...config import ConfigError
 from ... import __version__
 from ...bus import Bus, BusConfig
 from ...launch import Session, run_bundled_controller, serve_runner_node
@@ -86,11 +87,11 @@ def load_instances(path: str) -> list[ProblemInstance]:
     try:
         data = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read instances from {path}: {exc}") from None
+        raise ConfigError(f"cannot read instances from {path}: {exc}") from None
     if isinstance(data, dict) and "trials" in data:
         data = [t["problem_instance"] for t in data["trials"]]
     if not isinstance(data, list) or not data:
-        raise ValueError(f"{path}: expected a non-empty JSON list of instances or a results file")
+        raise ConfigError(f"{path}: expected a non-empty JSON list of instances or a results file")
     return [ProblemInstance.from_json(obj) for obj in data]
 
 
@@ -116,7 +117,7 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
     conf = TrialsConfig.load(args.trialconf) if args.trialconf else TrialsConfig()
     if args.trials is not None:
         if args.trials < 0:
-            raise ValueError("--trials must be >= 0")
+            raise ConfigError("--trials must be >= 0")
         conf.number_trials = args.trials
     seed = args.seed if args.seed is not None else secrets.randbits(32)
     if args.instances:
@@ -126,11 +127,8 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
             conf.number_trials = len(instances)
     else:
         source = generated_source(conf, seed)
-    cap = conf.raw.get("max_execution_time")
-    if cap is not None and (not isinstance(cap, (int, float)) or cap <= 0):
-        raise ValueError(f"max_execution_time must be a positive number of seconds, got {cap!r}")
     core = DynamaestroCore(source, conf.number_trials, args.clock, InputPolicy(args.input_policy),
-                           max_execution_time=cap)
+                           max_execution_time=conf.max_execution_time)  # range-checked by TrialsConfig
     header = {"trialconf": conf.to_json(), "seed": seed, "clock": args.clock,
               "input_policy": args.input_policy, "generator": "fmrc " + __version__}
     if args.clock == "lockstep":

@@ -562,11 +562,9 @@ def generated_source(conf: TrialsConfig, seed: int) -> TrialSource:
     from .hardcases import generate_known
     from .spec import SpecConfig, draw_spec, with_spec
 
-    spec_conf = SpecConfig.from_trialconf(conf.raw)
-    ratio = conf.raw.get("unrealizable_ratio")
-    if ratio is not None and not (isinstance(ratio, (int, float)) and 0 <= ratio <= 1):
-        raise ValueError(f"unrealizable_ratio must be a number in [0, 1], got {ratio!r}")
-    hard_fraction = conf.raw.get("hard_realizable_fraction", 0.5)
+    spec_conf = SpecConfig.from_trialconf(conf)
+    ratio = conf.unrealizable_ratio  # range-checked by TrialsConfig
+    hard_fraction = conf.hard_realizable_fraction
 
     def draw(k: int) -> tuple[ProblemInstance, int, dict]:
         rng = trial_rng(seed, k)
