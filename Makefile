@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 FMRC   := $(VENV)/bin/fmrc
 
-.PHONY: install demo test bench clean
+.PHONY: install browser demo test report bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,8 +18,26 @@ install: $(VENV)/.installed
 demo: install
 	$(FMRC) run integrator-chains --trials 4 --seed 2016 --clock lockstep
 
-test: install
+# headless Chromium for the report's browser test; where it cannot be installed (not root, no apt-get,
+# no network) the test skips and says why, and the build goes on
+browser:
+	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium fonts-liberation \
+	  >/dev/null; } || echo "chromium is not installed: tests/test_report.py's browser test will skip"
+
+test: install browser
 	$(PY) -m pytest -q
+
+# the README's report and its screenshot: sessions of both domains, the 2016 reference's results
+report: install browser
+	rm -rf results/report/*.json results/report/*.logs
+	$(FMRC) run integrator-chains --trials 3 --seed 1 --clock lockstep --results results/report/ic-seed1.json
+	$(FMRC) run integrator-chains --trials 3 --seed 2 --clock lockstep --results results/report/ic-seed2.json
+	$(FMRC) run dubins-traffic --trials 3 --seed 7 --clock lockstep --results results/report/dubins.json
+	$(FMRC) report alpha/reference=results/report/ic-seed1.json alpha/seed2=results/report/ic-seed2.json \
+	    fmrbenchmark/2016=tests/samples/integrator_chains-results-reference-run.json \
+	    drivers/reference=results/report/dubins.json \
+	    -o results/report/site --screenshot docs/img/report-index.png
 
 # benchmarks are run by hand and print their figures (see README, "Performance")
 bench: install

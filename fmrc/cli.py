@@ -93,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     mend = sub.add_parser("mend", help="cut a results file torn by a crash back to its last whole trial")
     mend.add_argument("file")
+    from . import report
+
+    report.add_arguments(sub.add_parser("report", help="a static web site of results: leaderboards, every "
+                                                       "controller's and trial's page, pictures, replays"))
     return parser
 
 
@@ -100,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return _dispatch(args)
+        return args.func(args) if args.command == "report" else _dispatch(args)
     except (BusError, ValueError, OSError, ResultsError) as exc:
         print(f"fmrc {args.command}: error: {exc}", file=sys.stderr)
         return 2
