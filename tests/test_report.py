@@ -203,7 +203,7 @@ def test_leaderboards_are_fmrc_scores_and_every_link_of_every_page_resolves(site
         assert "<script" not in p.read_text().lower()
 
 
-def test_trial_pages_show_verdict_marked_pictures_violations_instance_and_replay(site, tmp_path):
+def test_trial_pages_show_verdict_marked_pictures_violations_instance_and_replay(site, results, tmp_path):
     from fmrc.domains.dubins_traffic.replay import entity_paths
 
     ctl = site / "integrator_chains/fmrbenchmark--2016"
@@ -214,7 +214,7 @@ def test_trial_pages_show_verdict_marked_pictures_violations_instance_and_replay
     pngs = [link for link in p0.links if link.endswith(".png")]
     assert pngs and all((ctl / p).read_bytes()[:4] == b"\x89PNG" for p in pngs)
     assert "rerun integrator_chains/fmrbenchmark--2016/trial-0.rrd" in " ".join(p0.text)
-    assert {"world/path", "violations"} <= entity_paths(ctl / "trial-0.rrd")
+    assert {"/world/path", "/violations"} <= entity_paths(ctl / "trial-0.rrd")
     # the picture is `fmrc stat --traj`'s, with the violations marked on it
     fmrc("stat", fixture_path(REFERENCE), "-t", 0, "--traj", "-o", tmp_path / "stat.png")
     ours = (ctl / "trial-0-y0.png").read_bytes()
@@ -231,11 +231,33 @@ def test_trial_pages_show_verdict_marked_pictures_violations_instance_and_replay
     assert "incorrect unrealizable" in p3 and "no trajectory: declared unrealizable" in p3
     # Dubins traffic: `fmrc plot`'s picture, the criteria, the recording
     d = site / "dubins_traffic/drivers--reference"
-    fmrc("plot", d / "results.json", "-o", tmp_path / "plot.png")
+    fmrc("plot", results["dubins"], "-o", tmp_path / "plot.png")
     assert (d / "trial-0.png").read_bytes() == (tmp_path / "plot.png").read_bytes()  # trial 0 has no infraction
     dp = " ".join(Page((d / "trial-0.html").read_text()).text)
     assert "1. time to begin" in dp and "rerun dubins_traffic/drivers--reference/trial-0.rrd" in dp
-    assert "world/cars/ego/body" in entity_paths(d / "trial-0.rrd")
+    assert "/world/cars/ego/body" in entity_paths(d / "trial-0.rrd")
+
+
+def test_dubins_infractions_are_listed_and_marked_on_the_picture(tmp_path):
+    from fmrc.results import ResultsWriter
+
+    from .dubins_traffic.test_views_score_agents import simulated_trial
+
+    # an e-agent that breaks the traffic rules: the monitor records its wrong-lane infractions
+    trial = simulated_trial(strategies=("wander",), seconds=15, params={"wander": {"rule_breaking": 1.0}})
+    assert trial["monitor"]["infractions"]
+    results = tmp_path / "breaker.json"
+    ResultsWriter(results, {"trialconf": {"problem_domain": "dubins_traffic"}, "seed": 1}).append(trial)
+    out = tmp_path / "site"
+    fmrc("report", f"t/ref={results}", "-o", out, "--quiet")
+    d = out / "dubins_traffic/t--ref"
+    page = Page((d / "trial-0.html").read_text())
+    kinds = {r[1] for r in page.body("infraction-list")}
+    assert kinds and kinds <= {"collision", "lane_departure", "wrong_lane", "off_road"}
+    assert len(page.body("infraction-list")) == len(trial["monitor"]["infractions"])
+    fmrc("plot", results, "-o", tmp_path / "plot.png")
+    assert (d / "trial-0.png").read_bytes() != (tmp_path / "plot.png").read_bytes()  # the marks
+    crawl(out / "index.html")
 
 
 def snapshot(root: Path) -> dict[str, tuple[int, int]]:

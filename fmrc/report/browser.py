@@ -58,7 +58,7 @@ def dump_dom(page: str | Path, timeout: float = 90.0) -> str:
     return _run(["--dump-dom"], url_of(page), timeout).stdout.decode("utf-8", errors="replace")
 
 
-def screenshot(page: str | Path, out: str | Path, size: tuple[int, int] = (1280, 1100),
+def screenshot(page: str | Path, out: str | Path, size: tuple[int, int] = (1280, 1500),
                timeout: float = 90.0) -> Path:
     """A PNG of the page at the given window size."""
     out = Path(out).resolve()

@@ -12,7 +12,8 @@ from .site import Controller, copy_job, json_job, page_job
 
 DOMAIN = "dubins_traffic"
 TITLE = "Dubins traffic"
-CODE = ("report", "domains.dubins_traffic", "results")
+# what an output's code is, in its key: scores and pictures do not depend on the pages' templates
+CODE = ("report.dubins", "report.marks", "report.curves", "domains.dubins_traffic", "results")
 
 
 def _score(site: Path, paths: list[str], rules: str | None, out: str) -> str:

@@ -16,7 +16,8 @@ from .site import Controller, copy_job, json_job, page_job
 
 DOMAIN = "integrator_chains"
 TITLE = "Integrator chains"
-CODE = ("report", "domains.integrator_chains", "results")
+# what an output's code is, in its key: scores and pictures do not depend on the pages' templates
+CODE = ("report.ic", "report.marks", "report.curves", "domains.integrator_chains", "results")
 MAX_VIEWS = 10  # 3-D subspaces drawn per trial; beyond, the axes in consecutive triples
 
 EXPLAIN = {  # what each outcome category means; categories the scorer adds later show without one

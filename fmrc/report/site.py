@@ -146,7 +146,7 @@ def render_page(site: Path, template: str, context: dict, out: str) -> str:
 def page_job(template: str, context: dict, out: str) -> Job:
     """A page: its key is the template code and the exact context it is rendered from."""
     context = json.loads(json.dumps(context, default=str))  # plain data: hashable, picklable, as rendered
-    return Job([out], digest(code_hash("report.templates"), template, context), render_page,
+    return Job([out], digest(code_hash("report.templates", "report.site"), template, context), render_page,
                (template, context, out), heavy=False, label=out)
 
 
