@@ -285,13 +285,12 @@ def test_a_rerun_writes_nothing_and_a_changed_file_redoes_only_its_pages(site, r
     second = "integrator_chains/alpha--second/"
     its_pages = {f"{second}trial-{k}.html", f"{second}index.html", f"{second}results.json", "index.html",
                  f".fmrc-report/scores/{second[:-1]}.json", ".fmrc-report/manifest.json"}
-    # a skipped trial has no pictures nor replay: those files of trial k went, nothing else did
-    gone = set(before) - set(after)
-    assert not set(after) - set(before) and all(p.startswith(f"{second}trial-{k}") for p in gone)
+    assert set(after) == set(before)
     rewritten = {p for p in after if after[p] != before[p]}
     assert its_pages <= rewritten
     # nothing of the other controllers, nor the second controller's other trials, was redone
-    assert rewritten <= its_pages | {"integrator_chains/decision-time.svg"}, sorted(rewritten)
+    trial_k = {p for p in after if p.startswith(f"{second}trial-{k}.") or p.startswith(f"{second}trial-{k}-")}
+    assert rewritten <= its_pages | trial_k | {"integrator_chains/decision-time.svg"}, sorted(rewritten)
     assert "skipped" in (copy / second / f"trial-{k}.html").read_text()
     # a file dropped from the command line takes its pages with it
     fmrc("report", *specs(results)[:2], "-o", copy)
@@ -381,7 +380,7 @@ def not_blank(png: Path) -> None:
     assert top < 0.95 * img.width * img.height, f"{png} is one colour"
 
 
-def test_in_headless_chromium_the_leaderboard_links_and_pages_render(site, results, chromium, tmp_path):
+def test_in_headless_chromium_the_leaderboard_links_and_pages_render(chromium, site, results, tmp_path):
     from fmrc.report.browser import screenshot
 
     index = site / "index.html"

@@ -167,6 +167,15 @@ def rules_jobs(view: View) -> list[Job]:
     return jobs
 
 
+def _outcome(o) -> dict | None:
+    """A TrialOutcome for a page, without the input's local path (the page names the file)."""
+    if o is None:
+        return None
+    out = msgspec.to_builtins(o)
+    out.pop("source", None)
+    return out
+
+
 def _seconds(pair) -> float:
     return pair[0] + pair[1] * 1e-9
 
@@ -200,7 +209,7 @@ def _trial_context(view: View, c: Controller, j: int, f, k: int, trial: dict, o,
     return {
         "title": f"{c.team}/{c.controller}: trial {k}", "domain": DOMAIN, "domain_title": TITLE,
         "team": c.team, "controller": c.controller, "file": f.path.name, "results_href": f.copy.rsplit("/", 1)[1],
-        "index": k, "outcome": msgspec.to_builtins(o) if o is not None else None,
+        "index": k, "outcome": _outcome(o),
         "explain": EXPLAIN.get(o.category, "") if o is not None else "",
         "row": row, "violations": violations,
         "runner_violations": trial.get("violations") or [], "violation_counts": trial.get("violation_counts") or {},
@@ -229,7 +238,7 @@ def page_jobs(view: View, failed: dict) -> tuple[list[Job], dict]:
             page = c.trial_page(j, k)
             jobs.append(page_job("ic_trial.html", _trial_context(view, c, j, f, k, trial, o, failed), page))
             rows.append({"href": page.rsplit("/", 1)[1], "file": f.path.name, "index": k,
-                         "outcome": msgspec.to_builtins(o) if o is not None else None,
+                         "outcome": _outcome(o),
                          "end": trial.get("end_reason", "")})
         mine = [o for o in view.outcomes[c.dir]]
         jobs.append(page_job("ic_controller.html", {

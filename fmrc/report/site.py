@@ -222,7 +222,7 @@ def build(specs: list[str], out: Path, rules: list[str] | None = None, workers: 
         jobs, section = modules[d].page_jobs(view, failed)
         pages += jobs
         sections.append(section)
-    inputs = [{"spec": f.spec, "file": f.path.name, "date": f.data.get("date"), "trials": len(f.data["trials"]),
+    inputs = [{"file": f.path.name, "date": f.data.get("date"), "trials": len(f.data["trials"]),
                "domain": d, "results_href": f.copy, "team": c.team, "controller": c.controller}
               for d, ctls in groups.items() for c in ctls for f in c.files]
     pages.append(page_job("index.html", {"title": "Competition report", "sections": sections, "inputs": inputs},
