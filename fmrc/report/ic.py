@@ -31,9 +31,14 @@ EXPLAIN = {  # what each outcome category means; categories the scorer adds late
 
 
 def _score(site: Path, specs: list[str], rules: str | None, out: str) -> str:
-    from ..domains.integrator_chains.score import score_files
+    """The scorer's outcomes and `fmrc run`'s table rows (which label every sample: slow on long
+    trials, so cached with the scores, not recomputed by every build)."""
+    from ..domains.integrator_chains.score import parse_label, score_files
+    from ..domains.integrator_chains.summary import trial_row
+    from ..results import load
 
-    write_bytes(site / out, msgspec.json.encode(score_files(specs, rules).trials))
+    rows = [[trial_row(k, t) for k, t in enumerate(load(parse_label(spec)[2])["trials"])] for spec in specs]
+    write_bytes(site / out, msgspec.json.encode({"outcomes": score_files(specs, rules).trials, "rows": rows}))
     return out
 
 
@@ -57,6 +62,7 @@ class View:
     site: Path
     controllers: list[Controller]
     outcomes: dict[str, list]  # controller dir -> its TrialOutcomes (files in order)
+    rows: dict[str, list[list[dict]]]  # controller dir -> per file, per trial: summary.trial_row
     rules: dict
     rules_path: Path | None
     trials: list  # every TrialOutcome, in command-line order
@@ -65,15 +71,16 @@ class View:
 def assemble(site: Path, controllers: list[Controller], rules_path: Path | None) -> View:
     from ..domains.integrator_chains.score import TrialOutcome, load_rules
 
-    outcomes, trials = {}, []
+    outcomes, rows, trials = {}, {}, []
     for c in controllers:
-        mine = msgspec.json.decode((site / f"{STATE_DIR}/scores/{c.dir}.json").read_bytes(), type=list[TrialOutcome])
-        outcomes[c.dir] = mine
+        cached = msgspec.json.decode((site / f"{STATE_DIR}/scores/{c.dir}.json").read_bytes())
+        outcomes[c.dir] = msgspec.convert(cached["outcomes"], list[TrialOutcome])
+        rows[c.dir] = cached["rows"]
     # `fmrc score` order: the files as given; a controller's trials stay in its files' order
     order = sorted(controllers, key=lambda c: c.files[0].position)
     for c in order:
         trials += outcomes[c.dir]
-    return View(site, controllers, outcomes, load_rules(rules_path), rules_path, trials)
+    return View(site, controllers, outcomes, rows, load_rules(rules_path), rules_path, trials)
 
 
 def _file_trials(view: View, c: Controller):
@@ -183,11 +190,9 @@ def _seconds(pair) -> float:
 def _trial_context(view: View, c: Controller, j: int, f, k: int, trial: dict, o, failed: dict) -> dict:
     from ..domains.integrator_chains.instance import ProblemInstance
     from ..domains.integrator_chains.spec import spec_of
-    from ..domains.integrator_chains.summary import trial_row
-
     inst = ProblemInstance.from_json(trial["problem_instance"])
     start = _seconds(trial["start_time"])
-    row = trial_row(k, trial)
+    row = view.rows[c.dir][j][k]
     violations = [{"kind": v.get("kind"), "from": _seconds(v["time"]) - start if isinstance(v.get("time"), list) else None,
                    "to": _seconds(v["end"]) - start if isinstance(v.get("end"), list) else None,
                    "region": v.get("region"), "value": v.get("value"), "count": v.get("count", 1)}
@@ -197,6 +202,8 @@ def _trial_context(view: View, c: Controller, j: int, f, k: int, trial: dict, o,
     if not trial.get("trajectory"):
         note = ("no trajectory: declared unrealizable" if trial.get("realizable") is False
                 else "no trajectory: no decision was made")
+    elif o is None:
+        note = "the scorer left this trial out"
     elif o is not None:
         views = _views(c, j, k, inst.n)
         if views[0] in failed:
