@@ -385,9 +385,8 @@ def test_the_session_ends_with_a_clear_message_when_its_router_dies(tmp_path):
     proc = subprocess.Popen(_run_argv(hub, tmp_path / "r.json", "--controller", "reference", "--trials", "1000"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
     try:
-        assert wait_until(lambda: any(n.startswith("ic_reference") or n.startswith("controller") or "/" in n
-                                      and not n.startswith(("fmrc_", "dynamaestro/")) for n in _nodes(hub)),
-                          timeout=60)
+        # the runner and the controller are up (the fmrc_* tokens are the router's and the launcher's)
+        assert wait_until(lambda: len([n for n in _nodes(hub) if not n.startswith("fmrc_")]) >= 2, timeout=60)
         children = psutil.Process(proc.pid).children()
         router = next(c for c in children if "router" in c.cmdline())
         router.kill()
