@@ -10,6 +10,7 @@ to itself, and without gossip it never learns where the runner listens.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 

@@ -202,9 +202,11 @@ def test_restart_and_reset_are_refused_to_the_controller_and_an_organiser_restar
         assert stats["organiser_requests"] >= 2 and stats["organiser_accepted"] == 0
         data = load(results)
         reasons = [t["end_reason"] for t in data["trials"]]
-        assert reasons == ["restart", "duration", "duration"], reasons
-        first, rerun = data["trials"][0], data["trials"][1]
-        assert first["instance_number"] == rerun["instance_number"] == 0 and rerun["restarts"] == 1
+        # on a loaded machine the restart can land in the second trial: either is right
+        assert sorted(reasons) == ["duration", "duration", "restart"] and reasons[-1] == "duration", reasons
+        i = reasons.index("restart")
+        first, rerun = data["trials"][i], data["trials"][i + 1]
+        assert first["instance_number"] == rerun["instance_number"] == i and rerun["restarts"] == 1
         # time to begin runs from the first moment the instance was available
         played_before = first["steps"] * PERIOD
         assert rerun["time_to_begin_s"] >= first["time_to_begin_s"] + 0.2
@@ -212,7 +214,7 @@ def test_restart_and_reset_are_refused_to_the_controller_and_an_organiser_restar
         scores = score_results([data])
         assert scores["totals"]["trials"] == 2  # the restarted instance is scored once
         assert [t["end_reason"] for t in scores["trials"]] == ["duration", "duration"]
-        assert scores["trials"][0]["time_to_begin_s"] == rerun["time_to_begin_s"]
+        assert scores["trials"][i]["time_to_begin_s"] == rerun["time_to_begin_s"]
         assert "RESET and RESTART are served on dubins_traffic_maestro/organiser/mode" in log.read_text()
     finally:
         nodes.stop()

@@ -260,8 +260,9 @@ def test_overflowing_and_oversize_inputs_are_rejected_and_no_state_is_ever_non_f
 
 def test_a_frozen_bystander_is_not_charged_to_the_controller(session):
     """A subscriber stopped with SIGSTOP fills its link until Zenoh blocks the runner's publish
-    (up to its 5 s wait_before_close).  That time is recorded as bus_blocked_s; the step
-    budget runs from each state's publication, so the controller is not charged for it."""
+    (up to its wait_before_close: fmrc's embedded default is 250 ms, Zenoh's own 5 s).  That time
+    is recorded as bus_blocked_s; the step budget runs from each state's publication, so the
+    controller is not charged for it."""
     peer = ["--listen", "tcp/127.0.0.1:0"]  # direct links, as `fmrc run` makes them
     # big states (8 x 8) fill the frozen subscriber's link within seconds
     s = session(trials=1, duration=30, period=0.01, seed=3, extra=peer,
@@ -275,13 +276,13 @@ def test_a_frozen_bystander_is_not_charged_to_the_controller(session):
     assert wait_until(lambda: "declared realizable" in s.log.read_text(), timeout=60)
     os.kill(bystander.pid, signal.SIGSTOP)
     try:
-        assert wait_until(lambda: "was blocked for" in s.log.read_text() and _longest_block(s.log) >= 1.0,
+        assert wait_until(lambda: "was blocked for" in s.log.read_text() and _longest_block(s.log) >= 0.1,
                           timeout=40), "the frozen subscriber never blocked a publish"
     finally:
         os.kill(bystander.pid, signal.SIGCONT)
     assert s.wait(bound=120) == 0
     (t,) = valid_results(s.results, 1)
-    assert t["end_reason"] == "duration" and t["bus_blocked_s"] >= 1.0 and t["bus_blocked_puts"] >= 1
+    assert t["end_reason"] == "duration" and t["bus_blocked_s"] >= 0.1 and t["bus_blocked_puts"] >= 1
     # an expired budget is one the controller did not answer in time; answers delayed by the bus
     # arrive late and say so (rejected as late): none is charged for the blocked publish itself
     assert t["step_budget_expired"] <= t["rejected_input_counts"].get("late", 0) + 2, t["rejected_input_counts"]
