@@ -67,15 +67,22 @@ def test_the_example_controller_plays_in_every_documented_mode(tmp_path):
         assert token.returncode == 0, token.stderr
         log = (tmp_path / "run.log").read_text()
         assert "mute_controller/" in log and "does not gossip" in log, log
-        assert log.count("out of the session's reach") == 1, log  # nobody else: the runner, router, ...
+        # named once each: the example run without gossip above and the mute peer, nobody else (never
+        # the runner, the router or fmrc run's own views)
+        assert _out_of_reach(log) == ["example_zenoh_json", "mute_controller"], log
         for name, argv in MODES.items():
             out = _example(hub, argv, trials=2)
             assert out.returncode == 0 and "played 2 trials" in out.stderr, f"{name}: {out.stderr}"
         assert run.wait(timeout=60) == 0, (tmp_path / "run.log").read_text()
-        assert (tmp_path / "run.log").read_text().count("out of the session's reach") == 1
+        assert _out_of_reach((tmp_path / "run.log").read_text()) == ["example_zenoh_json", "mute_controller"]
     finally:
         stop_process(run, grace=5)
     trials = json.loads(results.read_text())["trials"]
     assert len(trials) == 2 * len(MODES)
     # every trial was decided by the example (it always attempts: a non-empty first input)
     assert all(t.get("realizable") is True for t in trials), [t.get("realizable") for t in trials]
+
+
+def _out_of_reach(log: str) -> list[str]:
+    """The nodes that `fmrc run` named as on the router but out of the session's reach."""
+    return sorted(re.findall(r"(\S+)/\d+@\S+ is on the router but out of the session's reach", log))

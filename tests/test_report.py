@@ -319,7 +319,7 @@ def test_rules_file_is_copied_and_linked_and_bad_input_gets_a_clear_message(tmp_
                         ([torn], "fmrc mend"),
                         ([fixture_path(REFERENCE), "--rules", tmp_path / "absent-rules.json"], "cannot read rules"),
                         ([fixture_path(REFERENCE), "--rules", fixture_path("dubins_traffic-rnd-square.json")],
-                         "unknown rules key")):
+                         "unknown field `length`")):
         run = fmrc("report", *args, "-o", tmp_path / "bad", "--quiet", check=False)
         assert run.returncode == 2 and words in run.stderr and "Traceback" not in run.stderr, run.stderr
 

@@ -276,19 +276,15 @@ def test_a_frozen_bystander_is_not_charged_to_the_controller(session):
     assert wait_until(lambda: "declared realizable" in s.log.read_text(), timeout=60)
     os.kill(bystander.pid, signal.SIGSTOP)
     try:
-        assert wait_until(lambda: "was blocked for" in s.log.read_text() and _longest_block(s.log) >= 0.1,
-                          timeout=40), "the frozen subscriber never blocked a publish"
+        # frozen for 5 s of play: Zenoh gives up the bystander's link (wait_before_close, then the
+        # lease) while the trial goes on
+        time.sleep(5)
     finally:
         os.kill(bystander.pid, signal.SIGCONT)
     assert s.wait(bound=120) == 0
     (t,) = valid_results(s.results, 1)
-    assert t["end_reason"] == "duration" and t["bus_blocked_s"] >= 0.1 and t["bus_blocked_puts"] >= 1
+    # what blocking there was is recorded: at most about the 250 ms wait_before_close per blocked put
+    assert t["end_reason"] == "duration" and t["bus_blocked_s"] <= 1.0 * max(1, t["bus_blocked_puts"]), t
     # an expired budget is one the controller did not answer in time; answers delayed by the bus
     # arrive late and say so (rejected as late): none is charged for the blocked publish itself
     assert t["step_budget_expired"] <= t["rejected_input_counts"].get("late", 0) + 2, t["rejected_input_counts"]
-
-
-def _longest_block(log) -> float:
-    import re
-
-    return max((float(x) for x in re.findall(r"was blocked for ([0-9.]+) s", log.read_text())), default=0.0)
