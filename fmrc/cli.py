@@ -34,18 +34,40 @@ def _setup_logging(verbose: bool = False) -> None:
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
 
 
-# Each domain's app module registers its own subcommands (run, node, ...) through
-# register_cli(commands, bus_args); adding a domain is one line here.
-DOMAIN_APPS = [
-    "fmrc.domains.integrator_chains.app",
-    "fmrc.domains.dubins_traffic.app",
-]
+def _register_domains(commands: dict) -> list[str]:
+    """Let every domain add its subcommands (run, node, ...); a domain whose optional dependency
+    is missing keeps its commands, which then say what to install.  Returns one line per
+    domain that cannot run, for the help text."""
+    from .domains import registry
+
+    lines = [f"{b.name}: broken: {b.reason}" for b in registry.broken()]
+    for domain in registry.domains():
+        before = {command: set(action.choices) for command, action in commands.items()}
+        domain.register_cli(commands, _bus_args)
+        reason = domain.unavailable_reason()
+        if reason is None:
+            continue
+        lines.append(f"{domain.name}: {reason}")
+        for command, names in before.items():
+            parsers = commands[command].choices
+            for name in set(parsers) - names:
+                parsers[name].set_defaults(func=_unavailable(f"{command} {name}", domain.name, reason))
+    return lines
+
+
+def _unavailable(command: str, domain: str, reason: str):
+    def refuse(args: argparse.Namespace, bus_config: BusConfig) -> int:
+        print(f"fmrc {command}: error: the {domain} domain {reason}", file=sys.stderr)
+        return 2
+
+    return refuse
 
 
 def build_parser() -> argparse.ArgumentParser:
-    import importlib
+    from .domains import registry
 
-    parser = argparse.ArgumentParser(prog="fmrc", description="Formal Methods for Robotics Challenge framework")
+    parser = argparse.ArgumentParser(prog="fmrc", description="Formal Methods for Robotics Challenge framework",
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"fmrc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -55,8 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
         "run": run.add_subparsers(dest="domain", required=True),
         "node": node.add_subparsers(dest="node", required=True),
     }
-    for module in DOMAIN_APPS:
-        importlib.import_module(module).register_cli(commands, _bus_args)
+    unavailable = _register_domains(commands)
+    if unavailable:
+        parser.epilog = "unavailable domains (see `fmrc domains`):\n" + "\n".join(f"  {line}" for line in unavailable)
 
     router = sub.add_parser("router", help="run a Zenoh router for nodes to meet at")
     router.add_argument("--listen", action="append", default=[], metavar="EP",
@@ -85,11 +108,20 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("-o", "--output", required=True, metavar="OUT.png")
     plot.add_argument("-t", "--trial", type=int, default=0, help="trial of a results file (default 0)")
 
-    from .domains.integrator_chains import stat as ic_stat
+    stats = [d for d in registry.domains() if d.stat is not None]
+    if len(stats) == 1:
+        stat = sub.add_parser("stat", help=stats[0].stat.help)
+        stats[0].stat.add_arguments(stat)
+        stat.set_defaults(stat=stats[0].stat.run)
+    elif stats:  # one `fmrc stat DOMAIN ...` per domain that has one
+        by_domain = sub.add_parser("stat", help="inspect a results file").add_subparsers(dest="stat_domain",
+                                                                                         required=True)
+        for domain in stats:
+            stat = by_domain.add_parser(domain.name, help=domain.stat.help)
+            domain.stat.add_arguments(stat)
+            stat.set_defaults(stat=domain.stat.run)
 
-    stat = sub.add_parser("stat", help="inspect an integrator-chains results file (tdstat's options), "
-                                       "check it exactly, plot it, record a rerun replay")
-    ic_stat.add_arguments(stat)
+    sub.add_parser("domains", help="list the problem domains and whether each can run here")
 
     mend = sub.add_parser("mend", help="cut a results file torn by a crash back to its last whole trial")
     mend.add_argument("file")
@@ -133,30 +165,15 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "echo":
         return _echo(args)
     if args.command == "schema":
-        import importlib
-
-        from .bus import schema
-
-        out = {}
-        for module in DOMAIN_APPS:
-            app = importlib.import_module(module)
-            keys = {}
-            for key, kind, msg, reply, what in app.PROTOCOL:
-                entry = {"kind": kind, "description": what, "message": schema(msg)}
-                if reply is not None:
-                    entry["reply"] = schema(reply)
-                keys[key] = entry
-            out[app.DOMAIN] = keys
-        print(json.dumps(out, indent=2))
-        return 0
+        return _schema()
+    if args.command == "domains":
+        return _domains()
     if args.command == "score":
         return _score(args)
     if args.command == "plot":
         return _plot(args)
     if args.command == "stat":
-        from .domains.integrator_chains import stat as ic_stat
-
-        return ic_stat.run(args)
+        return args.stat(args)
     if args.command == "mend":
         from .results import mend
 
@@ -166,52 +183,80 @@ def _dispatch(args: argparse.Namespace) -> int:
     raise AssertionError(args.command)
 
 
+def _schema() -> int:
+    """Every domain's keys: who sends and receives each, and the JSON Schema of its messages."""
+    from .bus import schema
+    from .domains import registry
+
+    out = {}
+    for domain in registry.domains():
+        keys = {}
+        for e in domain.protocol:
+            entry = {"kind": e.kind, "direction": e.direction, "latched": e.latched, "service": e.service,
+                     "lockstep_only": e.lockstep_only, "description": e.description, "message": schema(e.message)}
+            if e.reply is not None:
+                entry["reply"] = schema(e.reply)
+            keys[e.key] = entry
+        out[domain.name] = keys
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+def _domains() -> int:
+    from .domains import registry
+
+    width = max((len(d.name) for d in (*registry.domains(), *registry.broken())), default=0)
+    for domain in registry.domains():
+        reason = domain.unavailable_reason()
+        print(f"{domain.name:<{width}}  {'available' if reason is None else 'unavailable':<11}  {domain.summary}")
+        if reason is not None:
+            print(f"{'':<{width}}  {reason}")
+    for b in registry.broken():
+        print(f"{b.name:<{width}}  {'broken':<11}  {b.reason}")
+    return 0
+
+
 def _score(args: argparse.Namespace) -> int:
     """Group the files by problem domain and let each domain score its own."""
-    import importlib
-
+    from .domains import registry
     from .results import load
 
-    apps = {app.DOMAIN: app for app in map(importlib.import_module, DOMAIN_APPS)}
     groups: dict[str, list[str]] = {}
     for spec in args.files:
         path = spec.split("=", 1)[1] if "=" in spec and not os.path.exists(spec) else spec
-        domain = (load(path).get("trialconf") or {}).get("problem_domain", "integrator_chains")
-        if domain not in apps or not hasattr(apps[domain], "score_files"):
-            raise ValueError(f"{path}: no scorer for problem domain {domain!r}")
-        groups.setdefault(domain, []).append(spec)
-    for domain, specs in groups.items():
-        app = apps[domain]
-        report = app.score_files(specs, args.rules)
+        domain = registry.find(name := registry.problem_domain(load(path)))
+        if domain is None or domain.scorer is None:
+            raise ValueError(f"{path}: no scorer for problem domain {name!r}")
+        groups.setdefault(domain.name, []).append(spec)
+    for name, specs in groups.items():
+        scorer = registry.find(name).scorer
+        report = scorer.score_files(specs, args.rules)
         if args.json:
-            print(app.report_json(report).decode())
+            print(scorer.report_json(report).decode())
         else:
-            print(f"== {domain}")
-            print(app.render_score(report, trials=args.trials))
+            print(f"== {name}")
+            print(scorer.render(report, trials=args.trials))
     return 0
 
 
 def _plot(args: argparse.Namespace) -> int:
-    """Integrator-chains results go to `fmrc stat --traj`; everything else is Dubins traffic's."""
+    """The first domain that recognises the file plots it."""
     from pathlib import Path
 
-    data = None
-    if Path(args.file).suffix != ".rnd":
-        try:
-            data = json.loads(Path(args.file).read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{args.file} is not JSON: {exc}") from None
-    if isinstance(data, dict) and (data.get("trialconf") or {}).get("problem_domain", "") == "integrator_chains":
-        from .domains.integrator_chains import stat as ic_stat
+    from .domains import registry
 
-        ns = argparse.Namespace(file=args.file, trial=args.trial, traj=True, output=args.output, per_trial=False,
-                                instance=False, word=False, wordmodrep=False, checksat=False, state="",
-                                input="", time=False, rrd=None)
-        return ic_stat.run(ns)
-    from .domains.dubins_traffic.app import plot_file
-
-    print(plot_file(args.file, args.output))
-    return 0
+    path = Path(args.file)
+    data, not_json = None, None
+    try:
+        data = json.loads(path.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        not_json = exc
+    for domain in registry.domains():
+        if domain.plotter is not None and domain.plotter.accepts(path, data):
+            return domain.plotter.plot(args.file, args.output, args.trial)
+    if not_json is not None:
+        raise ValueError(f"{args.file} is not JSON: {not_json}")
+    raise ValueError(f"{args.file}: no problem domain plots this file")
 
 
 def _echo(args: argparse.Namespace) -> int:

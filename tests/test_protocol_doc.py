@@ -3,25 +3,25 @@ section, and every example decodes with the real message types."""
 
 from __future__ import annotations
 
-import importlib
 import json
 import re
 
 import pytest
 
 from fmrc.bus import decode
-from fmrc.cli import DOMAIN_APPS
+from fmrc.domains import registry
+from fmrc.domains.spec import protocol_table
 from fmrc.msgs import ProblemInstanceJSON
 
 from .conftest import REPO
 
 DOC = (REPO / "docs" / "protocol.md").read_text()
-SECTION_TITLES = {"integrator_chains": "Integrator chains", "dubins_traffic": "Dubins traffic"}
+DOMAINS = registry.domains()
 
 
-def section(domain: str) -> str:
-    """The text of one domain's ``## ...`` section."""
-    start = DOC.index(f"\n## {SECTION_TITLES[domain]}\n")
+def section(name: str) -> str:
+    """The text of one domain's ``## <title>`` section."""
+    start = DOC.index(f"\n## {registry.find(name).title}\n")
     end = DOC.find("\n## ", start + 1)
     return DOC[start: end if end > 0 else None]
 
@@ -32,19 +32,29 @@ def examples_after(text: str, heading: str) -> list[str]:
     return re.findall(r"```json\n(.*?)```", text[start: nxt if nxt > 0 else None], flags=re.S)
 
 
-@pytest.mark.parametrize("module", DOMAIN_APPS)
-def test_every_key_has_a_section_whose_examples_decode_with_the_real_types(module):
-    app = importlib.import_module(module)
-    text = section(app.DOMAIN)
-    for key, _kind, msg_type, reply_type, _ in app.PROTOCOL:
-        heading = f"### `{key}` — {msg_type.__name__}"
-        assert heading in text, f"the {app.DOMAIN} section of docs/protocol.md lacks {heading!r}"
+def test_every_domain_is_found():
+    assert len(DOMAINS) >= 2 and not registry.broken(), registry.broken()
+
+
+@pytest.mark.parametrize("domain", DOMAINS, ids=lambda d: d.name)
+def test_every_key_has_a_section_whose_examples_decode_with_the_real_types(domain):
+    text = section(domain.name)
+    for entry in domain.protocol:
+        heading = f"### `{entry.key}` — {entry.message.__name__}"
+        assert heading in text, f"the {domain.name} section of docs/protocol.md lacks {heading!r}"
         examples = examples_after(text, heading)
-        assert examples, f"no JSON example for {key}"
-        decode(examples[0], msg_type)
-        if reply_type is not None:
-            assert len(examples) >= 2, f"no reply example for {key}"
-            decode(examples[1], reply_type)
+        assert examples, f"no JSON example for {entry.key}"
+        decode(examples[0], entry.message)
+        if entry.reply is not None:
+            assert len(examples) >= 2, f"no reply example for {entry.key}"
+            decode(examples[1], entry.reply)
+
+
+@pytest.mark.parametrize("domain", DOMAINS, ids=lambda d: d.name)
+def test_each_domain_section_opens_with_the_table_generated_from_its_protocol(domain):
+    table = protocol_table(domain.protocol)
+    assert table in section(domain.name), (
+        f"the {domain.title} section of docs/protocol.md must contain this table (from its PROTOCOL):\n{table}")
 
 
 def test_the_integrator_chains_instance_example_is_a_valid_instance():

@@ -2,13 +2,15 @@
 
 Keys are the reference's ROS names (prefixed by the namespace, if any); `<car>`
 stands for a car's name (`ego`, or an e-agent's name from the trials
-configuration).  This table is the one place they are spelled; `fmrc schema`
-and docs/protocol.md are generated from / checked against it.
+configuration).  This table is the one place they are spelled, with who sends
+each and who receives it; `fmrc schema` and docs/protocol.md are generated
+from / checked against it.
 """
 
 from __future__ import annotations
 
 from ...msgs import Clock, LabelStamped, ModeReply, ModeRequest, ProblemInstanceJSON, TrialSummary
+from ..spec import ProtocolEntry
 from .messages import Infraction, ModelStates, MonitorReport, Odometry, TrackedPoses, Twist
 
 INSTANCE = "dubins_traffic_maestro/probleminstance_JSON"
@@ -33,19 +35,27 @@ def odom_key(car: str) -> str:
     return ODOM.replace("<car>", car)
 
 
-# (key, kind, message type, reply type or None, what it is)
-PROTOCOL = [
-    (INSTANCE, "topic, latched", ProblemInstanceJSON, None,
-     "problem instance, published before START; an empty problemjson ends the trial"),
-    (MODE, "service", ModeRequest, ModeReply, "the controller's: READY=4 START=5 (RESET, RESTART refused)"),
-    (ORGANISER_MODE, "service", ModeRequest, ModeReply, "the organiser's: RESET=0 RESTART=1 READY=4 START=5"),
-    (VELOCITY, "topic", Twist, None, "a car's command: linear.x = u, angular.z = omega, held until the next"),
-    (ODOM, "topic, latched", Odometry, None, "a car's true pose and velocity after each step"),
-    (MODEL_STATES, "topic, latched", ModelStates, None, "every car's pose and velocity after each step"),
-    (LABELS, "topic, latched", LabelStamped, None, "labels of every car (segment, intersection, lane, off-road)"),
-    (INFRACTIONS, "topic", Infraction, None, "typed infraction records, as they happen"),
-    (REPORT, "topic", MonitorReport, None, "the monitor's account of a trial, sent when it ends"),
-    (TRACKED, "topic", TrackedPoses, None, "pose tracker: ego pose and the cars within the sensing radius"),
-    (CLOCK, "topic, latched (lockstep only)", Clock, None, "simulated time of the state that follows"),
-    (SUMMARY, "topic", TrialSummary, None, "a trial has been written to the results file"),
-]
+PROTOCOL = (
+    ProtocolEntry(INSTANCE, ProblemInstanceJSON, ("runner",), ("controller", "monitor", "tracker", "e-agent"),
+                  "problem instance, published before START; an empty problemjson ends the trial", latched=True),
+    ProtocolEntry(MODE, ModeRequest, ("controller",), ("runner",),
+                  "the controller's: READY=4 START=5 (RESET, RESTART refused)", reply=ModeReply, service=True),
+    ProtocolEntry(ORGANISER_MODE, ModeRequest, ("organiser",), ("runner",),
+                  "the organiser's: RESET=0 RESTART=1 READY=4 START=5", reply=ModeReply, service=True),
+    # sent by the controller for ego and by each e-agent's node for its own car
+    ProtocolEntry(VELOCITY, Twist, ("controller", "e-agent"), ("runner",),
+                  "a car's command: linear.x = u, angular.z = omega, held until the next"),
+    ProtocolEntry(ODOM, Odometry, ("runner",), ("controller",),
+                  "a car's true pose and velocity after each step", latched=True),
+    ProtocolEntry(MODEL_STATES, ModelStates, ("runner",), ("controller", "monitor", "tracker", "e-agent"),
+                  "every car's pose and velocity after each step", latched=True),
+    ProtocolEntry(LABELS, LabelStamped, ("monitor",), ("controller",),
+                  "labels of every car (segment, intersection, lane, off-road)", latched=True),
+    ProtocolEntry(INFRACTIONS, Infraction, ("monitor",), ("organiser",), "typed infraction records, as they happen"),
+    ProtocolEntry(REPORT, MonitorReport, ("monitor",), ("runner",), "the monitor's account of a trial, sent when it ends"),
+    ProtocolEntry(TRACKED, TrackedPoses, ("tracker",), ("controller",),
+                  "pose tracker: ego pose and the cars within the sensing radius"),
+    ProtocolEntry(CLOCK, Clock, ("runner",), ("controller", "monitor", "tracker", "e-agent"),
+                  "simulated time of the state that follows", latched=True, lockstep_only=True),
+    ProtocolEntry(SUMMARY, TrialSummary, ("runner",), ("organiser",), "a trial has been written to the results file"),
+)

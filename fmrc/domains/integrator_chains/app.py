@@ -17,30 +17,10 @@ from ...launch import Session, run_bundled_controller, serve_runner_node
 from ...results import ResultsWriter, load
 from .instance import ProblemInstance, TrialsConfig
 from .node import DynamaestroNode
-from .protocol import PROTOCOL, SUMMARY  # noqa: F401  (PROTOCOL: for `fmrc schema`)
+from .protocol import SUMMARY
 from .runner import DynamaestroCore, InputPolicy, generated_source, listed_source
 
 log = logging.getLogger("fmrc.dynamaestro")
-
-DOMAIN = "integrator_chains"
-
-
-def score_files(paths, rules=None):
-    from .score import score_files as score
-
-    return score(paths, rules)
-
-
-def render_score(report, trials: bool = False) -> str:
-    from .score import render_table
-
-    return render_table(report, trials=trials)
-
-
-def report_json(report) -> bytes:
-    from .score import report_json as as_json
-
-    return as_json(report)
 
 CONTROLLERS = {
     "reference": "controllers.integrator_chains.reference",
