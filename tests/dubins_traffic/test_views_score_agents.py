@@ -125,7 +125,7 @@ def test_scores_the_2016_rule_the_weights_and_curves():
 def test_plot_of_an_rnd_an_instance_and_a_trial_and_the_rerun_recording(tmp_path):
     from PIL import Image
 
-    from fmrc.domains.dubins_traffic.domain import plot_file
+    from fmrc.domains.dubins_traffic.app import plot_file
     from fmrc.domains.dubins_traffic.replay import entity_paths, record_trial
     from fmrc.results import ResultsWriter
 

@@ -10,6 +10,7 @@ dubins-controller NAME` runs one of them (for multi-machine set-ups).
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import secrets
 import threading
@@ -28,7 +29,6 @@ from .domain import NAME as DOMAIN
 from .protocol import INSTANCE, SUMMARY
 
 log = logging.getLogger("fmrc.dubins_traffic")
-
 
 CONTROLLERS = {"reference": "controllers.dubins_traffic.reference"}
 DEFAULT_CONTROLLER = "reference"
@@ -232,6 +232,39 @@ def _wait_alive(bus: Bus, nodes: list[str], timeout: float, stopping: StopFlag) 
             return True
         time.sleep(0.1)
     return False
+
+
+# -- plotting and scoring (wired to generic commands by the CLI) ------------------
+
+def plot_file(path: str | Path, out: str | Path) -> Path:
+    """PNG of an RND (.json / .rnd), a problem instance, or the first trial of a results file."""
+    from .plot import plot_path
+
+    return plot_path(path, out)
+
+
+def score_files(paths: list[str | Path], rules: str | Path | dict | None = None) -> dict:
+    """Scores of results files (``TEAM/CONTROLLER=PATH`` labels are accepted and the label kept):
+    per trial, totals, and curves over #e-agents and road size."""
+    from .score import score_results
+
+    if rules is not None and not isinstance(rules, dict):
+        try:
+            rules = json.loads(Path(rules).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"cannot read scoring rules {rules}: {exc}") from None
+    files = [str(p).split("=", 1)[1] if "=" in str(p) and not Path(p).exists() else p for p in paths]
+    return score_results([load(p) for p in files], rules)
+
+
+def render_score(report: dict, trials: bool = False) -> str:
+    from .score import render_report
+
+    return render_report(report, trials=trials)
+
+
+def report_json(report: dict) -> bytes:
+    return json.dumps(report, indent=2).encode()
 
 
 def register_cli(commands: dict, bus_args) -> None:

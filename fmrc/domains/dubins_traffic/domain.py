@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -19,36 +18,22 @@ def _register_cli(commands: dict, bus_args) -> None:
     register_cli(commands, bus_args)
 
 
-def plot_file(path: str | Path, out: str | Path) -> Path:
-    """PNG of an RND (.json / .rnd), a problem instance, or the first trial of a results file."""
-    from .plot import plot_path
+def _score_files(specs, rules=None):
+    from .app import score_files
 
-    return plot_path(path, out)
-
-
-def score_files(paths: list[str | Path], rules: str | Path | dict | None = None) -> dict:
-    """Scores of results files (``TEAM/CONTROLLER=PATH`` labels are accepted and the label kept):
-    per trial, totals, and curves over #e-agents and road size."""
-    from ...results import load
-    from .score import score_results
-
-    if rules is not None and not isinstance(rules, dict):
-        try:
-            rules = json.loads(Path(rules).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"cannot read scoring rules {rules}: {exc}") from None
-    files = [str(p).split("=", 1)[1] if "=" in str(p) and not Path(p).exists() else p for p in paths]
-    return score_results([load(p) for p in files], rules)
+    return score_files(specs, rules)
 
 
-def render_score(report: dict, trials: bool = False) -> str:
-    from .score import render_report
+def _render(report, trials: bool = False) -> str:
+    from .app import render_score
 
-    return render_report(report, trials=trials)
+    return render_score(report, trials=trials)
 
 
-def report_json(report: dict) -> bytes:
-    return json.dumps(report, indent=2).encode()
+def _report_json(report) -> bytes:
+    from .app import report_json
+
+    return report_json(report)
 
 
 def _plots(path: Path, data: Any) -> bool:
@@ -59,6 +44,8 @@ def _plots(path: Path, data: Any) -> bool:
 
 
 def _plot(path: str, output: str, trial: int) -> int:
+    from .app import plot_file
+
     print(plot_file(path, output))
     return 0
 
@@ -71,6 +58,6 @@ DOMAIN = Domain(
     register_cli=_register_cli,
     # collision checking in the maestro and the monitor; scoring and plotting need none of it
     requires=(Requirement("fcl", "python-fcl", "sim"),),
-    scorer=Scorer(score_files, render_score, report_json),
+    scorer=Scorer(_score_files, _render, _report_json),
     plotter=Plotter(_plots, _plot),
 )
