@@ -18,7 +18,7 @@ from fmrc.launch import stop_process
 
 from .conftest import REPO, start
 
-EXAMPLE = str(REPO / "controllers" / "example_zenoh_json.py")
+EXAMPLE = str(REPO / "fmrc" / "controllers" / "example_zenoh_json.py")
 
 MODES = {
     "client": ["--mode", "client"],

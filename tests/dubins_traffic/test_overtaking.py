@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from controllers.dubins_traffic.reference import ReferencePolicy
+from fmrc.controllers.dubins_traffic.reference import ReferencePolicy
 from fmrc.domains.dubins_traffic.eagents import EAgent
 from fmrc.domains.dubins_traffic.generator import TrialsConfig
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry

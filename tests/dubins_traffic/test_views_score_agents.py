@@ -22,7 +22,7 @@ from ..conftest import fixture_path
 def simulated_trial(strategies=("wander", "blocker"), seconds=12, seed=1, params=None, ego="reference") -> dict:
     """A trial played in-process: e-agents drive with their real policies, the ego car with the
     reference controller's policy (true poses within the sensing radius) or stands still."""
-    from controllers.dubins_traffic.reference import ReferencePolicy
+    from fmrc.controllers.dubins_traffic.reference import ReferencePolicy
 
     conf = TrialsConfig.from_dict({
         "version": 0, "problem_domain": "dubins_traffic",

@@ -55,7 +55,7 @@ def test_honest_controller_reaches_goals_and_proves_unrealizability_it_claims(tm
     out, results = fmrc_run(tmp_path, "--trials", "8", "--seed", "3", "--clock", "lockstep", "--controller", "honest")
     assert out.returncode == 0, out.stderr
     from fmrc.domains.integrator_chains.summary import trial_row
-    from controllers.integrator_chains.honest import unrealizability_proof
+    from fmrc.controllers.integrator_chains.honest import unrealizability_proof
     from fmrc.domains.integrator_chains.instance import ProblemInstance
 
     data = load(results)

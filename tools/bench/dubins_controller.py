@@ -23,7 +23,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from controllers.dubins_traffic.reference import ReferencePolicy  # noqa: E402
+from fmrc.controllers.dubins_traffic.reference import ReferencePolicy  # noqa: E402
 from fmrc.domains.dubins_traffic.eagents import EAgent  # noqa: E402
 from fmrc.domains.dubins_traffic.generator import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode, TrialDone  # noqa: E402

@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from common import decision_seconds, play_in_process  # noqa: E402
 
-from controllers.integrator_chains.reference import ReferencePolicy  # noqa: E402
+from fmrc.controllers.integrator_chains.reference import ReferencePolicy  # noqa: E402
 from fmrc.domains.integrator_chains.checker import check_trial  # noqa: E402
 from fmrc.domains.integrator_chains.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.integrator_chains.oracle import decide, is_realizable  # noqa: E402

@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import decision_seconds, play_in_process  # noqa: E402
 
-from controllers.integrator_chains.reference import ReferencePolicy  # noqa: E402
+from fmrc.controllers.integrator_chains.reference import ReferencePolicy  # noqa: E402
 from fmrc.domains.integrator_chains.checker import check_trial  # noqa: E402
 from fmrc.domains.integrator_chains.generator import generate_instance, trial_rng  # noqa: E402
 from fmrc.domains.integrator_chains.instance import TrialsConfig  # noqa: E402

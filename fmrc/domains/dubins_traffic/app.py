@@ -30,7 +30,7 @@ from .protocol import INSTANCE, SUMMARY
 
 log = logging.getLogger("fmrc.dubins_traffic")
 
-CONTROLLERS = {"reference": "controllers.dubins_traffic.reference"}
+CONTROLLERS = {"reference": "fmrc.controllers.dubins_traffic.reference"}
 DEFAULT_CONTROLLER = "reference"
 
 DEFAULT_TRIALCONF: dict[str, Any] = {

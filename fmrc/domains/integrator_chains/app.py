@@ -23,9 +23,9 @@ from .runner import DynamaestroCore, InputPolicy, generated_source, listed_sourc
 log = logging.getLogger("fmrc.dynamaestro")
 
 CONTROLLERS = {
-    "reference": "controllers.integrator_chains.reference",
-    "honest": "controllers.integrator_chains.honest",
-    "example": "controllers.example_zenoh_json",
+    "reference": "fmrc.controllers.integrator_chains.reference",
+    "honest": "fmrc.controllers.integrator_chains.honest",
+    "example": "fmrc.controllers.example_zenoh_json",
 }
 DEFAULT_CONTROLLER = "reference"
 # seconds to wait for a START: a bundled controller asks within moments of a trial being ready;

@@ -1,5 +1,5 @@
 """The controller process: ``ChainsClient`` driving a ``ReferencePolicy`` over the bus
-(``python -m controllers.integrator_chains.reference [--speed S]``, started so by ``fmrc run``)."""
+(``python -m fmrc.controllers.integrator_chains.reference [--speed S]``, started so by ``fmrc run``)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from fmrc.domains.integrator_chains.instance import ProblemInstance
 from fmrc.domains.integrator_chains.oracle import decide as oracle_decide
 from fmrc.launch import controller_main
 
-from controllers.integrator_chains import reference
-from controllers.integrator_chains.reference import SPEED, ReferencePolicy
+from fmrc.controllers.integrator_chains import reference
+from fmrc.controllers.integrator_chains.reference import SPEED, ReferencePolicy
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -66,7 +66,7 @@ Modules
 ``decide.py`` the verdict (the oracle's; abstaining), ``plan.py`` the route and the input
 profiles, ``fly.py`` the verified flight and resynchronisation, ``recover.py`` braking and
 replanning, ``policy.py`` the ``ReferencePolicy`` that ``ChainsClient`` drives, ``__main__.py``
-the process (``python -m controllers.integrator_chains.reference``).
+the process (``python -m fmrc.controllers.integrator_chains.reference``).
 """
 
 from .plan import SPEED

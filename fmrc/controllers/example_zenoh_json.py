@@ -6,7 +6,7 @@ line-for-line translation.  It always attempts the instance (it says so: it
 has no way to decide realizability) and drives the output to each goal's box
 centre in turn with a per-axis linear law, clipped to U's box.
 
-    python controllers/example_zenoh_json.py --connect tcp/127.0.0.1:7447
+    python fmrc/controllers/example_zenoh_json.py --connect tcp/127.0.0.1:7447
 """
 
 import argparse
