@@ -26,13 +26,12 @@ from ...launch import Session, StopFlag, run_bundled_controller, serve_runner_no
 from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
 from .generator import EGO, TrialsConfig, load_trialconf
-from .protocol import INSTANCE, PROTOCOL, SUMMARY  # noqa: F401  (PROTOCOL: for `fmrc schema`)
+from .domain import NAME as DOMAIN
+from .protocol import INSTANCE, SUMMARY
 
 log = logging.getLogger("fmrc.dubins_traffic")
 
-DOMAIN = "dubins_traffic"
-
-CONTROLLERS = {"reference": "controllers.dubins_traffic.reference"}
+CONTROLLERS = {"reference": "fmrc.controllers.dubins_traffic.reference"}
 DEFAULT_CONTROLLER = "reference"
 
 DEFAULT_TRIALCONF: dict[str, Any] = {
