@@ -1,17 +1,38 @@
-"""What the pure cores of the trial runners hand to their shells, shared by every domain.
+"""What the pure cores of the trial runners share, and hand to their shell (``fmrc.runner_shell``).
 
-A core never does I/O: it returns ``Publish`` (a message for a key) and ``Log``
-events, plus its domain's own "trial done" event, and the node that hosts it
-carries them out in order.
+A core never does I/O: it returns ``Publish`` (a message for a key), ``Log`` and
+``TrialDone`` events, and the shell that hosts it carries them out in order.
+``RunnerCore`` is what the shell needs of a core; this module imports no zenoh,
+so offline work (scoring, replays, benchmarks) can drive a core without a bus.
 """
 
 from __future__ import annotations
 
+import enum
 import time
+from collections import Counter
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Protocol
 
 import numpy as np
+
+from .msgs import Mode
+
+# at most this many rejected inputs / violations are kept in full per trial; all are counted
+MAX_LOGGED = 1000
+
+
+class Phase(str, enum.Enum):
+    """A trial runner's phases (a domain without pauses or decisions uses a subset)."""
+
+    READY = "ready"  # a trial is drawn; waiting for START
+    WAITING = "waiting"  # started; waiting for the controller's decision
+    RUNNING = "running"
+    PAUSED = "paused"
+    FINISHED = "finished"
+
+
+IN_TRIAL = frozenset({Phase.WAITING, Phase.RUNNING, Phase.PAUSED})  # a trial was started and has not ended
 
 
 @dataclass
@@ -22,8 +43,68 @@ class Publish:
 
 @dataclass
 class Log:
-    level: str  # "debug" | "info" | "warning"
+    level: str  # "debug" | "info" | "warning" | "error"
     text: str
+    # a line that can repeat at a controller's rate (a rejection, a refused request) has a kind:
+    # the shell logs at most one line per kind per second (LogLimiter)
+    kind: str = ""
+
+
+@dataclass
+class TrialDone:
+    """A trial ended: its record, to be completed (a domain's hook) and appended to the results."""
+
+    record: dict
+
+
+Event = Publish | Log | TrialDone
+
+
+def tally(entries: list[dict], counts: Counter, kind: str, entry: dict, payload: bytes | None = None) -> int:
+    """Count one rejected input or violation of ``kind`` and keep it in full while fewer than
+    MAX_LOGGED are kept (with the start of a malformed ``payload``); the count of its kind."""
+    counts[kind] += 1
+    if len(entries) < MAX_LOGGED:
+        if payload is not None:
+            entry["payload"] = payload[:512].decode("utf-8", "replace")
+        entries.append(entry)
+    return counts[kind]
+
+
+class TrialLike(Protocol):
+    controller: str | None  # the sender of the START that began the trial (None: anonymous)
+
+
+class RunnerCore(Protocol):
+    """What ``fmrc.runner_shell.RunnerShell`` drives: a pure state machine that is handed
+    times (epoch ns) and returns events.  Both runner cores satisfy it."""
+
+    phase: Phase
+    clock: str  # "realtime" | "lockstep"
+    number_trials: int | None
+    completed: int  # trials that count toward number_trials
+
+    @property
+    def trial(self) -> TrialLike | None: ...  # the trial on offer or in progress (a new object per attempt)
+
+    def begin(self, now_ns: int) -> list[Event]: ...  # the first trial is offered
+    def handle_mode(self, mode: int, now_ns: int, sender: str | None,
+                    offered: frozenset[Mode]) -> tuple[bool, list[Event]]: ...
+    def next_step_ns(self) -> int | None: ...  # real time: the nominal time of the next step (running)
+
+    @property
+    def ready_to_step(self) -> bool: ...  # lockstep: every answer to the latest state is in
+
+    @property
+    def controller_answered(self) -> bool: ...  # lockstep: the controller answered the latest state
+
+    def step(self, actual_ns: int | None = None, budget_expired: bool = False,
+             wall_ns: int | None = None) -> list[Event]: ...
+    def wait_deadline_ns(self) -> int | None: ...  # waiting or paused: when the trial ends anyway
+    def expire(self, now_ns: int) -> list[Event]: ...  # that deadline has passed
+    def controller_lost(self, now_ns: int, why: str) -> list[Event]: ...
+    def give_up(self, now_ns: int, detail: str) -> list[Event]: ...  # no START in time: finish
+    def stop(self, now_ns: int) -> list[Event]: ...
 
 
 def timing_stats(lateness_ns: list[int], period_ns: int) -> dict:

@@ -13,6 +13,7 @@ from fmrc.domains.dubins_traffic.generator import TrialsConfig
 from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode, Phase, Publish, TrialDone, trajectory_poses
 from fmrc.domains.dubins_traffic.messages import Twist, Vector3, twist
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODEL_STATES
+from fmrc.msgs import CONTROLLER_MODES
 
 S = 1_000_000_000
 
@@ -159,7 +160,7 @@ def _rejected(core) -> list[str]:
 def test_only_the_start_sender_drives_ego_and_only_its_e_agent_node_drives_an_e_agent():
     core = MaestroCore(conf(), seed=3, clock="lockstep", owners={"a0": "dubins_eagent_a0/", "a1": "dubins_eagent_a1/"})
     core.begin(10 * S)
-    assert core.handle_mode(Mode.START, 11 * S, sender="ctl/1@h", organiser=False)[0]
+    assert core.handle_mode(Mode.START, 11 * S, sender="ctl/1@h", offered=CONTROLLER_MODES)[0]
     core.handle_velocity("ego", twist(0.3, 0), 12 * S, sender="ctl/1@h")
     core.handle_velocity("ego", twist(0.6, 0), 12 * S, sender="other/2@h")  # a second controller
     core.handle_velocity("ego", twist(0.6, 0), 12 * S)  # anonymous
@@ -204,10 +205,10 @@ def test_the_controller_key_refuses_reset_and_restart_and_times_have_one_base():
     core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
     core.begin(10 * S)
     for m in (Mode.RESET, Mode.RESTART):
-        ok, events = core.handle_mode(m, 10 * S, organiser=False)
+        ok, events = core.handle_mode(m, 10 * S, offered=CONTROLLER_MODES)
         assert ok is False and "dubins_traffic_maestro/organiser/mode" in events[0].text
     core.handle_velocity("nobody", twist(0.1, 0), 10 * S)
-    core.handle_mode(Mode.START, 11 * S, organiser=False)
+    core.handle_mode(Mode.START, 11 * S, offered=CONTROLLER_MODES)
     for _ in range(5):
         core.step(wall_ns=11 * S + 1)  # lockstep: much faster than real time
     core.handle_velocity("ego", Twist(Vector3(9.0), Vector3()), 11 * S + 2)
@@ -240,7 +241,7 @@ def test_a_restarted_instance_keeps_its_time_to_begin_and_is_scored_once():
 def test_a_trial_nobody_starts_is_recorded_and_ends_the_run():
     core = MaestroCore(conf(), seed=4)
     core.begin(10 * S)
-    events = core.give_up(20 * S, "no_start", "no START within 10 s")
+    events = core.give_up(20 * S, "no START within 10 s")
     rec = next(e.record for e in events if isinstance(e, TrialDone))
     assert rec["end_reason"] == "no_start" and "start_time" not in rec and core.phase is Phase.FINISHED
     assert core.handle_mode(Mode.READY, 21 * S)[0] is False

@@ -38,15 +38,14 @@ wall time.
 
 from __future__ import annotations
 
-import enum
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from ...events import Log, Publish, timing_stats
-from ...msgs import CONTROLLER_MODES, Header, Mode, ProblemInstanceJSON, Time
+from ...events import Event, Log, Phase, Publish, TrialDone, tally, timing_stats
+from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import clamp_inputs, spawn_poses, step
 from .generator import EGO, ProblemInstance, TrialsConfig, draw_trial
@@ -54,38 +53,14 @@ from .lanes import LaneGeometry
 from .messages import ModelStates, Odometry, PoseWithCovariance, Twist, TwistWithCovariance, pose_msgs, twist
 from .protocol import INSTANCE, MODEL_STATES, ORGANISER_MODE, odom_key
 
-MAX_LOGGED = 1000  # rejected commands / violations kept in full per trial; all are counted
 CAR_COLUMNS = ("u", "omega", "x", "y", "theta")
 
 
 # the reference's MMode: no PAUSE/UNPAUSE in this domain
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
-CONTROLLER_OFFERED = OFFERED_MODES & CONTROLLER_MODES
 # commands arriving within max(4 periods, this) after a trial ended answer its last state: recorded as stale
 STALE_WINDOW_NS = 500_000_000
 TIME_BASE = "simulated"  # of every `time` in rejected_inputs and violations (wall time in real time)
-
-
-class Phase(str, enum.Enum):
-    READY = "ready"
-    RUNNING = "running"
-    FINISHED = "finished"
-
-
-@dataclass
-class TrialDone:
-    record: dict
-    instance_stamp: Time
-
-
-@dataclass
-class KindLog(Log):
-    """A log line of a kind that can repeat at a controller's rate: the node rate-limits it per kind."""
-
-    kind: str = ""
-
-
-Event = Publish | TrialDone | Log
 
 
 def trial_seed(seed: int, number: int) -> int:
@@ -213,7 +188,7 @@ class MaestroCore:
         self._sim_floor_ns = max(self._sim_floor_ns, end_stamp + self.period_ns)
         events: list[Event] = [
             Publish(INSTANCE, ProblemInstanceJSON(Time.from_ns(end_stamp), "")),
-            TrialDone({**self._record(t, reason), **(extra or {})}, Time.from_ns(t.instance_ns)),
+            TrialDone({**self._record(t, reason), **(extra or {})}),
             Log("info", f"trial {t.number} ended: {reason} after {t.steps} steps"),
         ]
         if reason != "restart":
@@ -233,13 +208,14 @@ class MaestroCore:
         return [Log("warning", f"trial {t.number}: controller lost ({detail})")] + self._end_trial(
             self._sim_now(wall_ns), "controller_lost", wall_ns=wall_ns, extra={"controller_lost": detail})
 
-    def give_up(self, wall_ns: int, reason: str, detail: str) -> list[Event]:
-        """Nobody started the trial on offer in time: record it (never started) and finish the run."""
+    def give_up(self, wall_ns: int, detail: str) -> list[Event]:
+        """Nobody started the trial on offer in time: record it (never started, ``no_start``) and
+        finish the run."""
         events: list[Event] = []
         if self.phase is Phase.READY:
             t = self.trial
             events = [Log("error", f"trial {t.number}: {detail}; ending the session"),
-                      TrialDone({**self._record(t, reason), "detail": detail}, Time.from_ns(t.instance_ns))]
+                      TrialDone({**self._record(t, "no_start"), "detail": detail})]
         self.phase, self.trial = Phase.FINISHED, None
         return events
 
@@ -251,23 +227,23 @@ class MaestroCore:
 
     # -- mode service -------------------------------------------------------------
     def handle_mode(self, mode: int, now_ns: int, sender: str | None = None,
-                    organiser: bool = True) -> tuple[bool, list[Event]]:
-        """A mode request from `sender`; the controller's key (``organiser=False``) offers
-        READY and START only: RESET and RESTART are the organiser's."""
+                    offered: frozenset[Mode] = ORGANISER_MODES) -> tuple[bool, list[Event]]:
+        """A mode request from `sender`; ``offered`` is what the key it came on serves: the
+        controller's key (CONTROLLER_MODES) READY and START only, RESET and RESTART are the organiser's."""
         value = mode
-        mode, refused = Mode.parse(value, OFFERED_MODES if organiser else CONTROLLER_OFFERED)
+        mode, refused = Mode.parse(value, OFFERED_MODES & offered)
         if mode is None:
             kind = "mode_refused"
-            if not organiser and Mode.parse(value, OFFERED_MODES)[0] is not None:
+            if Mode.parse(value, OFFERED_MODES)[0] is not None:
                 refused += f" on the controller's key; RESET and RESTART are served on {ORGANISER_MODE}"
                 kind = "organiser_mode_refused"
-            return False, [KindLog("warning", refused, kind=kind)]
+            return False, [Log("warning", refused, kind=kind)]
         p, t = self.phase, self.trial
         if mode is Mode.READY:
             return p is Phase.READY and t is not None, []  # None: the first instance is not out yet
         if mode is Mode.START:
             if p is not Phase.READY or t is None:
-                return False, [KindLog("warning", f"START refused in phase {p.value}", kind="start_refused")]
+                return False, [Log("warning", f"START refused in phase {p.value}", kind="start_refused")]
             t.controller = sender
             t.start_wall_ns = now_ns
             t.start_ns = t.last_stamp_ns = max(now_ns, self._sim_floor_ns)
@@ -294,16 +270,11 @@ class MaestroCore:
         t = self.trial
         text = f"command of {car} rejected ({reason}): {detail}"
         if t is None:
-            return [KindLog("warning", text + " [no trial left to record it in]", kind=f"rejected:{reason}")]
-        t.rejected_counts[reason] += 1
-        if len(t.rejected) < MAX_LOGGED:
-            entry: dict[str, Any] = {"time": Time.from_ns(self._sim_now(now_ns)).as_pair(),
-                                     "wall_time": Time.from_ns(now_ns).as_pair(), "car": car, "reason": reason,
-                                     "detail": detail, "sender": sender}
-            if payload is not None:
-                entry["payload"] = payload[:512].decode("utf-8", "replace")
-            t.rejected.append(entry)
-        return [KindLog("warning", text, kind=f"rejected:{reason}")]
+            return [Log("warning", text + " [no trial left to record it in]", kind=f"rejected:{reason}")]
+        tally(t.rejected, t.rejected_counts, reason, {
+            "time": Time.from_ns(self._sim_now(now_ns)).as_pair(), "wall_time": Time.from_ns(now_ns).as_pair(),
+            "car": car, "reason": reason, "detail": detail, "sender": sender}, payload)
+        return [Log("warning", text, kind=f"rejected:{reason}")]
 
     def handle_velocity(self, car: str, cmd: Twist, now_ns: int, sender: str | None = None,
                         received_ns: int | None = None) -> list[Event]:
@@ -362,10 +333,8 @@ class MaestroCore:
         return ""
 
     def _violation(self, t: _Trial, car: str, sim_ns: int, kind: str, value: list, applied: list, rule: str) -> None:
-        t.violation_counts[kind] += 1
-        if len(t.violations) < MAX_LOGGED:
-            t.violations.append({"kind": kind, "car": car, "time": Time.from_ns(sim_ns).as_pair(),
-                                 "value": value, "applied": applied, "rule": rule})
+        tally(t.violations, t.violation_counts, kind, {"kind": kind, "car": car, "time": Time.from_ns(sim_ns).as_pair(),
+                                                       "value": value, "applied": applied, "rule": rule})
 
     def _sim_now(self, now_ns: int) -> int:
         """Simulated time at wall time `now_ns`: wall time in real time, the last state's stamp in
@@ -383,11 +352,25 @@ class MaestroCore:
         t = self.trial
         return self.phase is Phase.RUNNING and len(t.answered) == len(t.cars)
 
+    ready_to_step = all_answered
+
+    @property
+    def controller_answered(self) -> bool:
+        """Lockstep: the ego car's controller has commanded it since the last state."""
+        return self.phase is Phase.RUNNING and EGO in self.trial.answered
+
     # -- time --------------------------------------------------------------------
     def next_step_ns(self) -> int | None:
         if self.phase is not Phase.RUNNING:
             return None
         return self.trial.start_ns + (self.trial.steps + 1) * self.period_ns
+
+    def wait_deadline_ns(self) -> None:
+        """No phase between START and play: nothing to wait for."""
+        return None
+
+    def expire(self, now_ns: int) -> list[Event]:
+        return []
 
     def step(self, actual_ns: int | None = None, wall_ns: int | None = None, budget_expired: bool = False) -> list[Event]:
         """Apply every car's held command over one period and publish the new state."""

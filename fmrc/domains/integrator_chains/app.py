@@ -52,8 +52,6 @@ DEFAULT_CONTROLLER = "reference"
 # an external one may have to be started by hand
 START_TIMEOUT_BUNDLED = 60.0
 START_TIMEOUT = 600.0
-# `fmrc node dynamaestro` exits with this code when it ended because no START came
-EXIT_START_TIMEOUT = 3
 
 
 def add_trial_args(p: argparse.ArgumentParser) -> None:
@@ -149,7 +147,7 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
         raise
     log.info("dynamaestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
     serve_runner_node(bus, node, log, "dynamaestro")
-    return EXIT_START_TIMEOUT if node.start_timed_out else 0
+    return node.exit_code  # EXIT_NO_START (3) when no START came within --start-timeout
 
 
 def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:

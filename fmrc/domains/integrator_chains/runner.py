@@ -30,7 +30,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ...events import Log, Publish, timing_stats
+from ...events import IN_TRIAL, Event, Log, Phase, Publish, TrialDone, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, LabelStamped, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import Chain
@@ -40,8 +40,6 @@ from .messages import Vector, VectorStamped
 from .protocol import INSTANCE, LABELS, MODE, ORGANISER_MODE, STATE
 
 
-# at most this many rejected inputs / violations are kept in full per trial; all are counted
-MAX_LOGGED = 1000
 # a declared minimum execution time lengthens a trial to at most this (s) unless the trials
 # configuration's max_execution_time says otherwise: a trial's length (and memory) stays bounded
 DEFAULT_MAX_EXECUTION_TIME = 3600.0
@@ -52,35 +50,12 @@ MAX_LASSO_ROWS = 100_000
 STATE_BOUND = 1e12
 
 
-class Phase(str, enum.Enum):
-    READY = "ready"
-    WAITING = "waiting"
-    RUNNING = "running"
-    PAUSED = "paused"
-    FINISHED = "finished"
-
-
 class InputPolicy(str, enum.Enum):
     """What is done with an input outside U; it is recorded as a violation in every case."""
 
     APPLY = "apply"  # apply it as sent
     CLIP = "clip"  # apply the nearest point of U (per-axis clip for a box)
     ZERO = "zero"  # apply zero input instead
-
-
-@dataclass
-class TrialDone:
-    record: dict
-
-
-@dataclass
-class Rejected(Log):
-    """The log line of a rejection; ``kind`` lets the node thin such lines per kind."""
-
-    kind: str = ""
-
-
-Event = Publish | TrialDone | Log
 
 
 @dataclass
@@ -122,8 +97,6 @@ class _Trial:
     controller: str | None = None  # the START sender (None: anonymous)
     first_start_ns: int | None = None  # the first START of this instance (kept across RESTARTs)
     restarts: int = 0  # earlier attempts of this instance that ended by RESTART
-    bus_blocked_ns: int = 0  # time the runner spent blocked in publishing (slow subscribers)
-    bus_blocked_puts: int = 0
 
     @property
     def period_ns(self) -> int:
@@ -160,7 +133,6 @@ class DynamaestroCore:
         self.trial: _Trial | None = None
         self._last_end_ns: int | None = None
         self._late_window_ns = 0
-        self.epoch = 0  # grows with every new trial (a RESTART too): the node times READY by it
         # stamps of ended trials that a late answer may still carry: (first stamp, grid origin,
         # period, last stamp).  In lockstep simulated time runs ahead of wall time, so an earlier
         # trial's stamps can lie after a later trial's start: "stale" is decided by these grids.
@@ -186,8 +158,11 @@ class DynamaestroCore:
         if same is not None:
             self.trial.first_start_ns = same.first_start_ns
             self.trial.restarts = same.restarts + 1
-        self.epoch += 1
         self.phase = Phase.READY
+
+    def begin(self, now_ns: int) -> list[Event]:
+        """The first trial was drawn at construction: nothing to publish before START."""
+        return []
 
     def _state_events(self, stamp_ns: int, x: np.ndarray) -> list[Event]:
         header = Header(Time.from_ns(stamp_ns))
@@ -220,20 +195,20 @@ class DynamaestroCore:
     def controller_lost(self, now_ns: int, why: str) -> list[Event]:
         """The trial's controller is gone (its liveliness token left, or it let the lockstep
         budget expire for too long): end the trial in progress and go on."""
-        if self.phase not in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+        if self.phase not in IN_TRIAL:
             return []
         return [Log("warning", f"trial {self.trial.number}: controller lost ({why})")] + \
             self._end_trial(now_ns, "controller_lost")
 
-    def note_bus_blocked(self, blocked_ns: int) -> None:
-        """The node spent ``blocked_ns`` in one publish (a slow or stopped subscriber)."""
-        if self.trial is not None:
-            self.trial.bus_blocked_ns += blocked_ns
-            self.trial.bus_blocked_puts += 1
+    def give_up(self, now_ns: int, detail: str) -> list[Event]:
+        """Nobody started the trial on offer in time: end the run (an unstarted trial has no record)."""
+        left = "" if self.number_trials is None else f" of {self.number_trials}"
+        self.phase, self.trial = Phase.FINISHED, None
+        return [Log("error", f"{detail}: ending the session after {self.completed}{left} trials")]
 
     def stop(self, now_ns: int) -> list[Event]:
         """The run is being stopped: record the trial in progress, if one was started."""
-        if self.phase in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+        if self.phase in IN_TRIAL:
             events = self._end_trial(now_ns, "stopped")
         else:
             events = []
@@ -247,17 +222,17 @@ class DynamaestroCore:
         (CONTROLLER_MODES on the controller's key, every mode on the organiser's)."""
         parsed, refused = Mode.parse(mode)
         if parsed is not None and parsed not in offered:
-            return False, [Rejected("warning", f"{parsed.name} refused on {MODE}: it is an organiser command, "
+            return False, [Log("warning", f"{parsed.name} refused on {MODE}: it is an organiser command, "
                                                f"served on {ORGANISER_MODE}", kind="mode_not_offered")]
         if parsed is None:
-            return False, [Rejected("warning", refused, kind="bad_mode")]
+            return False, [Log("warning", refused, kind="bad_mode")]
         mode = parsed
         p, t = self.phase, self.trial
         if mode is Mode.READY:
             return p is Phase.READY, []
         if mode is Mode.START:
             if p is not Phase.READY:
-                return False, [Rejected("warning", f"START refused in phase {p.value}", kind="start_refused")]
+                return False, [Log("warning", f"START refused in phase {p.value}", kind="start_refused")]
             # a grid whose last stamp precedes now cannot be confused with this trial's stamps
             self._past_grids = [g for g in self._past_grids if g[3] >= now_ns]
             while self._is_past_stamp(now_ns):  # the instance's stamp is one no earlier state had
@@ -288,7 +263,7 @@ class DynamaestroCore:
             self.phase = Phase.RUNNING
             return True, [Log("info", f"trial {t.number} unpaused")]
         if mode is Mode.RESTART:
-            if p not in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+            if p not in IN_TRIAL:
                 return False, []
             return True, self._end_trial(now_ns, "restart")
         # RESET
@@ -305,19 +280,15 @@ class DynamaestroCore:
         t = self.trial
         text = f"input rejected ({reason}): {detail}"
         if t is None:
-            return [Rejected("warning", text + " [no trial left to record it in]", kind=reason)]
-        t.rejected_counts[reason] += 1
-        if len(t.rejected) < MAX_LOGGED:
-            entry = {"time": Time.from_ns(now_ns).as_pair(), "reason": reason, "detail": detail}
-            if payload is not None:
-                entry["payload"] = payload[:512].decode("utf-8", "replace")
-            t.rejected.append(entry)
-        return [Rejected("warning", text, kind=reason)]
+            return [Log("warning", text + " [no trial left to record it in]", kind=reason)]
+        tally(t.rejected, t.rejected_counts, reason,
+              {"time": Time.from_ns(now_ns).as_pair(), "reason": reason, "detail": detail}, payload)
+        return [Log("warning", text, kind=reason)]
 
     def handle_input(self, msg: VectorStamped, now_ns: int, sender: str | None = None) -> list[Event]:
         p, t = self.phase, self.trial
         if p is Phase.FINISHED:
-            return [Rejected("warning", "input ignored: the run has finished", kind="finished")]
+            return [Log("warning", "input ignored: the run has finished", kind="finished")]
         if p is Phase.READY:
             if self._last_end_ns is not None and now_ns - self._last_end_ns < self._late_window_ns:
                 # the answer to the last state of the trial that just ended: nothing to apply it to
@@ -392,7 +363,7 @@ class DynamaestroCore:
         from .lasso import required_duration
 
         t = self.trial
-        if self.phase not in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+        if self.phase not in IN_TRIAL:
             return self.reject(now_ns, "min_execution_time_outside_trial",
                                "a minimum execution time was declared outside a trial")
         if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
@@ -404,7 +375,7 @@ class DynamaestroCore:
 
     def handle_lasso(self, lasso: dict, now_ns: int) -> list[Event]:
         """Keep the submitted lasso with the trial; `fmrc stat` and the checker verify it."""
-        if self.phase not in (Phase.WAITING, Phase.RUNNING, Phase.PAUSED):
+        if self.phase not in IN_TRIAL:
             return self.reject(now_ns, "lasso_outside_trial", "a lasso was submitted outside a trial")
         inst = self.trial.instance
         rows = [*lasso.get("prefix", []), *lasso.get("loop", [])]
@@ -419,6 +390,8 @@ class DynamaestroCore:
     @property
     def has_pending_input(self) -> bool:
         return self.trial is not None and self.trial.pending is not None
+
+    ready_to_step = controller_answered = has_pending_input  # lockstep: the one answer is in
 
     # -- time ----------------------------------------------------------------
     def next_step_ns(self) -> int | None:
@@ -489,11 +462,9 @@ class DynamaestroCore:
         return events
 
     def _violation(self, t: _Trial, stamp_ns: int, kind: str, value: np.ndarray, applied: np.ndarray) -> list[Event]:
-        t.violation_counts[kind] += 1
-        if len(t.violations) < MAX_LOGGED:
-            t.violations.append({"kind": kind, "time": Time.from_ns(stamp_ns).as_pair(), "value": value.tolist(),
-                                 "applied": applied.tolist(), "policy": self.input_policy.value})
-        if t.violation_counts[kind] == 1:
+        if tally(t.violations, t.violation_counts, kind, {
+                "kind": kind, "time": Time.from_ns(stamp_ns).as_pair(), "value": value.tolist(),
+                "applied": applied.tolist(), "policy": self.input_policy.value}) == 1:
             return [Log("warning", f"trial {t.number}: input {value.tolist()} outside U "
                                    f"({self.input_policy.value}); recorded as a violation")]
         return []
@@ -535,9 +506,6 @@ class DynamaestroCore:
             rec["lasso"] = t.lasso
         if self.clock == "lockstep":
             rec["step_budget_expired"] = t.budget_expired
-        # time the runner was blocked publishing (not charged to the controller's budget)
-        rec["bus_blocked_s"] = t.bus_blocked_ns / 1e9
-        rec["bus_blocked_puts"] = t.bus_blocked_puts
         if t.lateness_ns:
             rec["step_timing"] = timing_stats(t.lateness_ns, t.period_ns)
         if t.last_wall_ns is not None and t.decision_ns is not None and t.steps:
