@@ -348,7 +348,7 @@ def serve_runner_node(bus, node, log, what: str) -> None:
     import gc
 
     try:
-        # the node's main loop reads stop_event.is_set() at least every step budget, step period
+        # the node's main loop reads stop_event.is_set() at least every step period
         # or 0.1 s; a StopFlag gives it that without a lock in the signal handler
         node.stop_event = StopFlag().install()
         # what exists now lives for the whole run: keep the collector's full passes from walking it

@@ -174,7 +174,7 @@ def test_lockstep_steps_on_each_answer_at_once_and_records_are_written_on_the_ma
     assert summaries and summaries[0].end_reason == "duration" and node.exit_code == 0
 
 
-def test_a_silent_controller_that_polls_ready_is_lost_after_lost_after_and_no_start_ends_the_session(bus_factory, tmp_path):
+def test_a_silent_controller_polling_ready_is_lost_after_lost_after_and_no_start_ends_it(bus_factory, tmp_path):
     runner, ctl = bus_factory("fake_runner"), bus_factory("fake_controller")
     node, thread = serve(runner, tmp_path, CountingCore(trials=2, steps=1000), step_budget=0.1, lost_after=0.5,
                          start_timeout=1.0)

@@ -1,6 +1,6 @@
 """The simulator and trial runner ("maestro") as a pure state machine: no I/O, no clock.
 
-Times are epoch nanoseconds handed in by the shell (``node.py``); what the core
+Times are epoch nanoseconds handed in by the shell (``node.py`` on ``fmrc.runner_shell``); what the core
 wants published comes back as ``Publish`` events, finished trials as
 ``TrialDone`` events, so the same core runs in a test, a benchmark, or a node.
 

@@ -1,6 +1,6 @@
 """The trial runner ("dynamaestro") as a pure state machine: no I/O, no clock.
 
-Times are epoch nanoseconds handed in by the shell (``node.py``); what the core
+Times are epoch nanoseconds handed in by the shell (``node.py`` on ``fmrc.runner_shell``); what the core
 wants published comes back as ``Publish`` events, finished trials as
 ``TrialDone`` events.  The same core runs in a unit test, in one process, or as
 its own node on the bus.
