@@ -192,6 +192,14 @@ def test_restart_and_reset_are_refused_to_the_controller_and_an_organiser_restar
         ctl, out = nodes.controller("cheater", "--organiser-attempts", "--skip", "2", "--u", "0.05")
         instances: list[ProblemInstanceJSON] = []
         organiser.subscribe(INSTANCE, ProblemInstanceJSON, instances.append)
+
+        def first_instance() -> bool:  # it may be out before that subscription reached the router
+            latched = None if instances else organiser.get_latched(INSTANCE, ProblemInstanceJSON, timeout=1)
+            if latched is not None:
+                instances.append(latched)
+            return bool(instances)
+
+        assert wait_until(first_instance, timeout=30), log.read_text()
         # the organiser restarts the first trial once it runs
         assert wait_until(lambda: len(instances) >= 1 and not _ready(organiser), timeout=30), log.read_text()
         time.sleep(0.3)
