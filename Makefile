@@ -26,6 +26,7 @@ browser:
 	  >/dev/null; } || echo "chromium is not installed: tests/test_report.py's browser test will skip"
 
 test: install browser
+	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q
 
 # the README's report and its screenshot: sessions of both domains, the 2016 reference's results

@@ -34,7 +34,7 @@ class StopFlag:
         os.set_blocking(self._r, False)
         os.set_blocking(self._w, False)
 
-    def install(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> "StopFlag":
+    def install(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> StopFlag:
         """Make ``signals`` raise this flag (call from the main thread)."""
         for sig in signals:
             signal.signal(sig, self._on_signal)
@@ -232,7 +232,7 @@ class Session:
             raise KeyboardInterrupt
         raise BusError(f"the router did not come up on {self.hub}; see {self.log_dir}/router.log")
 
-    def __enter__(self) -> "Session":
+    def __enter__(self) -> Session:
         from .bus import Bus, BusConfig
 
         c = self.bus_config

@@ -20,15 +20,15 @@ class Time(msgspec.Struct, frozen=True):
     nanosec: int
 
     @classmethod
-    def from_ns(cls, ns: int) -> "Time":
+    def from_ns(cls, ns: int) -> Time:
         return cls(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     @classmethod
-    def from_seconds(cls, t: float) -> "Time":
+    def from_seconds(cls, t: float) -> Time:
         return cls.from_ns(round(t * 1e9))
 
     @classmethod
-    def now(cls) -> "Time":
+    def now(cls) -> Time:
         return cls.from_ns(_time.time_ns())
 
     def to_ns(self) -> int:
@@ -78,7 +78,7 @@ class Mode(enum.IntEnum):
     START = 5
 
     @classmethod
-    def parse(cls, value: object, offered: "frozenset[Mode] | None" = None) -> "tuple[Mode | None, str]":
+    def parse(cls, value: object, offered: frozenset[Mode] | None = None) -> tuple[Mode | None, str]:
         """(the mode, "") or (None, why it is refused) for a request's value."""
         offered = offered if offered is not None else frozenset(cls)
         try:

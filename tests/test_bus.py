@@ -13,8 +13,8 @@ import pytest
 
 from fmrc.bus import Bus, BusConfig, BusError, DecodeError, decode, encode, key_to_ros, ros_to_key
 from fmrc.bus.names import NameError_
-from fmrc.msgs import Header, ModeReply, ModeRequest, Time
 from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
+from fmrc.msgs import Header, ModeReply, ModeRequest, Time
 
 from .conftest import REPO
 

@@ -13,8 +13,9 @@ import logging
 import os
 import socket
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import zenoh
 
@@ -93,7 +94,7 @@ def nodes_at(endpoint: str, config_file: str | None = None, timeout: float = 1.0
         return [] if hp is not None else None
 
 
-def sender_of(attachment: "zenoh.ZBytes | None") -> str | None:
+def sender_of(attachment: zenoh.ZBytes | None) -> str | None:
     """The identity a message's sender attached to it (see ``Bus.sender_id``), or None."""
     if attachment is None:
         return None
@@ -105,7 +106,7 @@ def sender_of(attachment: "zenoh.ZBytes | None") -> str | None:
 
 
 class Publisher(Generic[T]):
-    def __init__(self, bus: "Bus", key: str, latched: bool):
+    def __init__(self, bus: Bus, key: str, latched: bool):
         self.key = key
         self._sender = bus.sender_id.encode()
         self._pub = bus._session.declare_publisher(
@@ -126,7 +127,7 @@ class Publisher(Generic[T]):
             self._last = data
         self._pub.put(data, attachment=self._sender)
 
-    def _answer(self, query: "zenoh.Query") -> None:
+    def _answer(self, query: zenoh.Query) -> None:
         last = self._last
         if last is not None:
             query.reply(self.key, last, encoding=_JSON)
@@ -189,7 +190,7 @@ class Bus:
         identity the sender attached (``Bus.sender_id`` of an fmrc node) or None."""
         key = self.key(name)
 
-        def callback(sample: "zenoh.Sample") -> None:
+        def callback(sample: zenoh.Sample) -> None:
             sender = sender_of(sample.attachment)
             data = b""  # an oversized payload is not even copied: its size is the reason
             try:
@@ -238,7 +239,7 @@ class Bus:
         With ``with_sender`` the handler is called as ``handler(request, sender)``."""
         key = self.key(name)
 
-        def callback(query: "zenoh.Query") -> None:
+        def callback(query: zenoh.Query) -> None:
             sender = sender_of(query.attachment)
             data = b""
             try:
@@ -289,7 +290,7 @@ class Bus:
         (Zenoh notices the latter within its lease, about 10 s by default; a process's exit
         closes its link at once)."""
 
-        def callback(sample: "zenoh.Sample") -> None:
+        def callback(sample: zenoh.Sample) -> None:
             node = str(sample.key_expr)[len(NODES_PREFIX) + 1:]
             _guard(on_change, node, sample.kind == zenoh.SampleKind.PUT)
 
@@ -324,7 +325,7 @@ class Bus:
         self._session.close()
         forget_at_exit(self)
 
-    def __enter__(self) -> "Bus":
+    def __enter__(self) -> Bus:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -19,10 +19,11 @@ import json
 import multiprocessing
 import os
 import traceback
+from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 STATE_DIR = ".fmrc-report"
 MANIFEST = f"{STATE_DIR}/manifest.json"

@@ -146,7 +146,7 @@ def asset_jobs(view: View) -> list[Job]:
     code = code_hash(*CODE)
     series: dict[str, list[list[float]]] = {}
     for c in view.controllers:
-        for j, f in enumerate(c.files):
+        for f in c.files:
             jobs.append(copy_job(f.path, f.sha, f.copy))
         for j, f, k, trial, o in _file_trials(view, c):
             if o is not None and o.decision_time is not None:

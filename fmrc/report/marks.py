@@ -9,8 +9,8 @@ the domains' plotting, kept here so that their code stays as it is; a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from contextlib import contextmanager
-from typing import Callable
 
 import numpy as np
 

@@ -11,8 +11,8 @@ from typing import Any
 
 import msgspec
 
-from ..config import ConfigError
 from .. import __version__
+from ..config import ConfigError
 from ..results import load
 from .build import Builder, Job, code_hash, digest, write_bytes
 

@@ -25,7 +25,6 @@ TRIALCONF = "dubins_traffic-trialconf-mc-small-4grid-agents2.json"
 
 from ..conftest import fixture_path as fixture
 
-
 # -- independent checks of graph properties, in world coordinates -------------------------
 
 
@@ -347,7 +346,8 @@ BASE_CONF = {
         ({"e-agents": [{"type": "wander/wander"}]}, r"missing required field `name` - at `\$\.e-agents\[0\]`"),
         ({"e-agents": [{"type": "wander/wander", "name": "ego"}]}, "not be 'ego'"),
         ({"e-agents": [{"type": "wander/wander", "name": "a/b"}]}, r"matching regex .* - at `\$\.e-agents\[0\]\.name`"),
-        ({"e-agents": [{"type": "w/w", "name": "a", "params": []}]}, r"Expected `object`, got `array` - at `\$\.e-agents\[0\]\.params`"),
+        ({"e-agents": [{"type": "w/w", "name": "a", "params": []}]},
+         r"Expected `object`, got `array` - at `\$\.e-agents\[0\]\.params`"),
         ({"e-agents": [{"type": "w/w", "name": "a", "colour": 1}]}, r"unknown field `colour` - at `\$\.e-agents\[0\]`"),
         ({"e-agents": [{"type": "w/w", "name": "a"}], "number_e_agents_bounds": [0, 2]}, "exceeds"),
         ({"vehicle": {"shape": "rectangle", "length": 0.5, "width": 0.9}}, "road width"),

@@ -15,10 +15,7 @@ from fmrc.domains.dubins_traffic.roads import (
     segment_name,
 )
 
-
-
 from ..conftest import fixture_path as fixture
-
 
 # The rules' example instance (section 7.3) lists the grid of shape [3, 4] in the reference's order.
 RULES_GRID_3x4 = [

@@ -17,10 +17,17 @@ import threading
 import time
 
 from fmrc.bus import Bus, BusConfig, BusError
-from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
-from fmrc.domains.integrator_chains.protocol import (INPUT, INSTANCE, LASSO, MIN_EXECUTION_TIME, MODE,
-                                                     ORGANISER_MODE, STATE)
 from fmrc.domains.integrator_chains.lasso import Lasso, LassoStamped, MinimumExecutionTime
+from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
+from fmrc.domains.integrator_chains.protocol import (
+    INPUT,
+    INSTANCE,
+    LASSO,
+    MIN_EXECUTION_TIME,
+    MODE,
+    ORGANISER_MODE,
+    STATE,
+)
 from fmrc.msgs import Header, Mode, ModeReply, ModeRequest, ProblemInstanceJSON, Time
 
 

@@ -11,9 +11,19 @@ from math import factorial
 import numpy as np
 import pytest
 
-from fmrc.domains.integrator_chains.checker import (DEADLINE, GOAL_NEVER_REACHED, INPUT_OUTSIDE_U,
-                                                    MALFORMED, OBSTACLE, OUTSIDE_Y, START_IN_OBSTACLE,
-                                                    check_motion, check_results, check_trial, goal_cycles)
+from fmrc.domains.integrator_chains.checker import (
+    DEADLINE,
+    GOAL_NEVER_REACHED,
+    INPUT_OUTSIDE_U,
+    MALFORMED,
+    OBSTACLE,
+    OUTSIDE_Y,
+    START_IN_OBSTACLE,
+    check_motion,
+    check_results,
+    check_trial,
+    goal_cycles,
+)
 from fmrc.domains.integrator_chains.dynamics import Chain
 from fmrc.domains.integrator_chains.instance import ProblemInstance, Region
 from fmrc.domains.integrator_chains.labeler import Labeler

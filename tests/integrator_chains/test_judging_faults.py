@@ -405,7 +405,7 @@ def test_the_2016_references_forward_euler_rows_with_six_digits_are_valid():
     inst = instance([0.0, 0.0], goals=[box(0.05, 5)], Y=box(-10, 10), U=box(-1, 1), period=0.0185495)
     trial = make_trial(inst, np.zeros((0, 1)), decision=0.1)
     x, rows, ns = np.zeros(2), [], START[0] * S + START[1] + S // 10
-    for k in range(60):
+    for _ in range(60):
         u = 0.8
         x = x + inst.period * np.array([x[1], u])  # forward Euler, as the reference integrates
         x = np.array([float(f"{v:.6g}") for v in x])  # and prints 6 significant digits

@@ -9,8 +9,13 @@ import pytest
 from fmrc.domains.integrator_chains.checker import OBSTACLE
 from fmrc.domains.integrator_chains.dynamics import Chain
 from fmrc.domains.integrator_chains.instance import ProblemInstance, Region
-from fmrc.domains.integrator_chains.lasso import (Lasso, LassoStamped, MinimumExecutionTime, check_lasso,
-                                                  required_duration)
+from fmrc.domains.integrator_chains.lasso import (
+    Lasso,
+    LassoStamped,
+    MinimumExecutionTime,
+    check_lasso,
+    required_duration,
+)
 from fmrc.domains.integrator_chains.oracle import Realizable, Witness, decide, witness_inputs
 from fmrc.domains.integrator_chains.polytope import Polytope
 from fmrc.domains.integrator_chains.spec import Spec, with_spec

@@ -14,13 +14,23 @@ import pytest
 from fmrc.domains.integrator_chains.checker import check_motion
 from fmrc.domains.integrator_chains.dynamics import Chain
 from fmrc.domains.integrator_chains.generator import generate_instance, trial_rng
-from fmrc.domains.integrator_chains.hardcases import (REALIZABLE_KINDS, UNREALIZABLE_KINDS, generate_known,
-                                                      hard_case)
+from fmrc.domains.integrator_chains.hardcases import REALIZABLE_KINDS, UNREALIZABLE_KINDS, generate_known, hard_case
 from fmrc.domains.integrator_chains.instance import ProblemInstance, Region, TrialsConfig
-from fmrc.domains.integrator_chains.oracle import (DEADLINE_TOO_SHORT, GOAL_DISCONNECTED, GOAL_IN_OBSTACLES,
-                                                   START_IN_OBSTACLE, Realizable, Unknown, Unrealizable,
-                                                   Witness, decide, is_realizable, min_reach_time,
-                                                   verify_witness, witness_inputs)
+from fmrc.domains.integrator_chains.oracle import (
+    DEADLINE_TOO_SHORT,
+    GOAL_DISCONNECTED,
+    GOAL_IN_OBSTACLES,
+    START_IN_OBSTACLE,
+    Realizable,
+    Unknown,
+    Unrealizable,
+    Witness,
+    decide,
+    is_realizable,
+    min_reach_time,
+    verify_witness,
+    witness_inputs,
+)
 from fmrc.domains.integrator_chains.polytope import Polytope
 from fmrc.domains.integrator_chains.spec import Spec, with_spec
 from tests.conftest import fixture_path

@@ -15,9 +15,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from fmrc.bus import free_tcp_endpoint
 from fmrc.controllers.integrator_chains.reference import ReferencePolicy, plan, recover
 from fmrc.controllers.integrator_chains.reference import fly as flying
-from fmrc.bus import free_tcp_endpoint
 from fmrc.domains.integrator_chains.checker import INPUT_OUTSIDE_U, check_motion, check_trial
 from fmrc.domains.integrator_chains.dynamics import Chain
 from fmrc.domains.integrator_chains.generator import draw_duration, generate_instance, trial_rng

@@ -9,7 +9,14 @@ from fmrc.domains.integrator_chains.instance import ProblemInstance, Region
 from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
 from fmrc.domains.integrator_chains.polytope import Polytope
 from fmrc.domains.integrator_chains.runner import (
-    DynamaestroCore, InputPolicy, Log, Mode, Phase, Publish, TrialDone, TrialSource,
+    DynamaestroCore,
+    InputPolicy,
+    Log,
+    Mode,
+    Phase,
+    Publish,
+    TrialDone,
+    TrialSource,
 )
 from fmrc.msgs import Header, Time
 

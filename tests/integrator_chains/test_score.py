@@ -8,8 +8,16 @@ import json
 import numpy as np
 import pytest
 
-from fmrc.domains.integrator_chains.score import (CATEGORIES, DEFAULT_RULES, first_available_ns, load_rules,
-                                                  render_table, score_files, score_trial, trial_attempts)
+from fmrc.domains.integrator_chains.score import (
+    CATEGORIES,
+    DEFAULT_RULES,
+    first_available_ns,
+    load_rules,
+    render_table,
+    score_files,
+    score_trial,
+    trial_attempts,
+)
 from tests.conftest import fixture_path
 from tests.integrator_chains.test_checker import box, instance, make_trial
 

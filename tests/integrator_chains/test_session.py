@@ -54,9 +54,9 @@ def test_lockstep_session_with_a_controller_completes_and_prints_the_table(tmp_p
 def test_honest_controller_reaches_goals_and_proves_unrealizability_it_claims(tmp_path):
     out, results = fmrc_run(tmp_path, "--trials", "8", "--seed", "3", "--clock", "lockstep", "--controller", "honest")
     assert out.returncode == 0, out.stderr
-    from fmrc.domains.integrator_chains.summary import trial_row
     from fmrc.controllers.integrator_chains.honest import unrealizability_proof
     from fmrc.domains.integrator_chains.instance import ProblemInstance
+    from fmrc.domains.integrator_chains.summary import trial_row
 
     data = load(results)
     reached = 0

@@ -27,7 +27,6 @@ import tempfile
 import time
 from pathlib import Path
 
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import REPO, ProcessWatch, find_child  # noqa: E402

@@ -26,9 +26,9 @@ import numpy as np
 from scipy.optimize import linprog
 
 from fmrc.domains.integrator_chains.client import ChainsClient
-from fmrc.launch import controller_main
 from fmrc.domains.integrator_chains.instance import ProblemInstance
 from fmrc.domains.integrator_chains.polytope import Polytope
+from fmrc.launch import controller_main
 
 log = logging.getLogger("fmrc.controller.honest")
 

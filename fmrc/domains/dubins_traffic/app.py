@@ -19,14 +19,14 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from ...config import ConfigError
 from ... import __version__
 from ...bus import Bus, BusConfig
+from ...config import ConfigError
 from ...launch import Session, StopFlag, run_bundled_controller, serve_runner_node
 from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
-from .generator import EGO, TrialsConfig, load_trialconf
 from .domain import NAME as DOMAIN
+from .generator import EGO, TrialsConfig, load_trialconf
 from .protocol import INSTANCE, SUMMARY
 
 log = logging.getLogger("fmrc.dubins_traffic")

@@ -34,8 +34,8 @@ import msgspec
 import numpy as np
 from msgspec import Meta
 
-from fmrc.domains.dubins_traffic.collision import CarBody
 from fmrc.config import ConfigError, decode, load_config
+from fmrc.domains.dubins_traffic.collision import CarBody
 from fmrc.domains.dubins_traffic.roads import RNDFile, RoadNetwork, Vertex, as_number, grid_segments, load_rnd
 
 PROBLEM_DOMAIN = "dubins_traffic"

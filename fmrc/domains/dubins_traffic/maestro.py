@@ -289,7 +289,8 @@ class MaestroCore:
                                sender=sender)
         received = now_ns if received_ns is None else received_ns
         if p is Phase.READY:
-            if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < max(4 * self.period_ns, STALE_WINDOW_NS):
+            window = max(4 * self.period_ns, STALE_WINDOW_NS)
+            if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < window:
                 return self.reject(car, now_ns, "stale", "a command arriving after its trial ended (an answer "
                                    "to its last state) is never applied to another trial", sender=sender)
             return self.reject(car, now_ns, "before_start", "a command arrived before START", sender=sender)

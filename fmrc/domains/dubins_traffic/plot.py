@@ -87,7 +87,7 @@ def plot_network(network: RoadNetwork, out: str | Path, instance: ProblemInstanc
 
         cars, _, poses, _ = trajectory_poses(trial)
         colours = _colours(len(cars))
-        for k, car in enumerate(cars):
+        for k in range(len(cars)):
             ax.plot(poses[:, k, 0], poses[:, k, 1], color=colours[k], lw=1.3, alpha=0.8, zorder=6)
             _car(ax, vehicle, poses[-1, k], colours[k], None, alpha=0.5)
     ax.set_aspect("equal")

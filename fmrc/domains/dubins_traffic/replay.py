@@ -19,7 +19,6 @@ from .lanes import LaneGeometry
 from .maestro import trajectory_poses
 
 
-
 def _rr():
     import rerun as rr
 

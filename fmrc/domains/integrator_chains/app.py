@@ -11,9 +11,9 @@ import threading
 from datetime import datetime
 from pathlib import Path
 
-from ...config import ConfigError
 from ... import __version__
 from ...bus import Bus, BusConfig
+from ...config import ConfigError
 from ...launch import Session, run_bundled_controller, serve_runner_node
 from ...results import ResultsWriter, load
 from .instance import ProblemInstance, TrialsConfig

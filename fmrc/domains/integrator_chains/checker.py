@@ -56,9 +56,10 @@ the intersection of all goals is one cycle, not infinitely many.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from math import comb, factorial
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -205,7 +206,7 @@ class Motion:
     @classmethod
     def build(cls, instance: ProblemInstance, decision: float | None, times: np.ndarray,
               inputs: np.ndarray, states: np.ndarray, hold_until: float | None = None,
-              x0: np.ndarray | None = None) -> "Motion":
+              x0: np.ndarray | None = None) -> Motion:
         """From a trial: hold at ``x0`` (default Xinit) on [0, decision], then one segment per row.
 
         ``hold_until`` is the end of the hold when there is no decision.

@@ -17,8 +17,8 @@ import numpy as np
 from msgspec import Meta
 
 from ...config import ConfigError, decode, dump, load_config
-
 from .polytope import Polytope
+
 
 @dataclass(frozen=True, eq=False)
 class Region:
@@ -57,7 +57,7 @@ class ProblemInstance:
 
     # -- JSON -----------------------------------------------------------
     @classmethod
-    def from_json(cls, obj: Any, source: str = "problem instance") -> "ProblemInstance":
+    def from_json(cls, obj: Any, source: str = "problem instance") -> ProblemInstance:
         return decode(obj, InstanceFile, source).instance()
 
     def to_json(self) -> dict:
@@ -191,11 +191,11 @@ class TrialsConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         return {k: v for k, v in dump(self).items() if v is not None}
 
     @classmethod
-    def from_json(cls, obj: Any, source: str = "trials configuration") -> "TrialsConfig":
+    def from_json(cls, obj: Any, source: str = "trials configuration") -> TrialsConfig:
         return decode(obj, cls, source)
 
     @classmethod
-    def load(cls, path: str | Path) -> "TrialsConfig":
+    def load(cls, path: str | Path) -> TrialsConfig:
         return load_config(path, cls)
 
     def to_json(self) -> dict:

@@ -15,8 +15,7 @@ from ...results import ResultsWriter
 from ...runner_shell import RunnerShell
 from .lasso import LassoStamped, MinimumExecutionTime
 from .messages import VectorStamped
-from .protocol import (CLOCK, INPUT, INSTANCE, LABELS, LASSO, MIN_EXECUTION_TIME, MODE, ORGANISER_MODE, STATE,
-                       SUMMARY)
+from .protocol import CLOCK, INPUT, INSTANCE, LABELS, LASSO, MIN_EXECUTION_TIME, MODE, ORGANISER_MODE, STATE, SUMMARY
 from .runner import DynamaestroCore
 
 log = logging.getLogger("fmrc.dynamaestro")

@@ -83,7 +83,6 @@ from __future__ import annotations
 
 import math
 from math import comb, factorial
-from typing import Union
 
 import msgspec
 import numpy as np
@@ -146,7 +145,7 @@ class Unknown(msgspec.Struct, frozen=True, tag="unknown"):
     why: str
 
 
-Answer = Union[Realizable, Unrealizable, Unknown]
+Answer = Realizable | Unrealizable | Unknown
 
 
 def is_realizable(answer: Answer) -> bool | None:

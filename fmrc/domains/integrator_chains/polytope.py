@@ -43,7 +43,7 @@ class Polytope:
         return int(self.H.shape[1])
 
     @classmethod
-    def box(cls, lower: np.ndarray | list[float], upper: np.ndarray | list[float]) -> "Polytope":
+    def box(cls, lower: np.ndarray | list[float], upper: np.ndarray | list[float]) -> Polytope:
         """The reference's row order: for each axis j, -y_j <= -lower_j then y_j <= upper_j."""
         lo = np.asarray(lower, dtype=float)
         hi = np.asarray(upper, dtype=float)
@@ -56,7 +56,7 @@ class Polytope:
         return cls(H, K)
 
     @classmethod
-    def from_json(cls, obj: object, what: str = "polytope") -> "Polytope":
+    def from_json(cls, obj: object, what: str = "polytope") -> Polytope:
         if not isinstance(obj, dict) or "H" not in obj or "K" not in obj:
             raise ValueError(f"{what} must be an object with keys H and K")
         H, K = obj["H"], obj["K"]

@@ -25,8 +25,9 @@ from __future__ import annotations
 import enum
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,6 @@ from .instance import ProblemInstance, TrialsConfig
 from .labeler import Labeler
 from .messages import Vector, VectorStamped
 from .protocol import INSTANCE, LABELS, MODE, ORGANISER_MODE, STATE
-
 
 # a declared minimum execution time lengthens a trial to at most this (s) unless the trials
 # configuration's max_execution_time says otherwise: a trial's length (and memory) stays bounded

@@ -35,8 +35,9 @@ Trials-configuration keys (all optional; absent means form (7) only)::
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -80,7 +81,7 @@ class Spec:
                 "counter_init": self.counter_init, "counter_rate": self.counter_rate}
 
     @classmethod
-    def from_json(cls, obj: Any) -> "Spec":
+    def from_json(cls, obj: Any) -> Spec:
         if obj is None:
             return cls()
         if not isinstance(obj, Mapping):
@@ -147,7 +148,7 @@ class SpecConfig:
     counter_rate_bounds: tuple[float, float] = (1.0, 1.0)
 
     @classmethod
-    def from_trialconf(cls, conf: TrialsConfig | Mapping[str, Any]) -> "SpecConfig":
+    def from_trialconf(cls, conf: TrialsConfig | Mapping[str, Any]) -> SpecConfig:
         """The spec keys of a trials configuration (a ``TrialsConfig`` or its ``raw`` dict),
         whose field declarations check them; absent keys take these defaults."""
         if not isinstance(conf, TrialsConfig):

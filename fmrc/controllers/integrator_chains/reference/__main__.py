@@ -6,13 +6,12 @@ from __future__ import annotations
 import sys
 
 from fmrc.bus import Bus
+from fmrc.controllers.integrator_chains import reference
+from fmrc.controllers.integrator_chains.reference import SPEED, ReferencePolicy
 from fmrc.domains.integrator_chains.client import ChainsClient
 from fmrc.domains.integrator_chains.instance import ProblemInstance
 from fmrc.domains.integrator_chains.oracle import decide as oracle_decide
 from fmrc.launch import controller_main
-
-from fmrc.controllers.integrator_chains import reference
-from fmrc.controllers.integrator_chains.reference import SPEED, ReferencePolicy
 
 
 def main(argv: list[str] | None = None) -> int:

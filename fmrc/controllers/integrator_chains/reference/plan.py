@@ -10,10 +10,10 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from functools import lru_cache
 from math import comb
-from typing import Iterator
 
 import numpy as np
 

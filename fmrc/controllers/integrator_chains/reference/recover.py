@@ -72,8 +72,8 @@ def brake_in_box(instance: ProblemInstance, x: np.ndarray, max_rows: int = 4096,
             powers.append(A @ powers[-1])
         G = np.zeros((L, m, L))  # state after k+1 steps = powers[k+1] X + G[k] u
         for k in range(L):
-            for l in range(k + 1):
-                G[k, :, l] = powers[k - l] @ b
+            for r in range(k + 1):
+                G[k, :, r] = powers[k - r] @ b
         out = np.zeros((L, n))
         ok = True
         for j in range(n):
