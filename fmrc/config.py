@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -42,6 +43,16 @@ def load_config(path: str | Path, type_: type[T]) -> T:
     """Read the file at `path` and decode it into `type_` (a missing file is an OSError)."""
     path = Path(path)
     return decode(path.read_bytes(), type_, str(path))
+
+
+def load_as_dict(source: str | Path | Mapping[str, Any] | None, type_: type, what: str) -> dict[str, Any]:
+    """A file, a dict or None (the defaults) checked by the Struct ``type_``, as builtins: what the
+    scorers' rules are handed around as."""
+    if source is None:
+        return dump(type_())
+    if isinstance(source, Mapping):
+        return dump(decode(dict(source), type_, what))
+    return dump(load_config(source, type_))
 
 
 def dump(obj: Any) -> Any:

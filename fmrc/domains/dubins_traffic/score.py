@@ -35,7 +35,7 @@ import msgspec
 import numpy as np
 from msgspec import Meta
 
-from ...config import decode, dump, load_config
+from ...config import decode, dump, load_as_dict
 
 CRITERIA = ("time_to_begin_s", "collisions", "goals_fraction", "lane_departures", "off_road_fraction",
             "wrong_lane_fraction")
@@ -68,11 +68,7 @@ DEFAULT_WEIGHTS = dump(Weights())
 
 def load_rules(rules: str | Path | Mapping[str, Any] | None) -> dict[str, Any]:
     """The rules (a file or a dict; None: the defaults) checked by ``Rules``, as a dict."""
-    if rules is None:
-        return dump(Rules())
-    if isinstance(rules, Mapping):
-        return dump(decode(dict(rules), Rules, "rules"))
-    return dump(load_config(rules, Rules))
+    return load_as_dict(rules, Rules, "rules")
 
 
 def monitor_summary(record: dict) -> dict[str, Any]:

@@ -98,7 +98,7 @@ from typing import Annotated, Any, Literal
 import msgspec
 from msgspec import Meta
 
-from ...config import ConfigError, decode, dump, load_config
+from ...config import ConfigError, dump, load_as_dict
 from . import checker as ck
 from .instance import ProblemInstance
 from .oracle import Answer, Unrealizable, decide, is_realizable
@@ -184,11 +184,7 @@ DEFAULT_RULES: dict[str, Any] = dump(Rules())
 
 def load_rules(rules: str | Path | Mapping[str, Any] | None) -> dict[str, Any]:
     """The rules (a file or a dict; None: the defaults) checked by ``Rules``, as a dict."""
-    if rules is None:
-        return dump(Rules())
-    if isinstance(rules, Mapping):
-        return dump(decode(dict(rules), Rules, "rules"))
-    return dump(load_config(rules, Rules))
+    return load_as_dict(rules, Rules, "rules")
 
 
 # -- outcomes ----------------------------------------------------------------------------
