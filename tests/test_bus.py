@@ -356,7 +356,8 @@ def test_zenoh_config_reaches_the_router_of_fmrc_run(tmp_path):
     conf.write_text('{ mode: "client", scouting: { multicast: { enabled: false } }, transport: { auth: { usrpwd: '
                     '{ user: "fmrc", password: "s3cret", dictionary_file: "%s" } } } }' % (tmp_path / "users.txt"))
     trialconf = tmp_path / "trials.json"
-    trialconf.write_text(json.dumps({"version": 0, "duration_bounds": [1, 2]}))
+    # realizable instances (never decided and ended at once) that last long enough for the checks below
+    trialconf.write_text(json.dumps({"version": 0, "duration_bounds": [8, 10], "unrealizable_ratio": 0}))
     hub, results = free_tcp_endpoint(), tmp_path / "results.json"
     proc = subprocess.Popen(_run_argv(hub, results, "--controller", "reference", "--trials", "2", "--trialconf",
                                       str(trialconf), "--zenoh-config", str(conf)),
