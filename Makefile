@@ -27,7 +27,7 @@ browser:
 
 test: install browser
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15
 
 # the README's report and its screenshot: sessions of both domains, the 2016 reference's results
 report: install browser
