@@ -141,3 +141,26 @@ def _ready(bus) -> bool:
         return mode(bus, Mode.READY)
     except BusError:
         return False
+
+
+def test_a_controller_whose_runner_dies_mid_trial_stops_within_a_bound(router, bus_factory, tmp_path):
+    """ChainsClient never waits forever for a trial's end: SIGKILL the runner while a long trial is
+    being flown, and the controller process (the bundled reference) exits by itself soon after."""
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({"version": 0, "duration_bounds": [120, 120], "output_dim_bounds": [1, 1]}))
+    runner = start([sys.executable, "-m", "fmrc", "node", "dynamaestro", "--connect", router, "--trials", "1",
+                    "--seed", "3", "--trialconf", str(conf)], tmp_path / "runner.log")
+    controller = start([sys.executable, "-m", "fmrc", "node", "ic-controller", "honest", "--connect", router],
+                       tmp_path / "controller.log")
+    try:
+        watcher = bus_factory("test_watcher")
+        states = []
+        watcher.subscribe(STATE, VectorStamped, states.append)
+        assert wait_until(lambda: len(states) > 5, timeout=30), (tmp_path / "runner.log").read_text()
+        runner.kill()
+        runner.wait(5)
+        controller.wait(30)  # give_up_after (5 s) plus the pending mode calls, with room for a loaded machine
+        assert controller.returncode is not None
+    finally:
+        stop_process(runner, grace=1)
+        stop_process(controller, grace=1)

@@ -91,10 +91,25 @@ class ChainsClient:
                     self._input.put(VectorStamped(Header(stamp), Vector(np.asarray(u, dtype=float).tolist())))
                 elif realizable is not None:
                     self._input.put(VectorStamped(Header(stamp), Vector([])))
-            if realizable or realizable is None:
-                self._trial_over.wait()
+            if (realizable or realizable is None) and not self._wait_trial_over():
+                break
             self.trials_done += 1
         return self.trials_done
+
+    def _wait_trial_over(self) -> bool:
+        """Wait for the trial's end (the empty state); False if the runner stopped answering its
+        mode service for `give_up_after` seconds first (it died mid-trial: never wait forever).
+        READY during a trial is side-effect free: the runner answers false and records nothing."""
+        silent_since = time.monotonic()
+        while not self._trial_over.wait(0.5):
+            try:
+                self._mode(Mode.READY)
+                silent_since = time.monotonic()
+            except BusError as exc:
+                if time.monotonic() - silent_since > self.give_up_after:
+                    log.info("runner gone mid-trial (%s); stopping", exc)
+                    return False
+        return True
 
     def _wait_ready(self) -> bool:
         silent_since = time.monotonic()
