@@ -135,7 +135,7 @@ class Picker:
     def replied(self, service: str, reply: TriggerReply, q: np.ndarray) -> None:
         if service == "grasp" and reply.success:
             self.goal, self.stage = self.world.ik(self.current[1] + [0, 0, LIFT], rest=q), "lift"
-        elif service == "grasp" and "not above" in reply.message:  # the object is gone (the partner took it)
+        elif service == "grasp" and "grasp region" in reply.message:  # the object is gone (the partner took it)
             self.finished.add(self.current[0])
             self.stage = "idle"
         elif service == "release":

@@ -89,3 +89,60 @@ def cell_at(x: float, y: float, cell_size: float, inset: float = 0.0) -> tuple[i
     if inset <= u <= cell_size - inset and inset <= v <= cell_size - inset:
         return r, c
     return None
+
+
+def cart_to_world(cart, p) -> np.ndarray:
+    """A cart-frame point in the world frame (`cart`: the instance's CartGeometry)."""
+    cy, sy = np.cos(cart.yaw), np.sin(cart.yaw)
+    return np.array(cart.origin) + np.array([cy * p[0] - sy * p[1], sy * p[0] + cy * p[1], p[2]])
+
+
+def world_to_cart(cart, p) -> np.ndarray:
+    d = np.asarray(p, dtype=float) - np.array(cart.origin)
+    cy, sy = np.cos(cart.yaw), np.sin(cart.yaw)
+    return np.array([cy * d[0] + sy * d[1], -sy * d[0] + cy * d[1], d[2]])
+
+
+def grasp_target(inst, objects, tip, axis) -> tuple[object | None, str]:
+    """The object among `objects` (CartObject-like: cells, height) whose grasp region holds the
+    tool tip, and "" — or (the object under the tip or None, why not: outside_region | tilted).
+    The region: the tip's x, y in one of the object's cells shrunk by ``grasp.inset``, its height
+    above the object's top in [min_gap, max_gap], the tool axis within max_tilt of straight down."""
+    g, gr = inst.cart, inst.grasp
+    local = world_to_cart(g, tip)
+    cell = cell_at(local[0], local[1], g.cell_size, gr.inset)
+    o = next((o for o in objects if cell is not None and tuple(cell) in map(tuple, o.cells)), None)
+    if o is None or not gr.min_gap <= local[2] - o.height <= gr.max_gap:
+        return o, "outside_region"
+    if float(np.arccos(np.clip(-np.asarray(axis)[2], -1, 1))) > gr.max_tilt:
+        return o, "tilted"
+    return o, ""
+
+
+def static_boxes(inst, cart_present: bool) -> list[tuple[str, np.ndarray, np.ndarray, tuple]]:
+    """(name, centre, full size, quaternion) of the static obstacles in the world frame: the cart
+    body (the grid's footprint from the floor to the top surface, while a cart is at the station)
+    and each bin's floor slab and four walls."""
+    out = []
+    g = inst.cart
+    if cart_present:
+        size = np.array([g.rows * g.cell_size, g.cols * g.cell_size, g.origin[2]])
+        out.append(("cart", cart_to_world(g, np.array([size[0] / 2, size[1] / 2, -size[2] / 2])), size,
+                    yaw_quat(g.yaw)))
+    for b in inst.bins:
+        (cx, cy), (wx, wy), h, t = b.position, b.size, b.height, b.wall
+        parts = [("floor", (cx, cy, t / 2), (wx, wy, t)),
+                 ("wall-x", (cx - (wx - t) / 2, cy, h / 2), (t, wy, h)),
+                 ("wall+x", (cx + (wx - t) / 2, cy, h / 2), (t, wy, h)),
+                 ("wall-y", (cx, cy - (wy - t) / 2, h / 2), (wx, t, h)),
+                 ("wall+y", (cx, cy + (wy - t) / 2, h / 2), (wx, t, h))]
+        out += [(f"{b.id}.{n}", np.array(c, dtype=float), np.array(s, dtype=float), (0.0, 0.0, 0.0, 1.0))
+                for n, c, s in parts]
+    return out
+
+
+def bin_under(inst, tip):
+    """The bin whose opening (inside its walls) is under or around the tool tip, or None."""
+    return next((b for b in inst.bins
+                 if abs(tip[0] - b.position[0]) <= b.size[0] / 2 - b.wall
+                 and abs(tip[1] - b.position[1]) <= b.size[1] / 2 - b.wall and tip[2] >= b.wall), None)

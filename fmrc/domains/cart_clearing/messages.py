@@ -184,3 +184,8 @@ class MonitorReport(msgspec.Struct, frozen=True):
     summary: dict[str, Any]
     infractions: list[ClearanceInfraction]
     labels: list[list[Any]]  # [sec, nanosec, [labels...]] each time the label set changes
+
+
+def pose_msg(p, q) -> Pose:
+    """A Pose of a position (x, y, z) and a quaternion (x, y, z, w)."""
+    return Pose(Point(*map(float, p)), Quaternion(*map(float, q)))

@@ -77,7 +77,7 @@ PROTOCOL = (
                   "the bin of the object held, after a delay", latched=True),
     ProtocolEntry(SCENE, SceneState, ("runner",), ("monitor", "e-agent"),
                   "ground truth after each step: link poses, cart, objects, held object", latched=True),
-    ProtocolEntry(ARM_GEOMETRY, ArmGeometry, ("runner",), ("monitor", "e-agent"),
+    ProtocolEntry(ARM_GEOMETRY, ArmGeometry, ("runner",), EVERYONE,
                   "the arm's collision primitives per link, once per trial", latched=True),
     ProtocolEntry(CELLS, CellOccupancy, ("e-agent",), ("runner", "controller", "monitor"),
                   "the partner's occupied cells and body; in lockstep its answer to each state", latched=True),

@@ -52,25 +52,21 @@ from ...events import Event, Log, Phase, Publish, TrialDone, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .generator import draw_instance, trial_seed
-from .geometry import cell_at, footprint_polygon, matrix_to_quat, quat_to_matrix, yaw_quat
+from .geometry import bin_under, footprint_polygon, grasp_target, matrix_to_quat, quat_to_matrix, yaw_quat
 from .instance import CartObject, ProblemInstance, TrialsConfig
 from .messages import (
-    ArmGeometry,
     BinSignal,
     CartObjects,
     CartStatus,
     CellOccupancy,
     Float64MultiArray,
     JointState,
-    LinkGeometry,
     ObjectBox,
     Point,
-    Pose,
-    Quaternion,
     SceneObject,
     SceneState,
-    Shape,
     TriggerReply,
+    pose_msg,
 )
 from .protocol import ARM_GEOMETRY, BIN_SIGNAL, INSTANCE, JOINT_STATES, OBJECTS, ORGANISER_MODE, SCENE, STATUS
 from .world import World
@@ -78,10 +74,6 @@ from .world import World
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
 STALE_WINDOW_NS = 500_000_000  # commands this soon after a trial ended answer its last state
 TIME_BASE = "simulated"
-
-
-def pose_msg(p, q) -> Pose:
-    return Pose(Point(*map(float, p)), Quaternion(*map(float, q)))
 
 
 @dataclass
@@ -130,7 +122,7 @@ class _Trial:
     signal_due: tuple[str, str, float] | None = None
     signalled: dict[str, str] = field(default_factory=dict)
     occupied: frozenset = frozenset()
-    occupied_stamp_ns: int | None = None
+    occupied_rows: list = field(default_factory=list)  # [sec, nanosec, cells] per state: the period after it
     dirty: set[str] = field(default_factory=set)  # keys to publish with the next state
 
     @property
@@ -192,15 +184,10 @@ class CartCore:
         stamp = Time.from_ns(now_ns)
         return [
             Publish(INSTANCE, ProblemInstanceJSON(stamp, msgspec.json.encode(inst.public()).decode())),
-            Publish(ARM_GEOMETRY, self._arm_geometry(stamp)),
+            Publish(ARM_GEOMETRY, self.world.arm_geometry(stamp)),
             Log("info", f"trial {number} ready: {len(inst.carts)} carts on a {inst.cart.rows}x{inst.cart.cols} grid, "
                         f"arrival {inst.arrival.variant}, partner {inst.partner.strategy}, arm {inst.arm.model}"),
         ]
-
-    def _arm_geometry(self, stamp: Time) -> ArmGeometry:
-        links = [LinkGeometry(name, [Shape(kind, [float(v) for v in size], pose_msg(p, q)) for kind, size, p, q in shapes])
-                 for name, shapes in self.world.geometry()]
-        return ArmGeometry(stamp, self.trial.instance.arm.model, links)
 
     def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None, extra: dict | None = None) -> list[Event]:
         t = self.trial
@@ -419,22 +406,14 @@ class CartCore:
             return TriggerReply(False, f"already holding {t.held.id}"), {"object": None, "reason": "holding"}
         g, gr = t.instance.cart, t.instance.grasp
         frames, tip, axis = self.world.end_effector()
-        tilt = float(np.arccos(np.clip(-axis[2], -1, 1)))
-        local = self.world.world_to_cart(tip)
-        cell = cell_at(local[0], local[1], g.cell_size, gr.inset) if t.station is not None else None
-        o = next((o for o in t.on_cart.values() if cell is not None and tuple(cell) in map(tuple, o.cells)), None)
+        o, why = grasp_target(t.instance, list(t.on_cart.values()), tip, axis)
         detail: dict[str, Any] = {"object": None if o is None else o.id, "tip": tip.tolist()}
-        why = ""
-        if o is None:
-            why, text = "outside_region", "the tool tip is not above an object of the cart (grasp region)"
-        elif not gr.min_gap <= local[2] - o.height <= gr.max_gap:
-            why, text = "outside_region", (f"the tip is {local[2] - o.height:.4f} m above {o.id}, the region is "
-                                           f"[{gr.min_gap}, {gr.max_gap}] m")
-        elif tilt > gr.max_tilt:
-            why, text = "tilted", f"the tool is {tilt:.3f} rad from straight down (at most {gr.max_tilt})"
-        elif {tuple(c) for c in o.cells} & t.occupied:
-            why, text = "occupied", f"{o.id} is in cells the partner occupies"
+        if not why and {tuple(c) for c in o.cells} & t.occupied:
+            why = "occupied"
         if why:
+            text = {"outside_region": "the tool tip is not in the grasp region of an object of the cart",
+                    "tilted": f"the tool is more than {gr.max_tilt} rad from straight down",
+                    "occupied": f"{o.id if o else ''} is in cells the partner occupies"}[why]
             return TriggerReply(False, text), {**detail, "reason": why}
         n = t.attempts[1] + 1 if t.attempts[0] == o.id else 1
         detail["attempt"] = n
@@ -457,9 +436,7 @@ class CartCore:
         if o is None:
             return TriggerReply(False, "nothing is held"), {"object": None}
         tip = self.world.end_effector()[1]
-        where = next((b for b in t.instance.bins
-                      if abs(tip[0] - b.position[0]) <= b.size[0] / 2 - b.wall
-                      and abs(tip[1] - b.position[1]) <= b.size[1] / 2 - b.wall and tip[2] >= b.wall), None)
+        where = bin_under(t.instance, tip)
         signalled = t.signalled.get(o.id)
         correct = where is not None and signalled is not None and where.id == signalled
         self.world.remove_object(o.id)
@@ -609,6 +586,8 @@ class CartCore:
             return []
         t = self.trial
         dt = t.instance.period
+        if t.instance.partner.strategy != "none":
+            t.occupied_rows.append([*Time.from_ns(t.last_stamp_ns).as_pair(), sorted(map(list, t.occupied))])
         dq = np.clip(t.target - t.q, -self.vmax * dt, self.vmax * dt)
         amax = t.instance.arm.max_acceleration
         if amax is not None:
@@ -711,7 +690,8 @@ class CartCore:
             rec.update(start_time=Time.from_ns(t.start_ns).as_pair(),
                        start_request_time=Time.from_ns(t.start_wall_ns).as_pair(),
                        time_to_begin_s=(t.start_wall_ns - t.available_ns) / 1e9,
-                       controller=t.controller, trajectory=t.rows, events=t.events, carts=t.carts)
+                       controller=t.controller, trajectory=t.rows, events=t.events, carts=t.carts,
+                       occupied=t.occupied_rows)
         if t.restarts:
             rec["restarts"] = t.restarts
             rec["instance_available_time"] = Time.from_ns(t.available_ns).as_pair()

@@ -27,8 +27,10 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from .geometry import quat_to_matrix, yaw_quat
-from .instance import Bin, ProblemInstance
+from ...msgs import ZERO_TIME, Time
+from .geometry import cart_to_world, quat_to_matrix, static_boxes, world_to_cart, yaw_quat
+from .instance import ProblemInstance
+from .messages import ArmGeometry, LinkGeometry, Shape, pose_msg
 
 TOOL_RADIUS = 0.015  # m, the suction tool's cylinder
 
@@ -75,18 +77,6 @@ def quiet_stdout() -> Iterator[None]:
         os.close(fd)
 
 
-def bin_boxes(b: Bin) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(centre, full size) of a bin's floor slab and four walls (world frame, axis-aligned)."""
-    (cx, cy), (wx, wy), h, t = b.position, b.size, b.height, b.wall
-    return [
-        (np.array([cx, cy, t / 2]), np.array([wx, wy, t])),
-        (np.array([cx - (wx - t) / 2, cy, h / 2]), np.array([t, wy, h])),
-        (np.array([cx + (wx - t) / 2, cy, h / 2]), np.array([t, wy, h])),
-        (np.array([cx, cy - (wy - t) / 2, h / 2]), np.array([wx, t, h])),
-        (np.array([cx, cy + (wy - t) / 2, h / 2]), np.array([wx, t, h])),
-    ]
-
-
 class World:
     """One pybullet client holding one trial's scene."""
 
@@ -121,9 +111,8 @@ class World:
         for j, v in self.model.fixed.items():
             pb.resetJointState(self.arm, j, v, physicsClientId=c)
         self.set_joints(np.array(self.home()))
-        for b in inst.bins:
-            for centre, size in bin_boxes(b):
-                self._box(centre, size, (0, 0, 0, 1))
+        for _, centre, size, orn in static_boxes(inst, cart_present=False):
+            self._box(centre, size, orn)
         self.cart_body: int | None = None
 
     def home(self) -> list[float]:
@@ -137,10 +126,8 @@ class World:
 
     def load_cart(self, objects: list) -> None:
         """Bring a cart and its objects (CartObject) to the station."""
-        g = self.instance.cart
-        size = np.array([g.rows * g.cell_size, g.cols * g.cell_size, g.origin[2]])
-        centre = self.cart_to_world(np.array([size[0] / 2, size[1] / 2, -size[2] / 2]))
-        self.cart_body = self._box(centre, size, yaw_quat(g.yaw))
+        _, centre, size, orn = static_boxes(self.instance, cart_present=True)[0]
+        self.cart_body = self._box(centre, size, orn)
         for o in objects:
             self.objects[o.id] = self._object_body(o)
 
@@ -170,15 +157,10 @@ class World:
         pb.resetBasePositionAndOrientation(self.objects[oid], pos.tolist(), orn.tolist(), physicsClientId=self.client)
 
     def cart_to_world(self, p: np.ndarray) -> np.ndarray:
-        g = self.instance.cart
-        cy, sy = np.cos(g.yaw), np.sin(g.yaw)
-        return np.array(g.origin) + np.array([cy * p[0] - sy * p[1], sy * p[0] + cy * p[1], p[2]])
+        return cart_to_world(self.instance.cart, p)
 
     def world_to_cart(self, p: np.ndarray) -> np.ndarray:
-        g = self.instance.cart
-        d = np.asarray(p) - np.array(g.origin)
-        cy, sy = np.cos(g.yaw), np.sin(g.yaw)
-        return np.array([cy * d[0] + sy * d[1], -sy * d[0] + cy * d[1], d[2]])
+        return world_to_cart(self.instance.cart, p)
 
     # -- arm -----------------------------------------------------------------------
     def joint_names(self) -> list[str]:
@@ -190,6 +172,9 @@ class World:
         lower = np.array([i[8] for i in infos])
         upper = np.array([i[9] for i in infos])
         return lower, upper, np.array(self.model.velocity) * self.instance.arm.velocity_scale
+
+    def joint_positions(self) -> np.ndarray:
+        return np.array([pb.getJointState(self.arm, j, physicsClientId=self.client)[0] for j in self.model.joints])
 
     def set_joints(self, q: np.ndarray) -> None:
         for j, v in zip(self.model.joints, q, strict=True):
@@ -239,27 +224,39 @@ class World:
         out.append(("tool", [("cylinder", [TOOL_RADIUS, m.tool_length], np.zeros(3), ident)]))
         return out
 
+    def arm_geometry(self, stamp: Time = ZERO_TIME) -> ArmGeometry:
+        """``geometry()`` as the message of the arm_geometry key."""
+        links = [LinkGeometry(name, [Shape(kind, [float(v) for v in size], pose_msg(p, q)) for kind, size, p, q in shapes])
+                 for name, shapes in self.geometry()]
+        return ArmGeometry(stamp, self.instance.arm.model, links)
+
+    def all_link_poses(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(position, quaternion) of every link of ``geometry()``, the mount and the tool included."""
+        pos, orn = self.link_frames()
+        return list(zip(pos, orn, strict=True)) + self.end_effector()[0]
+
     def ik(self, position: np.ndarray, down: bool = True, iterations: int = 200, tolerance: float = 1e-4,
-           rest: np.ndarray | None = None) -> np.ndarray:
+           rest: np.ndarray | None = None, orientation=None) -> np.ndarray:
         """Joint positions putting the tool tip at `position` (pointing straight down when
-        `down`), within the joint limits: pybullet's damped least squares, iterated from `rest`
-        (default: the home pose) until the tip is within `tolerance` m (or `iterations` rounds).
+        `down`, or with the flange at quaternion `orientation`), within the joint limits:
+        pybullet's damped least squares, iterated from `rest` (default: the home pose turned
+        toward the target) until the tip is within `tolerance` m (or `iterations` rounds).
         For controllers and tests; the runner never calls it."""
         c = self.client
         lower, upper, _ = self.joint_limits()
         m = self.instance.mount
         reach = m.thickness + m.tool_length + self.model.flange
-        orn = pb.getQuaternionFromEuler([np.pi, 0, 0]) if down else None
+        orn = orientation if orientation is not None else pb.getQuaternionFromEuler([np.pi, 0, 0]) if down else None
         q = np.array(self.home() if rest is None else rest, dtype=float)
         if rest is None:  # face the target: the home pose turned about the base
             q[0] = np.clip(np.arctan2(position[1], position[0]), lower[0], upper[0])
-        saved = [pb.getJointState(self.arm, j, physicsClientId=c)[0] for j in self.model.joints]
+        saved = self.joint_positions()
         target = np.asarray(position, dtype=float)
         try:
             for _ in range(max(1, iterations // 10)):
                 self.set_joints(q)
-                # the last link's URDF frame is `reach` above the tip along the tool axis
-                wrist = target + np.array([0, 0, reach]) if down else target
+                # the last link's URDF frame is `reach` behind the tip along the tool axis
+                wrist = target - quat_to_matrix(orn)[:, 2] * reach if orn is not None else target
                 kw = dict(lowerLimits=lower.tolist(), upperLimits=upper.tolist(),
                           jointRanges=(upper - lower).tolist(), restPoses=q.tolist(),
                           maxNumIterations=10, residualThreshold=tolerance * 0.1, physicsClientId=c)
@@ -271,4 +268,52 @@ class World:
                     break
             return q
         finally:
-            self.set_joints(np.array(saved))
+            self.set_joints(saved)
+
+
+class ArmKinematics:
+    """The arm of an instance for a controller (its own pybullet client, through this module):
+    limits, inverse kinematics and forward kinematics in ArmGeometry's link order."""
+
+    def __init__(self, instance: ProblemInstance) -> None:
+        self.world = World()
+        self.world.reset(instance.public() if not instance.hidden else instance)
+        self.joint_names = self.world.joint_names()
+        self.lower, self.upper, self.velocity = self.world.joint_limits()
+        self.home = np.array(self.world.home())
+
+    def close(self) -> None:
+        self.world.close()
+
+    def ik(self, position, orientation_xyzw=None, rest=None, tolerance: float = 1e-4,
+           iterations: int = 200) -> list[float] | None:
+        """Joint positions (within the limits) putting the tool tip at `position` with the flange
+        at `orientation_xyzw` (None: pointing straight down), or None when the iteration does not
+        bring the tip within `tolerance`."""
+        q = self.world.ik(np.asarray(position, dtype=float), rest=None if rest is None else np.asarray(rest),
+                          tolerance=tolerance, iterations=iterations, orientation=orientation_xyzw)
+        tip = self.tool_tip(q)
+        return q.tolist() if np.linalg.norm(tip - np.asarray(position)) <= tolerance else None
+
+    def _at(self, q):
+        saved = self.world.joint_positions()
+        self.world.set_joints(np.asarray(q, dtype=float))
+        return saved
+
+    def link_poses(self, q) -> list[tuple[tuple, tuple]]:
+        """((x, y, z), (qx, qy, qz, qw)) of every link at joint positions `q`, mount and tool last."""
+        saved = self._at(q)
+        try:
+            return [(tuple(p.tolist()), tuple(o.tolist())) for p, o in self.world.all_link_poses()]
+        finally:
+            self.world.set_joints(saved)
+
+    def tool_tip(self, q) -> np.ndarray:
+        saved = self._at(q)
+        try:
+            return self.world.end_effector()[1]
+        finally:
+            self.world.set_joints(saved)
+
+    def geometry(self, stamp: Time = ZERO_TIME) -> ArmGeometry:
+        return self.world.arm_geometry(stamp)
