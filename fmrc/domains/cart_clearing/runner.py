@@ -628,7 +628,7 @@ class CartCore:
         header = Header(Time.from_ns(t.last_stamp_ns), "world")
         events: list[Event] = []
         if STATUS in t.dirty:
-            last = t.events[-1] if t.events else {}
+            last = next((e for e in reversed(t.events) if e["kind"].startswith("cart_")), {})
             events.append(Publish(STATUS, CartStatus(
                 header, inst.carts[t.station].id if t.station is not None else "",
                 inst.carts[t.incoming[0]].id if t.incoming else "", [inst.carts[k].id for k in t.queue],
