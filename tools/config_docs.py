@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from fmrc.config import markdown_table
+from fmrc.domains.cart_clearing import instance as cc
 from fmrc.domains.dubins_traffic import generator as dt
 from fmrc.domains.dubins_traffic import score as dt_score
 from fmrc.domains.dubins_traffic.roads import RNDFile
@@ -39,6 +40,12 @@ FORMATS = [
     ("Dubins traffic: vehicle (rectangle)", "the `vehicle` key: `{\"shape\": \"rectangle\", ...}`.",
      dt.RectangleFile),
     ("Dubins traffic: rules file", "`fmrc score --rules FILE` for Dubins-traffic results.", dt_score.Rules),
+    ("Cart clearing: trials configuration", "`fmrc run cart-clearing --trialconf FILE`; every `*_bounds` is "
+     "[low, high], drawn uniformly per trial (docs/cart_clearing.md).", cc.TrialsConfig),
+    ("Cart clearing: problem instance", "recorded as `problem_instance`; published without its carts "
+     "(`hidden: true`) on `cart_clearing_runner/probleminstance_JSON`.", cc.ProblemInstance),
+    ("Cart clearing: instances file", "`fmrc run cart-clearing --instances FILE`: the same carts for every "
+     "team (rules 9.3); trial k plays instance k mod N.", cc.InstancesFile),
 ]
 
 HEADER = """# Configuration files

@@ -54,8 +54,8 @@ class CartGeometry(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_o
     cell_size: Annotated[float, Meta(ge=0.03, le=0.3, description="edge (m) of a square cell")] = 0.08
     origin: Annotated[tuple[float, float, float], Meta(description=(
         "world position (m) of the corner of cell (0, 0) on the cart's top surface"))] = (0.36, -0.16, 0.25)
-    yaw: Annotated[float, Meta(ge=-3.2, le=3.2, description="rotation (rad) of the cart frame about z")] = 0.0
-    depth: Annotated[float, Meta(gt=0, le=2, description="thickness (m) of the cart's top below its surface")] = 0.05
+    yaw: Annotated[float, Meta(ge=-3.2, le=3.2, description=(
+        "rotation (rad) of the cart frame about z; the cart's body is the grid's footprint from the floor up"))] = 0.0
 
 
 class CartObject(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
