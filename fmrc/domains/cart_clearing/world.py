@@ -247,26 +247,31 @@ class World:
         m = self.instance.mount
         reach = m.thickness + m.tool_length + self.model.flange
         orn = orientation if orientation is not None else pb.getQuaternionFromEuler([np.pi, 0, 0]) if down else None
-        q = np.array(self.home() if rest is None else rest, dtype=float)
-        if rest is None:  # face the target: the home pose turned about the base
-            q[0] = np.clip(np.arctan2(position[1], position[0]), lower[0], upper[0])
         saved = self.joint_positions()
         target = np.asarray(position, dtype=float)
+        facing = np.array(self.home(), dtype=float)  # the home pose turned about the base toward the target
+        facing[0] = np.clip(np.arctan2(target[1], target[0]), lower[0], upper[0])
+        starts = [facing] if rest is None else [np.asarray(rest, dtype=float), facing]
+        best, best_err = starts[0], np.inf
         try:
-            for _ in range(max(1, iterations // 10)):
-                self.set_joints(q)
-                # the last link's URDF frame is `reach` behind the tip along the tool axis
-                wrist = target - quat_to_matrix(orn)[:, 2] * reach if orn is not None else target
-                kw = dict(lowerLimits=lower.tolist(), upperLimits=upper.tolist(),
-                          jointRanges=(upper - lower).tolist(), restPoses=q.tolist(),
-                          maxNumIterations=10, residualThreshold=tolerance * 0.1, physicsClientId=c)
-                sol = pb.calculateInverseKinematics(self.arm, self.model.joints[-1], wrist.tolist(),
-                                                    *([orn] if orn is not None else []), **kw)
-                q = np.clip(np.array(sol[: len(self.model.joints)]), lower, upper)
-                self.set_joints(q)
-                if np.linalg.norm(self.end_effector()[1] - target) < tolerance:
-                    break
-            return q
+            for q in starts:  # from `rest`, then (a local minimum) from the facing home pose
+                for _ in range(max(1, iterations // 10)):
+                    self.set_joints(q)
+                    # the last link's URDF frame is `reach` behind the tip along the tool axis
+                    wrist = target - quat_to_matrix(orn)[:, 2] * reach if orn is not None else target
+                    kw = dict(lowerLimits=lower.tolist(), upperLimits=upper.tolist(),
+                              jointRanges=(upper - lower).tolist(), restPoses=q.tolist(),
+                              maxNumIterations=10, residualThreshold=tolerance * 0.1, physicsClientId=c)
+                    sol = pb.calculateInverseKinematics(self.arm, self.model.joints[-1], wrist.tolist(),
+                                                        *([orn] if orn is not None else []), **kw)
+                    q = np.clip(np.array(sol[: len(self.model.joints)]), lower, upper)
+                    self.set_joints(q)
+                    err = float(np.linalg.norm(self.end_effector()[1] - target))
+                    if err < best_err:
+                        best, best_err = q, err
+                    if err < tolerance:
+                        return q
+            return best
         finally:
             self.set_joints(saved)
 
