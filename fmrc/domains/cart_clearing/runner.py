@@ -152,6 +152,7 @@ class CartCore:
         self._last_end_wall_ns: int | None = None
         self._sim_floor_ns = 0
         self.lower = self.upper = self.vmax = np.zeros(0)
+        self._ee = None  # the end effector at the latest state (cached)
         self.names: list[str] = []
 
     # -- trials ------------------------------------------------------------------
@@ -175,6 +176,8 @@ class CartCore:
         self.names = w.joint_names()
         self.lower, self.upper, self.vmax = w.joint_limits()
         q = np.clip(np.array(w.home(), dtype=float), self.lower, self.upper)
+        w.set_joints(q)
+        self._ee = None
         self.trial = t = _Trial(number=number, seed=tseed, instance=inst, instance_ns=now_ns,
                                 available_ns=now_ns if same is None else same.available_ns,
                                 rng=np.random.default_rng([tseed, 7]), restarts=0 if same is None else same.restarts + 1,
@@ -405,7 +408,7 @@ class CartCore:
         if t.held is not None:
             return TriggerReply(False, f"already holding {t.held.id}"), {"object": None, "reason": "holding"}
         g, gr = t.instance.cart, t.instance.grasp
-        frames, tip, axis = self.world.end_effector()
+        frames, tip, axis = self._end_effector()
         o, why = grasp_target(t.instance, list(t.on_cart.values()), tip, axis)
         detail: dict[str, Any] = {"object": None if o is None else o.id, "tip": tip.tolist()}
         if not why and {tuple(c) for c in o.cells} & t.occupied:
@@ -435,7 +438,7 @@ class CartCore:
         o = t.held
         if o is None:
             return TriggerReply(False, "nothing is held"), {"object": None}
-        tip = self.world.end_effector()[1]
+        tip = self._end_effector()[1]
         where = bin_under(t.instance, tip)
         signalled = t.signalled.get(o.id)
         correct = where is not None and signalled is not None and where.id == signalled
@@ -595,6 +598,7 @@ class CartCore:
         t.q = np.clip(t.q + dq, self.lower, self.upper)
         t.v = dq / dt
         self.world.set_joints(t.q)
+        self._ee = None
         t.steps += 1
         stamp_ns = t.start_ns + t.steps * t.period_ns
         t.last_stamp_ns = stamp_ns
@@ -617,8 +621,14 @@ class CartCore:
         return events
 
     # -- state -------------------------------------------------------------------
+    def _end_effector(self):
+        """The world's end_effector() at the latest state, computed once per state."""
+        if self._ee is None:
+            self._ee = self.world.end_effector()
+        return self._ee
+
     def _held_pose(self, t: _Trial) -> tuple[np.ndarray, np.ndarray]:
-        frames, tip, _ = self.world.end_effector()
+        frames, tip, _ = self._end_effector()
         r_tip = quat_to_matrix(frames[1][1])
         p_rel, r_rel = t.held_rel
         return tip + r_tip @ p_rel, matrix_to_quat(r_tip @ r_rel)
@@ -659,7 +669,7 @@ class CartCore:
     def _scene(self, t: _Trial, header: Header) -> SceneState:
         w, g = self.world, t.instance.cart
         pos, orn = w.link_frames()
-        frames, tip, _ = w.end_effector()
+        frames, tip, _ = self._end_effector()
         links = [pose_msg(p, q) for p, q in zip(pos, orn, strict=True)] + [pose_msg(p, q) for p, q in frames]
         cart_pose = pose_msg(g.origin, yaw_quat(g.yaw)) if t.station is not None else None
         objects = [SceneObject(o.id, [tuple(c) for c in o.cells], o.height, cart_pose, "on_cart")
