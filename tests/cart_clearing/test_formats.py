@@ -144,3 +144,26 @@ def test_an_instances_file_loads_and_the_protocol_example_is_a_public_instance(t
     example = re.search(r"```json\n(.*?)```", doc[start:], flags=re.S).group(1)
     msg = msgspec.json.decode(example, type=ProblemInstanceJSON)
     assert ProblemInstance.from_json(json.loads(msg.problemjson)).hidden
+
+
+def test_fmrc_plot_draws_an_instance_an_instances_file_and_a_results_trial(tmp_path):
+    import subprocess
+    import sys
+
+    from fmrc.domains.cart_clearing.plot import load_instance
+
+    inst = draw_instance(TrialsConfig(carts_bounds=(3, 3)), 8)
+    single, many, results = tmp_path / "inst.json", tmp_path / "many.json", tmp_path / "r.json"
+    single.write_bytes(msgspec.json.encode(inst))
+    many.write_bytes(msgspec.json.encode({"version": 0, "problem_domain": "cart_clearing", "instances": [inst, inst]}))
+    results.write_text(json.dumps({"version": 0, "trialconf": {"problem_domain": "cart_clearing"},
+                                   "trials": [{"problem_instance": dump(inst)}]}))
+    for path in (many, results):
+        assert load_instance(path, 0) == inst
+    with pytest.raises(ConfigError, match="instance 5"):
+        load_instance(many, 5)
+    out = tmp_path / "cart.png"
+    proc = subprocess.run([sys.executable, "-m", "fmrc", "plot", str(single), "-o", str(out)], cwd=REPO,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
