@@ -388,3 +388,44 @@ def test_a_whole_trial_records_a_replayable_trajectory_and_a_json_record(world):
     assert rec["trajectory_columns"][2:] == [f"q.{n}" for n in rec["joint_names"]]
     assert len(rec["trajectory"][0]) == 9 and rec["problem_instance"]["carts"][0]["id"] == "c0"
     assert rec["time_base"] == "simulated" and rec["clock"] == "lockstep"
+
+
+def _scripted_record(world: World, inst: ProblemInstance, steps: int) -> dict:
+    from .scripted import Picker
+
+    p = Play(world, inst, seed=5)
+    picker = Picker(inst.public())
+    try:
+        for _ in range(steps):
+            if p.record is not None:
+                break
+            picker.objects = (p.published.get(P.OBJECTS) or [None])[-1]
+            picker.status = (p.published.get(P.STATUS) or [None])[-1]
+            for s in p.published.get(P.BIN_SIGNAL, []):
+                picker.signals[s.object] = s.bin
+            target, service = picker.act(p.q)
+            if service is not None:
+                picker.replied(service, p.call(service), p.q)
+            p.step(target)
+    finally:
+        picker.close()
+    return p.record or p.core._record(p.core.trial, "unfinished")
+
+
+def test_a_trial_is_reproducible_from_its_seed(world):
+    inst = instance(grasp=Grasp(failure_probability=0.5, max_attempts=3), perception=Perception(delay=0.1, noise=0.003))
+    a, b = (_scripted_record(world, inst, 260) for _ in range(2))
+    assert a["events"] == b["events"] and list(a["trajectory"]) == list(b["trajectory"])
+    assert any(e["kind"] == "release" for e in a["events"])
+
+
+def test_the_panda_arm_picks_and_places_too():
+    from fmrc.domains.cart_clearing.instance import Arm
+
+    w = World()
+    try:
+        rec = _scripted_record(w, instance(arm=Arm(model="panda")), 600)
+    finally:
+        w.close()
+    assert rec["joint_names"][0] == "panda_joint1"
+    assert rec["carts"][0]["objects"] == {"c0.a": "right_bin", "c0.b": "right_bin"}
