@@ -58,7 +58,8 @@ class Play:
     """A core playing one instance in lockstep, with the published messages kept by key."""
 
     def __init__(self, world: World, inst: ProblemInstance, seed: int = 1) -> None:
-        self.core = CartCore(TrialsConfig(number_trials=1), seed, clock="lockstep", instances=[inst], world=world)
+        self.core = CartCore(TrialsConfig(number_trials=1), seed, clock="lockstep", instances=[inst], world=world,
+                             partner_prefix="partner/")
         self.inst = inst
         self.published: dict[str, list] = {}
         self.record: dict | None = None
@@ -373,6 +374,9 @@ def test_the_partner_occupancy_blocks_grasps_and_lets_the_helpful_partner_take(w
     assert core.trial.rejected_counts == {"out_of_grid": 1, "stale": 1}
     assert not core.handle_take("c0.a", T0, "partner/3@h")[0].success  # only one of its two cells
     occupy([(1, 1), (2, 1)])
+    p.take(core.handle_occupancy(CellOccupancy(Header(Time.from_ns(core.trial.last_stamp_ns)), "c0", [], []), T0, CTL))
+    assert not core.handle_take("c0.a", T0, CTL)[0].success  # the controller is not the partner
+    assert core.trial.rejected_counts["foreign"] == 2 and core.trial.occupied == {(1, 1), (2, 1)}
     assert core.handle_take("c0.a", T0, "partner/3@h")[0].success
     assert core.trial.carts[0]["objects"]["c0.a"] == "taken_by_partner"
     p.step()
@@ -429,3 +433,20 @@ def test_the_panda_arm_picks_and_places_too():
         w.close()
     assert rec["joint_names"][0] == "panda_joint1"
     assert rec["carts"][0]["objects"] == {"c0.a": "right_bin", "c0.b": "right_bin"}
+
+
+def test_the_organiser_restarts_and_resets_trials_and_the_controller_cannot(world):
+    core = CartCore(TrialsConfig(number_trials=2), 4, clock="lockstep", instances=[instance(), instance(time_limit=5)],
+                    world=world)
+    core.begin(T0)
+    assert core.handle_mode(Mode.START, T0, CTL)[0]
+    first = core.trial
+    ok, events = core.handle_mode(Mode.RESTART, T0, CTL, offered=frozenset({Mode.READY, Mode.START}))
+    assert not ok and core.trial is first  # the controller's key offers READY and START only
+    ok, events = core.handle_mode(Mode.RESTART, T0, None)
+    records = [e.record for e in events if isinstance(e, TrialDone)]
+    assert ok and records[0]["end_reason"] == "restart" and core.completed == 0
+    assert core.trial.instance == first.instance and core.trial.restarts == 1 and core.phase is Phase.READY
+    core.handle_mode(Mode.START, T0, CTL)
+    ok, events = core.handle_mode(Mode.RESET, T0, None)
+    assert ok and core.completed == 1 and core.trial.instance.time_limit == 5

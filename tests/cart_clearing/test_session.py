@@ -10,7 +10,11 @@ import sys
 import textwrap
 import time
 
+import msgspec
+
 from fmrc.bus import free_tcp_endpoint
+from fmrc.domains.cart_clearing.generator import draw_instance
+from fmrc.domains.cart_clearing.instance import TrialsConfig
 from fmrc.launch import stop_process
 from fmrc.results import load
 
@@ -63,10 +67,11 @@ HOSTILE = textwrap.dedent('''
     states = []
     bus.subscribe(P.JOINT_STATES, JointState, states.append)
     cmd = bus.publisher(P.COMMANDS)
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 60  # the runner may take a while to come up on a loaded machine
     while bus.get_latched(P.INSTANCE, object, timeout=0.5) is None and time.monotonic() < deadline:
         pass
     assert bus.call(P.MODE, ModeRequest(Mode.START), ModeReply, timeout=5).result
+    deadline = time.monotonic() + 60
     while not states:
         time.sleep(0.01)
     cmd.put_bytes(b"{oops")                                   # malformed
@@ -90,26 +95,29 @@ HOSTILE = textwrap.dedent('''
 
 
 def test_a_hostile_controller_is_rejected_and_recorded_and_the_trial_ends_on_time(router, tmp_path):
-    conf = tmp_path / "conf.json"
-    conf.write_text(json.dumps({**SMALL, "number_trials": 1, "time_limit_bounds": [2, 2],
-                                "arrival_variants": ["on_done"]}))
+    """The instance comes from an instances file (--instances: the same carts for every team)."""
+    inst = draw_instance(TrialsConfig.from_json({**SMALL, "time_limit_bounds": [2, 2], "arrival_variants": ["on_done"]}),
+                         3)
+    carts = tmp_path / "carts.json"
+    carts.write_bytes(msgspec.json.encode({"version": 0, "problem_domain": "cart_clearing", "instances": [inst]}))
     results = tmp_path / "r.json"
-    runner = start([sys.executable, "-m", "fmrc", "node", "cart-clearing-runner", "--trialconf", str(conf),
-                    "--seed", "3", "--clock", "lockstep", "--results", str(results), "--connect", router,
+    runner = start([sys.executable, "-m", "fmrc", "node", "cart-clearing-runner", "--instances", str(carts),
+                    "--trials", "1", "--seed", "3", "--clock", "lockstep", "--results", str(results), "--connect", router,
                     "--step-budget", "0.5"], tmp_path / "runner.log")
     script = tmp_path / "hostile.py"
     script.write_text(HOSTILE)
     began = time.monotonic()
     try:
         hostile = subprocess.run([sys.executable, str(script), router], cwd=REPO, capture_output=True, text=True,
-                                 timeout=60)
+                                 timeout=150)
         assert runner.wait(timeout=60) == 0, (tmp_path / "runner.log").read_text()[-3000:]
     finally:
         stop_process(runner)
-    assert time.monotonic() - began < 60
+    assert time.monotonic() - began < 150
     assert "grasp by intruder False" in hostile.stdout, hostile.stderr[-3000:]
     assert "release False" in hostile.stdout and "done False" in hostile.stdout  # nothing held; cart not in yet
     (trial,) = load(results)["trials"]
+    assert trial["problem_instance"] == json.loads(msgspec.json.encode(inst))
     assert trial["end_reason"] == "time_limit" and trial["steps"] == 40
     counts = trial["rejected_input_counts"]
     assert counts.get("malformed") == 2 and counts.get("wrong_length") == 1

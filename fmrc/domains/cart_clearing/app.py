@@ -94,7 +94,9 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
         header.update(step_budget=args.step_budget, lost_after=args.lost_after)
     bus = Bus(bus_config, RUNNER_NODE)
     try:
-        core = CartCore(conf, seed, conf.number_trials, args.clock, instances=instances)
+        # the partner's cells and takes are accepted from the partner's node only
+        core = CartCore(conf, seed, conf.number_trials, args.clock, instances=instances,
+                        partner_prefix=bus.key(PARTNER[1]) + "/")
         writer = ResultsWriter(args.results or default_results_path(), header)
         node = CartNode(bus, core, writer, args.step_budget, monitor_wait=args.monitor_wait,
                         lost_after=args.lost_after, start_timeout=args.start_timeout)

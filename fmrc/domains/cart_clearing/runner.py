@@ -138,7 +138,10 @@ class CartCore:
     """The runner core (``fmrc.events.RunnerCore``) of cart clearing."""
 
     def __init__(self, conf: TrialsConfig, seed: int, number_trials: int | None = None, clock: str = "realtime",
-                 instances: list[ProblemInstance] | None = None, world: World | None = None) -> None:
+                 instances: list[ProblemInstance] | None = None, world: World | None = None,
+                 partner_prefix: str | None = None) -> None:
+        """``partner_prefix``: the sender-id prefix of the partner's node (None: any sender may be
+        the partner); the partner's cells and takes from anyone else are rejected as foreign."""
         if clock not in ("realtime", "lockstep"):
             raise ValueError(f"clock must be realtime or lockstep, got {clock!r}")
         self.conf, self.seed, self.clock = conf, int(seed), clock
@@ -151,6 +154,7 @@ class CartCore:
         self.trial: _Trial | None = None
         self._last_end_wall_ns: int | None = None
         self._sim_floor_ns = 0
+        self.partner_prefix = partner_prefix
         self.lower = self.upper = self.vmax = np.zeros(0)
         self._ee = None  # the end effector at the latest state (cached)
         self.names: list[str] = []
@@ -340,6 +344,9 @@ class CartCore:
         t = self.trial
         if t.instance.partner.strategy == "none":
             return self.reject("partner", now_ns, "no_partner", "this trial has no partner", sender=sender)
+        if not self._is_partner(sender):
+            return self.reject("partner", now_ns, "foreign", f"only the partner's node ({self.partner_prefix}...) "
+                               f"lights cells, not {sender or 'an anonymous sender'}", sender=sender)
         g = t.instance.cart
         cells = {tuple(c) for c in msg.cells}
         if any(not (0 <= r < g.rows and 0 <= c < g.cols) for r, c in cells):
@@ -360,6 +367,9 @@ class CartCore:
         if self.phase is not Phase.RUNNING:
             return TriggerReply(False, "no trial in progress"), []
         t = self.trial
+        if not self._is_partner(sender):
+            return TriggerReply(False, "only the partner takes objects"), self.reject(
+                "partner", now_ns, "foreign", f"a take of {oid!r} by {sender or 'an anonymous sender'}", sender=sender)
         o = t.on_cart.get(oid)
         why = ("no partner in this trial" if t.instance.partner.strategy == "none"
                else f"{oid!r} is not on the cart at the station" if o is None
@@ -370,6 +380,9 @@ class CartCore:
             return TriggerReply(False, why), []
         self._leave_cart(t, oid, "taken_by_partner")
         return TriggerReply(True, ""), [Log("info", f"the partner took {oid}")]
+
+    def _is_partner(self, sender: str | None) -> bool:
+        return self.partner_prefix is None or (sender or "").startswith(self.partner_prefix)
 
     def handle_trigger(self, service: str, now_ns: int, sender: str | None = None) -> tuple[TriggerReply, list[Event]]:
         """grasp | release | ready | done, asked by the trial's controller."""
