@@ -147,9 +147,7 @@ def test_an_instances_file_loads_and_the_protocol_example_is_a_public_instance(t
 
 
 def test_fmrc_plot_draws_an_instance_an_instances_file_and_a_results_trial(tmp_path):
-    import subprocess
-    import sys
-
+    from fmrc.cli import main
     from fmrc.domains.cart_clearing.plot import load_instance
 
     inst = draw_instance(TrialsConfig(carts_bounds=(3, 3)), 8)
@@ -163,7 +161,5 @@ def test_fmrc_plot_draws_an_instance_an_instances_file_and_a_results_trial(tmp_p
     with pytest.raises(ConfigError, match="instance 5"):
         load_instance(many, 5)
     out = tmp_path / "cart.png"
-    proc = subprocess.run([sys.executable, "-m", "fmrc", "plot", str(single), "-o", str(out)], cwd=REPO,
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
+    assert main(["plot", str(single), "-o", str(out)]) == 0  # the domain's plotter claims the file
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
