@@ -163,3 +163,17 @@ def test_fmrc_plot_draws_an_instance_an_instances_file_and_a_results_trial(tmp_p
     out = tmp_path / "cart.png"
     assert main(["plot", str(single), "-o", str(out)]) == 0  # the domain's plotter claims the file
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+
+
+def test_fmrc_run_refuses_bad_files_with_one_line_and_exit_2(tmp_path, capsys):
+    from fmrc.cli import main
+
+    bad = tmp_path / "conf.json"
+    bad.write_text(json.dumps({"version": 0, "problem_domain": "cart_clearing", "carts_bounds": [3, 1]}))
+    assert main(["run", "cart-clearing", "--trialconf", str(bad), "--results", str(tmp_path / "r.json")]) == 2
+    assert main(["run", "cart-clearing", "--instances", str(tmp_path / "none.json"),
+                 "--results", str(tmp_path / "r.json")]) == 2
+    assert main(["node", "cart-clearing-runner", "--trialconf", str(bad), "--results", str(tmp_path / "r.json")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 3 and "carts_bounds: low 3 is above high 1" in lines[0] and "none.json" in lines[1]
+    assert not (tmp_path / "r.json").exists()
