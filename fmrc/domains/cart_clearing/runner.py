@@ -694,7 +694,8 @@ class CartCore:
             objects.append(SceneObject(t.held.id, [tuple(c) for c in t.held.cells], t.held.height,
                                        pose_msg(p, q), "held"))
             held = t.held.id
-        return SceneState(header, links, inst_cart_id(t), cart_pose, objects, held, Point(*map(float, tip)))
+        cart = t.instance.carts[t.station].id if t.station is not None else ""
+        return SceneState(header, links, cart, cart_pose, objects, held, Point(*map(float, tip)))
 
     # -- record ------------------------------------------------------------------
     def _record(self, t: _Trial, reason: str) -> dict:
@@ -729,6 +730,3 @@ class CartCore:
             rec["step_timing"] = timing_stats(t.lateness_ns, t.period_ns)
         return rec
 
-
-def inst_cart_id(t: _Trial) -> str:
-    return t.instance.carts[t.station].id if t.station is not None else ""
