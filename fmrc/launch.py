@@ -211,7 +211,7 @@ class Session:
     def _wait_for_own_router(self, timeout: float = 15.0) -> None:
         """Until this session's router (and not another that won the port meanwhile) serves."""
         from .bus import BusError
-        from .bus.router import ROUTER_NODE
+        from .bus.names import ROUTER_NODE
         from .bus.session import nodes_at
 
         own = f"{ROUTER_NODE}/{self.router.pid}@"

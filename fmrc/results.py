@@ -67,6 +67,16 @@ class Trajectory:
         yield b"]"
 
 
+def trajectory_rows(trial: dict[str, Any], width: int) -> np.ndarray:
+    """A recorded trial's rows ``[sec, nsec, *values]`` as floats (T, width); (0, width) when it has none."""
+    return np.asarray(list(trial.get("trajectory") or []), dtype=float).reshape(-1, width)
+
+
+def row_stamps_ns(trial: dict[str, Any]) -> list[int]:
+    """The exact stamps (ns) of a recorded trial's rows (floats would round them)."""
+    return [int(row[0]) * 1_000_000_000 + int(row[1]) for row in trial.get("trajectory") or []]
+
+
 def _encode_trial(trial: dict[str, Any]):
     """JSON of a trial in pieces; Trajectory values are written a few rows at a time."""
     lazy = {k: v for k, v in trial.items() if isinstance(v, Trajectory)}

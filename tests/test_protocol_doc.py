@@ -67,7 +67,7 @@ def test_the_integrator_chains_instance_example_is_a_valid_instance():
 
 
 def test_the_dubins_instance_example_is_a_valid_instance_with_spawn_poses():
-    from fmrc.domains.dubins_traffic.generator import ProblemInstance
+    from fmrc.domains.dubins_traffic.instance import ProblemInstance
 
     text = section("dubins_traffic")
     msg = decode(examples_after(text, "### `dubins_traffic_maestro/probleminstance_JSON`")[0], ProblemInstanceJSON)

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from fmrc.config import markdown_table
-from fmrc.domains.dubins_traffic import generator as dt
+from fmrc.domains.dubins_traffic import instance as dt
 from fmrc.domains.dubins_traffic import score as dt_score
 from fmrc.domains.dubins_traffic.roads import RNDFile
 from fmrc.domains.integrator_chains import instance as ic

@@ -7,6 +7,8 @@ puts it under ``team1/dynamaestro/state`` so that several trials can share a bus
 
 from __future__ import annotations
 
+ROUTER_NODE = "fmrc_router"  # the node name of `fmrc router` (launch looks for it; not a key of any domain)
+
 _FORBIDDEN = set("*$?#")
 
 

@@ -7,9 +7,8 @@ import threading
 import zenoh
 
 from .config import BusConfig, BusError
+from .names import ROUTER_NODE
 from .session import NODES_PREFIX, close_at_exit, identity
-
-ROUTER_NODE = "fmrc_router"
 
 
 def run_router(config: BusConfig, ready: threading.Event | None = None, stop=None) -> None:

@@ -108,7 +108,7 @@ def _draw(site: Path, trial: dict, violations: list[dict], outs: list[str]) -> l
     import numpy as np
 
     from ..domains.integrator_chains.instance import ProblemInstance
-    from ..domains.integrator_chains.plots import timeseries_figure, trajectory_figures
+    from ..domains.integrator_chains.plot import timeseries_figure, trajectory_figures
     from .marks import ChainsMarks, before_save
 
     inst = ProblemInstance.from_json(trial["problem_instance"])

@@ -25,9 +25,9 @@ import threading
 import time
 
 from fmrc.bus import Bus, BusConfig, BusError
-from fmrc.domains.dubins_traffic.maestro import Mode
 from fmrc.domains.dubins_traffic.messages import Odometry, twist
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, odom_key, velocity_key
+from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 
 

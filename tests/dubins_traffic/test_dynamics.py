@@ -7,8 +7,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from fmrc.domains.dubins_traffic.collision import CarBody, colliding_pairs
-from fmrc.domains.dubins_traffic.dynamics import clamp_inputs, spawn_poses, step, wrap_angle
-from fmrc.domains.dubins_traffic.lanes import LaneGeometry
+from fmrc.domains.dubins_traffic.dynamics import clamp_inputs, step, wrap_angle
+from fmrc.domains.dubins_traffic.lanes import LaneGeometry, spawn_poses
 from fmrc.domains.dubins_traffic.roads import RoadNetwork
 
 

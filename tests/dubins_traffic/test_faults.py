@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from fmrc.bus import BusError
-from fmrc.domains.dubins_traffic.maestro import Mode
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, ORGANISER_MODE
+from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.domains.dubins_traffic.score import score_results
 from fmrc.launch import stop_process
 from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON

@@ -9,15 +9,8 @@ import numpy as np
 import pytest
 
 from fmrc.domains.dubins_traffic.collision import CarBody
-from fmrc.domains.dubins_traffic.generator import (
-    ProblemInstance,
-    RoadNetworkParams,
-    TrialsConfig,
-    draw_trial,
-    load_trialconf,
-    random_instance,
-    random_road_network,
-)
+from fmrc.domains.dubins_traffic.generator import draw_road_network, draw_trial, random_instance, random_road_network
+from fmrc.domains.dubins_traffic.instance import ProblemInstance, RoadNetworkParams, TrialsConfig, load_trialconf
 from fmrc.domains.dubins_traffic.roads import RoadNetwork, grid_segments
 
 TRIALCONF = "dubins_traffic-trialconf-mc-small-4grid-agents2.json"
@@ -314,8 +307,8 @@ def test_goal_count_is_clipped_to_the_intersections():
 def test_road_network_params_defaults():
     params = RoadNetworkParams.from_dict({})
     assert params == RoadNetworkParams((3, 5), (3, 5), (0.5, 0.5), 3.0, None, 10.0)
-    net = params.draw(5)
-    assert 3 <= net.shape[0] <= 5 and 3 <= net.shape[1] <= 5 and net == params.draw(5)
+    net = draw_road_network(params, 5)
+    assert 3 <= net.shape[0] <= 5 and 3 <= net.shape[1] <= 5 and net == draw_road_network(params, 5)
 
 
 BASE_CONF = {

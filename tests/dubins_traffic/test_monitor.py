@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fmrc.domains.dubins_traffic.generator import EAgentSpec, ProblemInstance
+from fmrc.domains.dubins_traffic.instance import EAgentSpec, ProblemInstance
 from fmrc.domains.dubins_traffic.monitor import MonitorCore
 from fmrc.domains.dubins_traffic.roads import RoadNetwork
 

@@ -16,12 +16,12 @@ import numpy as np
 
 from fmrc.controllers.dubins_traffic.reference import ReferencePolicy
 from fmrc.domains.dubins_traffic.eagents import EAgent
-from fmrc.domains.dubins_traffic.generator import TrialsConfig
+from fmrc.domains.dubins_traffic.instance import TrialsConfig
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry
-from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode
 from fmrc.domains.dubins_traffic.messages import twist
 from fmrc.domains.dubins_traffic.monitor import MonitorCore
 from fmrc.domains.dubins_traffic.paths import project
+from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode
 
 SEGMENT = (0, 0, 1, 0)
 PARKED = {"stop_probability": 1.0, "stop_bounds": [60, 60]}  # a blocker that stops mid-lane and stays

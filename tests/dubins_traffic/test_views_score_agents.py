@@ -9,10 +9,10 @@ import pytest
 
 from fmrc.domains.dubins_traffic.dynamics import step
 from fmrc.domains.dubins_traffic.eagents import EAgent
-from fmrc.domains.dubins_traffic.generator import EAgentSpec, ProblemInstance, TrialsConfig
-from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode, TrialDone
+from fmrc.domains.dubins_traffic.instance import EAgentSpec, ProblemInstance, TrialsConfig
 from fmrc.domains.dubins_traffic.monitor import monitor_record
 from fmrc.domains.dubins_traffic.roads import RoadNetwork
+from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, TrialDone
 from fmrc.domains.dubins_traffic.score import rule_2016, score_results, weighted_score
 from fmrc.domains.dubins_traffic.tracker import TrackerConfig, TrackerCore
 
@@ -59,7 +59,7 @@ def test_wanderers_and_blockers_keep_their_lanes_and_blockers_stop_and_drive_on(
     cars = trial["monitor"]["summary"]["cars"]
     for name in ("ego", "a0", "a1"):
         assert cars[name]["off_road_s"] == 0 and cars[name]["wrong_lane_s"] == 0 and cars[name]["collisions"] == 0
-    from fmrc.domains.dubins_traffic.maestro import trajectory_poses
+    from fmrc.domains.dubins_traffic.record import trajectory_poses
 
     _, _, poses, inputs = trajectory_poses(trial)
     speed = inputs[:, 2, 0]

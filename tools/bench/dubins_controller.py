@@ -25,9 +25,9 @@ sys.path.insert(0, str(REPO))
 
 from fmrc.controllers.dubins_traffic.reference import ReferencePolicy  # noqa: E402
 from fmrc.domains.dubins_traffic.eagents import EAgent  # noqa: E402
-from fmrc.domains.dubins_traffic.generator import TrialsConfig  # noqa: E402
-from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode, TrialDone  # noqa: E402
+from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
+from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, TrialDone  # noqa: E402
 from fmrc.domains.dubins_traffic.score import score_trial  # noqa: E402
 
 

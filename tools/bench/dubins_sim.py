@@ -24,10 +24,10 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 from fmrc.bus import codec  # noqa: E402
-from fmrc.domains.dubins_traffic.generator import TrialsConfig  # noqa: E402
-from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode, Publish  # noqa: E402
+from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
 from fmrc.domains.dubins_traffic.monitor import MonitorCore  # noqa: E402
+from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, Publish  # noqa: E402
 
 
 def conf(n_agents: int) -> TrialsConfig:

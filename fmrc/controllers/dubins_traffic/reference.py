@@ -34,12 +34,12 @@ import time
 import numpy as np
 
 from fmrc.bus import Bus, BusError
-from fmrc.domains.dubins_traffic.generator import EGO, ProblemInstance
+from fmrc.domains.dubins_traffic.instance import EGO, ProblemInstance
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry
-from fmrc.domains.dubins_traffic.maestro import Mode
 from fmrc.domains.dubins_traffic.messages import Odometry, TrackedPoses, twist
 from fmrc.domains.dubins_traffic.paths import LaneDriver, free_distance, graph_distances, project
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, TRACKED, odom_key, velocity_key
+from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.launch import controller_main
 from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 

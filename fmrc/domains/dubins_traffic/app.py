@@ -25,8 +25,7 @@ from ...config import ConfigError
 from ...launch import Session, StopFlag, run_bundled_controller, serve_runner_node
 from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
-from .domain import NAME as DOMAIN
-from .generator import EGO, TrialsConfig, load_trialconf
+from .instance import EGO, PROBLEM_DOMAIN, TrialsConfig, load_trialconf
 from .protocol import INSTANCE, SUMMARY
 
 log = logging.getLogger("fmrc.dubins_traffic")
@@ -116,15 +115,15 @@ def _once_per_stamp(handler):
 
 def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc node dubins-maestro`: serve trials until the last is recorded or a signal arrives."""
-    from .maestro import MaestroCore
     from .node import MaestroNode
+    from .runner import MaestroCore
 
     conf = trialconf_from(args)
     seed = args.seed if args.seed is not None else secrets.randbits(32)
     for opt in ("lost_after", "start_timeout", "monitor_wait"):
         if not getattr(args, opt) >= 0:
             raise ConfigError(f"--{opt.replace('_', '-')} must be >= 0, got {getattr(args, opt)}")
-    header = {"problem_domain": DOMAIN, "trialconf": conf.to_dict(), "seed": seed, "clock": args.clock,
+    header = {"problem_domain": PROBLEM_DOMAIN, "trialconf": conf.to_dict(), "seed": seed, "clock": args.clock,
               "period": args.period, "command_timeout": args.command_timeout, "start_timeout": args.start_timeout,
               "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
@@ -147,7 +146,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 
 def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
-    from .monitor import MonitorNode
+    from .monitor_node import MonitorNode
 
     bus = Bus(bus_config, "dubins_traffic_monitor")
     node = MonitorNode(bus)
@@ -160,7 +159,8 @@ def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 
 def serve_tracker(args: argparse.Namespace, bus_config: BusConfig) -> int:
-    from .tracker import TrackerConfig, TrackerNode
+    from .tracker import TrackerConfig
+    from .tracker_node import TrackerNode
 
     config = TrackerConfig(args.tracker_rate, args.tracker_noise_xy, args.tracker_noise_theta,
                            args.tracker_latency, args.tracker_dropout)
@@ -178,7 +178,7 @@ def eagent_node(name: str) -> str:
 
 
 def serve_eagent(args: argparse.Namespace, bus_config: BusConfig) -> int:
-    from .eagents import EAgentNode
+    from .eagents_node import EAgentNode
 
     bus = Bus(bus_config, eagent_node(args.name))
     node = EAgentNode(bus, args.name)

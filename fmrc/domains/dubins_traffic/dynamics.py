@@ -1,4 +1,4 @@
-"""Unicycle dynamics of every car, input bounds, and spawn poses.
+"""Unicycle dynamics of every car and input bounds (spawn poses: ``lanes.spawn_poses``).
 
 x' = u cos(theta), y' = u sin(theta), theta' = omega (rules, eqs. 9-11).  With
 (u, omega) held over a step of length dt the solution is closed form:
@@ -14,14 +14,9 @@ sin theta0).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
-
-from fmrc.domains.dubins_traffic.collision import CarBody
-
-if TYPE_CHECKING:
-    from fmrc.domains.dubins_traffic.lanes import LaneGeometry
 
 
 def wrap_angle(theta: Any) -> Any:
@@ -66,41 +61,3 @@ def clamp_inputs(
     u_c = np.clip(u, -umax, umax)
     omega_c = np.clip(omega, -omega_max, omega_max)
     return u_c, omega_c, (u_c != u) | (omega_c != omega)
-
-
-def spawn_poses(
-    geometry: LaneGeometry,
-    body: CarBody,
-    count: int,
-    rng: np.random.Generator | int,
-    gap: float | None = None,
-) -> np.ndarray:
-    """`count` poses (count, 3) in right lanes, heading along the lane, bodies apart.
-
-    Each lane of each segment, between the intersection squares at its ends, is
-    cut into equal slots at least `body.length + gap` long (gap defaults to the
-    car width); cars take distinct random slots.  A car centred on its lane
-    stays inside that lane, lanes of different segments are disjoint, so no
-    two bodies can overlap and none sits in an intersection.
-    """
-    if count < 0:
-        raise ValueError(f"count must be >= 0, got {count}")
-    if body.width > geometry.lane_width:
-        raise ValueError(f"a car {body.width} m wide does not fit a {geometry.lane_width} m lane")
-    gap = body.width if gap is None else gap
-    if gap < 0:
-        raise ValueError(f"gap must be >= 0, got {gap}")
-    generator = np.random.default_rng(rng) if isinstance(rng, (int, np.integer)) else rng
-    pitch = body.length + gap
-    slots: list[tuple[Any, float]] = []
-    for segment in geometry.network.segments:
-        for forward in (True, False):
-            lane = geometry.right_lane(segment, forward)
-            n = int(lane.length // pitch)
-            slots.extend((lane, (k + 0.5) * lane.length / n) for k in range(n))
-    if count > len(slots):
-        raise ValueError(
-            f"cannot place {count} cars of length {body.length} with gap {gap}: the lanes hold {len(slots)}"
-        )
-    chosen = generator.choice(len(slots), size=count, replace=False)
-    return np.array([slots[k][0].pose_at(slots[k][1]) for k in chosen]).reshape(count, 3)

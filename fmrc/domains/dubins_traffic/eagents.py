@@ -1,4 +1,4 @@
-"""Adversaries ("e-agents"): the policies, and the node that runs one of them as its own process.
+"""Adversaries ("e-agents"): the policies, a pure core (``eagents_node`` runs one as its own process).
 
 Every e-agent drives like a car of the rules: same body, same unicycle, same
 bounds, following the right lane of a segment and turning along arcs across
@@ -28,23 +28,15 @@ violations by other cars).
 
 from __future__ import annotations
 
-import logging
 import math
-import threading
 import zlib
 from typing import Any
 
 import numpy as np
 
-from ...bus import Bus
-from ...msgs import ProblemInstanceJSON
-from .generator import EGO, ProblemInstance
+from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .messages import ModelStates, twist
 from .paths import LaneDriver, free_distance, graph_distances
-from .protocol import INSTANCE, MODEL_STATES, velocity_key
-
-log = logging.getLogger("fmrc.dubins_traffic.eagent")
 
 STRATEGIES = ("wander", "blocker", "follower")
 STANDING = 0.02  # m/s: slower than this, an e-agent is waiting
@@ -169,41 +161,3 @@ class EAgent:
 def agent_seed(name: str, problemjson: str) -> int:
     """A seed fixed by the instance and the agent's name, so a trial replays identically."""
     return zlib.crc32(f"{name}\0{problemjson}".encode())
-
-
-class EAgentNode:
-    """Plays e-agent `name` in every trial whose instance lists it; idles otherwise."""
-
-    def __init__(self, bus: Bus, name: str) -> None:
-        self.bus, self.name = bus, name
-        self._lock = threading.Lock()
-        self._agent: EAgent | None = None
-        self._pub = bus.publisher(velocity_key(name))
-        self.trials = 0
-        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
-        bus.subscribe(MODEL_STATES, ModelStates, self._on_states)
-
-    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
-        with self._lock:
-            self._agent = None
-            if not msg.problemjson:
-                return
-            inst = ProblemInstance.from_dict(__import__("json").loads(msg.problemjson))
-            spec = next((a for a in inst.e_agents if a.name == self.name), None)
-            if spec is None:
-                return
-            try:
-                self._agent = EAgent(self.name, inst, spec.strategy, spec.params, agent_seed(self.name, msg.problemjson))
-                self.trials += 1
-            except ValueError as exc:
-                log.error("%s cannot play this trial: %s", self.name, exc)
-
-    def _on_states(self, msg: ModelStates) -> None:
-        with self._lock:
-            agent = self._agent
-            if agent is None or self.name not in msg.name:
-                return
-            poses = np.array([p.xytheta() for p in msg.pose])
-            speeds = np.array([tw.linear.x for tw in msg.twist])
-            u, omega = agent.act(msg.header.stamp.to_seconds(), msg.name, poses, speeds)
-            self._pub.put(twist(u, omega))

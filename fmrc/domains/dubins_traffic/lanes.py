@@ -1,4 +1,4 @@
-"""Lane geometry of a road network for a vehicle width w, and the labels of poses.
+"""Lane geometry of a road network for a vehicle width w, the labels of poses, and spawn poses in the lanes.
 
 Rules 7.1 widen every edge to 4w; here each road is two lanes of 2w with
 right-hand traffic: travelling along a segment from (x0, y0) to (x1, y1), the
@@ -20,12 +20,15 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from fmrc.domains.dubins_traffic.dynamics import step
 from fmrc.domains.dubins_traffic.roads import RoadNetwork, Segment, Vertex, intersection_name, segment_name
+
+if TYPE_CHECKING:
+    from fmrc.domains.dubins_traffic.collision import CarBody
 
 Side = Literal["right", "left"]
 
@@ -312,3 +315,41 @@ def _unit(a: Sequence[int], b: Sequence[int]) -> np.ndarray:
 def _right(d: np.ndarray) -> np.ndarray:
     """Right-hand normal of a direction."""
     return np.array([d[1], -d[0]])
+
+
+def spawn_poses(
+    geometry: LaneGeometry,
+    body: CarBody,
+    count: int,
+    rng: np.random.Generator | int,
+    gap: float | None = None,
+) -> np.ndarray:
+    """`count` poses (count, 3) in right lanes, heading along the lane, bodies apart.
+
+    Each lane of each segment, between the intersection squares at its ends, is
+    cut into equal slots at least `body.length + gap` long (gap defaults to the
+    car width); cars take distinct random slots.  A car centred on its lane
+    stays inside that lane, lanes of different segments are disjoint, so no
+    two bodies can overlap and none sits in an intersection.
+    """
+    if count < 0:
+        raise ValueError(f"count must be >= 0, got {count}")
+    if body.width > geometry.lane_width:
+        raise ValueError(f"a car {body.width} m wide does not fit a {geometry.lane_width} m lane")
+    gap = body.width if gap is None else gap
+    if gap < 0:
+        raise ValueError(f"gap must be >= 0, got {gap}")
+    generator = np.random.default_rng(rng) if isinstance(rng, (int, np.integer)) else rng
+    pitch = body.length + gap
+    slots: list[tuple[Any, float]] = []
+    for segment in geometry.network.segments:
+        for forward in (True, False):
+            lane = geometry.right_lane(segment, forward)
+            n = int(lane.length // pitch)
+            slots.extend((lane, (k + 0.5) * lane.length / n) for k in range(n))
+    if count > len(slots):
+        raise ValueError(
+            f"cannot place {count} cars of length {body.length} with gap {gap}: the lanes hold {len(slots)}"
+        )
+    chosen = generator.choice(len(slots), size=count, replace=False)
+    return np.array([slots[k][0].pose_at(slots[k][1]) for k in chosen]).reshape(count, 3)

@@ -1,4 +1,4 @@
-"""The monitor: labels of every car and typed infraction records, as a pure core and a node.
+"""The monitor's pure core: labels of every car and typed infraction records (its node: ``monitor_node``).
 
 Per state it labels every car the reference's way (`<car>_s_x0_y0_x1_y1` for its
 segment, by true distance, and `<car>_t_x_y` within the instance's
@@ -23,25 +23,17 @@ the states: the status at a state counts for the step that led to it.
 
 from __future__ import annotations
 
-import json
-import logging
-import threading
-import time
 from typing import Any
 
 import numpy as np
 
-from ...bus import Bus
-from ...msgs import Header, LabelStamped, ProblemInstanceJSON, Time
+from ...msgs import Header, Time
 from .collision import CollisionChecker
-from .generator import EGO, ProblemInstance
+from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .messages import Infraction, ModelStates, MonitorReport, Point
+from .messages import Infraction, MonitorReport, Point
 from .roads import Vertex
 
-log = logging.getLogger("fmrc.dubins_traffic.monitor")
-
-FINISH_WAIT = 2.0  # s to wait for a trial's last state after its end was announced
 MOVING = 0.01  # m/s: a car slower than this is standing
 
 
@@ -220,7 +212,7 @@ def monitor_record(record: dict) -> dict[str, Any]:
     """The monitor's report of a recorded trial, recomputed from its trajectory (same core)."""
     import msgspec
 
-    from .maestro import trajectory_poses
+    from .record import trajectory_poses
 
     inst = ProblemInstance.from_dict(record["problem_instance"])
     cars, times, poses, inputs = trajectory_poses(record)
@@ -229,65 +221,3 @@ def monitor_record(record: dict) -> dict[str, Any]:
         ns = record["trajectory"][k][0] * 1_000_000_000 + record["trajectory"][k][1]
         core.observe(int(ns), cars, poses[k], inputs[k, :, 0])
     return msgspec.to_builtins(core.report(Time(*record["instance_time"])))
-
-
-class MonitorNode:
-    """Labels every state on `loutput`, streams infractions, and reports each trial when it ends."""
-
-    def __init__(self, bus: Bus) -> None:
-        from .protocol import INFRACTIONS, INSTANCE, LABELS, MODEL_STATES, REPORT
-
-        self.bus = bus
-        self._lock = threading.Lock()
-        self._core: MonitorCore | None = None
-        self._stamp: Time | None = None
-        self._finishing: tuple[MonitorCore, Time, int, float] | None = None
-        self.reports = 0
-        self._labels = bus.publisher(LABELS, latched=True)
-        self._infractions = bus.publisher(INFRACTIONS)
-        self._report = bus.publisher(REPORT)
-        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
-        bus.subscribe(MODEL_STATES, ModelStates, self._on_states)
-
-    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
-        with self._lock:
-            if not msg.problemjson:
-                if self._core is not None:
-                    # the trial ends with the state stamped like this message; it may still be on its way
-                    self._finishing = (self._core, self._stamp, msg.stamp.to_ns(), time.monotonic() + FINISH_WAIT)
-                    self._core = None
-                    if self._finishing[0]._last_ns is not None and self._finishing[0]._last_ns >= msg.stamp.to_ns():
-                        self._finish()
-                return
-            self._core = MonitorCore(ProblemInstance.from_dict(json.loads(msg.problemjson)))
-            self._stamp = msg.stamp
-
-    def _finish(self) -> None:
-        core, stamp, _, _ = self._finishing
-        self._finishing = None
-        if core.steps:
-            self._report.put(core.report(stamp))
-            self.reports += 1
-
-    def _on_states(self, msg: ModelStates) -> None:
-        with self._lock:
-            stamp_ns = msg.header.stamp.to_ns()
-            late = self._finishing is not None and stamp_ns <= self._finishing[2]
-            core = self._finishing[0] if late else self._core
-            if core is None:
-                return
-            poses = np.array([p.xytheta() for p in msg.pose])
-            speeds = np.array([t.linear.x for t in msg.twist])
-            labels, new = core.observe(stamp_ns, list(msg.name), poses, speeds)
-            self._labels.put(LabelStamped(msg.header, labels))
-            for f in new:
-                self._infractions.put(f)
-            if late and stamp_ns >= self._finishing[2]:
-                self._finish()
-
-    def tick(self) -> None:
-        """Report a finishing trial whose last state never came (called periodically)."""
-        with self._lock:
-            if self._finishing is not None and time.monotonic() > self._finishing[3]:
-                log.warning("the last state of a trial never arrived; reporting without it")
-                self._finish()

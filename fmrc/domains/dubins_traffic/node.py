@@ -18,9 +18,9 @@ from ...events import Publish
 from ...msgs import Time
 from ...results import ResultsWriter
 from ...runner_shell import RunnerShell
-from .maestro import MaestroCore
 from .messages import MonitorReport, Twist
 from .protocol import CLOCK, INSTANCE, MODE, MODEL_STATES, ORGANISER_MODE, REPORT, SUMMARY, odom_key, velocity_key
+from .runner import MaestroCore
 
 log = logging.getLogger("fmrc.dubins_traffic.maestro")
 

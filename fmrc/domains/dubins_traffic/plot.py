@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .generator import DEFAULT_VEHICLE, ProblemInstance
+from .instance import DEFAULT_VEHICLE, ProblemInstance
 from .lanes import LaneGeometry
 from .roads import RoadNetwork, load_rnd
 
@@ -83,7 +83,7 @@ def plot_network(network: RoadNetwork, out: str | Path, instance: ProblemInstanc
         for k, (car, pose) in enumerate((instance.spawn or {}).items()):
             _car(ax, vehicle, pose, colours[k], car)
     if trial is not None and trial.get("trajectory"):
-        from .maestro import trajectory_poses
+        from .record import trajectory_poses
 
         cars, _, poses, _ = trajectory_poses(trial)
         colours = _colours(len(cars))

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .generator import ProblemInstance
+from .instance import ProblemInstance
 from .lanes import LaneGeometry
-from .maestro import trajectory_poses
+from .record import trajectory_poses
 
 
 def _rr():

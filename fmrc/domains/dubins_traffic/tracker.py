@@ -1,4 +1,4 @@
-"""Pose tracker emulator: what the overhead camera of the physical variant would tell the ego car.
+"""Pose tracker emulator (pure core; its node: ``tracker_node``): what an overhead camera would tell the ego car.
 
 From the true states it measures, at ``rate`` Hz of simulated time, the ego
 car's pose and the poses of the other cars within the instance's sensing
@@ -11,22 +11,14 @@ same under both clocks, and it is seeded, so a trial replays identically.
 
 from __future__ import annotations
 
-import json
-import logging
-import threading
-import zlib
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from ...bus import Bus
-from ...msgs import Header, ProblemInstanceJSON, Time
-from .generator import EGO
-from .messages import ModelStates, TrackedPoses, pose_msgs
-from .protocol import INSTANCE, MODEL_STATES, TRACKED
-
-log = logging.getLogger("fmrc.dubins_traffic.tracker")
+from ...msgs import Header, Time
+from .instance import EGO
+from .messages import TrackedPoses, pose_msgs
 
 
 @dataclass(frozen=True)
@@ -73,28 +65,3 @@ class TrackerCore:
         while self._queue and self._queue[0][0] <= stamp_ns:
             out.append(self._queue.popleft()[1])
         return out
-
-
-class TrackerNode:
-    def __init__(self, bus: Bus, config: TrackerConfig) -> None:
-        self.bus, self.config = bus, config
-        self._lock = threading.Lock()
-        self._core: TrackerCore | None = None
-        self._pub = bus.publisher(TRACKED)
-        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
-        bus.subscribe(MODEL_STATES, ModelStates, self._on_states)
-
-    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
-        with self._lock:
-            self._core = None
-            if msg.problemjson:
-                radius = json.loads(msg.problemjson).get("sensing_radius", 3.0)
-                self._core = TrackerCore(float(radius), self.config, zlib.crc32(msg.problemjson.encode()))
-
-    def _on_states(self, msg: ModelStates) -> None:
-        with self._lock:
-            if self._core is None:
-                return
-            poses = np.array([p.xytheta() for p in msg.pose])
-            for out in self._core.observe(msg.header.stamp.to_ns(), list(msg.name), poses):
-                self._pub.put(out)

@@ -9,7 +9,7 @@ import numpy as np
 
 from .instance import ProblemInstance
 from .labeler import Labeler
-from .plots import projected_box
+from .plot import projected_box
 
 
 def write_recording(inst: ProblemInstance, trial: dict, out: Path, axes: tuple[int, ...] | None = None,

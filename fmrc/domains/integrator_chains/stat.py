@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     base = Path(args.output) if args.output else Path(args.file).with_suffix("")
     rows = np.asarray(trial["trajectory"], dtype=float)
     if args.time:
-        from .plots import timeseries_figure
+        from .plot import timeseries_figure
 
         states = _indices(args.state, inst.n * inst.m, "state")
         inputs = _indices(args.input, inst.n, "input")
@@ -160,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
         out = base if args.output else base.with_name(f"{base.name}-trial{args.trial}-time.png")
         print(timeseries_figure(inst, rows, out, states, inputs))
     if args.traj:
-        from .plots import trajectory_figures
+        from .plot import trajectory_figures
 
         axes = _indices(args.state, inst.n, "state") or None
         if axes is not None and len(axes) > 3:

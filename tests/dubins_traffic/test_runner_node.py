@@ -9,9 +9,9 @@ import time
 import pytest
 
 from fmrc.bus import BusError
-from fmrc.domains.dubins_traffic.maestro import Mode
 from fmrc.domains.dubins_traffic.messages import ModelStates, Odometry, Twist, Vector3, twist
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, MODEL_STATES, ORGANISER_MODE, odom_key, velocity_key
+from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.launch import stop_process
 from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 from fmrc.results import load

@@ -47,14 +47,13 @@ import numpy as np
 from ...events import Event, Log, Phase, Publish, TrialDone, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
-from .dynamics import clamp_inputs, spawn_poses, step
-from .generator import EGO, ProblemInstance, TrialsConfig, draw_trial
-from .lanes import LaneGeometry
+from .dynamics import clamp_inputs, step
+from .generator import draw_trial
+from .instance import EGO, ProblemInstance, TrialsConfig
+from .lanes import LaneGeometry, spawn_poses
 from .messages import ModelStates, Odometry, PoseWithCovariance, Twist, TwistWithCovariance, pose_msgs, twist
 from .protocol import INSTANCE, MODEL_STATES, ORGANISER_MODE, odom_key
-
-CAR_COLUMNS = ("u", "omega", "x", "y", "theta")
-
+from .record import trajectory_columns
 
 # the reference's MMode: no PAUSE/UNPAUSE in this domain
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
@@ -434,7 +433,7 @@ class MaestroCore:
             "clock": self.clock,
             "period": self.period_ns / 1e9,
             "cars": list(t.cars),
-            "trajectory_columns": ["sec", "nanosec"] + [f"{c}.{v}" for c in t.cars for v in CAR_COLUMNS],
+            "trajectory_columns": trajectory_columns(t.cars),
         }
         if t.start_ns is not None:
             rec["start_time"] = Time.from_ns(t.start_ns).as_pair()
@@ -464,11 +463,3 @@ class MaestroCore:
             rec["step_timing"] = timing_stats(t.lateness_ns, self.period_ns)
         return rec
 
-
-def trajectory_poses(record: dict) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
-    """(cars, times s (T,), poses (T, N, 3), inputs (T, N, 2)) of a recorded trial."""
-    cars = record["cars"]
-    rows = np.asarray(list(record.get("trajectory") or []), dtype=float).reshape(-1, 2 + 5 * len(cars))
-    times = rows[:, 0] + rows[:, 1] * 1e-9
-    per = rows[:, 2:].reshape(len(rows), len(cars), 5)
-    return cars, times, per[:, :, 2:5], per[:, :, 0:2]

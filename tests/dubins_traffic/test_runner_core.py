@@ -9,10 +9,11 @@ import pytest
 
 from fmrc.domains.dubins_traffic.collision import colliding_pairs
 from fmrc.domains.dubins_traffic.dynamics import step
-from fmrc.domains.dubins_traffic.generator import TrialsConfig
-from fmrc.domains.dubins_traffic.maestro import MaestroCore, Mode, Phase, Publish, TrialDone, trajectory_poses
+from fmrc.domains.dubins_traffic.instance import TrialsConfig
 from fmrc.domains.dubins_traffic.messages import Twist, Vector3, twist
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODEL_STATES
+from fmrc.domains.dubins_traffic.record import trajectory_poses
+from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, Phase, Publish, TrialDone
 from fmrc.msgs import CONTROLLER_MODES
 
 S = 1_000_000_000
