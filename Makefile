@@ -27,6 +27,7 @@ browser:
 
 test: install browser
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 	$(PY) -m pytest -q --durations=15
 
 # the README's report and its screenshot: sessions of both domains, the 2016 reference's results

@@ -142,4 +142,6 @@ class LogLimiter:
             return None
         self._last[kind] = now
         held = self._held.pop(kind, 0)
-        return f"{text} (and {held} more like it in the last {now - last:.1f} s)" if held else text
+        if held and last is not None:  # something was held back only after a first line
+            return f"{text} (and {held} more like it in the last {now - last:.1f} s)"
+        return text

@@ -241,6 +241,7 @@ class RunnerShell:
 
     def _realtime_step(self) -> None:
         target = self.core.next_step_ns()
+        assert target is not None, "a running core has a next step"  # called under the lock, in phase running
         woke = self.clock.sleep_until_released(self._cv, target)
         if self.core.next_step_ns() == target:  # not paused/restarted while asleep
             self.dispatch(self.core.step(actual_ns=woke))

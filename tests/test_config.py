@@ -15,8 +15,9 @@ from typing import Any
 import pytest
 
 from fmrc.config import ConfigError, fields_table
-from fmrc.domains.dubins_traffic import generator as dt
+from fmrc.domains.dubins_traffic import instance as dt
 from fmrc.domains.dubins_traffic import score as dt_score
+from fmrc.domains.dubins_traffic.generator import draw_trial
 from fmrc.domains.dubins_traffic.roads import RoadNetwork, load_rnd
 from fmrc.domains.integrator_chains import instance as ic
 from fmrc.domains.integrator_chains import score as ic_score
@@ -27,7 +28,7 @@ IC_RESULTS = json.loads(fixture_path("integrator_chains-results-reference-run.js
 IC_TRIALCONF = json.loads(fixture_path("integrator_chains-trialconf-mc-small-out3-order3.json").read_text())
 DT_TRIALCONF = json.loads(fixture_path("dubins_traffic-trialconf-mc-small-4grid-agents2.json").read_text())
 DT_RND = json.loads(fixture_path("dubins_traffic-rnd-square.json").read_text())
-DT_INSTANCE = dt.draw_trial(dt.TrialsConfig.from_dict(DT_TRIALCONF), 3).instance.to_dict()
+DT_INSTANCE = draw_trial(dt.TrialsConfig.from_dict(DT_TRIALCONF), 3).instance.to_dict()
 
 
 def _read_json(path: Path) -> Any:

@@ -45,7 +45,12 @@ def ping(endpoint: str, ping_key: str, pong_key: str, payload: bytes, count: int
     s = _session(endpoint)
     pub = _publisher(s, ping_key)
     got = threading.Event()
-    sub = s.declare_subscriber(pong_key, lambda sample: (sample.payload.to_bytes(), got.set()))
+
+    def on_pong(sample: zenoh.Sample) -> None:
+        sample.payload.to_bytes()  # a real subscriber reads the payload: its cost is part of the round trip
+        got.set()
+
+    sub = s.declare_subscriber(pong_key, on_pong)
     time.sleep(0.5)
     rtts = []
     for i in range(warmup + count):

@@ -57,7 +57,8 @@ def _close_open_sessions() -> None:
             pass
 
 
-threading._register_atexit(_close_open_sessions)  # runs before threading joins non-daemon threads
+# runs before threading joins non-daemon threads (atexit runs after: too late); private, so untyped
+threading._register_atexit(_close_open_sessions)  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)
@@ -172,7 +173,7 @@ class Bus:
 
     # -- topics ------------------------------------------------------------
     def publisher(self, name: str, latched: bool = False) -> Publisher:
-        pub = Publisher(self, self.key(name), latched)
+        pub: Publisher[Any] = Publisher(self, self.key(name), latched)
         self._keep(pub)
         return pub
 
@@ -270,7 +271,8 @@ class Bus:
                                        attachment=self.sender_id.encode()):
             if reply.ok is not None:
                 return codec.decode(reply.ok.payload.to_bytes(), reply_type)
-            errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
+            if reply.err is not None:
+                errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
         if errors:
             raise BusError(f"service {key} refused the request: {'; '.join(errors)}")
         raise BusError(f"no answer from service {key} within {timeout} s")

@@ -64,7 +64,7 @@ def assemble(site: Path, controllers: list[Controller], rules_path: Path | None)
 
 
 def _draw(site: Path, trial: dict, infractions: list[dict], title: str, out: str) -> str:
-    from ..domains.dubins_traffic.generator import ProblemInstance
+    from ..domains.dubins_traffic.instance import ProblemInstance
     from ..domains.dubins_traffic.plot import plot_network
     from .marks import TrafficMarks, before_save
 

@@ -105,6 +105,7 @@ class MonitorCore:
             st = self.state[car]
             pos = Point(float(poses[i, 0]), float(poses[i, 1]), 0.0)
             others_move = bool(np.delete(moving, i).any())
+            in_lane: bool | None
             if not loc.on_road:
                 labels.append(f"{car}_off_road")
                 st.off_road_s += dt
@@ -115,7 +116,7 @@ class MonitorCore:
             else:
                 st.off_road = False
                 in_lane = st.in_lane
-                if loc.side is not None:
+                if loc.side is not None and loc.segment is not None:  # a side only in a segment's body
                     labels.append(f"{car}_lane_{loc.side}")
                     k = geo.segment_index(loc.segment)
                     forward = geo.travels_forward(float(poses[i, 2]), loc.segment)
@@ -192,7 +193,7 @@ class MonitorCore:
         self._in_goal = g
 
     def summary(self) -> dict[str, Any]:
-        duration = 0.0 if self._first_ns is None else (self._last_ns - self._first_ns) / 1e9
+        duration = 0.0 if self._first_ns is None or self._last_ns is None else (self._last_ns - self._first_ns) / 1e9
         ego = self.state.get(EGO)
         out: dict[str, Any] = {"duration_s": duration, "cars": {c: s.summary() for c, s in self.state.items()}}
         if ego is not None:

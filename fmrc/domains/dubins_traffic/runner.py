@@ -104,6 +104,12 @@ class _Trial:
         except ValueError:
             return None
 
+    def started_ns(self) -> int:
+        """The simulated time of the initial state (of a trial in play)."""
+        if self.start_ns is None:
+            raise RuntimeError(f"trial {self.number} has not started")
+        return self.start_ns
+
 
 class MaestroCore:
     def __init__(
@@ -135,6 +141,12 @@ class MaestroCore:
         self._last_end_wall_ns: int | None = None
         self._sim_floor_ns = 0  # simulated time never runs backwards, across trials too
 
+    def _current(self) -> _Trial:
+        """The trial on offer or in play (every phase but FINISHED has one, once begun)."""
+        if self.trial is None:
+            raise RuntimeError(f"no trial in phase {self.phase.value}")
+        return self.trial
+
     # -- trials ------------------------------------------------------------------
     def begin(self, now_ns: int) -> list[Event]:
         """Draw the first trial and publish its instance (or finish at once for 0 trials)."""
@@ -153,10 +165,11 @@ class MaestroCore:
             cars = [EGO] + [a.name for a in inst.e_agents]
             self.geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
             poses = spawn_poses(self.geometry, inst.vehicle, len(cars), np.random.default_rng([tseed, 1]))
-            inst = replace(inst, spawn={c: tuple(float(v) for v in p) for c, p in zip(cars, poses, strict=True)})
+            inst = replace(inst, spawn={c: (float(p[0]), float(p[1]), float(p[2])) for c, p in zip(cars, poses, strict=True)})
         else:
             number, tseed, inst, duration, cars = same.number, same.seed, same.instance, same.duration, same.cars
-            poses = np.array([inst.spawn[c] for c in cars], dtype=float)
+            spawn = inst.spawn or {}  # set when the trial was first drawn
+            poses = np.array([spawn[c] for c in cars], dtype=float)
         n = len(cars)
         self.trial = _Trial(
             number=number, seed=tseed, instance=inst, duration=duration, cars=cars, poses=poses,
@@ -174,12 +187,12 @@ class MaestroCore:
     def instance_json(self) -> str:
         import json
 
-        return json.dumps(self.trial.instance.to_dict())
+        return json.dumps(self._current().instance.to_dict())
 
     def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None,
                    extra: dict | None = None) -> list[Event]:
         """End the trial at (simulated) `now_ns`; the next instance is stamped with wall time."""
-        t = self.trial
+        t = self._current()
         wall = now_ns if wall_ns is None else wall_ns
         # the empty instance carries the stamp of the trial's last state, so that a listener
         # knows which state closes the trial even when the two arrive out of order
@@ -203,7 +216,7 @@ class MaestroCore:
         expire for too long): end the trial in progress as ``controller_lost`` and go on."""
         if self.phase is not Phase.RUNNING:
             return []
-        t = self.trial
+        t = self._current()
         return [Log("warning", f"trial {t.number}: controller lost ({detail})")] + self._end_trial(
             self._sim_now(wall_ns), "controller_lost", wall_ns=wall_ns, extra={"controller_lost": detail})
 
@@ -212,7 +225,7 @@ class MaestroCore:
         finish the run."""
         events: list[Event] = []
         if self.phase is Phase.READY:
-            t = self.trial
+            t = self._current()
             events = [Log("error", f"trial {t.number}: {detail}; ending the session"),
                       TrialDone({**self._record(t, "no_start"), "detail": detail})]
         self.phase, self.trial = Phase.FINISHED, None
@@ -229,29 +242,29 @@ class MaestroCore:
                     offered: frozenset[Mode] = ORGANISER_MODES) -> tuple[bool, list[Event]]:
         """A mode request from `sender`; ``offered`` is what the key it came on serves: the
         controller's key (CONTROLLER_MODES) READY and START only, RESET and RESTART are the organiser's."""
-        value = mode
-        mode, refused = Mode.parse(value, OFFERED_MODES & offered)
-        if mode is None:
+        asked, refused = Mode.parse(mode, OFFERED_MODES & offered)
+        if asked is None:
             kind = "mode_refused"
-            if Mode.parse(value, OFFERED_MODES)[0] is not None:
+            if Mode.parse(mode, OFFERED_MODES)[0] is not None:
                 refused += f" on the controller's key; RESET and RESTART are served on {ORGANISER_MODE}"
                 kind = "organiser_mode_refused"
             return False, [Log("warning", refused, kind=kind)]
         p, t = self.phase, self.trial
-        if mode is Mode.READY:
+        if asked is Mode.READY:
             return p is Phase.READY and t is not None, []  # None: the first instance is not out yet
-        if mode is Mode.START:
+        if asked is Mode.START:
             if p is not Phase.READY or t is None:
                 return False, [Log("warning", f"START refused in phase {p.value}", kind="start_refused")]
             t.controller = sender
             t.start_wall_ns = now_ns
-            t.start_ns = t.last_stamp_ns = max(now_ns, self._sim_floor_ns)
+            start_ns = t.start_ns = t.last_stamp_ns = max(now_ns, self._sim_floor_ns)
             self.phase = Phase.RUNNING
-            t.rows.append(*Time.from_ns(t.start_ns).as_pair(), self._row(t))
+            sec, nsec = Time.from_ns(start_ns).as_pair()
+            t.rows.append(sec, nsec, self._row(t))
             return True, [Log("info", f"trial {t.number} started {(now_ns - t.available_ns) / 1e9:.3f} s "
                                       f"after its instance by {sender or 'an anonymous controller'}")
-                          ] + self._state_events(t.start_ns)
-        if mode is Mode.RESTART:
+                          ] + self._state_events(start_ns)
+        if asked is Mode.RESTART:
             if p is not Phase.RUNNING:
                 return False, []
             return True, self._end_trial(now_ns, "restart")
@@ -279,9 +292,10 @@ class MaestroCore:
                         received_ns: int | None = None) -> list[Event]:
         """A command of `car` from `sender`, handled at wall time `now_ns` (received at
         `received_ns`, before it waited for the node's lock)."""
-        p, t = self.phase, self.trial
+        p = self.phase
         if p is Phase.FINISHED:
             return [Log("debug", f"command of {car} ignored: the run has finished")]
+        t = self._current()
         k = t.index(car)
         if k is None:
             return self.reject(car, now_ns, "not_in_trial", f"{car!r} is not a car of this trial {t.cars}",
@@ -293,7 +307,7 @@ class MaestroCore:
                 return self.reject(car, now_ns, "stale", "a command arriving after its trial ended (an answer "
                                    "to its last state) is never applied to another trial", sender=sender)
             return self.reject(car, now_ns, "before_start", "a command arrived before START", sender=sender)
-        if received_ns is not None and received_ns < t.start_wall_ns:
+        if received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns:
             return self.reject(car, now_ns, "stale", "received before this trial's START was handled",
                                sender=sender)
         foreign = self._foreign(t, car, sender)
@@ -350,20 +364,21 @@ class MaestroCore:
     def all_answered(self) -> bool:
         """Lockstep: every car has sent a command since the last state."""
         t = self.trial
-        return self.phase is Phase.RUNNING and len(t.answered) == len(t.cars)
+        return self.phase is Phase.RUNNING and t is not None and len(t.answered) == len(t.cars)
 
     ready_to_step = all_answered
 
     @property
     def controller_answered(self) -> bool:
         """Lockstep: the ego car's controller has commanded it since the last state."""
-        return self.phase is Phase.RUNNING and EGO in self.trial.answered
+        return self.phase is Phase.RUNNING and self.trial is not None and EGO in self.trial.answered
 
     # -- time --------------------------------------------------------------------
     def next_step_ns(self) -> int | None:
         if self.phase is not Phase.RUNNING:
             return None
-        return self.trial.start_ns + (self.trial.steps + 1) * self.period_ns
+        t = self._current()
+        return t.started_ns() + (t.steps + 1) * self.period_ns
 
     def wait_deadline_ns(self) -> None:
         """No phase between START and play: nothing to wait for."""
@@ -376,9 +391,9 @@ class MaestroCore:
         """Apply every car's held command over one period and publish the new state."""
         if self.phase is not Phase.RUNNING:
             return []
-        t = self.trial
+        t = self._current()
         k = t.steps + 1
-        stamp_ns = t.start_ns + k * self.period_ns
+        stamp_ns = t.started_ns() + k * self.period_ns
         fresh = (stamp_ns - self.period_ns) - t.last_cmd_ns <= self.command_timeout_ns
         u = np.where(fresh, t.u, 0.0)
         omega = np.where(fresh, t.omega, 0.0)
@@ -395,7 +410,8 @@ class MaestroCore:
         if wall is not None:
             t.first_wall_ns = wall if t.first_wall_ns is None else t.first_wall_ns
             t.last_wall_ns = wall
-        t.rows.append(*Time.from_ns(stamp_ns).as_pair(), self._row(t, u, omega))
+        sec, nsec = Time.from_ns(stamp_ns).as_pair()
+        t.rows.append(sec, nsec, self._row(t, u, omega))
         events = self._state_events(stamp_ns, u, omega)
         if k * self.period_ns >= t.duration * 1_000_000_000:
             events += self._end_trial(stamp_ns, "duration", wall_ns=wall)
@@ -408,7 +424,7 @@ class MaestroCore:
         return np.column_stack([u, omega, t.poses]).ravel()
 
     def _state_events(self, stamp_ns: int, u: np.ndarray | None = None, omega: np.ndarray | None = None) -> list[Event]:
-        t = self.trial
+        t = self._current()
         n = len(t.cars)
         u = np.zeros(n) if u is None else u
         omega = np.zeros(n) if omega is None else omega
@@ -435,7 +451,7 @@ class MaestroCore:
             "cars": list(t.cars),
             "trajectory_columns": trajectory_columns(t.cars),
         }
-        if t.start_ns is not None:
+        if t.start_ns is not None and t.start_wall_ns is not None:  # set together by START
             rec["start_time"] = Time.from_ns(t.start_ns).as_pair()
             rec["start_request_time"] = Time.from_ns(t.start_wall_ns).as_pair()
             # from the first moment the instance was available: a restart does not reset it
@@ -457,7 +473,7 @@ class MaestroCore:
         )
         if self.clock == "lockstep":
             rec["step_budget_expired"] = t.budget_expired
-            if t.first_wall_ns is not None and t.last_wall_ns > t.first_wall_ns:
+            if t.first_wall_ns is not None and t.last_wall_ns is not None and t.last_wall_ns > t.first_wall_ns:
                 rec["lockstep_steps_per_s"] = (t.steps - 1) / ((t.last_wall_ns - t.first_wall_ns) / 1e9)
         if t.lateness_ns:
             rec["step_timing"] = timing_stats(t.lateness_ns, self.period_ns)

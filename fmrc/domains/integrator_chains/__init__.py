@@ -11,6 +11,6 @@ Module map (the same roles carry the same names in every domain; see docs/archit
 - controller side: ``client`` (the SDK for Python controllers)
 - judging: ``checker`` (exact in continuous time), ``oracle`` (realizability ground truth),
   ``score`` (2016 rule and weighted criteria), ``summary`` (the trial table)
-- views: ``plots`` (PNG), ``replay`` (rerun), ``stat`` (`fmrc stat`)
+- views: ``plot`` (PNG), ``replay`` (rerun), ``stat`` (`fmrc stat`)
 - command line: ``app``; the domain's contract: ``domain``
 """
