@@ -98,9 +98,18 @@ def test_no_import_cycles_among_fmrc_modules():
     assert cycles(import_graph()) == []
 
 
-def test_offline_modules_of_both_domains_import_no_zenoh():
+def test_offline_modules_and_pure_cores_of_both_domains_import_no_zenoh_and_no_bus():
+    """A core is pure: offline work (scoring, replays, benchmarks) drives it without a bus."""
     code = ("import sys\n" + "".join(f"import {m}\n" for m in OFFLINE)
-            + "print(sorted(m for m in ('zenoh', 'fmrc.bus.session') if m in sys.modules))")
+            + "print(sorted(m for m in sys.modules if m.split('.')[0] == 'zenoh' or m.startswith('fmrc.bus')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_a_node_module_does_import_the_bus():
+    """The check above can fail: a node module in the same subprocess set-up pulls zenoh in."""
+    code = ("import sys, fmrc.domains.dubins_traffic.monitor_node\n"
+            "print('zenoh' in sys.modules, 'fmrc.bus.session' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.stdout.split() == ["True", "True"], out.stderr

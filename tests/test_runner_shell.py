@@ -211,14 +211,3 @@ def test_the_controllers_departure_ends_its_real_time_trial(bus_factory, tmp_pat
     (t,) = load(tmp_path / "results.json")["trials"]
     assert t["end_reason"] == "controller_lost" and f"fmrc/nodes/{sender}" in t["detail"], t
     assert 0 < t["steps"] < 1000 and t["written_by"] == "runner-main"
-
-
-def test_the_runner_cores_import_no_zenoh():
-    """A core is pure: offline work (scoring, replays, benchmarks) drives it without a bus."""
-    import subprocess
-    import sys
-
-    code = ("import sys, fmrc.events, fmrc.domains.integrator_chains.runner, fmrc.domains.dubins_traffic.maestro; "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'zenoh' or m.startswith('fmrc.bus')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
-    assert out.stdout.strip() == "[]", out.stdout
