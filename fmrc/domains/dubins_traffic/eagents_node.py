@@ -13,7 +13,7 @@ from ...msgs import ProblemInstanceJSON
 from .eagents import EAgent, agent_seed
 from .instance import ProblemInstance
 from .messages import ModelStates, twist
-from .protocol import INSTANCE, MODEL_STATES, velocity_key
+from .protocol import follow_trials, velocity_key
 
 log = logging.getLogger("fmrc.dubins_traffic.eagent")
 
@@ -27,8 +27,7 @@ class EAgentNode:
         self._agent: EAgent | None = None
         self._pub = bus.publisher(velocity_key(name))
         self.trials = 0
-        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
-        bus.subscribe(MODEL_STATES, ModelStates, self._on_states)
+        follow_trials(bus, self._on_instance, self._on_states)
 
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         with self._lock:

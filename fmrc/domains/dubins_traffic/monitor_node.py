@@ -14,7 +14,7 @@ from ...msgs import LabelStamped, ProblemInstanceJSON, Time
 from .instance import ProblemInstance
 from .messages import ModelStates
 from .monitor import MonitorCore
-from .protocol import INFRACTIONS, INSTANCE, LABELS, MODEL_STATES, REPORT
+from .protocol import INFRACTIONS, LABELS, REPORT, follow_trials
 
 log = logging.getLogger("fmrc.dubins_traffic.monitor")
 
@@ -34,8 +34,7 @@ class MonitorNode:
         self._labels = bus.publisher(LABELS, latched=True)
         self._infractions = bus.publisher(INFRACTIONS)
         self._report = bus.publisher(REPORT)
-        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
-        bus.subscribe(MODEL_STATES, ModelStates, self._on_states)
+        follow_trials(bus, self._on_instance, self._on_states)
 
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         with self._lock:

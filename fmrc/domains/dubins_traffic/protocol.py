@@ -9,6 +9,9 @@ from / checked against it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 from ...msgs import Clock, LabelStamped, ModeReply, ModeRequest, ProblemInstanceJSON, TrialSummary
 from ..spec import ProtocolEntry
 from .messages import Infraction, ModelStates, MonitorReport, Odometry, TrackedPoses, Twist
@@ -33,6 +36,14 @@ def velocity_key(car: str) -> str:
 
 def odom_key(car: str) -> str:
     return ODOM.replace("<car>", car)
+
+
+def follow_trials(bus: Any, on_instance: Callable[[ProblemInstanceJSON], None],
+                  on_states: Callable[[ModelStates], None]) -> None:
+    """Subscribe a helper node (monitor, tracker, e-agent) on `bus` (an ``fmrc.bus.Bus``) to the
+    runner's instances (an empty one ends a trial) and to every state."""
+    bus.subscribe(INSTANCE, ProblemInstanceJSON, on_instance)
+    bus.subscribe(MODEL_STATES, ModelStates, on_states)
 
 
 PROTOCOL = (

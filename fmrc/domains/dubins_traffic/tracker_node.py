@@ -12,20 +12,21 @@ import numpy as np
 from ...bus import Bus
 from ...msgs import ProblemInstanceJSON
 from .messages import ModelStates
-from .protocol import INSTANCE, MODEL_STATES, TRACKED
+from .protocol import TRACKED, follow_trials
 from .tracker import TrackerConfig, TrackerCore
 
 log = logging.getLogger("fmrc.dubins_traffic.tracker")
 
 
 class TrackerNode:
+    """Publishes the pose tracker's measurements in every trial (one `TrackerCore` a trial, seeded by its instance)."""
+
     def __init__(self, bus: Bus, config: TrackerConfig) -> None:
         self.bus, self.config = bus, config
         self._lock = threading.Lock()
         self._core: TrackerCore | None = None
         self._pub = bus.publisher(TRACKED)
-        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
-        bus.subscribe(MODEL_STATES, ModelStates, self._on_states)
+        follow_trials(bus, self._on_instance, self._on_states)
 
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         with self._lock:
