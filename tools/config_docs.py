@@ -11,7 +11,7 @@ from pathlib import Path
 
 from fmrc.config import markdown_table
 from fmrc.domains.cart_clearing import instance as cc
-from fmrc.domains.dubins_traffic import generator as dt
+from fmrc.domains.dubins_traffic import instance as dt
 from fmrc.domains.dubins_traffic import score as dt_score
 from fmrc.domains.dubins_traffic.roads import RNDFile
 from fmrc.domains.integrator_chains import instance as ic
