@@ -4,6 +4,11 @@ A controller supplies a policy (decide once per trial, then one input per
 state); ``ChainsClient`` does the rest: READY/START, receiving the instance,
 answering every state with an input stamped like that state (which lockstep
 mode needs), and noticing the end of each trial (an empty state).
+
+The policy acts on its own thread, always on the newest state: a policy slower
+than the period answers the latest state instead of working through a backlog of
+stale ones, and the end of a trial is seen the moment it arrives (under lockstep
+only one state is ever outstanding, so nothing is skipped there).
 """
 
 from __future__ import annotations
@@ -45,6 +50,9 @@ class ChainsClient:
         self._lock = threading.Lock()
         self._deciding = True
         self._input = bus.publisher(INPUT)
+        self._mailbox: VectorStamped | None = None  # the newest state not yet acted on
+        self._mail = threading.Condition()
+        threading.Thread(target=self._act_on_states, name="policy", daemon=True).start()
         bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
         bus.subscribe(STATE, VectorStamped, self._on_state)
 
@@ -53,15 +61,31 @@ class ChainsClient:
         self._got_instance.set()
 
     def _on_state(self, msg: VectorStamped) -> None:
-        with self._lock:
-            if not msg.v.point:  # the trial is over (possibly before we decided)
+        if not msg.v.point:  # the trial is over (possibly before we decided)
+            self._trial_over.set()
+            with self._mail:
+                self._mailbox = None
+            with self._lock:
                 self._deciding = True
-                self._trial_over.set()
-                return
-            if self._deciding:
-                return  # the initial state: the decision answers it
-            u = self.policy.act(np.asarray(msg.v.point))
-            self._input.put(VectorStamped(Header(msg.header.stamp), Vector(np.asarray(u, dtype=float).tolist())))
+            return
+        with self._mail:
+            self._mailbox = msg
+            self._mail.notify()
+
+    def _act_on_states(self) -> None:
+        while True:
+            with self._mail:
+                while self._mailbox is None:
+                    self._mail.wait()
+                msg, self._mailbox = self._mailbox, None
+            with self._lock:
+                if self._deciding or self._trial_over.is_set():
+                    continue  # the initial state (the decision answers it), or a state of an ended trial
+                try:
+                    u = self.policy.act(np.asarray(msg.v.point))
+                    self._input.put(VectorStamped(Header(msg.header.stamp), Vector(np.asarray(u, dtype=float).tolist())))
+                except Exception:  # a failing policy (or a closing bus) must not end the thread
+                    log.exception("acting on the state stamped %s failed", msg.header.stamp)
 
     def _mode(self, mode: Mode) -> bool:
         return self.bus.call(MODE, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
