@@ -1,10 +1,11 @@
 # Two commands on a fresh clone: `make demo` and `make test`. Both create .venv themselves.
 PYTHON ?= python3
 VENV   := .venv
+ROS_VENV := .venv-ros2
 PY     := $(VENV)/bin/python
 FMRC   := $(VENV)/bin/fmrc
 
-.PHONY: install browser demo test report bench clean
+.PHONY: install browser ros2 ros2-or-skip demo test report bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,7 +26,21 @@ browser:
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium fonts-liberation \
 	  >/dev/null; } || echo "chromium is not installed: tests/test_report.py's browser test will skip"
 
-test: install browser
+# ROS 2 (Kilted wheels) and the dynamaestro interfaces in .venv-ros2, for the ROS 2 bridge; the stamp is
+# remade only when what it is built from changes, so a second run costs nothing
+$(ROS_VENV)/.installed: pyproject.toml tools/ros2/setup.sh tools/ros2/build-requirements.txt \
+		tools/ros2/build_interfaces.py $(wildcard ros2/dynamaestro/*.* ros2/dynamaestro/*/*)
+	tools/ros2/setup.sh $(ROS_VENV) $(PYTHON)
+	touch $@
+
+ros2: $(ROS_VENV)/.installed
+
+# make test sets ROS 2 up, but a machine where that fails (no cmake, no network) still runs the main
+# suite: tests/ros2 then skip and say why
+ros2-or-skip:
+	@$(MAKE) --no-print-directory ros2 || echo "make ros2 failed: the ROS 2 tests (tests/ros2) will skip"
+
+test: install browser ros2-or-skip
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q --durations=15
 
@@ -50,4 +65,4 @@ bench: install
 	$(PY) tools/bench/dubins_sim.py
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) $(ROS_VENV) results .pytest_cache

@@ -98,6 +98,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("schema", help="print the JSON Schema of every message")
 
+    from .bridge_ros import app as bridge_app
+
+    bridges = sub.add_parser("bridge", help="bridges to other middleware").add_subparsers(dest="bridge", required=True)
+    ros2 = bridges.add_parser("ros2", help="relay a domain's keys to ROS 2 (rclpy controllers play through it)")
+    bridge_app.add_arguments(ros2)
+    _bus_args(ros2)
+    ros2.set_defaults(func=bridge_app.run)
+
     score = sub.add_parser("score", help="score results files: per-trial outcomes, tables, a leaderboard")
     score.add_argument("files", nargs="+", metavar="[TEAM/CONTROLLER=]RESULTS")
     score.add_argument("--rules", metavar="FILE", help="scoring rules (JSON); default: the organisers' 2016 rule")
@@ -147,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
-    if args.command in ("run", "node"):
+    if args.command in ("run", "node", "bridge"):
         if args.command == "node":
             _setup_logging()
         return args.func(args, _bus_config(args))

@@ -32,7 +32,9 @@ class ProtocolEntry:
 
     `senders` publish the topic or call the service; `receivers` subscribe or serve it.
     `latched`: a late subscriber gets the last value (Zenoh querier / ROS transient local).
-    `lockstep_only`: published only under the lockstep clock."""
+    `lockstep_only`: published only under the lockstep clock.
+    `ros_type`: the ROS 2 type the bridge (fmrc/bridge_ros) carries it as, e.g.
+    ``dynamaestro/srv/MMode``; None: the bridge's table decides by the message type."""
 
     key: str
     message: type
@@ -43,6 +45,7 @@ class ProtocolEntry:
     service: bool = False
     latched: bool = False
     lockstep_only: bool = False
+    ros_type: str | None = None
 
     def __post_init__(self) -> None:
         for role in (*self.senders, *self.receivers):

@@ -39,7 +39,8 @@ PROTOCOL = (
     ProtocolEntry(INSTANCE, ProblemInstanceJSON, ("runner",), ("controller", "monitor", "tracker", "e-agent"),
                   "problem instance, published before START; an empty problemjson ends the trial", latched=True),
     ProtocolEntry(MODE, ModeRequest, ("controller",), ("runner",),
-                  "the controller's: READY=4 START=5 (RESET, RESTART refused)", reply=ModeReply, service=True),
+                  "the controller's: READY=4 START=5 (RESET, RESTART refused)", reply=ModeReply, service=True,
+                  ros_type="dynamaestro/srv/MMode"),
     ProtocolEntry(ORGANISER_MODE, ModeRequest, ("organiser",), ("runner",),
                   "the organiser's: RESET=0 RESTART=1 READY=4 START=5", reply=ModeReply, service=True),
     # sent by the controller for ego and by each e-agent's node for its own car

@@ -1,0 +1,255 @@
+"""The bridge node: every key of a domain's protocol table that the controller sends or receives,
+relayed between Zenoh and ROS 2 under the reference's ROS names.
+
+Generated from the table, entry by entry:
+- a topic the controller receives (instance, state, labels, clock, odom, ...): Zenoh subscriber ->
+  ROS publisher; latched keys are ``transient_local`` (a late ROS node gets the last message; the
+  bridge also asks the runner for it when it starts), all trial data is reliable;
+- a topic the controller sends (input, Twist, ...): ROS subscription -> Zenoh publisher;
+- a service the controller calls (``/dynamaestro/mode``): ROS service -> Zenoh query, the runner's
+  reply back as the ROS response; a service the controller would serve: Zenoh queryable -> ROS client.
+Keys of other roles (the organiser's mode service, the monitor's reports) are not bridged: a ROS
+controller reaches exactly what a Zenoh controller may reach.
+
+Identity: the bridge's own liveliness token (``ros2_bridge/<pid>@<host>``) is listed by
+`fmrc nodes`.  What the ROS controller sends goes out on a second Zenoh session named after the
+ROS node (``ros2_bridge/<ros node>/<pid>@<host>``), opened when that node first speaks: the runner
+records that identity as the trial's controller, so a trial played behind the bridge says so and
+names the ROS node.  When the ROS controller leaves the ROS graph (no publisher on the controller's
+topics, no client of its service for LEFT_AFTER_S) or the bridge itself dies, that session and its
+token go away and the runner ends the trial as ``controller_lost``, as for a Zenoh controller.
+
+The bridge forwards and never judges: a ROS message becomes the same JSON a Zenoh controller would
+send (a NaN becomes null), and the runner rejects and records it as it would over Zenoh.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..bus import Bus, BusConfig, BusError, Publisher, encode
+from ..domains.spec import Domain, ProtocolEntry
+from .types import Crossing, crossing, from_ros
+
+log = logging.getLogger("fmrc.bridge_ros")
+
+CONTROLLER = "controller"
+GRAPH_POLL_S = 0.25
+LEFT_AFTER_S = 0.5  # a ROS controller absent from the graph this long has left
+DEPTH = 100  # reliable, volatile trial data: a burst is queued, not dropped
+
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+
+@dataclass(frozen=True)
+class Link:
+    """One bridged key: the entry, its key (``<car>`` filled in), its ROS name and crossing."""
+
+    entry: ProtocolEntry
+    key: str
+    ros_name: str
+    crossing: Crossing
+
+
+def ros_name(key: str, namespace: str) -> str:
+    """The reference's ROS name of a key: ``state`` -> ``/state``, or ``/team1/state`` in a namespace."""
+    ns = namespace.strip("/")
+    return "/" + (f"{ns}/" if ns else "") + key
+
+
+def links(domain: Domain, namespace: str = "", cars: tuple[str, ...] = ("ego",)) -> list[Link]:
+    """The keys of ``domain`` a controller sends or receives, one link per key (per car for ``<car>``)."""
+    out = []
+    for entry in domain.protocol:
+        if CONTROLLER not in entry.senders and CONTROLLER not in entry.receivers:
+            continue
+        cross = crossing(entry)
+        for key in ([entry.key.replace("<car>", car) for car in cars] if "<car>" in entry.key else [entry.key]):
+            out.append(Link(entry, key, ros_name(key, namespace), cross))
+    return out
+
+
+class Bridge:
+    def __init__(self, domain: Domain, bus_config: BusConfig, cars: tuple[str, ...] = ("ego",),
+                 node_name: str = "ros2_bridge") -> None:
+        self.domain, self.bus_config, self.node_name = domain, bus_config, node_name
+        self.links = links(domain, bus_config.namespace, cars)
+        self.counts = {"to_ros": 0, "to_zenoh": 0, "bad_from_zenoh": 0, "service_calls": 0, "service_failures": 0}
+        self._lock = threading.Lock()  # the controller session: opened, used and closed by several threads
+        self._controller_bus: Bus | None = None
+        self._controller_pubs: dict[str, Publisher] = {}
+        self._generation = 0
+        self._publishers: dict[str, Any] = {}
+        self._absent_since: float | None = None
+        ns = bus_config.namespace.strip("/")
+        self.node = rclpy.create_node(node_name, namespace="/" + ns if ns else "/")
+        self.bus = Bus(bus_config, node_name)
+        for link in self.links:
+            entry = link.entry
+            if entry.service and CONTROLLER in entry.senders:
+                self.node.create_service(link.crossing.ros_cls, link.ros_name,
+                                         lambda req, resp, lk=link: self._call_runner(lk, req, resp))
+            elif entry.service:
+                self._serve_for_ros(link)
+            elif CONTROLLER in entry.senders:
+                self.node.create_subscription(link.crossing.ros_cls, link.ros_name,
+                                              lambda msg, lk=link: self._to_zenoh(lk, msg), STREAM_QOS)
+            else:
+                self._publishers[link.key] = self.node.create_publisher(
+                    link.crossing.ros_cls, link.ros_name, LATCHED_QOS if entry.latched else STREAM_QOS)
+                self.bus.subscribe_raw(link.key, lambda data, lk=link: self._to_ros(lk, data))
+        self._replay_latched()
+        self.node.create_timer(GRAPH_POLL_S, self._watch_graph)
+        log.info("%s: %d keys of %s bridged (Zenoh namespace '%s'); identity %s", node_name, len(self.links),
+                 domain.name, bus_config.namespace, self.bus.sender_id)
+
+    # -- Zenoh -> ROS ----------------------------------------------------------------
+    def _to_ros(self, link: Link, data: bytes) -> None:
+        try:
+            msg = link.crossing.to_ros(data, link.entry.message)
+        except Exception as exc:  # a bad payload from a Zenoh node: dropped here, never crashes the bridge
+            self.counts["bad_from_zenoh"] += 1
+            log.warning("dropped a bad message on %s: %s", link.key, exc)
+            return
+        self._publishers[link.key].publish(msg)
+        self.counts["to_ros"] += 1
+
+    def _replay_latched(self) -> None:
+        """A bridge started mid-trial hands the runner's latched messages on to ROS at once."""
+        for link in self.links:
+            if link.key in self._publishers and link.entry.latched:
+                last = self.bus.get_latched(link.key, link.entry.message, timeout=0.5)
+                if last is not None:
+                    self._to_ros(link, encode(last))
+
+    def _serve_for_ros(self, link: Link) -> None:
+        """A service the controller serves: Zenoh requests become ROS calls."""
+        client = self.node.create_client(link.crossing.ros_cls, link.ros_name)
+
+        def handle(request: Any) -> Any:
+            if not client.wait_for_service(timeout_sec=2.0):
+                raise BusError(f"no ROS server for {link.ros_name}")
+            ros_req = link.crossing.ros_cls.Request()
+            for name, value in link.crossing.ros_cls.Request.get_fields_and_field_types().items():
+                setattr(ros_req, name, getattr(request, name, value) if hasattr(request, name) else getattr(ros_req, name))
+            response = client.call(ros_req, timeout_sec=2.0)
+            if response is None:
+                raise BusError(f"{link.ros_name}: no ROS answer within 2 s")
+            return link.entry.reply(**{n: getattr(response, n) for n in link.entry.reply.__struct_fields__})
+
+        self.bus.serve(link.key, link.entry.message, handle)
+
+    # -- ROS -> Zenoh ------------------------------------------------------------------
+    def _to_zenoh(self, link: Link, msg: Any) -> None:
+        try:
+            self._controller_publisher(link).put_bytes(link.crossing.from_ros(msg))
+            self.counts["to_zenoh"] += 1
+        except Exception:  # the bridge outlives anything a ROS node sends
+            log.exception("could not forward a message of %s", link.ros_name)
+
+    def _call_runner(self, link: Link, request: Any, response: Any) -> Any:
+        """A ROS client's request, forwarded as the controller's; the runner's answer is the response
+        (a refusal, or no answer, is ``result: false`` and logged)."""
+        self.counts["service_calls"] += 1
+        try:
+            reply = self._controller(link).call(link.key, from_ros(request), link.entry.reply)
+            for name in link.entry.reply.__struct_fields__:
+                setattr(response, name, getattr(reply, name))
+        except Exception as exc:
+            self.counts["service_failures"] += 1
+            log.warning("%s: %s", link.ros_name, exc)
+        return response
+
+    # -- the controller's identity ---------------------------------------------------------
+    def _controller(self, link: Link) -> Bus:
+        """The Zenoh session that speaks for the ROS controller, opened when it first speaks."""
+        with self._lock:
+            if self._controller_bus is None:
+                self._generation += 1
+                who = self._ros_sender(link) or "ros_controller"
+                suffix = f"_{self._generation}" if self._generation > 1 else ""
+                self._controller_bus = Bus(self.bus_config, f"{self.node_name}/{who}{suffix}")
+                self._controller_pubs = {}
+                self._absent_since = None
+                log.info("ROS controller %s plays as %s", who, self._controller_bus.sender_id)
+                time.sleep(0.1)  # the runner sees the new liveliness token before the first request
+            return self._controller_bus
+
+    def _controller_publisher(self, link: Link) -> Publisher:
+        bus = self._controller(link)
+        with self._lock:
+            pub = self._controller_pubs.get(link.key)
+            if pub is None:
+                pub = self._controller_pubs[link.key] = bus.publisher(link.key)
+            return pub
+
+    def _ros_sender(self, link: Link) -> str | None:
+        """The ROS node behind a link: the publisher of a topic, the client of a service."""
+        try:
+            if not link.entry.service:
+                infos = self.node.get_publishers_info_by_topic(link.ros_name)
+                return infos[0].node_name if infos else None
+            for name, ns in self.node.get_node_names_and_namespaces():
+                if name == self.node_name:
+                    continue
+                clients = self.node.get_client_names_and_types_by_node(name, ns)
+                if any(service == link.ros_name for service, _ in clients):
+                    return name
+        except Exception:
+            log.exception("could not read the ROS graph")
+        return None
+
+    def _controller_present(self) -> bool:
+        for link in self.links:
+            if CONTROLLER not in link.entry.senders:
+                continue
+            count = self.node.count_clients(link.ros_name) if link.entry.service else \
+                self.node.count_publishers(link.ros_name)
+            if count:
+                return True
+        return False
+
+    def _watch_graph(self) -> None:
+        """A ROS controller that left the graph takes its Zenoh identity with it."""
+        if self._controller_bus is None:
+            return
+        if self._controller_present():
+            self._absent_since = None
+            return
+        now = time.monotonic()
+        if self._absent_since is None:
+            self._absent_since = now
+        elif now - self._absent_since >= LEFT_AFTER_S:
+            with self._lock:
+                bus, self._controller_bus = self._controller_bus, None
+            log.warning("the ROS controller left the ROS graph: withdrawing its identity %s", bus.sender_id)
+            bus.close()
+
+    # -- lifetime -----------------------------------------------------------------------
+    def spin(self, stop: Callable[[], bool] = lambda: False) -> None:
+        try:
+            while rclpy.ok() and not stop():
+                rclpy.spin_once(self.node, timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+
+    def close(self) -> None:
+        with self._lock:
+            bus, self._controller_bus = self._controller_bus, None
+        if bus is not None:
+            bus.close()
+        self.bus.close()
+        self.node.destroy_node()
+        log.info("bridge closed: %s", self.counts)

@@ -1,0 +1,128 @@
+"""An integrator-chains controller as a team writes it in ROS 2 (rclpy, the reference's names).
+
+Subscribes `dynamaestro/probleminstance_JSON` and `state` (latched: transient local), calls
+`dynamaestro/mode` (READY until the runner is ready, then START), and answers every state on
+`input` with the state's header copied (the lockstep answer).  Its law: per output axis, drive
+y to the first goal's centre with the characteristic polynomial (s + a)^m, clipped to the
+instance's U box.  Names are relative: run it under a namespace with `--ros-args -r __ns:=/team1`.
+
+    .venv-ros2/bin/python -m fmrc.controllers.ros2.integrator_chains --trials 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from math import comb
+
+import rclpy
+from dynamaestro.msg import ProblemInstanceJSON, Vector, VectorStamped
+from dynamaestro.srv import DMMode
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+POLE = 1.0
+
+
+def box_bounds(H: list[list[float]], K: list[float], n: int) -> tuple[list[float], list[float]]:
+    """Per-axis [lower, upper] of an axis-aligned box {z : H z <= K}."""
+    lower, upper = [-1e9] * n, [1e9] * n
+    for row, k in zip(H, K):
+        for j, h in enumerate(row):
+            if h > 0:
+                upper[j] = min(upper[j], k / h)
+            elif h < 0:
+                lower[j] = max(lower[j], k / h)
+    return lower, upper
+
+
+class ChainsController(Node):
+    def __init__(self, sent_log: str | None = None) -> None:
+        super().__init__("ic_controller")
+        self.create_subscription(ProblemInstanceJSON, "dynamaestro/probleminstance_JSON", self.on_instance, LATCHED)
+        self.create_subscription(VectorStamped, "state", self.on_state, LATCHED)
+        self.input_pub = self.create_publisher(VectorStamped, "input", 100)
+        self.mode = self.create_client(DMMode, "dynamaestro/mode")
+        self.instance: dict | None = None
+        self.instance_stamp = (0, 0)
+        self.ended = False
+        self.sent_log = open(sent_log, "a") if sent_log else None
+
+    def on_instance(self, msg: ProblemInstanceJSON) -> None:
+        if not msg.problemjson:
+            return
+        self.instance = json.loads(msg.problemjson)
+        self.instance_stamp = (msg.stamp.sec, msg.stamp.nanosec)
+        n = len(self.instance["Y"]["H"][0]) if self.instance.get("Y") else 1
+        self.n, self.m = n, len(self.instance["Xinit"]) // n
+        goal = self.instance["goals"][0]
+        lo, hi = box_bounds(goal["H"], goal["K"], n)
+        self.target = [(a + b) / 2 for a, b in zip(lo, hi)]
+        U = self.instance.get("U")
+        self.u_lo, self.u_hi = box_bounds(U["H"], U["K"], n) if U else ([-1.0] * n, [1.0] * n)
+        self.ended = False
+
+    def on_state(self, msg: VectorStamped) -> None:
+        if self.instance is None or (msg.header.stamp.sec, msg.header.stamp.nanosec) < self.instance_stamp:
+            return  # a state of an earlier trial
+        if len(msg.v.point) == 0:  # an empty state ends the trial
+            self.ended = True
+            return
+        x = msg.v.point
+        u = []
+        for j in range(self.n):
+            # (s + a)^m: u = -sum_k C(m, k) a^(m-k) e_k, e_0 = y - target, e_k = k-th derivative
+            e = [x[k * self.n + j] - (self.target[j] if k == 0 else 0.0) for k in range(self.m)]
+            value = -sum(comb(self.m, k) * POLE ** (self.m - k) * e[k] for k in range(self.m))
+            u.append(min(max(value, self.u_lo[j]), self.u_hi[j]))
+        answer = VectorStamped(header=msg.header, v=Vector(point=u))  # the state's header, copied
+        self.input_pub.publish(answer)
+        if self.sent_log is not None:
+            self.sent_log.write(json.dumps([msg.header.stamp.sec, msg.header.stamp.nanosec, u]) + "\n")
+            self.sent_log.flush()
+
+    def request(self, mode: int) -> bool:
+        future = self.mode.call_async(DMMode.Request(mode=mode))
+        rclpy.spin_until_future_complete(self, future, timeout_sec=5.0)
+        return future.result() is not None and future.result().result
+
+    def play(self, trials: int) -> int:
+        self.mode.wait_for_service()
+        played = 0
+        while played < trials and rclpy.ok():
+            while not self.request(DMMode.Request.READY):
+                rclpy.spin_once(self, timeout_sec=0.2)
+            before = self.instance_stamp
+            if not self.request(DMMode.Request.START):
+                continue
+            # the trial is over once its instance (newer than the last) came and then an empty state
+            while not (self.instance_stamp > before and self.ended) and rclpy.ok():
+                rclpy.spin_once(self, timeout_sec=0.5)
+            played += 1
+            self.get_logger().info(f"trial {played} of {trials} played")
+        return played
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--trials", type=int, default=1)
+    p.add_argument("--sent-log", help="append every input sent, as JSON lines [sec, nanosec, u]")
+    args, ros_args = p.parse_known_args(argv)
+    rclpy.init(args=[sys.argv[0], *ros_args])
+    node = ChainsController(args.sent_log)
+    try:
+        node.play(args.trials)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,20 @@
+cmake_minimum_required(VERSION 3.16)
+project(dynamaestro)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/Vector.msg"
+  "msg/VectorStamped.msg"
+  "msg/LabelStamped.msg"
+  "msg/ProblemInstanceJSON.msg"
+  "srv/DMMode.srv"
+  "srv/MMode.srv"
+  DEPENDENCIES std_msgs builtin_interfaces
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()
