@@ -284,6 +284,16 @@ class Session:
             return None
         return self.launcher.python("controller", module, self.bus_argv)
 
+    def ros2_bridge(self, domain: str) -> Child:
+        """`--controller ros2`: the ROS 2 bridge as the session's controller; a ROS 2 node plays."""
+        import os
+
+        python = ros2_python()
+        self.console.print(f"waiting for a ROS 2 controller on ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} "
+                           f"(the bridge: {python} -m fmrc bridge ros2; namespace '{self.bus_config.namespace}')")
+        return self.launcher.start("ros2_bridge", [python, "-m", "fmrc", "bridge", "ros2", "--domain", domain,
+                                                   *self.bus_argv])
+
     def play(self, runner: Child, controller: Child | None) -> int:
         """Show progress until the runner has finished; 0, 1 (a child failed) or 130 (Ctrl-C)."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -327,6 +337,27 @@ class Session:
 
         Console(width=None if sys.stdout.isatty() else 160).print(table)
         print(f"results: {self.results}\nlogs:    {self.log_dir}/")
+
+
+def ros2_python() -> str:
+    """The Python of the ROS 2 environment: $FMRC_ROS2_PYTHON, this one when it has rclpy, else
+    .venv-ros2 (of the current directory, then of the source tree) made by `make ros2`."""
+    import importlib.util
+    import os
+    import sys
+    from pathlib import Path
+
+    from .bus import BusError
+
+    if os.environ.get("FMRC_ROS2_PYTHON"):
+        return os.environ["FMRC_ROS2_PYTHON"]
+    if importlib.util.find_spec("rclpy") is not None:
+        return sys.executable
+    for root in (Path.cwd(), Path(__file__).resolve().parents[1]):
+        python = root / ".venv-ros2" / "bin" / "python"
+        if python.exists():
+            return str(python)
+    raise BusError("--controller ros2 needs the ROS 2 environment: run `make ros2` (or set FMRC_ROS2_PYTHON)")
 
 
 def run_bundled_controller(module: str, bus_config) -> int:

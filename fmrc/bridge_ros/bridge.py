@@ -195,8 +195,17 @@ class Bridge:
                 pub = self._controller_pubs[link.key] = bus.publisher(link.key)
             return pub
 
-    def _ros_sender(self, link: Link) -> str | None:
-        """The ROS node behind a link: the publisher of a topic, the client of a service."""
+    def _ros_sender(self, link: Link, attempts: int = 10) -> str | None:
+        """The ROS node behind a link: the publisher of a topic, the client of a service (DDS
+        discovery may lag the first message a little: a few looks)."""
+        for _ in range(attempts):
+            name = self._ros_sender_now(link)
+            if name is not None:
+                return name
+            time.sleep(0.05)
+        return None
+
+    def _ros_sender_now(self, link: Link) -> str | None:
         try:
             if not link.entry.service:
                 infos = self.node.get_publishers_info_by_topic(link.ros_name)

@@ -218,7 +218,10 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         if not _wait_alive(session.watcher, expected, timeout=60, stopping=session.stopping):
             session.console.print(f"[yellow]not every helper node came up; see {session.log_dir}/")
         maestro = session.node("maestro", maestro_argv)
-        controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
+        if args.controller == "ros2":
+            controller = session.ros2_bridge(DOMAIN)
+        else:
+            controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
         code = session.play(maestro, controller)
     if Path(results).exists():
         session.print_table(results_table(load(results), title=f"dubins traffic: {results}"))
@@ -267,8 +270,9 @@ def register_cli(commands: dict, bus_args) -> None:
     run = commands["run"].add_parser("dubins-traffic", help="traffic network of Dubins cars")
     add_trial_args(run)
     add_tracker_args(run)
-    run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none"],
-                     help="controller to start; 'none' waits for an external one")
+    run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none", "ros2"],
+                     help="controller to start; 'none' waits for an external one, 'ros2' starts the ROS 2 "
+                          "bridge for a ROS 2 controller")
     bus_args(run)
     run.set_defaults(func=run_session)
 

@@ -140,7 +140,7 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         number = len(load_instances(args.instances))
     start_timeout = args.start_timeout
     if start_timeout is None:
-        start_timeout = START_TIMEOUT if args.controller == "none" else START_TIMEOUT_BUNDLED
+        start_timeout = START_TIMEOUT if args.controller in ("none", "ros2") else START_TIMEOUT_BUNDLED
     runner_argv = ["dynamaestro", "--results", results, "--clock", args.clock, "--step-budget",
                    str(args.step_budget), "--input-policy", args.input_policy, "--lost-after", str(args.lost_after),
                    "--start-timeout", str(start_timeout)]
@@ -151,7 +151,10 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
             runner_argv += [f"--{opt}", str(getattr(args, opt))]
     with Session(bus_config, results, SUMMARY, number) as session:
         runner = session.node("dynamaestro", runner_argv)
-        controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
+        if args.controller == "ros2":
+            controller = session.ros2_bridge("integrator_chains")
+        else:
+            controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
         code = session.play(runner, controller)
     if Path(results).exists():
         session.print_table(results_table(load(results), title=f"integrator chains: {results}"))
@@ -166,8 +169,9 @@ def serve_controller(args: argparse.Namespace, bus_config: BusConfig) -> int:
 def register_cli(commands: dict, bus_args) -> None:
     run = commands["run"].add_parser("integrator-chains", help="scaling chains of integrators")
     add_trial_args(run)
-    run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none"],
-                     help="controller to start; 'none' waits for an external one")
+    run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none", "ros2"],
+                     help="controller to start; 'none' waits for an external one, 'ros2' starts the ROS 2 "
+                          "bridge for a ROS 2 controller")
     bus_args(run)
     run.set_defaults(func=run_session)
 

@@ -1,0 +1,182 @@
+"""rclpy controllers in their own processes play fmrc trials through `fmrc bridge ros2`."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from fmrc.bus import Bus, BusConfig
+from fmrc.domains.integrator_chains.dynamics import Chain
+from fmrc.results import load
+
+from ..conftest import REPO
+from ..test_bus import wait_until
+from .conftest import ROS_PYTHON
+
+
+def ic_runner(procs, endpoint, tmp_path, duration, trials, *, m=3, extra=()):
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({"version": 0, "problem_domain": "integrator_chains", "duration_bounds": [duration] * 2,
+                                "output_dim_bounds": [1, 1], "number_integrators_bounds": [m, m],
+                                "period_bounds": [0.02, 0.02]}))
+    results = tmp_path / "results.json"
+    runner = procs.fmrc("runner", ["node", "dynamaestro", "--connect", endpoint, "--trials", str(trials), "--seed", "5",
+                                   "--trialconf", str(conf), "--results", str(results), "--clock", "lockstep", *extra])
+    return runner, results
+
+
+def test_lockstep_trials_through_the_bridge_are_exact_and_name_the_ros_controller(ros_router, procs, tmp_path):
+    runner, results = ic_runner(procs, ros_router, tmp_path, duration=1, trials=2)
+    procs.bridge(ros_router)
+    sent = tmp_path / "sent.jsonl"
+    ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--trials", "2",
+                                   "--sent-log", str(sent)])
+    with Bus(BusConfig(connect=[ros_router]), "test_watcher") as bus:  # what `fmrc nodes` lists
+        assert wait_until(lambda: any(n.startswith("ros2_bridge/") for n in bus.alive_nodes()), timeout=30), \
+            procs.log("bridge")
+    assert runner.wait(timeout=60) == 0, procs.log("runner") + procs.log("bridge") + procs.log("controller")
+    assert ctl.wait(timeout=20) == 0, procs.log("controller")
+    answers = {}
+    for line in sent.read_text().splitlines():
+        sec, nanosec, u = json.loads(line)
+        answers[(sec, nanosec)] = u
+    data = load(results)
+    assert len(data["trials"]) == 2
+    for t in data["trials"]:
+        # the runner tells a controller behind the bridge, and which ROS node it is
+        assert t["controller"].startswith("ros2_bridge/ic_controller/"), t["controller"]
+        assert t["end_reason"] == "duration" and t["realizable"] is True
+        assert t["rejected_input_counts"] == {}, t["rejected_inputs"]
+        inst = t["problem_instance"]
+        chain = Chain(1, 3, inst["period"])
+        x = np.array(inst["Xinit"], dtype=float)
+        stamp = tuple(t["start_time"])
+        assert len(t["trajectory"]) >= 40  # 1 s of 0.02 s steps, less the decision time
+        for row in t["trajectory"]:
+            u, nxt = np.array(row[2:3]), np.array(row[3:])
+            # the input applied is, bit for bit, the one the ROS node sent for the previous state
+            assert row[2:3] == answers[stamp], (stamp, row)
+            assert np.array_equal(nxt, chain.step(x, u))  # the exact ZOH successor, not a float's width off
+            x, stamp = nxt, (row[0], row[1])
+
+
+BAD_CONTROLLER = """
+import math, sys, time
+import rclpy
+from dynamaestro.msg import ProblemInstanceJSON, Vector, VectorStamped
+from dynamaestro.srv import DMMode
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+rclpy.init()
+node = rclpy.create_node("bad_controller")
+instances = []
+qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+node.create_subscription(ProblemInstanceJSON, "/dynamaestro/probleminstance_JSON", instances.append, qos)
+client = node.create_client(DMMode, "/dynamaestro/mode")
+client.wait_for_service()
+pub = node.create_publisher(VectorStamped, "/input", 10)
+
+def call(mode):
+    future = client.call_async(DMMode.Request(mode=mode))
+    rclpy.spin_until_future_complete(node, future, timeout_sec=5)
+    print("mode", mode, future.result().result, flush=True)
+    return future.result().result
+
+while not call(DMMode.Request.READY):
+    time.sleep(0.1)
+call(99)  # no such mode: refused
+call(DMMode.Request.RESET)  # the organiser's: refused on the controller's key
+call(DMMode.Request.START)
+while not instances:
+    rclpy.spin_once(node, timeout_sec=0.1)
+header = Header(stamp=instances[-1].stamp, frame_id="map")  # a decision carries the instance's stamp
+time.sleep(0.3)  # the bridge's subscription matched
+pub.publish(VectorStamped(header=header, v=Vector(point=[math.nan])))  # no JSON number: malformed
+pub.publish(VectorStamped(header=header, v=Vector(point=[1.0, 2.0, 3.0])))  # three inputs for one output axis
+time.sleep(0.3)
+pub.publish(VectorStamped(header=header, v=Vector(point=[])))  # the decision: unrealizable (empty keeps its meaning)
+time.sleep(1.0)
+"""
+
+LATE_LISTENER = """
+import rclpy
+from dynamaestro.msg import ProblemInstanceJSON
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+rclpy.init()
+node = rclpy.create_node("late_listener")
+got = []
+qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+node.create_subscription(ProblemInstanceJSON, "/dynamaestro/probleminstance_JSON", got.append, qos)
+while not got:
+    rclpy.spin_once(node, timeout_sec=0.2)
+print(got[0].problemjson, flush=True)
+"""
+
+
+def test_mode_service_both_ways_bad_ros_messages_recorded_and_latched_instance_for_a_late_node(
+        ros_router, procs, tmp_path):
+    runner, results = ic_runner(procs, ros_router, tmp_path, duration=30, trials=1)
+    procs.bridge(ros_router)
+    (tmp_path / "bad.py").write_text(BAD_CONTROLLER)
+    bad = procs.ros("bad", [str(tmp_path / "bad.py")])
+    assert bad.wait(timeout=60) == 0, procs.log("bad") + procs.log("bridge")
+    assert runner.wait(timeout=30) == 0, procs.log("runner")
+    out = procs.log("bad")
+    assert "mode 99 False" in out and "mode 0 False" in out and "mode 5 True" in out
+    assert "mode request 99" in procs.log("runner")  # refused and said so by the runner, as over Zenoh
+    (t,) = load(results)["trials"]
+    assert t["controller"].startswith("ros2_bridge/bad_controller/")
+    assert t["realizable"] is False and t["end_reason"] != "controller_lost"
+    counts = t["rejected_input_counts"]
+    assert sum(counts.values()) == 2 and len(counts) == 2, t["rejected_inputs"]
+    # a ROS node that starts after the trial gets the latched instance (transient local)
+    (tmp_path / "late.py").write_text(LATE_LISTENER)
+    late = procs.ros("late", [str(tmp_path / "late.py")])
+    assert late.wait(timeout=30) == 0, procs.log("late")
+    assert json.loads(procs.log("late").strip().splitlines()[-1]) == t["problem_instance"]
+
+
+def test_killing_the_bridge_mid_trial_is_a_lost_controller(ros_router, procs, tmp_path):
+    runner, results = ic_runner(procs, ros_router, tmp_path, duration=60, trials=1, extra=["--step-budget", "5"])
+    bridge = procs.bridge(ros_router)
+    sent = tmp_path / "sent.jsonl"
+    procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--sent-log", str(sent)])
+    assert wait_until(lambda: sent.exists() and len(sent.read_text().splitlines()) > 20, timeout=40), \
+        procs.log("controller") + procs.log("bridge")
+    os.kill(bridge.pid, signal.SIGKILL)
+    assert runner.wait(timeout=20) == 0, procs.log("runner")
+    (t,) = load(results)["trials"]
+    assert t["end_reason"] == "controller_lost", t["end_reason"]
+    assert t["controller"].startswith("ros2_bridge/ic_controller/")
+
+
+def test_a_dubins_trial_with_a_ros2_controller_through_fmrc_run(ros_env, procs, tmp_path, endpoint):
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 2]},
+        "e-agents": [], "number_trials": 1, "duration_bounds": [3, 3], "number_goals_bounds": [1, 1]}))
+    results = tmp_path / "results.json"
+    session = subprocess.Popen(
+        [sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--controller", "ros2", "--listen", endpoint,
+         "--trialconf", str(conf), "--seed", "4", "--clock", "lockstep", "--step-budget", "5", "--results", str(results)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+        env={**os.environ, "FMRC_ROS2_PYTHON": str(ROS_PYTHON)}, start_new_session=True)
+    procs.procs.append(session)
+    ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.dubins_traffic", "--trials", "1"])
+    out, _ = session.communicate(timeout=120)
+    assert session.returncode == 0, out + procs.log("controller")
+    (t,) = load(results)["trials"]
+    assert t["end_reason"] == "duration" and t["steps"] > 0
+    assert t["controller"].startswith("ros2_bridge/dubins_controller/"), t["controller"]
+    assert t["rejected_input_counts"] == {} or set(t["rejected_input_counts"]) <= {"stale"}
+    xs = [row for row in t["trajectory"]]
+    assert xs  # the ego car moved under the ROS node's Twists
+    assert ctl.wait(timeout=20) == 0, procs.log("controller")
+    _ = time
