@@ -108,3 +108,20 @@ class Crossing:
 def crossing(entry: ProtocolEntry) -> Crossing:
     name = ros_type_name(entry)
     return Crossing(name, import_ros_type(name), name == JSON_TEXT)
+
+
+def ros_table(protocol: tuple[ProtocolEntry, ...]) -> str:
+    """The Markdown table of what `fmrc bridge ros2` makes of a protocol (docs/protocol.md): every
+    key a controller sends or receives, its ROS 2 name, type, direction and QoS."""
+    lines = ["| key | ROS 2 name | ROS 2 type | bridge | QoS |", "|---|---|---|---|---|"]
+    for e in protocol:
+        if "controller" not in e.senders and "controller" not in e.receivers:
+            continue
+        name = ros_type_name(e)
+        kind = "service" if e.service else ("transient local, reliable" if e.latched else "volatile, reliable")
+        direction = "ROS → Zenoh" if "controller" in e.senders else "Zenoh → ROS"
+        if e.service:
+            direction = "ROS client → runner" if "controller" in e.senders else "runner → ROS server"
+        shown = name + (" (the JSON text)" if name == JSON_TEXT else "")
+        lines.append(f"| `{e.key}` | `/{e.key}` | `{shown}` | {direction} | {kind} |")
+    return "\n".join(lines) + "\n"

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 
@@ -142,18 +141,26 @@ def test_mode_service_both_ways_bad_ros_messages_recorded_and_latched_instance_f
     assert json.loads(procs.log("late").strip().splitlines()[-1]) == t["problem_instance"]
 
 
-def test_killing_the_bridge_mid_trial_is_a_lost_controller(ros_router, procs, tmp_path):
-    runner, results = ic_runner(procs, ros_router, tmp_path, duration=60, trials=1, extra=["--step-budget", "5"])
+def test_a_ros_node_that_leaves_and_then_the_bridge_killed_mid_trial_are_lost_controllers(ros_router, procs, tmp_path):
+    runner, results = ic_runner(procs, ros_router, tmp_path, duration=60, trials=2, extra=["--step-budget", "5"])
     bridge = procs.bridge(ros_router)
-    sent = tmp_path / "sent.jsonl"
-    procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--sent-log", str(sent)])
-    assert wait_until(lambda: sent.exists() and len(sent.read_text().splitlines()) > 20, timeout=40), \
-        procs.log("controller") + procs.log("bridge")
-    os.kill(bridge.pid, signal.SIGKILL)
+    for trial, sent in enumerate((tmp_path / "sent0.jsonl", tmp_path / "sent1.jsonl")):
+        ctl = procs.ros(f"controller{trial}", ["-m", "fmrc.controllers.ros2.integrator_chains", "--sent-log", str(sent)])
+        assert wait_until(lambda: sent.exists() and len(sent.read_text().splitlines()) > 20, timeout=40), \
+            procs.log(f"controller{trial}") + procs.log("bridge")
+        if trial == 0:  # the ROS node stops (SIGTERM): it leaves the ROS graph, the bridge withdraws its identity
+            ctl.terminate()
+            ctl.wait(timeout=10)
+            assert wait_until(lambda: len(load(results)["trials"]) == 1 if results.exists() else False, timeout=20), \
+                procs.log("runner") + procs.log("bridge")
+        else:  # the bridge dies (SIGKILL): its sessions and tokens go with it
+            os.kill(bridge.pid, signal.SIGKILL)
     assert runner.wait(timeout=20) == 0, procs.log("runner")
-    (t,) = load(results)["trials"]
-    assert t["end_reason"] == "controller_lost", t["end_reason"]
-    assert t["controller"].startswith("ros2_bridge/ic_controller/")
+    first, second = load(results)["trials"]
+    assert first["end_reason"] == second["end_reason"] == "controller_lost", (first["end_reason"], second["end_reason"])
+    assert first["controller"].startswith("ros2_bridge/ic_controller/")
+    assert second["controller"].startswith("ros2_bridge/ic_controller_2/")  # a new identity for a new controller
+    assert "left the ROS graph" in procs.log("bridge")
 
 
 def test_a_dubins_trial_with_a_ros2_controller_through_fmrc_run(ros_env, procs, tmp_path, endpoint):
@@ -176,7 +183,5 @@ def test_a_dubins_trial_with_a_ros2_controller_through_fmrc_run(ros_env, procs, 
     assert t["end_reason"] == "duration" and t["steps"] > 0
     assert t["controller"].startswith("ros2_bridge/dubins_controller/"), t["controller"]
     assert t["rejected_input_counts"] == {} or set(t["rejected_input_counts"]) <= {"stale"}
-    xs = [row for row in t["trajectory"]]
-    assert xs  # the ego car moved under the ROS node's Twists
+    assert len(t["trajectory"]) == t["steps"] + 1 and t["step_budget_expired"] == 0  # the ROS node answered every state
     assert ctl.wait(timeout=20) == 0, procs.log("controller")
-    _ = time

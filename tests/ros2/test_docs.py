@@ -1,0 +1,30 @@
+"""docs/protocol.md names the ROS 2 name and type of every key a controller sends or receives, as the
+bridge makes them (runs without ROS 2: the bridge's type table imports no rclpy)."""
+
+from __future__ import annotations
+
+import pytest
+
+from fmrc.bridge_ros.types import ROS_TYPES, ros_table, ros_type_name
+from fmrc.domains import registry
+
+from ..test_protocol_doc import section
+
+
+@pytest.mark.parametrize("domain", registry.domains(), ids=lambda d: d.name)
+def test_each_domain_section_has_the_ros2_table_generated_from_its_protocol(domain):
+    table = ros_table(domain.protocol)
+    assert table in section(domain.name), (
+        f"the {domain.title} section of docs/protocol.md must contain this table (fmrc.bridge_ros.types.ros_table):\n"
+        f"{table}")
+
+
+def test_the_reference_types_where_the_reference_used_them():
+    by_key = {(d.name, e.key): ros_type_name(e) for d in registry.domains() for e in d.protocol}
+    assert by_key["integrator_chains", "state"] == by_key["integrator_chains", "input"] == "dynamaestro/msg/VectorStamped"
+    assert by_key["integrator_chains", "dynamaestro/mode"] == "dynamaestro/srv/DMMode"
+    assert by_key["dubins_traffic", "dubins_traffic_maestro/mode"] == "dynamaestro/srv/MMode"
+    assert by_key["dubins_traffic", "<car>/mobile_base/commands/velocity"] == "geometry_msgs/msg/Twist"
+    assert by_key["dubins_traffic", "<car>/odom"] == "nav_msgs/msg/Odometry"
+    assert by_key["integrator_chains", "clock"] == "rosgraph_msgs/msg/Clock"
+    assert len(set(ROS_TYPES.values())) == len(ROS_TYPES)
