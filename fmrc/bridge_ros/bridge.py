@@ -38,6 +38,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..bus import Bus, BusConfig, BusError, Publisher, encode
 from ..domains.spec import Domain, ProtocolEntry
+from ..events import LogLimiter
 from .types import Crossing, crossing, from_ros
 
 log = logging.getLogger("fmrc.bridge_ros")
@@ -93,6 +94,7 @@ class Bridge:
         self._generation = 0
         self._publishers: dict[str, Any] = {}
         self._absent_since: float | None = None
+        self._limiter = LogLimiter()
         ns = bus_config.namespace.strip("/")
         self.node = rclpy.create_node(node_name, namespace="/" + ns if ns else "/")
         self.bus = Bus(bus_config, node_name)
@@ -121,7 +123,9 @@ class Bridge:
             msg = link.crossing.to_ros(data, link.entry.message)
         except Exception as exc:  # a bad payload from a Zenoh node: dropped here, never crashes the bridge
             self.counts["bad_from_zenoh"] += 1
-            log.warning("dropped a bad message on %s: %s", link.key, exc)
+            text = self._limiter.admit("bad_from_zenoh", f"dropped a bad message on {link.key}: {exc}")
+            if text is not None:
+                log.warning("%s", text)
             return
         self._publishers[link.key].publish(msg)
         self.counts["to_ros"] += 1
@@ -169,7 +173,9 @@ class Bridge:
                 setattr(response, name, getattr(reply, name))
         except Exception as exc:
             self.counts["service_failures"] += 1
-            log.warning("%s: %s", link.ros_name, exc)
+            text = self._limiter.admit("service_failure", f"{link.ros_name}: {exc}")
+            if text is not None:  # a ROS client polling a runner that is not up yet must not flood the log
+                log.warning("%s", text)
         return response
 
     # -- the controller's identity ---------------------------------------------------------

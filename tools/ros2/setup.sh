@@ -22,6 +22,12 @@ fi
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 "$VENV/bin/python" -m pip install --quiet --upgrade pip
 "$VENV/bin/python" -m pip install --quiet -r tools/ros2/build-requirements.txt -e '.[ros]'
-"$VENV/bin/python" tools/ros2/build_interfaces.py
+# the interfaces are rebuilt only when their sources or the build script changed (a stamp of its own:
+# a change of pyproject.toml reinstalls fmrc, which takes seconds, but need not rebuild them)
+stamp="$VENV/.interfaces-built"
+if [ ! -f "$stamp" ] || [ -n "$(find ros2/dynamaestro tools/ros2/build_interfaces.py tools/ros2/build-requirements.txt -newer "$stamp" -print -quit)" ]; then
+  "$VENV/bin/python" tools/ros2/build_interfaces.py
+  touch "$stamp"
+fi
 "$VENV/bin/python" -c "import rclpy, dynamaestro.msg, dynamaestro.srv, fmrc.bridge_ros" 
 echo "ROS 2 environment ready: $VENV (bridge: $VENV/bin/fmrc bridge ros2)"
