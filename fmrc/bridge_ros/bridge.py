@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..bus import Bus, BusConfig, BusError, Publisher, encode
@@ -254,9 +254,11 @@ class Bridge:
 
     # -- lifetime -----------------------------------------------------------------------
     def spin(self, stop: Callable[[], bool] = lambda: False) -> None:
+        executor = SingleThreadedExecutor()  # one for the bridge's life: its wait set is built once
+        executor.add_node(self.node)
         try:
             while rclpy.ok() and not stop():
-                rclpy.spin_once(self.node, timeout_sec=0.1)
+                executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
 

@@ -31,7 +31,8 @@ def ic_runner(procs, endpoint, tmp_path, duration, trials, *, m=3, extra=()):
 
 
 def test_lockstep_trials_through_the_bridge_are_exact_and_name_the_ros_controller(ros_router, procs, tmp_path):
-    runner, results = ic_runner(procs, ros_router, tmp_path, duration=1, trials=2)
+    # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time
+    runner, results = ic_runner(procs, ros_router, tmp_path, duration=1, trials=2, extra=["--step-budget", "5"])
     procs.bridge(ros_router)
     sent = tmp_path / "sent.jsonl"
     ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--trials", "2",
@@ -51,7 +52,9 @@ def test_lockstep_trials_through_the_bridge_are_exact_and_name_the_ros_controlle
         # the runner tells a controller behind the bridge, and which ROS node it is
         assert t["controller"].startswith("ros2_bridge/ic_controller/"), t["controller"]
         assert t["end_reason"] == "duration" and t["realizable"] is True
-        assert t["rejected_input_counts"] == {}, t["rejected_inputs"]
+        # every lockstep answer (the state's header copied through ROS) accepted as over Zenoh
+        assert t["rejected_input_counts"] == {} and t["step_budget_expired"] == 0, (t["rejected_inputs"],
+                                                                                     t["step_budget_expired"])
         inst = t["problem_instance"]
         chain = Chain(1, 3, inst["period"])
         x = np.array(inst["Xinit"], dtype=float)

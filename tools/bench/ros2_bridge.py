@@ -106,6 +106,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--count", type=int, default=2000)
     p.add_argument("--duration", type=int, default=10, help="lockstep trial, simulated seconds of 0.01 s steps")
+    p.add_argument("--lockstep-only", action="store_true", help="skip the round trips")
     args = p.parse_args()
     if not ROS_PYTHON.exists():
         sys.exit(f"{ROS_PYTHON} is missing: run `make ros2` first")
@@ -122,7 +123,7 @@ def main() -> None:
                                    listen[0]], cwd=REPO, stderr=subprocess.DEVNULL)
         print(f"{'n*m':>6} {'bridge median us':>17} {'zenoh median us':>16} {'ratio':>6} {'bridge p99 us':>14}")
         try:
-            for n, m in ((3, 1), (10, 3), (10, 10), (100, 10)):
+            for n, m in () if args.lockstep_only else ((3, 1), (10, 3), (10, 10), (100, 10)):
                 via_bridge = bridge_roundtrip(ep, n, m, args.count, listen)
                 raw = fmrc_roundtrip(ep, n, m, args.count, listen)
                 b, z = np.median(via_bridge) * 1e6, np.median(raw) * 1e6

@@ -21,7 +21,7 @@ from dynamaestro.msg import ProblemInstanceJSON
 from dynamaestro.srv import MMode
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -68,20 +68,23 @@ class DubinsController(Node):
 
     def request(self, mode: int) -> bool:
         future = self.mode.call_async(MMode.Request(mode=mode))
-        rclpy.spin_until_future_complete(self, future, timeout_sec=5.0)
+        self.spinner.spin_until_future_complete(future, timeout_sec=5.0)
         return future.result() is not None and future.result().result
 
     def play(self, trials: int) -> int:
+        # one executor for the node's life (rclpy.spin_once(node) would rebuild its wait set every call)
+        self.spinner = SingleThreadedExecutor()
+        self.spinner.add_node(self)
         self.mode.wait_for_service()
         played = 0
         while played < trials and rclpy.ok():
             while not self.request(MMode.Request.READY):
-                rclpy.spin_once(self, timeout_sec=0.2)
+                self.spinner.spin_once(timeout_sec=0.2)
             if not self.request(MMode.Request.START):
                 continue
             self.ended = False
             while not self.ended and rclpy.ok():
-                rclpy.spin_once(self, timeout_sec=0.5)
+                self.spinner.spin_once(timeout_sec=0.5)
             played += 1
             self.get_logger().info(f"trial {played} of {trials} played, {self.commands} commands sent")
         return played

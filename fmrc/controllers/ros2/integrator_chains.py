@@ -19,7 +19,7 @@ from math import comb
 import rclpy
 from dynamaestro.msg import ProblemInstanceJSON, Vector, VectorStamped
 from dynamaestro.srv import DMMode
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -86,21 +86,24 @@ class ChainsController(Node):
 
     def request(self, mode: int) -> bool:
         future = self.mode.call_async(DMMode.Request(mode=mode))
-        rclpy.spin_until_future_complete(self, future, timeout_sec=5.0)
+        self.spinner.spin_until_future_complete(future, timeout_sec=5.0)
         return future.result() is not None and future.result().result
 
     def play(self, trials: int) -> int:
+        # one executor for the node's life (rclpy.spin_once(node) would rebuild its wait set every call)
+        self.spinner = SingleThreadedExecutor()
+        self.spinner.add_node(self)
         self.mode.wait_for_service()
         played = 0
         while played < trials and rclpy.ok():
             while not self.request(DMMode.Request.READY):
-                rclpy.spin_once(self, timeout_sec=0.2)
+                self.spinner.spin_once(timeout_sec=0.2)
             before = self.instance_stamp
             if not self.request(DMMode.Request.START):
                 continue
             # the trial is over once its instance (newer than the last) came and then an empty state
             while not (self.instance_stamp > before and self.ended) and rclpy.ok():
-                rclpy.spin_once(self, timeout_sec=0.5)
+                self.spinner.spin_once(timeout_sec=0.5)
             played += 1
             self.get_logger().info(f"trial {played} of {trials} played")
         return played
