@@ -30,15 +30,17 @@ def ic_runner(procs, endpoint, tmp_path, duration, trials, *, m=3, extra=()):
     return runner, results
 
 
-def test_lockstep_trials_through_the_bridge_are_exact_and_name_the_ros_controller(ros_router, procs, tmp_path):
+def test_lockstep_trials_through_the_bridge_under_a_namespace_are_exact_and_name_the_ros_controller(ros_router, procs, tmp_path):
     # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time
-    runner, results = ic_runner(procs, ros_router, tmp_path, duration=1, trials=2, extra=["--step-budget", "5"])
-    procs.bridge(ros_router)
+    # under a namespace: Zenoh keys team1/..., ROS names /team1/... (the node's own relative names)
+    runner, results = ic_runner(procs, ros_router, tmp_path, duration=1, trials=2,
+                                extra=["--step-budget", "5", "--namespace", "team1"])
+    procs.bridge(ros_router, "--namespace", "team1")
     sent = tmp_path / "sent.jsonl"
     ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--trials", "2",
-                                   "--sent-log", str(sent)])
+                                   "--sent-log", str(sent), "--ros-args", "-r", "__ns:=/team1"])
     with Bus(BusConfig(connect=[ros_router]), "test_watcher") as bus:  # what `fmrc nodes` lists
-        assert wait_until(lambda: any(n.startswith("ros2_bridge/") for n in bus.alive_nodes()), timeout=30), \
+        assert wait_until(lambda: any(n.startswith("team1/ros2_bridge/") for n in bus.alive_nodes()), timeout=30), \
             procs.log("bridge")
     assert runner.wait(timeout=60) == 0, procs.log("runner") + procs.log("bridge") + procs.log("controller")
     assert ctl.wait(timeout=20) == 0, procs.log("controller")
@@ -50,7 +52,7 @@ def test_lockstep_trials_through_the_bridge_are_exact_and_name_the_ros_controlle
     assert len(data["trials"]) == 2
     for t in data["trials"]:
         # the runner tells a controller behind the bridge, and which ROS node it is
-        assert t["controller"].startswith("ros2_bridge/ic_controller/"), t["controller"]
+        assert t["controller"].startswith("team1/ros2_bridge/ic_controller/"), t["controller"]
         assert t["end_reason"] == "duration" and t["realizable"] is True
         # every lockstep answer (the state's header copied through ROS) accepted as over Zenoh
         assert t["rejected_input_counts"] == {} and t["step_budget_expired"] == 0, (t["rejected_inputs"],

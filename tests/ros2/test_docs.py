@@ -28,3 +28,15 @@ def test_the_reference_types_where_the_reference_used_them():
     assert by_key["dubins_traffic", "<car>/odom"] == "nav_msgs/msg/Odometry"
     assert by_key["integrator_chains", "clock"] == "rosgraph_msgs/msg/Clock"
     assert len(set(ROS_TYPES.values())) == len(ROS_TYPES)
+
+
+def test_only_the_bridge_and_the_example_ros_nodes_import_rclpy():
+    """Nothing else in fmrc depends on ROS 2: the main install and its tests work without it."""
+    from ..conftest import REPO
+
+    allowed = (REPO / "fmrc" / "bridge_ros", REPO / "fmrc" / "controllers" / "ros2")
+    importers = [p for p in (REPO / "fmrc").rglob("*.py")
+                 if any(line.lstrip().startswith(("import rclpy", "from rclpy")) for line in p.read_text().splitlines())]
+    assert importers and all(p.parent in allowed for p in importers), importers
+    # the CLI reaches the bridge lazily: its module imports no rclpy at the top
+    assert "rclpy" not in (REPO / "fmrc" / "bridge_ros" / "app.py").read_text().split("def run")[0]
