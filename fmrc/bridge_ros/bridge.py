@@ -32,6 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import msgspec
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -39,7 +40,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..bus import Bus, BusConfig, BusError, Publisher, encode
 from ..domains.spec import Domain, ProtocolEntry
 from ..events import LogLimiter
-from .types import Crossing, crossing, from_ros
+from .types import Crossing, crossing, from_ros, to_ros
 
 log = logging.getLogger("fmrc.bridge_ros")
 
@@ -145,13 +146,10 @@ class Bridge:
         def handle(request: Any) -> Any:
             if not client.wait_for_service(timeout_sec=2.0):
                 raise BusError(f"no ROS server for {link.ros_name}")
-            ros_req = link.crossing.ros_cls.Request()
-            for name, value in link.crossing.ros_cls.Request.get_fields_and_field_types().items():
-                setattr(ros_req, name, getattr(request, name, value) if hasattr(request, name) else getattr(ros_req, name))
-            response = client.call(ros_req, timeout_sec=2.0)
+            response = client.call(to_ros(request, link.crossing.ros_cls.Request), timeout_sec=2.0)
             if response is None:
                 raise BusError(f"{link.ros_name}: no ROS answer within 2 s")
-            return link.entry.reply(**{n: getattr(response, n) for n in link.entry.reply.__struct_fields__})
+            return msgspec.convert(from_ros(response), link.entry.reply)
 
         self.bus.serve(link.key, link.entry.message, handle)
 

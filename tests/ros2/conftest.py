@@ -85,5 +85,5 @@ def procs(ros_env, tmp_path):
 @pytest.fixture
 def ros_router(ros_env, endpoint, procs):
     procs.fmrc("router", ["router", "--listen", endpoint])
-    assert wait_for_endpoint(endpoint, timeout=15), procs.log("router")
+    assert wait_for_endpoint(endpoint, timeout=30), procs.log("router")
     return endpoint

@@ -190,3 +190,48 @@ def test_a_dubins_trial_with_a_ros2_controller_through_fmrc_run(ros_env, procs, 
     assert t["rejected_input_counts"] == {} or set(t["rejected_input_counts"]) <= {"stale"}
     assert len(t["trajectory"]) == t["steps"] + 1 and t["step_budget_expired"] == 0  # the ROS node answered every state
     assert ctl.wait(timeout=20) == 0, procs.log("controller")
+
+
+ROS_SERVER = """
+import sys, threading
+import rclpy
+from dynamaestro.srv import DMMode
+from rclpy.executors import SingleThreadedExecutor
+from fmrc.bridge_ros.bridge import Bridge
+from fmrc.bus import BusConfig
+from fmrc.domains.spec import Domain, ProtocolEntry
+from fmrc.msgs import ModeReply, ModeRequest
+
+rclpy.init()
+# a service the controller serves (no domain has one yet): the bridge makes Zenoh queries ROS calls
+entry = ProtocolEntry("probe/ask", ModeRequest, ("runner",), ("controller",), "asked of the controller",
+                      reply=ModeReply, service=True, ros_type="dynamaestro/srv/DMMode")
+domain = Domain("probe", "Probe", "a one-key domain", (entry,), lambda commands, bus_args: None)
+server = rclpy.create_node("ros_server")
+server.create_service(DMMode, "/probe/ask", lambda req, resp: setattr(resp, "result", req.mode == 5) or resp)
+spinner = SingleThreadedExecutor()
+spinner.add_node(server)
+threading.Thread(target=spinner.spin, daemon=True).start()
+bridge = Bridge(domain, BusConfig(connect=[sys.argv[1]]))
+print("ready", flush=True)
+try:
+    bridge.spin()
+finally:
+    bridge.close()
+"""
+
+
+def test_a_service_the_ros_side_serves_is_called_from_zenoh(ros_router, procs, tmp_path):
+    from fmrc.bus import BusError
+    from fmrc.msgs import ModeReply, ModeRequest
+
+    (tmp_path / "server.py").write_text(ROS_SERVER)
+    procs.ros("server", [str(tmp_path / "server.py"), ros_router])
+    with Bus(BusConfig(connect=[ros_router]), "test_runner") as bus:
+        def answer(mode):
+            try:
+                return bus.call("probe/ask", ModeRequest(mode), ModeReply, timeout=3.0).result
+            except BusError:
+                return None
+        assert wait_until(lambda: answer(5) is True, timeout=30), procs.log("server")
+        assert answer(4) is False  # the ROS server's own answer, carried back
