@@ -100,7 +100,8 @@ call(DMMode.Request.START)
 while not instances:
     rclpy.spin_once(node, timeout_sec=0.1)
 header = Header(stamp=instances[-1].stamp, frame_id="map")  # a decision carries the instance's stamp
-time.sleep(0.3)  # the bridge's subscription matched
+while pub.get_subscription_count() == 0:  # the bridge's subscription discovered: nothing sent is lost
+    rclpy.spin_once(node, timeout_sec=0.1)
 pub.publish(VectorStamped(header=header, v=Vector(point=[math.nan])))  # no JSON number: malformed
 pub.publish(VectorStamped(header=header, v=Vector(point=[1.0, 2.0, 3.0])))  # three inputs for one output axis
 time.sleep(0.3)

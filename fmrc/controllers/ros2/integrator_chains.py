@@ -94,6 +94,9 @@ class ChainsController(Node):
         self.spinner = SingleThreadedExecutor()
         self.spinner.add_node(self)
         self.mode.wait_for_service()
+        # a DDS publisher drops what it sends before it has discovered the subscriber: wait for it
+        while self.input_pub.get_subscription_count() == 0 and rclpy.ok():
+            self.spinner.spin_once(timeout_sec=0.1)
         played = 0
         while played < trials and rclpy.ok():
             while not self.request(DMMode.Request.READY):
