@@ -110,17 +110,21 @@ time.sleep(1.0)
 """
 
 LATE_LISTENER = """
+import json
 import rclpy
 from dynamaestro.msg import ProblemInstanceJSON
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 rclpy.init()
 node = rclpy.create_node("late_listener")
-got = []
+got, clock = [], []
 qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 node.create_subscription(ProblemInstanceJSON, "/dynamaestro/probleminstance_JSON", got.append, qos)
-while not got:
+node.create_subscription(Clock, "/clock", clock.append, qos)  # lockstep: the simulated time, latched
+while not (got and clock):
     rclpy.spin_once(node, timeout_sec=0.2)
-print(got[0].problemjson, flush=True)
+print(json.dumps({"instance": got[0].problemjson, "stamp": [got[0].stamp.sec, got[0].stamp.nanosec],
+                  "clock": [clock[-1].clock.sec, clock[-1].clock.nanosec]}), flush=True)
 """
 
 
@@ -144,7 +148,9 @@ def test_mode_service_both_ways_bad_ros_messages_recorded_and_latched_instance_f
     (tmp_path / "late.py").write_text(LATE_LISTENER)
     late = procs.ros("late", [str(tmp_path / "late.py")])
     assert late.wait(timeout=30) == 0, procs.log("late")
-    assert json.loads(procs.log("late").strip().splitlines()[-1]) == t["problem_instance"]
+    seen = json.loads(procs.log("late").strip().splitlines()[-1])
+    assert json.loads(seen["instance"]) == t["problem_instance"] and seen["stamp"] == t["start_time"]
+    assert seen["clock"] >= t["start_time"]  # /clock (rosgraph_msgs/Clock) carries the simulated time
 
 
 def test_a_ros_node_that_leaves_and_then_the_bridge_killed_mid_trial_are_lost_controllers(ros_router, procs, tmp_path):
