@@ -16,6 +16,7 @@ from typing import Any
 
 import msgspec
 
+from ..domains.cart_clearing.messages import Float64MultiArray, JointState
 from ..domains.dubins_traffic.messages import Odometry, Twist
 from ..domains.integrator_chains.messages import Vector, VectorStamped
 from ..domains.spec import ProtocolEntry
@@ -34,6 +35,8 @@ ROS_TYPES: dict[type, str] = {
     Clock: "rosgraph_msgs/msg/Clock",
     Twist: "geometry_msgs/msg/Twist",
     Odometry: "nav_msgs/msg/Odometry",
+    JointState: "sensor_msgs/msg/JointState",
+    Float64MultiArray: "std_msgs/msg/Float64MultiArray",  # its layout left empty, as forward controllers expect
 }
 # a service's ROS type when its entry names none (ModeRequest: DMMode unless the entry says MMode)
 ROS_SERVICE_TYPES: dict[tuple[type, type], str] = {

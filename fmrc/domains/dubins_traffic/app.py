@@ -219,7 +219,7 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
             session.console.print(f"[yellow]not every helper node came up; see {session.log_dir}/")
         maestro = session.node("maestro", maestro_argv)
         if args.controller == "ros2":
-            controller = session.ros2_bridge(DOMAIN)
+            controller = session.ros2_bridge("dubins_traffic")
         else:
             controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
         code = session.play(maestro, controller)
