@@ -88,6 +88,17 @@ def build_parser() -> argparse.ArgumentParser:
     router.add_argument("--connect", action="append", default=[], metavar="EP", help="other routers to join")
     router.add_argument("--zenoh-config", metavar="FILE")
 
+    secure = sub.add_parser("secure", help="a competition across machines: certificates, credentials, access control")
+    secure_sub = secure.add_subparsers(dest="secure_command", required=True)
+    init = secure_sub.add_parser("init", help="write the router's, the organiser's and every team's Zenoh configuration")
+    init.add_argument("--teams", required=True, help="comma-separated team names (each team's namespace and user)")
+    init.add_argument("--endpoint", required=True, metavar="tls/HOST:PORT",
+                      help="where teams connect to the router (HOST is in the router's certificate)")
+    init.add_argument("--listen", metavar="EP", help="where the router listens, if not --endpoint (e.g. tls/0.0.0.0:7447)")
+    init.add_argument("--mtls", action="store_true",
+                      help="mutual TLS: each team also presents its certificate (common name = team)")
+    init.add_argument("--out", required=True, metavar="DIR")
+
     nodes = sub.add_parser("nodes", help="list the nodes alive on the bus")
     _bus_args(nodes)
 
@@ -155,9 +166,14 @@ def _dispatch(args: argparse.Namespace) -> int:
         from .bus.router import run_router
 
         _setup_logging()
-        logging.getLogger("fmrc.router").info("router on %s", ", ".join(args.listen or [DEFAULT_ENDPOINT]))
+        from .bus.config import config_endpoints
+
+        listen = args.listen or (config_endpoints(args.zenoh_config, "listen") if args.zenoh_config else [])
+        logging.getLogger("fmrc.router").info("router on %s", ", ".join(listen or [DEFAULT_ENDPOINT]))
         run_router(BusConfig(listen=args.listen, connect=args.connect, config_file=args.zenoh_config))
         return 0
+    if args.command == "secure":
+        return _secure_init(args)
     if args.command == "nodes":
         from .bus import Bus
 
@@ -187,6 +203,18 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"{args.file}: kept {kept} whole trials, dropped {dropped} bytes of a torn tail")
         return 0
     raise AssertionError(args.command)
+
+
+def _secure_init(args: argparse.Namespace) -> int:
+    from .secure.setup import init
+
+    written = init(args.out, [t.strip() for t in args.teams.split(",") if t.strip()], args.endpoint,
+                   listen=args.listen, mtls=args.mtls)
+    print(f"router:    fmrc router --zenoh-config {written.router}")
+    print(f"organiser: --zenoh-config {written.organiser}")
+    for team, path in written.teams.items():
+        print(f"team {team}: hand over {path} (namespace {team}); keep it private")
+    return 0
 
 
 def _schema() -> int:

@@ -149,7 +149,11 @@ class Session:
     code = s.play(runner, controller)``.
     """
 
-    def __init__(self, bus_config, results: str, summary_key: str, total: int | None):
+    def __init__(self, bus_config, results: str, summary_key: str, total: int | None, *,
+                 teams: tuple[str, ...] = (), secure_dir: str | None = None):
+        """``teams``: one namespace per team (the session's total counts every team's trials);
+        ``secure_dir``: a `fmrc secure init` directory, whose router.json5 the session's router
+        serves with and whose organiser.json5 every fmrc node uses."""
         from pathlib import Path
 
         from rich.console import Console
@@ -164,25 +168,41 @@ class Session:
         self.results = results
         self.log_dir = str(Path(results).with_suffix("")) + ".logs"
         self.launcher = Launcher(log_dir=self.log_dir)
+        self.teams = tuple(teams)
+        self.secure_dir = secure_dir
+        router_config = None
+        if secure_dir is not None:
+            from .bus import BusConfig
+            from .bus.config import config_endpoints
+
+            organiser, router_config = str(Path(secure_dir) / "organiser.json5"), str(Path(secure_dir) / "router.json5")
+            for path in (organiser, router_config):
+                if not Path(path).is_file():
+                    raise ResultsError(f"{path} does not exist: make {secure_dir} with `fmrc secure init`")
+            bus_config = BusConfig(listen=bus_config.listen, connect=bus_config.connect, mode=bus_config.mode,
+                                   config_file=organiser, namespace=bus_config.namespace)
         self.bus_config = bus_config
         self.router: Child | None = None
-        common = ["--namespace", bus_config.namespace] if bus_config.namespace else []
         config = ["--zenoh-config", bus_config.config_file] if bus_config.config_file else []
-        common += config
         if bus_config.connect:  # an external router or peer: join it
             self.hub = bus_config.connect[0]
             endpoints = [a for ep in bus_config.connect for a in ("--connect", ep)]
         else:
-            self.hub = (bus_config.listen or [DEFAULT_ENDPOINT])[0]
+            if router_config is not None:  # where the teams connect: the organiser's endpoint
+                self.hub = config_endpoints(bus_config.config_file, "connect")[0]
+                router_argv = ["router", "--zenoh-config", router_config]
+            else:
+                self.hub = (bus_config.listen or [DEFAULT_ENDPOINT])[0]
+                router_argv = ["router", "--listen", self.hub, *config]
             self._refuse_if_served()
-            self.router = self.launcher.python("router", "fmrc", ["router", "--listen", self.hub, *config])
+            self.router = self.launcher.python("router", "fmrc", router_argv)
             try:
                 self._wait_for_own_router()
             except BaseException:
                 self.launcher.stop_all()
                 raise
             endpoints = ["--connect", self.hub]
-        self.bus_argv = endpoints + common
+        self.bus_argv = endpoints + config
         from .bus.config import tcp_host_port
 
         hub = tcp_host_port(self.hub)
@@ -194,6 +214,10 @@ class Session:
         self._summary_key, self._total = summary_key, total
         self.watcher = self.peer_view = None
         self._closing = StopFlag()
+
+    def namespaces(self) -> list[str]:
+        """One namespace per team, or the session's own."""
+        return list(self.teams) or [self.bus_config.namespace]
 
     def _refuse_if_served(self) -> None:
         """Never join a foreign session: an endpoint that is already served is an error that
@@ -236,7 +260,8 @@ class Session:
         from .bus import Bus, BusConfig
 
         c = self.bus_config
-        self.watcher = Bus(BusConfig(connect=[self.hub], namespace=c.namespace, config_file=c.config_file), "fmrc_run")
+        self.watcher = Bus(BusConfig(connect=[self.hub], namespace="" if self.teams else c.namespace,
+                                     config_file=c.config_file), "fmrc_run")
         if self.peers:
             # the nodes' own view of the bus, to tell who is on the router but out of their reach
             self.peer_view = Bus(BusConfig(connect=[self.hub], listen=["tcp/127.0.0.1:0"], namespace=c.namespace),
@@ -273,50 +298,80 @@ class Session:
                 warned.add(node)
             suspects = unheard
 
-    def node(self, name: str, argv: list[str]) -> Child:
-        """``fmrc node ARGV...`` on this session's bus."""
-        return self.launcher.python(name, "fmrc", ["node", *argv, *self.bus_argv])
+    def _namespace_argv(self, namespace: str | None) -> list[str]:
+        namespace = self.bus_config.namespace if namespace is None else namespace
+        return ["--namespace", namespace] if namespace else []
 
-    def controller(self, module: str | None) -> Child | None:
+    def node(self, name: str, argv: list[str], namespace: str | None = None) -> Child:
+        """``fmrc node ARGV...`` on this session's bus (in ``namespace``, default the session's)."""
+        return self.launcher.python(name, "fmrc", ["node", *argv, *self.bus_argv, *self._namespace_argv(namespace)])
+
+    def controller(self, module: str | None, namespace: str | None = None, name: str = "controller") -> Child | None:
+        """A bundled controller; with a secure set-up, a team's plays with the team's own configuration
+        (its access rights), as it would from its own machine."""
+        ns = self.bus_config.namespace if namespace is None else namespace
         if module is None:
-            self.console.print(f"waiting for an external controller on {self.hub} "
-                               f"(namespace '{self.bus_config.namespace}')")
+            self.console.print(f"waiting for an external controller on {self.hub} (namespace '{ns}')")
             return None
-        return self.launcher.python("controller", module, self.bus_argv)
+        argv = self.bus_argv + self._namespace_argv(namespace)
+        if self.secure_dir is not None and ns in self.teams:
+            from pathlib import Path
 
-    def play(self, runner: Child, controller: Child | None) -> int:
-        """Show progress until the runner has finished; 0, 1 (a child failed) or 130 (Ctrl-C)."""
+            argv = ["--connect", self.hub, "--zenoh-config", str(Path(self.secure_dir) / f"{ns}.json5"),
+                    *self._namespace_argv(namespace)]
+        return self.launcher.python(name, module, argv)
+
+    def play(self, runner: Child | list[Child], controller: Child | None | list[Child | None]) -> int:
+        """Show progress until every runner has finished; 0, 1 (a child failed) or 130 (Ctrl-C).
+        With teams, a team's controller that exits ends only its own trials: its runner records
+        them (no START, a lost controller) and the other teams play on."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
         from .msgs import TrialSummary
 
+        runners = runner if isinstance(runner, list) else [runner]
+        controllers = [c for c in (controller if isinstance(controller, list) else [controller]) if c is not None]
         progress = Progress(TextColumn("[bold]trials"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                             TextColumn("{task.description}"), console=self.console, transient=False)
         task = progress.add_task("", total=self._total)
-        self.watcher.subscribe(self._summary_key, TrialSummary, lambda s: progress.update(
-            task, completed=s.trial + 1, description=f"last: {s.end_reason}"))
+        done: dict[str, int] = {}
+
+        def on_summary(team: str, s: TrialSummary) -> None:
+            done[team] = s.trial + 1
+            progress.update(task, completed=sum(done.values()), description=f"last: {team} {s.end_reason}".strip())
+
+        for team in self.teams or ("",):
+            key = f"{team}/{self._summary_key}" if self.teams else self._summary_key
+            self.watcher.subscribe(key, TrialSummary, lambda s, team=team: on_summary(team, s))
         code = 0
+        running, reported = list(runners), set()
         with progress:
-            while not self.stopping.is_set():
-                watched = [runner] + ([controller] if controller else []) + ([self.router] if self.router else [])
+            while not self.stopping.is_set() and running:
+                watched = running + [c for c in controllers if c.pid not in reported]
+                watched += [self.router] if self.router else []
                 ended = wait_any(watched, timeout=0.2)
-                if ended is runner:
-                    break
-                if ended is not None and ended is self.router:
+                if ended is None:
+                    continue
+                if ended in running:
+                    running.remove(ended)
+                    continue
+                if ended is self.router:
                     self.console.print(f"[red]the router exited mid-session (code {ended.proc.returncode}); "
                                        f"every node is stopped; see {self.log_dir}/router.log")
                     code = 1
                     break
-                if ended is not None:
-                    self.console.print(f"[red]the controller exited (code {ended.proc.returncode}); "
-                                       f"see {self.log_dir}/controller.log")
-                    code = 1
+                self.console.print(f"[red]the {ended.name} exited (code {ended.proc.returncode}); "
+                                   f"see {self.log_dir}/{ended.name}.log")
+                code = 1
+                if not self.teams:
                     break
+                reported.add(ended.pid)
         self.launcher.stop_all()
-        if runner.proc.returncode not in (0, None) and code == 0 and not self.stopping.is_set():
-            self.console.print(f"[red]the {runner.name} failed (code {runner.proc.returncode}); "
-                               f"see {self.log_dir}/{runner.name}.log")
-            code = 1
+        for r in runners:
+            if r.proc.returncode not in (0, None) and code == 0 and not self.stopping.is_set():
+                self.console.print(f"[red]the {r.name} failed (code {r.proc.returncode}); "
+                                   f"see {self.log_dir}/{r.name}.log")
+                code = 1
         return 130 if self.stopping.is_set() else code
 
     def print_table(self, table) -> None:

@@ -90,6 +90,25 @@ class BusConfig:
         return conf
 
 
+def config_endpoints(path: str, section: str) -> list[str]:
+    """The ``listen`` or ``connect`` endpoints of a Zenoh configuration file."""
+    try:
+        conf = zenoh.Config.from_file(path)
+    except Exception as exc:
+        raise BusError(f"Zenoh config file {path} is invalid: {exc}") from None
+    return json.loads(conf.get_json(f"{section}/endpoints") or "[]") or []
+
+
+def refused_hint(conf: zenoh.Config) -> str:
+    """What to check when a router refused a node that authenticates (user/password, TLS)."""
+    hints = []
+    if conf.get_json("transport/auth/usrpwd/user") not in ("null", None):
+        hints.append("its user/password (transport/auth/usrpwd) is not the router's")
+    if '"tls/' in (conf.get_json("connect/endpoints") or ""):
+        hints.append("its certificates (transport/link/tls) are not the competition's")
+    return ("; the router refused or did not answer: " + " or ".join(hints)) if hints else ""
+
+
 def _check_endpoint(ep: str) -> None:
     proto, sep, rest = ep.partition("/")
     if not sep or not proto or not rest:
@@ -97,9 +116,9 @@ def _check_endpoint(ep: str) -> None:
 
 
 def tcp_host_port(ep: str) -> tuple[str, int] | None:
-    """(host, port) of a ``tcp/HOST:PORT`` endpoint, else None."""
+    """(host, port) of a ``tcp/HOST:PORT`` or ``tls/HOST:PORT`` endpoint (TLS runs over TCP), else None."""
     proto, _, rest = ep.partition("/")
-    if proto != "tcp":
+    if proto not in ("tcp", "tls"):
         return None
     host, _, port = rest.split("#")[0].rpartition(":")
     try:

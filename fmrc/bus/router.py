@@ -10,6 +10,11 @@ from .config import BusConfig, BusError
 from .session import NODES_PREFIX, close_at_exit, identity
 
 ROUTER_NODE = "fmrc_router"
+# what a competition's router logs of Zenoh's own (RUST_LOG overrides): every accepted TLS link with
+# its certificate's common name, every refused authentication ("Invalid password"), and transports
+# that match no access-control subject; access-control denials are silent (Zenoh traces them only)
+ROUTER_LOG = ("warn,zenoh_link_tls::unicast=debug,zenoh_transport::unicast::establishment::accept=debug,"
+              "zenoh::net::routing::interceptor::access_control=info")
 
 
 def run_router(config: BusConfig, ready: threading.Event | None = None, stop=None) -> None:
@@ -20,6 +25,8 @@ def run_router(config: BusConfig, ready: threading.Event | None = None, stop=Non
     router_config = BusConfig(
         listen=config.listen, connect=config.connect, mode="router", config_file=config.config_file
     )
+    if config.config_file:  # a configured router (authentication, TLS, access control) says whom it refused
+        zenoh.init_log_from_env_or(ROUTER_LOG)
     try:
         session = zenoh.open(router_config.to_zenoh())
     except BusError:

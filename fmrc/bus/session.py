@@ -158,7 +158,9 @@ class Bus:
         except BusError:
             raise
         except Exception as exc:
-            raise BusError(f"cannot join the bus ({_describe(config)}): {exc}") from None
+            from .config import refused_hint
+
+            raise BusError(f"cannot join the bus ({_describe(config)}): {exc}{refused_hint(conf)}") from None
         close_at_exit(self)
         # who this node is on the bus: its liveliness token is NODES_PREFIX/<sender_id>, and every
         # message it sends carries <sender_id> as its Zenoh attachment, so that a receiver can tell

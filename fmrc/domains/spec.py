@@ -32,7 +32,10 @@ class ProtocolEntry:
 
     `senders` publish the topic or call the service; `receivers` subscribe or serve it.
     `latched`: a late subscriber gets the last value (Zenoh querier / ROS transient local).
-    `lockstep_only`: published only under the lockstep clock."""
+    `lockstep_only`: published only under the lockstep clock.
+    `organiser_only`: ground truth that a controller of the domain may not read under access
+    control (`fmrc secure init`), even where it is listed among the receivers (it is there for
+    fmrc's own nodes and for trusted set-ups without access control)."""
 
     key: str
     message: type
@@ -43,6 +46,7 @@ class ProtocolEntry:
     service: bool = False
     latched: bool = False
     lockstep_only: bool = False
+    organiser_only: bool = False
 
     def __post_init__(self) -> None:
         for role in (*self.senders, *self.receivers):

@@ -45,10 +45,11 @@ PROTOCOL = (
     # sent by the controller for ego and by each e-agent's node for its own car
     ProtocolEntry(VELOCITY, Twist, ("controller", "e-agent"), ("runner",),
                   "a car's command: linear.x = u, angular.z = omega, held until the next"),
+    # under access control a team's controller reads only its own car's: <car> = ego
     ProtocolEntry(ODOM, Odometry, ("runner",), ("controller",),
                   "a car's true pose and velocity after each step", latched=True),
     ProtocolEntry(MODEL_STATES, ModelStates, ("runner",), ("controller", "monitor", "tracker", "e-agent"),
-                  "every car's pose and velocity after each step", latched=True),
+                  "every car's pose and velocity after each step", latched=True, organiser_only=True),
     ProtocolEntry(LABELS, LabelStamped, ("monitor",), ("controller",),
                   "labels of every car (segment, intersection, lane, off-road)", latched=True),
     ProtocolEntry(INFRACTIONS, Infraction, ("monitor",), ("organiser",), "typed infraction records, as they happen"),

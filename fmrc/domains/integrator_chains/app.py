@@ -128,10 +128,35 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
     return node.exit_code  # EXIT_NO_START (3) when no START came within --start-timeout
 
 
+def team_results(results: str, team: str) -> str:
+    """``out.json`` -> ``out.team1.json``: each team's own results file."""
+    path = Path(results)
+    return str(path.with_name(f"{path.stem}.{team}{path.suffix or '.json'}"))
+
+
+def parse_teams(text: str | None) -> tuple[str, ...]:
+    if not text:
+        return ()
+    teams = tuple(t.strip() for t in text.split(",") if t.strip())
+    from ...secure.acl import check_team_name
+
+    try:
+        for team in teams:
+            check_team_name(team)
+    except ValueError as exc:
+        raise ConfigError(f"--teams: {exc}") from None
+    if len(set(teams)) != len(teams) or not teams:
+        raise ConfigError(f"--teams {text!r}: expected distinct comma-separated team names")
+    return teams
+
+
 def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
-    """`fmrc run integrator-chains`: router, runner and controller as processes; a table at the end."""
+    """`fmrc run integrator-chains`: router, runner and controller as processes; a table at the end.
+    With ``--teams``, one runner and one controller per team, each in the team's namespace, all on
+    the same instances (one seed), one results file per team and a leaderboard at the end."""
     from .summary import results_table
 
+    teams = parse_teams(args.teams)
     results = args.results or default_results_path()
     number = args.trials
     if number is None and args.trialconf:
@@ -141,21 +166,47 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     start_timeout = args.start_timeout
     if start_timeout is None:
         start_timeout = START_TIMEOUT if args.controller == "none" else START_TIMEOUT_BUNDLED
-    runner_argv = ["dynamaestro", "--results", results, "--clock", args.clock, "--step-budget",
+    runner_argv = ["dynamaestro", "--clock", args.clock, "--step-budget",
                    str(args.step_budget), "--input-policy", args.input_policy, "--lost-after", str(args.lost_after),
                    "--start-timeout", str(start_timeout)]
     if not args.rt_priority:
         runner_argv.append("--no-rt-priority")
-    for opt in ("trialconf", "trials", "seed", "instances"):
-        if getattr(args, opt) is not None:
-            runner_argv += [f"--{opt}", str(getattr(args, opt))]
-    with Session(bus_config, results, SUMMARY, number) as session:
-        runner = session.node("dynamaestro", runner_argv)
-        controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
-        code = session.play(runner, controller)
-    if Path(results).exists():
-        session.print_table(results_table(load(results), title=f"integrator chains: {results}"))
+    seed = args.seed
+    if teams and seed is None and not args.instances:
+        seed = secrets.randbits(32)  # one seed: every team plays the same instances
+    for opt, value in (("trialconf", args.trialconf), ("trials", args.trials), ("seed", seed),
+                       ("instances", args.instances)):
+        if value is not None:
+            runner_argv += [f"--{opt}", str(value)]
+    files = {team: team_results(results, team) for team in teams} or {"": results}
+    for path in files.values():
+        if Path(path).exists():
+            raise ConfigError(f"results file {path} exists; choose another --results or remove it")
+    module = None if args.controller == "none" else CONTROLLERS[args.controller]
+    total = None if number is None else number * len(files)
+    with Session(bus_config, results, SUMMARY, total, teams=teams, secure_dir=args.secure) as session:
+        runners, controllers = [], []
+        for team, path in files.items():
+            suffix = f"-{team}" if team else ""
+            ns = team if team else None
+            runners.append(session.node(f"dynamaestro{suffix}", [*runner_argv, "--results", path], namespace=ns))
+            controllers.append(session.controller(module, namespace=ns, name=f"controller{suffix}"))
+        code = session.play(runners, controllers)
+    for team, path in files.items():
+        if Path(path).exists():
+            session.print_table(results_table(load(path), title=f"integrator chains: {team or path}: {path}"))
+    if teams:
+        _leaderboard(files, args.controller, session)
     return code
+
+
+def _leaderboard(files: dict[str, str], controller: str, session: Session) -> None:
+    """The domain's own scorer over every team's results file."""
+    from .score import render_table, score_files
+
+    present = [f"{team}/{controller}={path}" for team, path in files.items() if Path(path).exists()]
+    if present:
+        print(render_table(score_files(present, None)))
 
 
 def serve_controller(args: argparse.Namespace, bus_config: BusConfig) -> int:
@@ -167,7 +218,12 @@ def register_cli(commands: dict, bus_args) -> None:
     run = commands["run"].add_parser("integrator-chains", help="scaling chains of integrators")
     add_trial_args(run)
     run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none"],
-                     help="controller to start; 'none' waits for an external one")
+                     help="controller to start (one per team); 'none' waits for external ones")
+    run.add_argument("--teams", metavar="T1,T2", help="play every trial for each of these teams in parallel, one "
+                                                      "namespace and one results file (RESULTS.<team>.json) each")
+    run.add_argument("--secure", metavar="DIR", help="a `fmrc secure init` directory: the router serves with its "
+                                                     "router.json5, fmrc's nodes use organiser.json5, bundled "
+                                                     "controllers their team's file")
     bus_args(run)
     run.set_defaults(func=run_session)
 
