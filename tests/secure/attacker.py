@@ -67,6 +67,7 @@ while not stop.is_set():
             outcome = "no answer" if "no answer" in str(exc) else str(exc)
         calls.setdefault(key, set()).add(outcome)
     stop.wait(0.05)
-print(json.dumps({"heard": heard, "calls": {k: sorted(map(str, v)) for k, v in calls.items()}, "sent": sent, "floods": floods, "nodes": spy.alive_nodes()}))
+answers = {key: sorted(map(str, outcomes)) for key, outcomes in calls.items()}
+print(json.dumps({"heard": heard, "calls": answers, "sent": sent, "floods": floods, "nodes": spy.alive_nodes()}))
 for bus in (talker, spy, *impostors):
     bus.close()
