@@ -100,7 +100,8 @@ def client_config(endpoint: str, user: str, password: str, ca: bytes | None, cli
     if ca is not None:
         tls: dict = {"root_ca_certificate_base64": _b64(ca), "verify_name_on_connect": True}
         if client is not None:
-            tls.update(connect_certificate_base64=_b64(client.certificate),
+            tls.update(enable_mtls=True,  # without it a Zenoh client does not present its certificate
+                       connect_certificate_base64=_b64(client.certificate),
                        connect_private_key_base64=_b64(client.private_key))
         conf["transport"]["link"]["tls"] = tls
     return conf
