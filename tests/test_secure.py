@@ -5,6 +5,7 @@ One module-scoped secure router (TLS on loopback, user/password, access control)
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import signal
@@ -250,3 +251,37 @@ def test_a_hostile_team_changes_nothing_of_another_teams_trials(secure, tmp_path
     # the flood is the attacker's own trials' business: recorded there, as rejected inputs
     own = json.loads(attacked.with_name("attacked.mallory.json").read_text())["trials"]
     assert len(own) == 2 and sum(sum(t["rejected_input_counts"].values()) for t in own) > 0
+
+
+def test_mutual_tls_identifies_a_team_by_its_certificate_too(tmp_path):
+    """With --mtls a subject is the user name AND the certificate's common name: team1's password with
+    team2's certificate joins (the CA signed it) but matches no subject, so everything it does is denied."""
+    endpoint = "tls/" + free_tcp_endpoint().split("/", 1)[1]
+    written = init(tmp_path / "d", ["team1", "team2"], endpoint, mtls=True)
+    proc = start([sys.executable, "-m", "fmrc", "router", "--zenoh-config", str(written.router)], tmp_path / "router.log")
+    assert wait_for_endpoint(endpoint, timeout=15)
+    conf1 = json.loads(written.teams["team1"].read_text().split("\n", 2)[2])
+    conf2 = json.loads(written.teams["team2"].read_text().split("\n", 2)[2])
+    assert conf1["transport"]["link"]["tls"]["enable_mtls"] is True
+    assert common_name(base64.b64decode(conf1["transport"]["link"]["tls"]["connect_certificate_base64"])) \
+        == "team1"
+    swapped = {**conf1, "transport": {**conf1["transport"], "link": {**conf1["transport"]["link"],
+                                                                     "tls": conf2["transport"]["link"]["tls"]}}}
+    (tmp_path / "swapped.json5").write_text(json.dumps(swapped))
+    org = Bus(BusConfig(config_file=str(written.organiser), namespace="team1"), "dynamaestro")
+    honest = Bus(BusConfig(config_file=str(written.teams["team1"]), namespace="team1"), "ctl")
+    thief = Bus(BusConfig(config_file=str(tmp_path / "swapped.json5"), namespace="team1"), "ctl")
+    try:
+        got = []
+        org.subscribe_raw("input", got.append)
+        time.sleep(0.5)
+        thief.publisher("input").put_bytes(b'{"thief":1}')
+        honest.publisher("input").put_bytes(b'{"team1":1}')
+        assert wait_until(lambda: got, timeout=5)
+        time.sleep(0.3)
+        assert got == [b'{"team1":1}']
+        assert wait_until(lambda: "Common Name: team2" in (tmp_path / "router.log").read_text(), timeout=5)
+    finally:
+        for bus in (org, honest, thief):
+            bus.close()
+        stop_process(proc, grace=5)
