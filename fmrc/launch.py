@@ -374,14 +374,68 @@ class Session:
                 code = 1
         return 130 if self.stopping.is_set() else code
 
-    def print_table(self, table) -> None:
+    def print_table(self, table, results: str | None = None) -> None:
         """The final table goes to stdout, wide enough even when stdout is not a terminal."""
         import sys
 
         from rich.console import Console
 
         Console(width=None if sys.stdout.isatty() else 160).print(table)
-        print(f"results: {self.results}\nlogs:    {self.log_dir}/")
+        print(f"results: {results or self.results}\nlogs:    {self.log_dir}/")
+
+
+def add_team_args(run) -> None:
+    """`fmrc run <domain>`'s options of a competition: --teams and --secure."""
+    run.add_argument("--teams", metavar="T1,T2", help="play every trial for each of these teams in parallel, one "
+                                                      "namespace and one results file (RESULTS.<team>.json) each")
+    run.add_argument("--secure", metavar="DIR", help="a `fmrc secure init` directory: the router serves with its "
+                                                     "router.json5, fmrc's nodes use organiser.json5, bundled "
+                                                     "controllers their team's file")
+
+
+def parse_teams(text: str | None) -> tuple[str, ...]:
+    """``team1,team2`` -> the teams (each a namespace, a user name, a certificate's common name)."""
+    from .config import ConfigError
+    from .secure.acl import check_team_name
+
+    if not text:
+        return ()
+    teams = tuple(t.strip() for t in text.split(",") if t.strip())
+    try:
+        for team in teams:
+            check_team_name(team)
+    except ValueError as exc:
+        raise ConfigError(f"--teams: {exc}") from None
+    if len(set(teams)) != len(teams) or not teams:
+        raise ConfigError(f"--teams {text!r}: expected distinct comma-separated team names")
+    return teams
+
+
+def results_per_team(results: str, teams: tuple[str, ...]) -> dict[str, str]:
+    """``out.json`` -> ``{team: out.<team>.json}`` (``{"": out.json}`` without teams), none existing yet."""
+    from pathlib import Path
+
+    from .results import ResultsError
+
+    path = Path(results)
+    files = {team: str(path.with_name(f"{path.stem}.{team}{path.suffix or '.json'}")) for team in teams}
+    files = files or {"": results}
+    for name in files.values():
+        if Path(name).exists():
+            raise ResultsError(f"results file {name} exists; choose another --results or remove it")
+    return files
+
+
+def print_leaderboard(domain: str, files: dict[str, str], controller: str) -> None:
+    """The domain's own scorer (its `Scorer` hook) over every team's results file."""
+    from pathlib import Path
+
+    from .domains import registry
+
+    scorer = registry.find(domain).scorer
+    present = [f"{team}/{controller}={path}" for team, path in files.items() if Path(path).exists()]
+    if scorer is not None and present:
+        print(scorer.render(scorer.score_files(present, None), trials=False))
 
 
 def run_bundled_controller(module: str, bus_config) -> int:

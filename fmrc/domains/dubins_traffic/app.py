@@ -22,7 +22,16 @@ from typing import Any
 from ... import __version__
 from ...bus import Bus, BusConfig
 from ...config import ConfigError
-from ...launch import Session, StopFlag, run_bundled_controller, serve_runner_node
+from ...launch import (
+    Session,
+    StopFlag,
+    add_team_args,
+    parse_teams,
+    print_leaderboard,
+    results_per_team,
+    run_bundled_controller,
+    serve_runner_node,
+)
 from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
 from .domain import NAME as DOMAIN
@@ -194,34 +203,50 @@ def serve_controller(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 
 def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
-    """`fmrc run dubins-traffic`: every node as a process; the score table at the end."""
+    """`fmrc run dubins-traffic`: every node as a process; the score table at the end.  With
+    ``--teams``, every team's own maestro, monitor, tracker and e-agents in its namespace, all on the
+    same trials (one seed), one results file per team and a leaderboard at the end."""
     from .summary import results_table
 
+    teams = parse_teams(args.teams)
     conf = trialconf_from(args)
     results = args.results or default_results_path()
     tracker_argv = [f"--tracker-{k}={getattr(args, 'tracker_' + k.replace('-', '_'))}"
                     for k in ("rate", "noise-xy", "noise-theta", "latency", "dropout")]
-    maestro_argv = ["dubins-maestro", "--results", results, "--clock", args.clock, "--period", str(args.period),
+    maestro_argv = ["dubins-maestro", "--clock", args.clock, "--period", str(args.period),
                     "--step-budget", str(args.step_budget), "--command-timeout", str(args.command_timeout),
                     "--lost-after", str(args.lost_after), "--start-timeout", str(args.start_timeout)]
-    for opt in ("trialconf", "trials", "seed"):
-        if getattr(args, opt) is not None:
-            maestro_argv += [f"--{opt}", str(getattr(args, opt))]
-    with Session(bus_config, results, SUMMARY, conf.number_trials) as session:
-        session.node("monitor", ["dubins-monitor"])
-        session.node("tracker", ["dubins-tracker", *tracker_argv])
-        for agent in conf.e_agents:
-            session.node(f"eagent-{agent.name}", ["dubins-eagent", agent.name])
-        expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [eagent_node(a.name)
-                                                                           for a in conf.e_agents]
+    seed = args.seed if args.seed is not None or not teams else secrets.randbits(32)  # teams: the same trials
+    for opt, value in (("trialconf", args.trialconf), ("trials", args.trials), ("seed", seed)):
+        if value is not None:
+            maestro_argv += [f"--{opt}", str(value)]
+    files = results_per_team(results, teams)
+    module = None if args.controller == "none" else CONTROLLERS[args.controller]
+    total = None if conf.number_trials is None else conf.number_trials * len(files)
+    with Session(bus_config, results, SUMMARY, total, teams=teams, secure_dir=args.secure) as session:
+        for team in files:
+            ns, suffix = (team or None), (f"-{team}" if team else "")
+            session.node(f"monitor{suffix}", ["dubins-monitor"], namespace=ns)
+            session.node(f"tracker{suffix}", ["dubins-tracker", *tracker_argv], namespace=ns)
+            for agent in conf.e_agents:
+                session.node(f"eagent-{agent.name}{suffix}", ["dubins-eagent", agent.name], namespace=ns)
+        helpers = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [eagent_node(a.name) for a in conf.e_agents]
+        expected = [f"{team}/{n}" if team else session.watcher.key(n) for team in files for n in helpers]
         # the maestro starts the first trial's clock: every other node must be listening first
         if not _wait_alive(session.watcher, expected, timeout=60, stopping=session.stopping):
             session.console.print(f"[yellow]not every helper node came up; see {session.log_dir}/")
-        maestro = session.node("maestro", maestro_argv)
-        controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
-        code = session.play(maestro, controller)
-    if Path(results).exists():
-        session.print_table(results_table(load(results), title=f"dubins traffic: {results}"))
+        maestros, controllers = [], []
+        for team, path in files.items():
+            ns, suffix = (team or None), (f"-{team}" if team else "")
+            maestros.append(session.node(f"maestro{suffix}", [*maestro_argv, "--results", path], namespace=ns))
+            controllers.append(session.controller(module, namespace=ns, name=f"controller{suffix}"))
+        code = session.play(maestros, controllers)
+    for team, path in files.items():
+        if Path(path).exists():
+            session.print_table(results_table(load(path), title=f"dubins traffic: {team + ': ' if team else ''}{path}"),
+                                path)
+    if teams:
+        print_leaderboard(DOMAIN, files, args.controller)
     return code
 
 
@@ -229,7 +254,7 @@ def _wait_alive(bus: Bus, nodes: list[str], timeout: float, stopping: StopFlag) 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and not stopping.is_set():
         alive = {a.rsplit("/", 1)[0] for a in bus.alive_nodes(0.5)}
-        if all(bus.key(n) in alive for n in nodes):
+        if all(n in alive for n in nodes):  # node keys, namespace included
             return True
         time.sleep(0.1)
     return False
@@ -268,7 +293,8 @@ def register_cli(commands: dict, bus_args) -> None:
     add_trial_args(run)
     add_tracker_args(run)
     run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none"],
-                     help="controller to start; 'none' waits for an external one")
+                     help="controller to start (one per team); 'none' waits for external ones")
+    add_team_args(run)
     bus_args(run)
     run.set_defaults(func=run_session)
 

@@ -14,7 +14,15 @@ from pathlib import Path
 from ... import __version__
 from ...bus import Bus, BusConfig
 from ...config import ConfigError
-from ...launch import Session, run_bundled_controller, serve_runner_node
+from ...launch import (
+    Session,
+    add_team_args,
+    parse_teams,
+    print_leaderboard,
+    results_per_team,
+    run_bundled_controller,
+    serve_runner_node,
+)
 from ...results import ResultsWriter, load
 from .instance import ProblemInstance, TrialsConfig
 from .node import DynamaestroNode
@@ -22,6 +30,7 @@ from .protocol import SUMMARY
 from .runner import DynamaestroCore, InputPolicy, generated_source, listed_source
 
 log = logging.getLogger("fmrc.dynamaestro")
+NAME = "integrator_chains"
 
 CONTROLLERS = {
     "reference": "fmrc.controllers.integrator_chains.reference",
@@ -128,28 +137,6 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
     return node.exit_code  # EXIT_NO_START (3) when no START came within --start-timeout
 
 
-def team_results(results: str, team: str) -> str:
-    """``out.json`` -> ``out.team1.json``: each team's own results file."""
-    path = Path(results)
-    return str(path.with_name(f"{path.stem}.{team}{path.suffix or '.json'}"))
-
-
-def parse_teams(text: str | None) -> tuple[str, ...]:
-    if not text:
-        return ()
-    teams = tuple(t.strip() for t in text.split(",") if t.strip())
-    from ...secure.acl import check_team_name
-
-    try:
-        for team in teams:
-            check_team_name(team)
-    except ValueError as exc:
-        raise ConfigError(f"--teams: {exc}") from None
-    if len(set(teams)) != len(teams) or not teams:
-        raise ConfigError(f"--teams {text!r}: expected distinct comma-separated team names")
-    return teams
-
-
 def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc run integrator-chains`: router, runner and controller as processes; a table at the end.
     With ``--teams``, one runner and one controller per team, each in the team's namespace, all on
@@ -178,10 +165,7 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
                        ("instances", args.instances)):
         if value is not None:
             runner_argv += [f"--{opt}", str(value)]
-    files = {team: team_results(results, team) for team in teams} or {"": results}
-    for path in files.values():
-        if Path(path).exists():
-            raise ConfigError(f"results file {path} exists; choose another --results or remove it")
+    files = results_per_team(results, teams)
     module = None if args.controller == "none" else CONTROLLERS[args.controller]
     total = None if number is None else number * len(files)
     with Session(bus_config, results, SUMMARY, total, teams=teams, secure_dir=args.secure) as session:
@@ -194,19 +178,10 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         code = session.play(runners, controllers)
     for team, path in files.items():
         if Path(path).exists():
-            session.print_table(results_table(load(path), title=f"integrator chains: {team or path}: {path}"))
+            session.print_table(results_table(load(path), title=f"integrator chains: {team + ': ' if team else ''}{path}"), path)
     if teams:
-        _leaderboard(files, args.controller, session)
+        print_leaderboard(NAME, files, args.controller)
     return code
-
-
-def _leaderboard(files: dict[str, str], controller: str, session: Session) -> None:
-    """The domain's own scorer over every team's results file."""
-    from .score import render_table, score_files
-
-    present = [f"{team}/{controller}={path}" for team, path in files.items() if Path(path).exists()]
-    if present:
-        print(render_table(score_files(present, None)))
 
 
 def serve_controller(args: argparse.Namespace, bus_config: BusConfig) -> int:
@@ -219,11 +194,7 @@ def register_cli(commands: dict, bus_args) -> None:
     add_trial_args(run)
     run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none"],
                      help="controller to start (one per team); 'none' waits for external ones")
-    run.add_argument("--teams", metavar="T1,T2", help="play every trial for each of these teams in parallel, one "
-                                                      "namespace and one results file (RESULTS.<team>.json) each")
-    run.add_argument("--secure", metavar="DIR", help="a `fmrc secure init` directory: the router serves with its "
-                                                     "router.json5, fmrc's nodes use organiser.json5, bundled "
-                                                     "controllers their team's file")
+    add_team_args(run)
     bus_args(run)
     run.set_defaults(func=run_session)
 
