@@ -16,9 +16,10 @@ A team is the role ``controller`` in its own namespace (the team's name).  From 
 Nothing else: no queryables, no liveliness subscribers, nothing outside its namespace.  The
 organiser (fmrc's own nodes) may do everything.  Zenoh denies a subscription on a wider key
 expression than a rule allows (``team1/**`` against ``team1/state``): teams subscribe to the
-exact keys.  Rules only act where they are configured, on the router: team nodes must be its
-clients (a team's configuration says ``mode: "client"``, and peers of the router are refused
-nothing less, so the router's configuration lists no peer-to-peer route for them).
+exact keys.  Rules only act where they are configured, on the router: every link of a team must
+end at the router.  A team's configuration says ``mode: "client"``; fmrc's own nodes are clients
+without listeners under a secure set-up and the router's gossip is off, so even a team that makes
+itself a peer has nobody but the router to link to.
 """
 
 from __future__ import annotations
