@@ -132,6 +132,8 @@ class Controller:
 
 def zenoh_config(args):
     """The Zenoh configuration of every documented way to connect (docs/protocol.md, "Connecting")."""
+    if args.zenoh_config:  # e.g. a team's file from `fmrc secure init`: complete as it is
+        return zenoh.Config.from_file(args.zenoh_config)
     conf = zenoh.Config()
     # a client talks through the router; a peer gets direct links to the other peers it learns
     # of by gossip (with --no-gossip it learns of none and talks through the router)
@@ -156,6 +158,7 @@ def main():
     p.add_argument("--mode", choices=["client", "peer"], help="Zenoh mode (default: peer with --listen, else client)")
     p.add_argument("--no-gossip", action="store_true", help="a peer that does not take part in gossip scouting")
     p.add_argument("--namespace", default="")
+    p.add_argument("--zenoh-config", help="a complete Zenoh configuration file (then the options above are ignored)")
     p.add_argument("--trials", type=int)
     args, _ = p.parse_known_args()
     conf = zenoh_config(args)

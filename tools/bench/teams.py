@@ -51,8 +51,10 @@ def session(tmp: Path, teams: int, clock: str, trials: int, duration: int, contr
     else:
         argv += ["--listen", free_tcp_endpoint()]
     began = time.monotonic()
-    subprocess.run(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=1800)
+    run = subprocess.run(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=1800)
     wall = time.monotonic() - began
+    if run.returncode != 0:
+        raise SystemExit(f"the session of {teams} teams failed (code {run.returncode}): {run.stderr[-2000:]}")
     records = []
     for name in names:
         path = tmp / f"r.{name}.json"
