@@ -360,12 +360,14 @@ class Session:
                                        f"every node is stopped; see {self.log_dir}/router.log")
                     code = 1
                     break
+                reported.add(ended.pid)
+                if self.teams and ended.proc.returncode == 0:
+                    continue  # a team's controller that is done playing (its runner may be finishing)
                 self.console.print(f"[red]the {ended.name} exited (code {ended.proc.returncode}); "
                                    f"see {self.log_dir}/{ended.name}.log")
                 code = 1
                 if not self.teams:
                     break
-                reported.add(ended.pid)
         self.launcher.stop_all()
         for r in runners:
             if r.proc.returncode not in (0, None) and code == 0 and not self.stopping.is_set():
