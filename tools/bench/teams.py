@@ -5,9 +5,9 @@ machine, so the figures are a floor: on a real competition the controllers run e
 
 - lockstep: steps per second of each team's runner (mean over teams), and the whole session's trials
   per second, against N = 1 measured in the same invocation;
-- realtime: step timing |actual - nominal| p99 and max (ms) over every team's steps: a team fits as
-  long as the runners still keep their periods (targets: p99 <= 0.5 ms, max <= 5 ms, the real-time
-  bench's).
+- realtime: step timing |actual - nominal| (ms): the median of the trials' p50, the worst p99 and
+  max over every team's trials: a team fits as long as the runners still keep their periods
+  (targets: p99 <= 0.5 ms, max <= 5 ms, the real-time bench's).
 
 With --secure the session runs over TLS with authentication and access control (`fmrc secure init`),
 as a competition would.
@@ -69,13 +69,14 @@ def main() -> None:
     p.add_argument("--duration", type=int, default=5, help="trial duration, simulated seconds")
     p.add_argument("--controller", default="example", help="the bundled controller every team plays")
     p.add_argument("--secure", action="store_true", help="TLS, authentication and access control")
+    p.add_argument("--clocks", default="lockstep,realtime")
     args = p.parse_args()
     counts = [int(n) for n in args.teams.split(",")]
     print(f"# {' '.join(sys.argv)}")
     print(f"{'clock':>8} {'teams':>5} {'trials':>6} {'wall s':>7} {'trials/s':>8} {'x N=1':>6} "
-          f"{'steps/s/team':>12} {'x N=1':>6} {'p99 ms':>7} {'max ms':>7} {'lost':>4}")
+          f"{'steps/s/team':>12} {'x N=1':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'lost':>4}")
     with tempfile.TemporaryDirectory() as tmp:
-        for clock in ("lockstep", "realtime"):
+        for clock in args.clocks.split(","):
             base_rate = base_steps = None
             for n in counts:
                 wall, records = session(Path(tmp) / f"{clock}{n}", n, clock, args.trials, args.duration,
@@ -86,11 +87,12 @@ def main() -> None:
                 mean_steps = sum(steps) / len(steps) if steps else float("nan")
                 base_steps = base_steps or mean_steps
                 timing = [r["step_timing"] for r in records if "step_timing" in r]
+                p50 = sorted(t["abs_error_ms_p50"] for t in timing)[len(timing) // 2] if timing else float("nan")
                 p99 = max((t["abs_error_ms_p99"] for t in timing), default=float("nan"))
                 worst = max((t["abs_error_ms_max"] for t in timing), default=float("nan"))
                 lost = sum(r["end_reason"] == "controller_lost" for r in records)
                 print(f"{clock:>8} {n:>5} {len(records):>6} {wall:>7.1f} {rate:>8.3f} {rate / base_rate:>6.2f} "
-                      f"{mean_steps:>12.0f} {mean_steps / base_steps:>6.2f} {p99:>7.2f} {worst:>7.2f} {lost:>4}",
+                      f"{mean_steps:>12.0f} {mean_steps / base_steps:>6.2f} {p50:>7.3f} {p99:>7.2f} {worst:>7.2f} {lost:>4}",
                       flush=True)
 
 
