@@ -34,7 +34,10 @@ class ProtocolEntry:
     `latched`: a late subscriber gets the last value (Zenoh querier / ROS transient local).
     `lockstep_only`: published only under the lockstep clock.
     `ros_type`: the ROS 2 type the bridge (fmrc/bridge_ros) carries it as, e.g.
-    ``dynamaestro/srv/MMode``; None: the bridge's table decides by the message type."""
+    ``dynamaestro/srv/MMode``; None: the bridge's table decides by the message type.
+    `organiser_only`: ground truth that a controller of the domain may not read under access
+    control (`fmrc secure init`), even where it is listed among the receivers (it is there for
+    fmrc's own nodes and for trusted set-ups without access control)."""
 
     key: str
     message: type
@@ -46,6 +49,7 @@ class ProtocolEntry:
     latched: bool = False
     lockstep_only: bool = False
     ros_type: str | None = None
+    organiser_only: bool = False
 
     def __post_init__(self) -> None:
         for role in (*self.senders, *self.receivers):

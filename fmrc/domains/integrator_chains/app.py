@@ -14,7 +14,15 @@ from pathlib import Path
 from ... import __version__
 from ...bus import Bus, BusConfig
 from ...config import ConfigError
-from ...launch import Session, run_bundled_controller, serve_runner_node
+from ...launch import (
+    Session,
+    add_team_args,
+    parse_teams,
+    print_leaderboard,
+    results_per_team,
+    run_bundled_controller,
+    serve_runner_node,
+)
 from ...results import ResultsWriter, load
 from .instance import ProblemInstance, TrialsConfig
 from .node import DynamaestroNode
@@ -22,6 +30,7 @@ from .protocol import SUMMARY
 from .runner import DynamaestroCore, InputPolicy, generated_source, listed_source
 
 log = logging.getLogger("fmrc.dynamaestro")
+NAME = "integrator_chains"
 
 CONTROLLERS = {
     "reference": "fmrc.controllers.integrator_chains.reference",
@@ -129,9 +138,12 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 
 def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
-    """`fmrc run integrator-chains`: router, runner and controller as processes; a table at the end."""
+    """`fmrc run integrator-chains`: router, runner and controller as processes; a table at the end.
+    With ``--teams``, one runner and one controller per team, each in the team's namespace, all on
+    the same instances (one seed), one results file per team and a leaderboard at the end."""
     from .summary import results_table
 
+    teams = parse_teams(args.teams)
     results = args.results or default_results_path()
     number = args.trials
     if number is None and args.trialconf:
@@ -141,23 +153,35 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     start_timeout = args.start_timeout
     if start_timeout is None:
         start_timeout = START_TIMEOUT if args.controller in ("none", "ros2") else START_TIMEOUT_BUNDLED
-    runner_argv = ["dynamaestro", "--results", results, "--clock", args.clock, "--step-budget",
+    runner_argv = ["dynamaestro", "--clock", args.clock, "--step-budget",
                    str(args.step_budget), "--input-policy", args.input_policy, "--lost-after", str(args.lost_after),
                    "--start-timeout", str(start_timeout)]
     if not args.rt_priority:
         runner_argv.append("--no-rt-priority")
-    for opt in ("trialconf", "trials", "seed", "instances"):
-        if getattr(args, opt) is not None:
-            runner_argv += [f"--{opt}", str(getattr(args, opt))]
-    with Session(bus_config, results, SUMMARY, number) as session:
-        runner = session.node("dynamaestro", runner_argv)
-        if args.controller == "ros2":
-            controller = session.ros2_bridge("integrator_chains")
-        else:
-            controller = session.controller(None if args.controller == "none" else CONTROLLERS[args.controller])
-        code = session.play(runner, controller)
-    if Path(results).exists():
-        session.print_table(results_table(load(results), title=f"integrator chains: {results}"))
+    seed = args.seed
+    if teams and seed is None and not args.instances:
+        seed = secrets.randbits(32)  # one seed: every team plays the same instances
+    for opt, value in (("trialconf", args.trialconf), ("trials", args.trials), ("seed", seed),
+                       ("instances", args.instances)):
+        if value is not None:
+            runner_argv += [f"--{opt}", str(value)]
+    files = results_per_team(results, teams)
+    module = None if args.controller in ("none", "ros2") else CONTROLLERS[args.controller]
+    total = None if number is None else number * len(files)
+    with Session(bus_config, results, SUMMARY, total, teams=teams, secure_dir=args.secure) as session:
+        runners, controllers = [], []
+        for team, path in files.items():
+            suffix = f"-{team}" if team else ""
+            ns = team if team else None
+            runners.append(session.node(f"dynamaestro{suffix}", [*runner_argv, "--results", path], namespace=ns))
+            controllers.append(session.ros2_bridge(NAME, namespace=ns) if args.controller == "ros2"
+                               else session.controller(module, namespace=ns, name=f"controller{suffix}"))
+        code = session.play(runners, controllers)
+    for team, path in files.items():
+        if Path(path).exists():
+            session.print_table(results_table(load(path), title=f"integrator chains: {team + ': ' if team else ''}{path}"), path)
+    if teams:
+        print_leaderboard(NAME, files, args.controller)
     return code
 
 
@@ -170,8 +194,9 @@ def register_cli(commands: dict, bus_args) -> None:
     run = commands["run"].add_parser("integrator-chains", help="scaling chains of integrators")
     add_trial_args(run)
     run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none", "ros2"],
-                     help="controller to start; 'none' waits for an external one, 'ros2' starts the ROS 2 "
-                          "bridge for a ROS 2 controller")
+                     help="controller to start (one per team); 'none' waits for external ones, 'ros2' starts "
+                          "the ROS 2 bridge for a ROS 2 controller")
+    add_team_args(run)
     bus_args(run)
     run.set_defaults(func=run_session)
 
