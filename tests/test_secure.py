@@ -105,7 +105,9 @@ def test_access_control_comes_from_the_protocol_tables():
     assert {"t1/state", "t1/dynamaestro/probleminstance_JSON", "t1/clock", "t1/ego/odom"} <= set(keys["subscribe"])
     assert "t1/gazebo/model_states" not in keys["subscribe"]  # ground truth: organiser only
     assert not [k for k in keys["subscribe"] if k.endswith("/odom") and k != "t1/ego/odom"]
-    assert set(keys["call"]) == {"t1/dynamaestro/mode", "t1/dubins_traffic_maestro/mode"}  # not organiser/mode
+    assert set(keys["call"]) == {"t1/dynamaestro/mode", "t1/dubins_traffic_maestro/mode",  # not organiser/mode
+                                 "t1/cart_clearing_runner/mode", "t1/cart_station/ready", "t1/cart_station/done",
+                                 "t1/end_effector/grasp", "t1/end_effector/release"}  # not partner/take
     assert "dynamaestro" in acl.reserved_node_names(protocols)
     rules = acl.access_control(["t1"], protocols)
     assert rules["default_permission"] == "deny"
