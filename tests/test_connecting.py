@@ -57,14 +57,21 @@ def test_the_example_controller_plays_in_every_documented_mode(tmp_path):
                  "--results", str(results)], tmp_path / "run.log")
     try:
         assert wait_for_endpoint(hub, timeout=30), (tmp_path / "run.log").read_text()
-        # the one way that cannot work: it must say why (before the others end the session)
-        mute = _example(hub, ["--mode", "peer", "--no-gossip"], trials=1)
-        assert "played 0 trials" in mute.stderr, mute.stderr
-        assert "does not gossip" in mute.stderr and "--mode client" in mute.stderr, mute.stderr
-        # one that declares its liveliness token: `fmrc run` names it as out of reach, and why
-        token = subprocess.run([sys.executable, "-c", MUTE_PEER_WITH_TOKEN % hub], capture_output=True, text=True,
-                               timeout=60, cwd=REPO)
-        assert token.returncode == 0, token.stderr
+        # the one way that cannot work: it must say why (before the others end the session); it
+        # waits as long as the mute peer below lives, for `fmrc run` to see both out of its reach
+        mute_log = tmp_path / "mute.log"
+        mute = start([sys.executable, EXAMPLE, "--connect", hub, "--trials", "1", "--mode", "peer", "--no-gossip",
+                      "--wait", "8"], mute_log)
+        try:
+            # one that declares its liveliness token: `fmrc run` names it as out of reach, and why
+            token = subprocess.run([sys.executable, "-c", MUTE_PEER_WITH_TOKEN % hub], capture_output=True,
+                                   text=True, timeout=60, cwd=REPO)
+            assert token.returncode == 0, token.stderr
+            assert mute.wait(timeout=60) == 0, mute_log.read_text()
+        finally:
+            stop_process(mute, grace=5)
+        assert "played 0 trials" in mute_log.read_text(), mute_log.read_text()
+        assert "does not gossip" in mute_log.read_text() and "--mode client" in mute_log.read_text()
         log = (tmp_path / "run.log").read_text()
         assert "mute_controller/" in log and "does not gossip" in log, log
         # named once each: the example run without gossip above and the mute peer, nobody else (never

@@ -9,6 +9,7 @@ import re
 import shutil
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from html.parser import HTMLParser
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
@@ -16,8 +17,9 @@ from urllib.parse import unquote, urlsplit
 import pytest
 
 from fmrc.bus import free_tcp_endpoint
+from fmrc.launch import stop_process
 
-from .conftest import REPO, fixture_path
+from .conftest import REPO, fixture_path, start
 
 REFERENCE = "integrator_chains-results-reference-run.json"
 DUBINS_CONF = {
@@ -26,6 +28,10 @@ DUBINS_CONF = {
     "e-agents": [{"type": "fmrc/wander", "name": "agent0"},
                  {"type": "fmrc/blocker", "name": "agent1", "params": {"stop_bounds": [1, 2]}}],
     "duration_bounds": [8, 8], "number_goals_bounds": [2, 2]}
+
+
+# the tests of the module-scoped site: on one xdist worker (--dist loadgroup), so it is built once
+SITE_GROUP = pytest.mark.xdist_group("report_site")
 
 
 def fmrc(*args, timeout=600, check=True) -> subprocess.CompletedProcess:
@@ -41,13 +47,22 @@ def results(tmp_path_factory) -> dict[str, Path]:
     """Results files of real lockstep sessions: the reference controller of integrator chains on two
     seeds (two controllers of one team), and of Dubins traffic."""
     d = tmp_path_factory.mktemp("results")
-    for name, seed in (("ic-reference", 1), ("ic-second", 2)):
-        fmrc("run", "integrator-chains", "--trials", 3, "--seed", seed, "--clock", "lockstep", "--step-budget", 5,
-             "--listen", free_tcp_endpoint(), "--results", d / f"{name}.json", timeout=300)
     conf = d / "dubins-conf.json"
     conf.write_text(json.dumps(DUBINS_CONF))
-    fmrc("run", "dubins-traffic", "--trialconf", conf, "--trials", 2, "--seed", 1, "--clock", "lockstep",
-         "--step-budget", 5, "--listen", free_tcp_endpoint(), "--results", d / "dubins.json", timeout=300)
+    runs = {name: ["integrator-chains", "--trials", 3, "--seed", seed] for name, seed in (("ic-reference", 1),
+                                                                                          ("ic-second", 2))}
+    runs["dubins"] = ["dubins-traffic", "--trialconf", conf, "--trials", 2, "--seed", 1]
+    # the three sessions at once (each on its own port): they mostly wait for each other's steps
+    procs = {name: start([sys.executable, "-m", "fmrc", "run", *map(str, argv), "--clock", "lockstep",
+                          "--step-budget", "5", "--listen", free_tcp_endpoint(), "--results", str(d / f"{name}.json")],
+                         d / f"{name}.log")
+             for name, argv in runs.items()}
+    try:
+        for name, proc in procs.items():
+            assert proc.wait(timeout=300) == 0, (d / f"{name}.log").read_text()
+    finally:
+        for proc in procs.values():
+            stop_process(proc, grace=5)
     return {"ic-reference": d / "ic-reference.json", "ic-second": d / "ic-second.json",
             "reference-2016": fixture_path(REFERENCE), "dubins": d / "dubins.json"}
 
@@ -178,6 +193,7 @@ def check_leaderboards(index: Page, results: dict[str, Path]) -> None:
 
 
 # -- the site -------------------------------------------------------------------------------
+@SITE_GROUP
 def test_leaderboards_are_fmrc_scores_and_every_link_of_every_page_resolves(site, results):
     pages = crawl(site / "index.html")
     index = pages[(site / "index.html").resolve()]
@@ -203,6 +219,7 @@ def test_leaderboards_are_fmrc_scores_and_every_link_of_every_page_resolves(site
         assert "<script" not in p.read_text().lower()
 
 
+@SITE_GROUP
 def test_trial_pages_show_verdict_marked_pictures_violations_instance_and_replay(site, results, tmp_path):
     from fmrc.domains.dubins_traffic.replay import entity_paths
 
@@ -265,6 +282,7 @@ def snapshot(root: Path) -> dict[str, tuple[int, int]]:
             for p in root.rglob("*") if p.is_file()}
 
 
+@SITE_GROUP
 def test_a_rerun_writes_nothing_and_a_changed_file_redoes_only_its_pages(site, results, tmp_path):
     copy = tmp_path / "site"
     shutil.copytree(site, copy)  # copy2: the copy keeps the files' times
@@ -380,14 +398,19 @@ def not_blank(png: Path) -> None:
     assert top < 0.95 * img.width * img.height, f"{png} is one colour"
 
 
+@SITE_GROUP
 def test_in_headless_chromium_the_leaderboard_links_and_pages_render(chromium, site, results, tmp_path):
     from fmrc.report.browser import screenshot
 
     index = site / "index.html"
     dom = Page(chromium(index))
     check_leaderboards(dom, results)
-    # every internal link of every page, each page as Chromium rendered it
-    pages = crawl(index, read=chromium)
+    # every internal link of every page, each page as Chromium rendered it (rendered a few at a time:
+    # each is a browser process of its own)
+    htmls = [p.resolve() for p in site.rglob("*.html")]
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        rendered = dict(zip(htmls, pool.map(chromium, htmls)))
+    pages = crawl(index, read=rendered.__getitem__)
     assert len(pages) == 1 + 5 + 3 + 3 + 4 + 2 + 2
     trial = site / "integrator_chains/fmrbenchmark--2016/trial-0.html"
     tdom = pages[trial.resolve()]

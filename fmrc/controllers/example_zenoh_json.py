@@ -102,13 +102,13 @@ class Controller:
             u.append(min(max(v, self.umax[0][j]), self.umax[1][j]))
         return u
 
-    def play(self, trials):
+    def play(self, trials, wait_s=60.0):
         played = 0
         last_answer, heard = time.monotonic(), False
         while trials is None or played < trials:
             ready = self.mode(READY)
-            if ready is None:  # no runner yet (allow 60 s to start) or any more (give up after 5 s)
-                if time.monotonic() - last_answer > (5.0 if heard else 60.0):
+            if ready is None:  # no runner yet (allow wait_s to start) or any more (give up after 5 s)
+                if time.monotonic() - last_answer > (5.0 if heard else wait_s):
                     return played
                 time.sleep(0.05)
                 continue
@@ -157,11 +157,12 @@ def main():
     p.add_argument("--no-gossip", action="store_true", help="a peer that does not take part in gossip scouting")
     p.add_argument("--namespace", default="")
     p.add_argument("--trials", type=int)
+    p.add_argument("--wait", type=float, default=60.0, help="seconds to wait for a runner to answer (default 60)")
     args, _ = p.parse_known_args()
     conf = zenoh_config(args)
     session = zenoh.open(conf)
     try:
-        played = Controller(session, args.namespace).play(args.trials)
+        played = Controller(session, args.namespace).play(args.trials, args.wait)
         print(f"played {played} trials", file=sys.stderr)
         if played == 0:
             print(f"no runner answered on {args.connect or ['tcp/127.0.0.1:7447']}" + (
