@@ -25,9 +25,13 @@ browser:
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium fonts-liberation \
 	  >/dev/null; } || echo "chromium is not installed: tests/test_report.py's browser test will skip"
 
+# most tests wait (leases, grace periods, step budgets, real-time trials): TEST_WORKERS xdist workers run
+# them side by side beyond the core count; loadgroup keeps each module-scoped session on one worker
+TEST_WORKERS ?= 6
+
 test: install browser
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q --durations=15
+	$(PY) -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadgroup
 
 # the README's report and its screenshot: sessions of both domains, the 2016 reference's results
 report: install browser

@@ -176,8 +176,9 @@ def test_lockstep_steps_on_each_answer_at_once_and_records_are_written_on_the_ma
 
 def test_a_silent_controller_polling_ready_is_lost_after_lost_after_and_no_start_ends_it(bus_factory, tmp_path):
     runner, ctl = bus_factory("fake_runner"), bus_factory("fake_controller")
+    # start_timeout also bounds the first START: 4 s, for a loaded machine's first call to reach the runner
     node, thread = serve(runner, tmp_path, CountingCore(trials=2, steps=1000), step_budget=0.1, lost_after=0.5,
-                         start_timeout=1.0)
+                         start_timeout=4.0)
     polling = threading.Event()
     try:
         start(ctl)
