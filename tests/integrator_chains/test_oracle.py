@@ -281,8 +281,9 @@ def test_default_configuration_is_always_decided_and_fast():
     times = []
     for k in range(300):
         inst = generate_instance(conf, trial_rng(3, k))
-        t = time.perf_counter()
+        # this thread's CPU time: the oracle's own cost, not the waits of a machine busy with other tests
+        t = time.thread_time()
         answer = decide(inst)
-        times.append(time.perf_counter() - t)
+        times.append(time.thread_time() - t)
         assert not isinstance(answer, Unknown), answer
     assert np.percentile(times, 95) < 0.05
