@@ -15,6 +15,12 @@ REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "tests" / "samples"  # files in the 2016 reference's formats (see its README)
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Tests marked `long` first (a stable sort): under xdist no worker then starts one of them
+    while the others have run out of tests."""
+    items.sort(key=lambda item: item.get_closest_marker("long") is None)
+
+
 def fixture_path(name: str) -> Path:
     path = SAMPLES / name
     assert path.is_file(), f"sample file {path} is missing from the repository"

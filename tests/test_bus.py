@@ -346,6 +346,7 @@ def _nodes(hub: str, *extra: str) -> list[str]:
     return out.stdout.split()
 
 
+@pytest.mark.long
 def test_zenoh_config_reaches_the_router_of_fmrc_run(tmp_path):
     """An authenticated configuration: the router, every node and the controller use it; a node
     without the credentials cannot join."""
@@ -376,6 +377,7 @@ def test_zenoh_config_reaches_the_router_of_fmrc_run(tmp_path):
     assert len(json.loads(results.read_text())["trials"]) == 2
 
 
+@pytest.mark.long
 def test_the_session_ends_with_a_clear_message_when_its_router_dies(tmp_path):
     import psutil
 

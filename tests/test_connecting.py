@@ -14,6 +14,8 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 from fmrc.bus import free_tcp_endpoint, wait_for_endpoint
 from fmrc.launch import stop_process
 
@@ -48,6 +50,7 @@ def _example(hub: str, argv: list[str], trials: int) -> subprocess.CompletedProc
                           capture_output=True, text=True, timeout=90, cwd=REPO)
 
 
+@pytest.mark.long
 def test_the_example_controller_plays_in_every_documented_mode(tmp_path):
     conf = tmp_path / "conf.json"
     conf.write_text(json.dumps({"version": 0, "duration_bounds": [1, 2]}))

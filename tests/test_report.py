@@ -21,6 +21,8 @@ from fmrc.launch import stop_process
 
 from .conftest import REPO, fixture_path, start
 
+pytestmark = pytest.mark.long  # started first under xdist (tests/conftest.py)
+
 REFERENCE = "integrator_chains-results-reference-run.json"
 DUBINS_CONF = {
     "version": 0, "problem_domain": "dubins_traffic",

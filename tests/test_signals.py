@@ -26,6 +26,8 @@ from fmrc.launch import stop_process
 
 from .conftest import start
 
+pytestmark = pytest.mark.long  # started first under xdist (tests/conftest.py)
+
 EXIT_BOUND_S = 2.0
 ROUNDS = int(os.environ.get("FMRC_SIGNAL_ROUNDS", "6"))  # per node kind: half SIGTERM, half SIGINT
 LIFE_S = 3.0  # signals land uniformly within this many seconds of the start

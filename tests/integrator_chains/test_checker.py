@@ -260,6 +260,7 @@ def _slack(poly: Polytope, ys: np.ndarray) -> np.ndarray:
     return (poly.K[None, :] - ys @ poly.H.T).min(axis=1)
 
 
+@pytest.mark.long
 def test_checker_agrees_with_dense_hand_monitor_on_many_random_trajectories():
     rng = np.random.default_rng(20160101)
     compared = decided_between_samples = 0

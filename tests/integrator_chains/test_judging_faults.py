@@ -473,6 +473,7 @@ def fmrc(*args) -> str:
     return out.stdout
 
 
+@pytest.mark.long
 def test_a_session_results_file_is_judged_and_tampering_with_it_is_caught(tmp_path):
     from fmrc.bus import free_tcp_endpoint
 

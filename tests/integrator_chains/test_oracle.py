@@ -94,6 +94,7 @@ def random_grid_case(rng, n, size=6):
     return y0, goals, obstacles, Y
 
 
+@pytest.mark.long
 @pytest.mark.parametrize("n,count", [(1, 300), (2, 300)])
 def test_oracle_equals_brute_force_on_integer_grids(n, count):
     rng = np.random.default_rng(100 + n)

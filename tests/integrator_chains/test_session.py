@@ -51,6 +51,7 @@ def test_lockstep_session_with_a_controller_completes_and_prints_the_table(tmp_p
     assert [t["problem_instance"] for t in load(results2)["trials"]] == [t["problem_instance"] for t in data["trials"]]
 
 
+@pytest.mark.long
 def test_honest_controller_reaches_goals_and_proves_unrealizability_it_claims(tmp_path):
     out, results = fmrc_run(tmp_path, "--trials", "8", "--seed", "3", "--clock", "lockstep", "--controller", "honest")
     assert out.returncode == 0, out.stderr
