@@ -27,7 +27,7 @@ browser:
 
 # most tests wait (leases, grace periods, step budgets, real-time trials): TEST_WORKERS xdist workers run
 # them side by side beyond the core count; loadgroup keeps each module-scoped session on one worker
-TEST_WORKERS ?= 6
+TEST_WORKERS ?= 4
 
 test: install browser
 	$(VENV)/bin/ruff check .
