@@ -16,7 +16,7 @@ from urllib.parse import unquote, urlsplit
 
 import pytest
 
-from fmrc.bus import free_tcp_endpoint
+from fmrc.bus import free_tcp_endpoint, wait_for_endpoint
 from fmrc.launch import stop_process
 
 from .conftest import REPO, fixture_path, start
@@ -54,12 +54,16 @@ def results(tmp_path_factory) -> dict[str, Path]:
     runs = {name: ["integrator-chains", "--trials", 3, "--seed", seed] for name, seed in (("ic-reference", 1),
                                                                                           ("ic-second", 2))}
     runs["dubins"] = ["dubins-traffic", "--trialconf", conf, "--trials", 2, "--seed", 1]
-    # the three sessions at once (each on its own port): they mostly wait for each other's steps
-    procs = {name: start([sys.executable, "-m", "fmrc", "run", *map(str, argv), "--clock", "lockstep",
-                          "--step-budget", "5", "--listen", free_tcp_endpoint(), "--results", str(d / f"{name}.json")],
-                         d / f"{name}.log")
-             for name, argv in runs.items()}
+    # the three sessions at once: they mostly wait for each other's steps; each port is taken (its router
+    # is up) before the next free one is drawn, so that no two sessions are given the same port
+    procs = {}
     try:
+        for name, argv in runs.items():
+            ep = free_tcp_endpoint()
+            procs[name] = start([sys.executable, "-m", "fmrc", "run", *map(str, argv), "--clock", "lockstep",
+                                 "--step-budget", "5", "--listen", ep, "--results", str(d / f"{name}.json")],
+                                d / f"{name}.log")
+            assert wait_for_endpoint(ep, timeout=60), (d / f"{name}.log").read_text()
         for name, proc in procs.items():
             assert proc.wait(timeout=300) == 0, (d / f"{name}.log").read_text()
     finally:

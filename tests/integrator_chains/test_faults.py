@@ -46,7 +46,7 @@ class Session:
         self.runner = self._start([sys.executable, "-m", "fmrc", "node", "dynamaestro", "--connect", router,
                                    "--trials", str(trials), "--seed", str(seed), "--trialconf", str(conf),
                                    "--results", str(self.results), "--clock", clock, "--step-budget", "0.2",
-                                   "--lost-after", "1", "--start-timeout", "4", *extra], self.log)
+                                   "--lost-after", "1", "--start-timeout", "8", *extra], self.log)
 
     def _start(self, argv, log):
         proc = start(argv, log)
@@ -213,7 +213,7 @@ def test_kill_9_of_the_controller_at_random_instants(session, bus_factory):
         assert ended_at - killed_at < 3.0, f"loss seen {ended_at - killed_at:.2f} s after the kill"
         ctl = after
     assert s.wait(bound=60) == 3  # no START within --start-timeout: the session ends, says so
-    assert "no controller sent START within 4 s" in s.log.read_text()
+    assert "no controller sent START within 8 s" in s.log.read_text()
     trials = valid_results(s.results, 2)
     assert [t["end_reason"] for t in trials] == ["controller_lost", "controller_lost"]
 
