@@ -40,10 +40,18 @@ ros2: $(ROS_VENV)/.installed
 ros2-or-skip:
 	@$(MAKE) --no-print-directory ros2 || echo "make ros2 failed: the ROS 2 tests (tests/ros2) will skip"
 
-test: install browser ros2-or-skip
+# most tests wait (leases, grace periods, step budgets, real-time trials): TEST_WORKERS xdist workers run
+# them side by side beyond the core count; loadgroup keeps each module-scoped session on one worker.
+# The ROS 2 set-up (downloads, a C++ build) runs meanwhile at low priority; tests/ros2 run after it.
+TEST_WORKERS ?= 4
+
+test: install browser
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
-	$(PY) -m pytest -q --durations=15
+	@{ nice -n 19 $(MAKE) --no-print-directory ros2-or-skip > $(VENV)/ros2-setup.log 2>&1; } & ros=$$!; \
+	$(PY) -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadgroup --ignore=tests/ros2; code=$$?; \
+	wait $$ros; tail -n 3 $(VENV)/ros2-setup.log; \
+	$(PY) -m pytest -q --durations=5 -n 2 tests/ros2 || code=1; exit $$code
 
 # the README's report and its screenshot: sessions of both domains, the 2016 reference's results
 report: install browser

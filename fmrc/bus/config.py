@@ -128,7 +128,23 @@ def tcp_host_port(ep: str) -> tuple[str, int] | None:
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
-    """A loopback endpoint on a port that is free now (for tests and private runs)."""
+    """A loopback endpoint on a port that is free now (for tests and private runs).
+
+    Drawn at random below Linux's ephemeral range (32768-60999): a port the kernel hands out for
+    port 0 is soon handed out again, to outgoing connections and to other processes drawing
+    endpoints at the same moment (parallel test workers), so such a port is often taken by the
+    time the router binds it."""
+    import random
+
+    draw = random.SystemRandom()
+    for _ in range(200):
+        port = draw.randrange(20000, 32768)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+            return f"tcp/{host}:{port}"
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return f"tcp/{host}:{s.getsockname()[1]}"

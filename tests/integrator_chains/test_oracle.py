@@ -94,6 +94,7 @@ def random_grid_case(rng, n, size=6):
     return y0, goals, obstacles, Y
 
 
+@pytest.mark.long
 @pytest.mark.parametrize("n,count", [(1, 300), (2, 300)])
 def test_oracle_equals_brute_force_on_integer_grids(n, count):
     rng = np.random.default_rng(100 + n)
@@ -281,8 +282,9 @@ def test_default_configuration_is_always_decided_and_fast():
     times = []
     for k in range(300):
         inst = generate_instance(conf, trial_rng(3, k))
-        t = time.perf_counter()
+        # this thread's CPU time: the oracle's own cost, not the waits of a machine busy with other tests
+        t = time.thread_time()
         answer = decide(inst)
-        times.append(time.perf_counter() - t)
+        times.append(time.thread_time() - t)
         assert not isinstance(answer, Unknown), answer
     assert np.percentile(times, 95) < 0.05
