@@ -418,10 +418,13 @@ def check_motion(instance: ProblemInstance, *, decision: float | None, times: np
                  inputs: np.ndarray, states: np.ndarray, realizable: bool | None = True,
                  spec: Spec | None = None, horizon: float | None = None, index: int | None = None,
                  start_ns: int = 0, tol: float = TOLERANCE,
-                 extra_violations: Sequence[Violation] = (), x0: np.ndarray | None = None) -> TrialCheck:
+                 extra_violations: Sequence[Violation] = (), x0: np.ndarray | None = None,
+                 commanded: np.ndarray | None = None) -> TrialCheck:
     """Check a motion given as arrays: ``times`` (N,) s after the start, ``inputs`` (N, n),
     ``states`` (N, nm) as in results rows.  ``horizon`` (default: last stamp, or the
-    decision) bounds the hold when there is no decision."""
+    decision) bounds the hold when there is no decision.  ``commanded`` (N, n): the controller's
+    inputs when ``inputs`` is what drove the plant, u + ξ (process noise): U bounds the commanded
+    input, the motion is the plant's."""
     n, m = instance.n, instance.m
     spec = spec or spec_of(instance)
     times = np.asarray(times, float).reshape(-1)
@@ -450,7 +453,8 @@ def check_motion(instance: ProblemInstance, *, decision: float | None, times: np
 
     # inputs outside U, merged over consecutive steps
     if instance.U is not None and len(times):
-        excess = instance.U.excess(inputs)  # input units: distance outside the farthest face of U
+        # input units: distance outside the farthest face of U
+        excess = instance.U.excess(inputs if commanded is None else commanded)
         bad = excess > tol
         starts = motion.T0[1:]
         k = 0
@@ -591,9 +595,31 @@ def check_trial(trial: Mapping[str, Any], index: int | None = None, *, spec: Spe
         horizon = float(duration) if isinstance(duration, (int, float)) else 0.0
     else:
         horizon = float(arr[-1, 0]) if len(arr) else decision
+    commanded = None
+    if realizable and "process_noise" in trial:
+        # rows record u + ξ (what drove the plant); U bounds the commanded u = row - ξ
+        xi = _noise_rows(trial.get("process_noise"), rows, n)
+        if xi is None or any(bad_rows.values()):
+            extra.append(Violation(MALFORMED, decision or 0.0, "process_noise"))
+        else:
+            commanded = arr[:, 1:1 + n] - xi
     return check_motion(instance, decision=decision, times=arr[:, 0], inputs=arr[:, 1:1 + n],
                         states=arr[:, 1 + n:], realizable=realizable, spec=spec, horizon=horizon,
-                        index=index, start_ns=start_ns, tol=tol, extra_violations=extra)
+                        index=index, start_ns=start_ns, tol=tol, extra_violations=extra, commanded=commanded)
+
+
+def _noise_rows(noise: Any, rows: list, n: int) -> np.ndarray | None:
+    """The ξ of each trajectory row (rows ``[sec, nsec, ξ (n)]`` with the same stamps), or None."""
+    if isinstance(noise, Trajectory):
+        noise = list(noise)
+    if not isinstance(noise, list) or len(noise) != len(rows):
+        return None
+    out = []
+    for row, trow in zip(noise, rows):
+        if not (isinstance(row, list) and len(row) == 2 + n and row[:2] == trow[:2] and all(_finite(v) for v in row[2:])):
+            return None
+        out.append(row[2:])
+    return np.array(out, dtype=float).reshape(len(out), n)
 
 
 def check_results(data: Mapping[str, Any]) -> list[TrialCheck]:

@@ -5,6 +5,10 @@ for m >= 2.  Under a held input the chain's solution is a polynomial in time, so
 the discrete system is exact: per axis, x_i(t+dt) = sum_{k>=i} dt^(k-i)/(k-i)! x_k(t)
 + dt^(m-i)/(m-i)! u.  Axes are independent, so the state is stepped as an (m, n)
 array instead of multiplying an (nm x nm) matrix.
+
+Process noise (rules (5)): a disturbance ξ held over the period like u enters where u does,
+ẋ = A x + B (u + ξ), so its exact ZOH step is the same map with u + ξ (checked against expm of
+the augmented matrix [[A, B, B], [0, 0, 0], [0, 0, 0]] in tests/integrator_chains/test_noise.py).
 """
 
 from __future__ import annotations
@@ -36,6 +40,19 @@ def continuous_matrices(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     bc = np.zeros((m, 1))
     bc[-1, 0] = 1.0
     return np.kron(Ac, np.eye(n)), np.kron(bc, np.eye(n))
+
+
+def block_matrices(m: int, dt: float, M: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One axis over M periods: (A^M, b_M, G) with the state after M steps A^M x + b_M u for an
+    input u held over all M, and G[:, l] the effect of a disturbance held over period l alone."""
+    A, b = chain_matrices(m, dt)
+    cols, AM = [b], np.eye(m)
+    for _ in range(M - 1):
+        cols.append(A @ cols[-1])
+    for _ in range(M):
+        AM = A @ AM
+    G = np.column_stack(cols[::-1])  # column l: A^(M-1-l) b
+    return AM, G.sum(axis=1), G
 
 
 class Chain:

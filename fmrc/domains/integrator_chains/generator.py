@@ -41,3 +41,24 @@ def generate_instance(conf: TrialsConfig, rng: np.random.Generator) -> ProblemIn
 def draw_duration(conf: TrialsConfig, rng: np.random.Generator) -> int:
     """Hidden trial duration in whole seconds, uniform in duration_bounds."""
     return int(rng.integers(conf.duration_bounds[0], conf.duration_bounds[1], endpoint=True))
+
+
+def draw_noise(conf: TrialsConfig, n: int, m: int, rng: np.random.Generator) -> dict | None:
+    """The instance's ``noise`` key drawn from the trials configuration's ``process_noise`` and
+    ``sensor_noise`` (a box of half-width r, or independent components of deviation σ, per trial);
+    None when neither is given."""
+    if conf.process_noise is None and conf.sensor_noise is None:
+        return None
+    out = {}
+    for name, bounds, dim in (("process", conf.process_noise, n), ("sensor", conf.sensor_noise, n * m)):
+        kind = getattr(bounds, "radius_bounds", None), getattr(bounds, "std_bounds", None)
+        if kind[0] is not None:
+            r = float(rng.uniform(*kind[0]))
+            box = Polytope.box(np.full(dim, -r), np.full(dim, r)).to_json()
+            out[name] = {"kind": "bounded", **box, "signal": bounds.signal}
+        elif kind[1] is not None:
+            sigma = float(rng.uniform(*kind[1]))
+            out[name] = {"kind": "gaussian", "cov": (sigma**2 * np.eye(dim)).tolist()}
+        else:
+            out[name] = {"kind": "none"}
+    return out

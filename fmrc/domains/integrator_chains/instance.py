@@ -37,7 +37,7 @@ class ProblemInstance:
     Y: Polytope | None
     U: Polytope | None
     period: float
-    extra: dict[str, Any] = field(default_factory=dict)  # fmrc's optional keys (only "spec")
+    extra: dict[str, Any] = field(default_factory=dict)  # fmrc's optional keys ("spec", "noise")
 
     @property
     def n(self) -> int:
@@ -95,9 +95,86 @@ class RegionFile(PolytopeFile, forbid_unknown_fields=True):
     label: Annotated[str, Meta(description="the atomic proposition published while the output is inside")]
 
 
+# -- noise (rules (5)-(6)): optional, version-0 readers ignore the key ---------------------
+class NoNoise(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag="none", tag_field="kind"):
+    """No disturbance (the same as leaving the key out)."""
+
+
+class BoundedNoise(PolytopeFile, forbid_unknown_fields=True, tag="bounded", tag_field="kind"):
+    """A disturbance in the polytope {w : H w <= K} (a box or any polytope), held over each period."""
+
+    signal: Annotated[Literal["random", "adversarial"], Meta(description=(
+        "random: uniform within the set (seeded); adversarial: the vertex opposing the input "
+        "(process) or the motion (sensor), ties broken by the seeded stream"))] = "random"
+
+
+class GaussianNoise(msgspec.Struct, forbid_unknown_fields=True, tag="gaussian", tag_field="kind"):
+    """A zero-mean Gaussian disturbance with covariance ``cov`` (seeded), drawn anew and held each period."""
+
+    cov: Annotated[list[list[float]], Meta(description="covariance matrix (symmetric, positive semidefinite)")]
+
+
+NoiseModel = NoNoise | BoundedNoise | GaussianNoise
+
+
+class NoiseFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """ξ on the input (dimension n) and η on the published state (dimension n·m: every component of
+    the ``state`` key, so the output x[0:n] carries y + η[0:n]).  Seeds are not part of the
+    instance (the controller must not predict the noise): the runner records them per trial."""
+
+    process: Annotated[NoiseModel, Meta(description="ξ, added to the input: the plant is driven by u + ξ")] = NoNoise()
+    sensor: Annotated[NoiseModel, Meta(description="η, added to every component of the published state")] = NoNoise()
+
+    def check(self, n: int, m: int) -> None:
+        for name, model, dim in (("process", self.process, n), ("sensor", self.sensor, n * m)):
+            where = f"noise.{name}"
+            if isinstance(model, BoundedNoise):
+                poly = model.polytope(where)
+                if poly.dim != dim:
+                    raise ConfigError(f"{where}: H has {poly.dim} columns, expected {dim}")
+                if not np.all(np.isfinite(poly.H)) or not np.all(np.isfinite(poly.K)) or poly.box_bounds() is None \
+                        and not _bounded(poly):
+                    raise ConfigError(f"{where}: the set must be a bounded polytope of finite numbers")
+            elif isinstance(model, GaussianNoise):
+                cov = np.asarray(model.cov, dtype=float) if model.cov and len({len(r) for r in model.cov}) == 1 else None
+                if cov is None or cov.shape != (dim, dim) or not np.all(np.isfinite(cov)):
+                    raise ConfigError(f"{where}.cov: expected a {dim}x{dim} matrix of finite numbers")
+                if not np.allclose(cov, cov.T) or np.min(np.linalg.eigvalsh(cov)) < -1e-12 * max(1.0, np.abs(cov).max()):
+                    raise ConfigError(f"{where}.cov: expected a symmetric positive semidefinite matrix")
+
+    @property
+    def active(self) -> bool:
+        return not (isinstance(self.process, NoNoise) and isinstance(self.sensor, NoNoise))
+
+
+def _bounded(poly: Polytope) -> bool:
+    from scipy.optimize import linprog
+
+    for j in range(poly.dim):
+        for sign in (1.0, -1.0):
+            c = np.zeros(poly.dim)
+            c[j] = sign
+            res = linprog(c, A_ub=poly.H, b_ub=poly.K, bounds=[(None, None)] * poly.dim, method="highs")
+            if res.status != 0:
+                return False
+    return True
+
+
+def noise_of(instance: ProblemInstance) -> NoiseFile | None:
+    """The instance's noise, or None when it has none (key absent, or both parts ``none``)."""
+    raw = instance.extra.get(NOISE_KEY)
+    if raw is None:
+        return None
+    noise = decode(raw, NoiseFile, "noise")
+    return noise if noise.active else None
+
+
+NOISE_KEY = "noise"
+
+
 class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """A version-0 problem instance; ``spec`` is fmrc's optional key (spec.py) that
-    version-0 readers ignore."""
+    """A version-0 problem instance; ``spec`` (spec.py) and ``noise`` are fmrc's optional keys
+    that version-0 readers ignore."""
 
     version: Annotated[Literal[0], Meta(description="format version")] = 0
     Xinit: Annotated[list[float], Meta(min_length=1, description=(
@@ -108,6 +185,7 @@ class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     U: Annotated[PolytopeFile | None, Meta(description="the input space")] = None
     period: Annotated[float, Meta(gt=0, description="period (s) of the input")]
     spec: Annotated[dict[str, Any] | None, Meta(description="task form (8) and its deadlines; absent: form (7)")] = None
+    noise: Annotated[NoiseFile | None, Meta(description="process and sensor noise (rules (5)-(6)); absent: none")] = None
 
     def __post_init__(self) -> None:
         self.instance()  # dimensions agree
@@ -119,6 +197,8 @@ class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         U = None if self.U is None else self.U.polytope("U")
         xinit = np.array(self.Xinit, dtype=float)
         extra = {} if self.spec is None else {"spec": self.spec}
+        if self.noise is not None:
+            extra[NOISE_KEY] = dump(self.noise)
         inst = ProblemInstance(xinit, goals, obstacles, Y, U, float(self.period), extra)
         try:
             n = inst.n
@@ -132,6 +212,8 @@ class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         for name, p in (("Y", Y), ("U", U)):
             if p is not None and p.dim != n:
                 raise ConfigError(f"{name} has dimension {p.dim}, expected n={n}")
+        if self.noise is not None:
+            self.noise.check(n, inst.m)
         return inst
 
 
@@ -143,6 +225,22 @@ def _bound(type_: type, description: str, **limits: Any) -> Any:
 
 Ratio = Annotated[float, Meta(ge=0, le=1)]
 Radius = Annotated[float, Meta(gt=0)]
+
+
+class BoundedNoiseBounds(msgspec.Struct, forbid_unknown_fields=True, tag="bounded", tag_field="kind"):
+    """A box [-r, r] on every component, r uniform in ``radius_bounds`` per trial."""
+
+    radius_bounds: _bound(float, "[low, high] of the box's half-width r", ge=0)
+    signal: Annotated[Literal["random", "adversarial"], Meta(description="as in the instance's noise")] = "random"
+
+
+class GaussianNoiseBounds(msgspec.Struct, forbid_unknown_fields=True, tag="gaussian", tag_field="kind"):
+    """Independent components of standard deviation σ, σ uniform in ``std_bounds`` per trial."""
+
+    std_bounds: _bound(float, "[low, high] of the standard deviation σ", ge=0)
+
+
+NoiseBounds = NoNoise | BoundedNoiseBounds | GaussianNoiseBounds
 
 
 class TrialsConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -176,12 +274,22 @@ class TrialsConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         "with unrealizable_ratio: fraction of the realizable ones built hard"))] = 0.5
     max_execution_time: Annotated[float, Meta(gt=0, description=(
         "cap (s) on the minimum execution time a controller may declare; absent: the runner's default, 3600 s"))] | None = None
+    process_noise: Annotated[NoiseBounds, Meta(description=(
+        "ξ on the input, drawn per trial into the instance's noise.process; absent: none"))] | None = None
+    sensor_noise: Annotated[NoiseBounds, Meta(description=(
+        "η on every component of the published state, drawn per trial into noise.sensor; absent: none"))] | None = None
 
     def __post_init__(self) -> None:
         for f in msgspec.structs.fields(self):
             value = getattr(self, f.name)
             if f.name.endswith("_bounds") and value is not None and value[0] > value[1]:
                 raise ConfigError(f"{f.name}: low {value[0]} is above high {value[1]}")
+        for name in ("process_noise", "sensor_noise"):
+            b = getattr(self, name)
+            for key in ("radius_bounds", "std_bounds"):
+                value = getattr(b, key, None)
+                if value is not None and value[0] > value[1]:
+                    raise ConfigError(f"{name}.{key}: low {value[0]} is above high {value[1]}")
         # the reference writes Y and U as [r]; the numeric attribute is r
         self.Y, self.U = (v[0] if isinstance(v, list) else float(v) for v in (self.Y, self.U))
 

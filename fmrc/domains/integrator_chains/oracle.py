@@ -77,11 +77,28 @@ maximises displacement).  Realizable when the witness polyline, flown
 segment by segment with the rest-to-rest profile above (w rounded up to a
 multiple of the period, decision at t = 0), reaches every goal by its deadline
 in earliest-deadline order; the slack left is reported.  Otherwise Unknown.
+
+Noise (rules (5)-(6), the instance's ``noise`` key): robust realizability
+-------------------------------------------------------------------------
+"Realizable" then means: one controller, acting on the measured state, satisfies the spec for
+EVERY admissible ξ and η.  The oracle answers (``_decide_noisy``; docs/integrator_chains.md
+gives the argument in full):
+
+* Unrealizable only for reasons that hold whatever the disturbance: the start and goal reasons
+  (y is continuous whatever drives it) and, for form (8), the deadline bound computed with U
+  enlarged by ξ's bounding box (u + ξ can push no harder than that).
+* Realizable when, for a tube of ``robust.tubes`` (bounded noise only), the TIGHTENED noiseless
+  instance (Y and goals shrunk by the margin E, obstacles grown by E, U shrunk by the correction
+  C) is Realizable: its witness, flown nominally and tracked by the tube's feedback, keeps the
+  true output within E of the nominal one at every instant.  The answer carries the tube.
+* Unknown otherwise, and always on the realizable side for Gaussian noise (unbounded: no
+  margin holds surely).  It never guesses.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from math import comb, factorial
 
 import msgspec
@@ -91,8 +108,9 @@ from scipy.optimize import linprog
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
-from .instance import ProblemInstance
+from .instance import NOISE_KEY, ProblemInstance, noise_of
 from .polytope import TOLERANCE, Polytope
+from .robust import Tube, is_bounded, noise_bounds, tubes
 from .spec import Spec, spec_of
 
 MAX_CELLS = 4_000_000
@@ -134,6 +152,7 @@ class Reason(msgspec.Struct, frozen=True):
 class Realizable(msgspec.Struct, frozen=True, tag="realizable"):
     witness: Witness
     method: str
+    tube: Tube | None = None  # noisy instances: the witness is of the instance tightened by this tube
 
 
 class Unrealizable(msgspec.Struct, frozen=True, tag="unrealizable"):
@@ -227,6 +246,12 @@ def verify_witness(instance: ProblemInstance, witness: Witness, tol: float = TOL
 def decide(instance: ProblemInstance, spec: Spec | None = None, *, max_cells: int = MAX_CELLS,
            tol: float = TOLERANCE) -> Answer:
     spec = spec or spec_of(instance)
+    if noise_of(instance) is not None:
+        return _decide_noisy(instance, spec, max_cells, tol)
+    return _decide_nominal(instance, spec, max_cells, tol)
+
+
+def _decide_nominal(instance: ProblemInstance, spec: Spec, max_cells: int, tol: float) -> Answer:
     n = instance.n
     y0 = instance.Xinit[:n]
     if instance.Y is not None and not instance.Y.contains(y0, tol):
@@ -258,6 +283,72 @@ def decide(instance: ProblemInstance, spec: Spec | None = None, *, max_cells: in
     if spec.form == 8:
         return _timed(instance, spec, answer)
     return answer
+
+
+# -- noise: robust realizability ---------------------------------------------------------
+def without_noise(instance: ProblemInstance) -> ProblemInstance:
+    return replace(instance, extra={k: v for k, v in instance.extra.items() if k != NOISE_KEY})
+
+
+def tightened(instance: ProblemInstance, tube: Tube) -> ProblemInstance | None:
+    """The noiseless instance whose nominal motions the tube keeps safe: Y and goals eroded by
+    the box of half-widths E (exact: h·y + |h|·E <= k), obstacles grown by it (a superset of the
+    Minkowski sum, exact for boxes), U a box shrunk by C.  None when U is not a box."""
+    E, C = np.asarray(tube.margin), np.asarray(tube.correction)
+    ub = _u_bounds(instance)
+    if ub is None:
+        return None
+
+    def grow(p: Polytope, sign: float) -> Polytope:
+        return Polytope(p.H, p.K + sign * (np.abs(p.H) @ E))
+
+    U = Polytope.box(ub[0] + C, ub[1] - C)
+    Y = None if instance.Y is None else grow(instance.Y, -1.0)
+    goals = [replace(g, poly=grow(g.poly, -1.0)) for g in instance.goals]
+    obstacles = [replace(o, poly=grow(o.poly, 1.0)) for o in instance.obstacles]
+    return replace(without_noise(instance), goals=goals, obstacles=obstacles, Y=Y, U=U)
+
+
+def _decide_noisy(instance: ProblemInstance, spec: Spec, max_cells: int, tol: float) -> Answer:
+    n, m = instance.n, instance.m
+    noise = noise_of(instance)
+    nominal = without_noise(instance)
+    base = _decide_nominal(nominal, spec, max_cells, tol)
+    if isinstance(base, Unrealizable) and base.reason.kind != DEADLINE_TOO_SHORT:
+        return Unrealizable(base.reason, base.method + " (holds under any disturbance)")
+    if spec.form == 8 and not np.any(instance.Xinit[n:]):
+        bounds = noise_bounds(noise, n, m)
+        ub = _u_bounds(instance)
+        if bounds is not None and ub is not None:  # u + ξ can push no harder than U grown by ξ's box
+            r_xi = bounds[0]
+            relaxed = replace(nominal, U=Polytope.box(ub[0] - r_xi, ub[1] + r_xi))
+            lb = _deadline_lower_bounds(relaxed, spec)
+            if lb is not None:
+                return Unrealizable(lb.reason, "deadline bound with U grown by the process noise")
+    if not is_bounded(noise):
+        return Unknown("stochastic (Gaussian) noise is unbounded: no margin holds surely")
+    if isinstance(base, Unknown):
+        return Unknown(f"the noiseless instance is already undecided ({base.why})")
+    for t in robust_tubes(instance):
+        tight = tightened(instance, t)
+        if tight is None:
+            return Unknown("robust realizability needs a box U")
+        answer = _decide_nominal(tight, spec, max_cells, tol)
+        if isinstance(answer, Realizable):
+            return Realizable(answer.witness, f"{answer.method} on the instance tightened by a tube of block "
+                                              f"{t.block} (margin {max(t.margin):.3g})", t)
+    return Unknown("no error tube leaves a tightened instance the noiseless oracle proves realizable")
+
+
+def robust_tubes(instance: ProblemInstance, sigmas: float | None = None) -> list[Tube]:
+    """The tubes that fit U for the instance's noise (narrowest margin first); [] when U is not a
+    box or the noise is unbounded (and ``sigmas`` is None)."""
+    noise = noise_of(instance)
+    ub = _u_bounds(instance)
+    bounds = None if noise is None else noise_bounds(noise, instance.n, instance.m, sigmas)
+    if bounds is None or ub is None or np.any(instance.Xinit[instance.n:]):
+        return []
+    return tubes(instance.m, instance.period, np.minimum(-ub[0], ub[1]), *bounds)
 
 
 def _dynamics_ok(instance: ProblemInstance) -> str | None:

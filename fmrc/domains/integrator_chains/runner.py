@@ -35,9 +35,10 @@ from ...events import IN_TRIAL, Event, Log, Phase, Publish, TrialDone, tally, ti
 from ...msgs import ORGANISER_MODES, Header, LabelStamped, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import Chain
-from .instance import ProblemInstance, TrialsConfig
+from .instance import NOISE_KEY, ProblemInstance, TrialsConfig, noise_of
 from .labeler import Labeler
 from .messages import Vector, VectorStamped
+from .noise import TrialNoise, noise_seeds
 from .protocol import INSTANCE, LABELS, MODE, ORGANISER_MODE, STATE
 
 # a declared minimum execution time lengthens a trial to at most this (s) unless the trials
@@ -97,6 +98,9 @@ class _Trial:
     controller: str | None = None  # the START sender (None: anonymous)
     first_start_ns: int | None = None  # the first START of this instance (kept across RESTARTs)
     restarts: int = 0  # earlier attempts of this instance that ended by RESTART
+    noise: TrialNoise | None = None  # the instance's ξ and η streams (None: noiseless)
+    disturbance: Trajectory = field(default_factory=Trajectory)  # ξ held over each step
+    measured: Trajectory = field(default_factory=Trajectory)  # the published (measured) states
 
     @property
     def period_ns(self) -> int:
@@ -158,6 +162,10 @@ class DynamaestroCore:
         if same is not None:
             self.trial.first_start_ns = same.first_start_ns
             self.trial.restarts = same.restarts + 1
+        noise = noise_of(inst)
+        if noise is not None:  # a RESTART replays the same noise streams (the same recorded seeds)
+            seeds = extra.setdefault("noise_seeds", noise_seeds(0, number))
+            self.trial.noise = TrialNoise(noise, inst.n, inst.m, seeds)
         self.phase = Phase.READY
 
     def begin(self, now_ns: int) -> list[Event]:
@@ -165,8 +173,14 @@ class DynamaestroCore:
         return []
 
     def _state_events(self, stamp_ns: int, x: np.ndarray) -> list[Event]:
+        """Publish the state (with η when the instance has sensor noise) and its labels: the
+        controller sees only the measurement; the true state is recorded in ``trajectory``."""
         header = Header(Time.from_ns(stamp_ns))
         t = self.trial
+        if t.noise is not None:
+            x = x + t.noise.sensor(x)
+            stamp = header.stamp
+            t.measured.append(stamp.sec, stamp.nanosec, x)
         return [
             Publish(STATE, VectorStamped(header, Vector(x.tolist()))),
             Publish(LABELS, LabelStamped(header, t.labeler.labels(x))),
@@ -438,21 +452,25 @@ class DynamaestroCore:
         outside = U is not None and not U.contains(u)
         applied = {InputPolicy.APPLY: u, InputPolicy.CLIP: U.pull_inside(u),
                    InputPolicy.ZERO: np.zeros(n)}[self.input_policy] if outside else u
+        # the plant is driven by u + ξ, ξ held over the period like u (exact ZOH: dynamics.py)
+        xi = t.noise.process(applied) if t.noise is not None and t.noise.has_process else None
         with np.errstate(over="ignore", invalid="ignore"):
-            x_next = t.chain.step(t.x, applied)
+            x_next = t.chain.step(t.x, applied if xi is None else applied + xi)
         if not (np.all(np.isfinite(x_next)) and np.max(np.abs(x_next), initial=0.0) <= STATE_BOUND):
             events += self.reject(stamp_ns, "state_overflow", f"input {applied.tolist()} would take the state "
                                                               f"beyond ±{STATE_BOUND:g}; zero input held instead")
             applied = np.zeros(n)
-            x_next = t.chain.step(t.x, applied)
+            x_next = t.chain.step(t.x, applied if xi is None else applied + xi)
         if outside:
             events += self._violation(t, stamp_ns, "input_outside_U", u, applied)
-        u = applied
+        u = applied if xi is None else applied + xi  # the trajectory records what drove the plant
         t.x = x_next
         t.steps = k
         t.last_state_ns = stamp_ns
         stamp = Time.from_ns(stamp_ns)
         t.rows.append(stamp.sec, stamp.nanosec, np.concatenate([u, t.x]))
+        if xi is not None:
+            t.disturbance.append(stamp.sec, stamp.nanosec, xi)
         if actual_ns is not None:
             t.lateness_ns.append(actual_ns - stamp_ns)
         t.last_wall_ns = actual_ns if actual_ns is not None else wall_ns
@@ -484,6 +502,10 @@ class DynamaestroCore:
             rec["realizable"] = t.realizable
             if t.realizable:
                 rec["trajectory"] = t.rows
+                if t.noise is not None:
+                    if t.noise.has_process:
+                        rec["process_noise"] = t.disturbance
+                    rec["measured"] = t.measured
         rec.update(t.extra)
         rec["instance_number"] = t.number
         rec["clock"] = self.clock
@@ -524,9 +546,13 @@ def generated_source(conf: TrialsConfig, seed: int) -> TrialSource:
     unrealizable constructions included, recorded as ``known_realizable`` and
     ``known_kind``; ``spec_forms`` / ``deadline_bounds`` / ... give form (8)
     deadlines (see spec.py).  The spec is drawn from its own stream, so adding
-    deadlines does not change the instances of a seed.
+    deadlines does not change the instances of a seed.  ``process_noise`` / ``sensor_noise`` draw
+    the instance's ``noise`` key from a fourth stream, and the seeds of the trial's noise streams
+    are recorded (``noise_seeds``).
     """
-    from .generator import draw_duration, generate_instance, trial_rng
+    from dataclasses import replace
+
+    from .generator import draw_duration, draw_noise, generate_instance, trial_rng
     from .hardcases import generate_known
     from .spec import SpecConfig, draw_spec, with_spec
 
@@ -546,8 +572,13 @@ def generated_source(conf: TrialsConfig, seed: int) -> TrialSource:
         spec_rng = np.random.default_rng(np.random.SeedSequence([seed, k, 1]))
         spec = draw_spec(spec_conf, inst, spec_rng)
         inst = with_spec(inst, spec)
-        if ratio is not None and spec.form == 8:
-            # the construction's answer is for form (7); deadlines can only make it harder
+        noise = draw_noise(conf, inst.n, inst.m, np.random.default_rng(np.random.SeedSequence([seed, k, 4])))
+        if noise is not None:
+            inst = replace(inst, extra={**inst.extra, NOISE_KEY: noise})
+            extra["noise_seeds"] = noise_seeds(seed, k)
+        if ratio is not None and (spec.form == 8 or noise_of(inst) is not None):
+            # the construction's answer is for form (7) without noise; deadlines and noise can only
+            # make it harder: the (robust) oracle says what is known
             from .oracle import Realizable, Unrealizable, decide
 
             answer = decide(inst, spec)
@@ -566,6 +597,10 @@ def listed_source(instances: list[ProblemInstance], conf: TrialsConfig, seed: in
     from .generator import draw_duration, trial_rng
 
     def draw(k: int) -> tuple[ProblemInstance, int, dict]:
-        return instances[k % len(instances)], draw_duration(conf, trial_rng(seed, k)), {"seed": seed}
+        inst = instances[k % len(instances)]
+        extra: dict[str, Any] = {"seed": seed}
+        if noise_of(inst) is not None:
+            extra["noise_seeds"] = noise_seeds(seed, k)
+        return inst, draw_duration(conf, trial_rng(seed, k)), extra
 
     return TrialSource(draw)
