@@ -132,8 +132,7 @@ class NoiseFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
                 poly = model.polytope(where)
                 if poly.dim != dim:
                     raise ConfigError(f"{where}: H has {poly.dim} columns, expected {dim}")
-                if not np.all(np.isfinite(poly.H)) or not np.all(np.isfinite(poly.K)) or poly.box_bounds() is None \
-                        and not _bounded(poly):
+                if not (np.all(np.isfinite(poly.H)) and np.all(np.isfinite(poly.K)) and _bounded(poly)):
                     raise ConfigError(f"{where}: the set must be a bounded polytope of finite numbers")
             elif isinstance(model, GaussianNoise):
                 cov = np.asarray(model.cov, dtype=float) if model.cov and len({len(r) for r in model.cov}) == 1 else None
@@ -148,7 +147,12 @@ class NoiseFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 def _bounded(poly: Polytope) -> bool:
+    """Nonempty and bounded (a box by its bounds, any other polytope by 2·dim LPs)."""
     from scipy.optimize import linprog
+
+    box = poly.box_bounds()
+    if box is not None:
+        return bool(np.all(np.isfinite(box[0])) and np.all(np.isfinite(box[1])) and np.all(box[0] <= box[1]))
 
     for j in range(poly.dim):
         for sign in (1.0, -1.0):

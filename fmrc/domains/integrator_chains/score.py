@@ -89,6 +89,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import statistics
 import typing
 from collections.abc import Iterable, Mapping, Sequence
@@ -100,8 +101,9 @@ from msgspec import Meta
 
 from ...config import ConfigError, dump, load_as_dict
 from . import checker as ck
-from .instance import ProblemInstance
+from .instance import ProblemInstance, noise_of
 from .oracle import Answer, Unrealizable, decide, is_realizable
+from .robust import is_stochastic
 from .spec import spec_of
 
 DOMAIN = "integrator_chains"
@@ -212,6 +214,7 @@ class TrialOutcome(msgspec.Struct):
     attempts: list[int] = []  # results-file indices of every attempt of this trial (restarts), the scored last
     end_reason: str | None = None
     max_state_mismatch: float = 0.0
+    noise: str | None = None  # "bounded" or "stochastic" when the instance has noise
 
 
 class ControllerRow(msgspec.Struct):
@@ -223,6 +226,32 @@ class ControllerRow(msgspec.Struct):
     score_weighted: float
     median_decision_time: float | None
     decision_time_by_size: dict[str, float]  # "n=2,m=3" -> median decision time of correct answers
+    # per noise kind ("bounded", "stochastic"): trials declared realizable, satisfied, rate, Wilson 95 % interval
+    satisfaction_under_noise: dict[str, dict] = {}
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95 % by default); (0, 1) for no trials."""
+    if trials <= 0:
+        return 0.0, 1.0
+    p = successes / trials
+    denom = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def satisfaction_rate(satisfied: int, attempted: int) -> dict:
+    lo, hi = wilson_interval(satisfied, attempted)
+    return {"attempted": attempted, "satisfied": satisfied,
+            "rate": satisfied / attempted if attempted else None, "wilson95": [lo, hi]}
+
+
+def noise_kind(instance: ProblemInstance) -> str | None:
+    noise = noise_of(instance)
+    if noise is None:
+        return None
+    return "stochastic" if is_stochastic(noise) else "bounded"
 
 
 class TeamRow(msgspec.Struct):
@@ -312,7 +341,8 @@ def score_trial(trial: Mapping[str, Any], rules: Mapping[str, Any], *, team: str
     return TrialOutcome(team, controller, source, index, n, m, len(inst.goals), len(inst.obstacles), category,
                         reasons, check.realizable if check.answered else None, truth, correct, t,
                         float(s16), float(sw), check.cycles.count, check.cycles.shortest, check.cycles.longest,
-                        check.violations_json(), list(attempts) or [index], end_reason, check.max_state_mismatch)
+                        check.violations_json(), list(attempts) or [index], end_reason, check.max_state_mismatch,
+                        noise_kind(inst))
 
 
 # -- files, tables, leaderboard -------------------------------------------------------------
@@ -409,10 +439,15 @@ def build_report(trials: list[TrialOutcome], rules: Mapping[str, Any]) -> Report
         for t in good:
             by_size.setdefault(f"n={t.n},m={t.m}", []).append(t.decision_time or 0.0)
         times = [t.decision_time for t in mine if t.decision_time is not None]
+        noisy = {}
+        for kind in ("bounded", "stochastic"):
+            tried = [t for t in mine if t.noise == kind and t.declared]
+            if tried:
+                noisy[kind] = satisfaction_rate(sum(t.category == "satisfied" for t in tried), len(tried))
         rows.append(ControllerRow(team, controller, len(mine), counts,
                                   sum(t.score_2016 for t in mine), sum(t.score_weighted for t in mine),
                                   statistics.median(times) if times else None,
-                                  {k: statistics.median(v) for k, v in sorted(by_size.items())}))
+                                  {k: statistics.median(v) for k, v in sorted(by_size.items())}, noisy))
     key = (lambda r: r.score_2016) if primary == "organisers_2016" else (lambda r: r.score_weighted)
     rows.sort(key=lambda r: (-key(r), r.team, r.controller))
     teams: list[TeamRow] = []
@@ -442,6 +477,12 @@ def render_table(report: Report, trials: bool = False) -> str:
                      f"{r.score_2016:.3f}", f"{r.score_weighted:.3f}",
                      "-" if r.median_decision_time is None else f"{r.median_decision_time:.4f}")
     console.print(ctab)
+    for r in report.controllers:
+        for kind, rate in r.satisfaction_under_noise.items():
+            lo, hi = rate["wilson95"]
+            console.print(f"{r.team}/{r.controller}, {kind} noise: {rate['satisfied']}/{rate['attempted']} attempted "
+                          f"trials satisfied = {100 * rate['rate']:.1f} % (95 % Wilson interval "
+                          f"{100 * lo:.1f}-{100 * hi:.1f} %)")
     ltab = Table(title="leaderboard (a team scores its best controller)", box=box.ASCII)
     for col in ("rank", "team", "best controller", "score"):
         ltab.add_column(col)

@@ -67,7 +67,33 @@ def summary(data: dict[str, Any], per_trial: bool) -> str:
             lines.append(f"\tdiscrete length of trajectory: {len(traj)}" if traj else "\tno trajectory included.")
             if "end_reason" in t:
                 lines.append(f"\tend: {t['end_reason']}")
+            if "noise_seeds" in t:
+                lines.append(f"\tnoise: {t['problem_instance'].get('noise')}, seeds {t['noise_seeds']}")
+    lines += noise_summary(data["trials"])
     return "\n".join(lines)
+
+
+def noise_summary(trials: list[dict]) -> list[str]:
+    """Per noise kind: the trials declared realizable that satisfy the spec (exact checker, on the
+    true output), with the 95 % Wilson interval of the rate; nothing when no trial has noise."""
+    from .checker import check_trial
+    from .score import noise_kind, satisfaction_rate
+
+    tally: dict[str, list[int]] = {}
+    for k, t in enumerate(trials):
+        kind = noise_kind(ProblemInstance.from_json(t["problem_instance"]))
+        if kind is None or t.get("realizable") is not True:
+            continue
+        counts = tally.setdefault(kind, [0, 0])
+        counts[0] += check_trial(t, k).satisfied
+        counts[1] += 1
+    out = []
+    for kind, (sat, tried) in tally.items():
+        rate = satisfaction_rate(sat, tried)
+        lo, hi = rate["wilson95"]
+        out.append(f"{kind} noise: {sat}/{tried} trials declared realizable satisfy the spec = "
+                   f"{100 * rate['rate']:.1f} % (95 % Wilson interval {100 * lo:.1f}-{100 * hi:.1f} %)")
+    return out
 
 
 def word(inst: ProblemInstance, trial: dict, modrep: bool) -> list[list[str]]:
