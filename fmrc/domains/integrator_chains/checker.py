@@ -26,6 +26,8 @@ the exact ZOH successor (the reference integrates with forward Euler) is still
 checked along what it recorded; the largest gap to the ZOH successor is
 reported as ``max_state_mismatch``.  Times in reports are seconds after the
 trial start (for a restarted trial: after the first start of its instance).
+With process noise the rows record u + ξ (what drove the plant) and the record's
+``process_noise`` rows give ξ: the motion is the rows', U bounds the commanded u = row − ξ.
 
 Results files are not trusted.  A trial is invalid (``TrialCheck.valid`` false;
 the scorer's category ``invalid``) when it holds an integrity violation:

@@ -122,8 +122,13 @@ class NoiseFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     the ``state`` key, so the output x[0:n] carries y + η[0:n]).  Seeds are not part of the
     instance (the controller must not predict the noise): the runner records them per trial."""
 
-    process: Annotated[NoiseModel, Meta(description="ξ, added to the input: the plant is driven by u + ξ")] = NoNoise()
-    sensor: Annotated[NoiseModel, Meta(description="η, added to every component of the published state")] = NoNoise()
+    process: Annotated[NoiseModel, Meta(description=(
+        "ξ (n components), added to the input: the plant is driven by u + ξ; one of "
+        '{"kind": "none"}, {"kind": "bounded", "H", "K", "signal": "random" or "adversarial"}, '
+        '{"kind": "gaussian", "cov"}'))] = NoNoise()
+    sensor: Annotated[NoiseModel, Meta(description=(
+        "η (n·m components, the state's interleaved order), added to every component of the published "
+        "state; the same three kinds"))] = NoNoise()
 
     def check(self, n: int, m: int) -> None:
         for name, model, dim in (("process", self.process, n), ("sensor", self.sensor, n * m)):
@@ -279,9 +284,13 @@ class TrialsConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     max_execution_time: Annotated[float, Meta(gt=0, description=(
         "cap (s) on the minimum execution time a controller may declare; absent: the runner's default, 3600 s"))] | None = None
     process_noise: Annotated[NoiseBounds, Meta(description=(
-        "ξ on the input, drawn per trial into the instance's noise.process; absent: none"))] | None = None
+        "ξ on the input, drawn per trial into the instance's noise.process: "
+        '{"kind": "bounded", "radius_bounds": [lo, hi], "signal": "random" or "adversarial"} (a box ±r, r uniform), '
+        '{"kind": "gaussian", "std_bounds": [lo, hi]} (independent components, σ uniform) or {"kind": "none"}; '
+        "absent: none"))] | None = None
     sensor_noise: Annotated[NoiseBounds, Meta(description=(
-        "η on every component of the published state, drawn per trial into noise.sensor; absent: none"))] | None = None
+        "η on every component of the published state, drawn per trial into noise.sensor; "
+        "the same forms as process_noise; absent: none"))] | None = None
 
     def __post_init__(self) -> None:
         for f in msgspec.structs.fields(self):
