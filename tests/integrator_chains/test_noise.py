@@ -24,6 +24,7 @@ from fmrc.domains.integrator_chains.protocol import STATE
 from fmrc.domains.integrator_chains.robust import tube
 from fmrc.domains.integrator_chains.runner import DynamaestroCore, TrialDone, generated_source, listed_source
 from fmrc.domains.integrator_chains.score import build_report, load_rules, score_trial, wilson_interval
+from fmrc.domains.integrator_chains.stat import summary
 from fmrc.events import Publish
 from fmrc.msgs import Header, Mode
 
@@ -232,6 +233,20 @@ def test_robust_verdicts_agree_with_a_brute_force_game_on_a_small_grid():
     assert tally["realizable"] >= 15 and tally["unrealizable"] >= 10, tally
 
 
+def test_gaussian_noise_is_never_proved_realizable_but_topological_reasons_still_hold():
+    gauss = {"process": {"kind": "gaussian", "cov": [[1e-8]]}}
+    free = {**instance_1d(-0.8, (0.5, 0.6), None, 0.0), "noise": gauss}
+    walled = {**instance_1d(-0.8, (0.5, 0.6), (0.0, 0.2), 0.0), "noise": gauss}
+    assert isinstance(decide(ProblemInstance.from_json({k: v for k, v in free.items() if k != "noise"})), Realizable)
+    assert "Gaussian" in decide(ProblemInstance.from_json(free)).why
+    assert decide(ProblemInstance.from_json(walled)).reason.kind == "goal_disconnected"
+    policy = ReferencePolicy(stochastic="abstain")
+    assert policy.decide(ProblemInstance.from_json(free)) is None
+    attempt = ReferencePolicy()
+    assert attempt.decide(ProblemInstance.from_json(free)) is True
+    assert attempt.tracker.report["guarantee"].startswith("NOT guaranteed")
+
+
 def test_the_tube_bounds_every_adversarial_and_random_disturbance_between_samples():
     """The proved margin E holds for the tracked motion of a long flight, at a dense set of instants."""
     for m, r_xi, r_eta in ((1, 0.05, 0.002), (2, 0.02, 0.001), (3, 0.01, 0.0005)):
@@ -287,6 +302,7 @@ def test_a_noisy_session_over_the_bus_is_judged_on_the_true_output(tmp_path):
     assert outcome.noise == "stochastic" and outcome.category == "satisfied"
     row = build_report([outcome], load_rules(None)).controllers[0]
     assert row.satisfaction_under_noise["stochastic"]["attempted"] == 1
+    assert "stochastic noise: 1/1 trials declared realizable satisfy the spec = 100.0 %" in summary(load(results), True)
     # the same file under a listed source of the core: the instance keeps its noise
     core = DynamaestroCore(listed_source([ProblemInstance.from_json(inst)], TrialsConfig(), 3), 1)
     assert core.trial.extra["noise_seeds"] == trial["noise_seeds"]

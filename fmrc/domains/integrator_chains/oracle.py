@@ -110,7 +110,7 @@ from scipy.sparse.csgraph import breadth_first_order
 
 from .instance import NOISE_KEY, ProblemInstance, noise_of
 from .polytope import TOLERANCE, Polytope
-from .robust import Tube, is_bounded, noise_bounds, tubes
+from .robust import Tube, bounding_box, is_bounded, noise_bounds, tubes
 from .spec import Spec, spec_of
 
 MAX_CELLS = 4_000_000
@@ -644,7 +644,7 @@ def min_reach_time(instance: ProblemInstance, goal_poly: Polytope) -> float:
         return 0.0
     box = as_box(goal_poly)
     if box is None:
-        box = _bounding_box(goal_poly)
+        box = bounding_box(goal_poly)
     lo, hi = box
     y0 = instance.Xinit[:n]
     t = 0.0
@@ -659,22 +659,6 @@ def min_reach_time(instance: ProblemInstance, goal_poly: Polytope) -> float:
             return math.inf
         t = max(t, (factorial(m) * d / a) ** (1.0 / m))
     return t
-
-
-def _bounding_box(poly: Polytope) -> Box:
-    n = poly.dim
-    lo, hi = np.full(n, -math.inf), np.full(n, math.inf)
-    for j in range(n):
-        e = np.zeros(n)
-        e[j] = 1.0
-        for sign in (1.0, -1.0):
-            res = linprog(sign * e, A_ub=poly.H, b_ub=poly.K, bounds=[(None, None)] * n, method="highs")
-            if res.status == 0:
-                if sign > 0:
-                    lo[j] = res.fun
-                else:
-                    hi[j] = -res.fun
-    return lo, hi
 
 
 def _deadline_lower_bounds(instance: ProblemInstance, spec: Spec) -> Unrealizable | None:

@@ -104,6 +104,7 @@ def _half_widths(model, dim: int, sigmas: float | None) -> np.ndarray | None:
 
 
 def bounding_box(poly: Polytope) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis the polytope's extent (±inf where it is unbounded), by 2·dim linear programmes."""
     from scipy.optimize import linprog
 
     lo, hi = np.full(poly.dim, -np.inf), np.full(poly.dim, np.inf)
