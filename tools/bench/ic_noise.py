@@ -35,7 +35,7 @@ from common import decision_seconds, play_in_process  # noqa: E402
 from fmrc.controllers.integrator_chains.reference import ReferencePolicy  # noqa: E402
 from fmrc.domains.integrator_chains.checker import INPUT_OUTSIDE_U, OBSTACLE, OUTSIDE_Y, check_trial  # noqa: E402
 from fmrc.domains.integrator_chains.instance import TrialsConfig  # noqa: E402
-from fmrc.domains.integrator_chains.oracle import decide, is_realizable  # noqa: E402
+from fmrc.domains.integrator_chains.oracle import decide, is_realizable, without_noise  # noqa: E402
 from fmrc.domains.integrator_chains.runner import DynamaestroCore, generated_source  # noqa: E402
 from fmrc.domains.integrator_chains.score import wilson_interval  # noqa: E402
 
@@ -54,11 +54,13 @@ def noisy_conf(base: dict, r: float, sensor_ratio: float, kind: str, signal: str
 def run(conf: TrialsConfig, n: int, seed: int) -> dict:
     out = {"trials": n, "decisions": Counter(), "wrong": 0, "obstacle": 0, "outside_Y": 0, "input_U": 0,
            "realizable": 0, "satisfied": 0, "attempted": 0, "attempt_satisfied": 0, "decision_s": [],
-           "not_guaranteed": Counter(), "failures": []}
+           "not_guaranteed": Counter(), "failures": [], "unknown_nominal_realizable": 0}
     core = DynamaestroCore(generated_source(conf, seed), n, clock="realtime")
     for k in range(n):
         inst = core.trial.instance
         truth = is_realizable(decide(inst))
+        if truth is None and is_realizable(decide(without_noise(inst))):
+            out["unknown_nominal_realizable"] += 1
         policy = ReferencePolicy()
         record = play_in_process(core, policy)
         verdict = record.get("realizable")
@@ -100,7 +102,8 @@ def report(r_bound: float, r: dict, baseline_p50: float | None) -> float | None:
     sat, real = r["satisfied"], r["realizable"]
     lo, hi = wilson_interval(sat, real)
     print(f"== noise bound r = {r_bound:g}: {r['trials']} trials")
-    print(f"oracle: {truth_counts[True]} realizable, {truth_counts[False]} unrealizable, {truth_counts[None]} unknown; "
+    print(f"oracle: {truth_counts[True]} realizable, {truth_counts[False]} unrealizable, {truth_counts[None]} unknown "
+          f"({r['unknown_nominal_realizable']} of them realizable without noise); "
           f"controller: {declared[True]} realizable, {declared[False]} unrealizable, {declared[None]} abstained; "
           f"wrong decisions: {r['wrong']}")
     print(f"obstacle entries: {r['obstacle']}, Y exits: {r['outside_Y']}, inputs outside U: {r['input_U']} "
