@@ -16,7 +16,6 @@ period and held over it (the zero-order hold of the disturbance).
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linprog
 
 from .instance import BoundedNoise, GaussianNoise, NoiseFile, NoiseModel, NoNoise
 
@@ -86,6 +85,8 @@ class Signal:
 def _support_points(poly) -> np.ndarray:
     """Points of the polytope maximising ±e_j and every sign vector (its extreme points in those
     directions): the adversary's choices and the bounding box of a non-box set."""
+    from scipy.optimize import linprog  # only for non-box sets: the runner starts without scipy.optimize
+
     n = poly.dim
     dirs = [s * np.eye(n)[j] for j in range(n) for s in (1.0, -1.0)]
     if n <= 4:
