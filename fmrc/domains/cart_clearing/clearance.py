@@ -1,0 +1,270 @@
+"""Clearance geometry: minimum distances between the robot's parts and the obstacles (python-fcl).
+
+The robot's *parts* are rigid bodies that move with the arm: every link's collision
+geometry, the disc-shaped mount and, while one is held, the held object.  The
+*obstacles* are everything else the rules name: the cart, the bins, the objects
+still on the cart, the columns above cells the partner occupies, and the
+partner's body.  Every body is a list of primitives (box, sphere, cylinder,
+capsule) placed in its own frame; a body's pose is a position and a unit
+quaternion in pybullet's order ``(x, y, z, w)``.
+
+A query (`ClearanceScene.query`) returns the minimum distance over every
+part-obstacle pair, the pair attaining it, and every pair closer than the
+requested threshold (the clearance), each with its own minimum.  It is exact
+(fcl's narrow phase, GJK on the primitives) where it matters and cheap
+elsewhere: world-axis-aligned bounding boxes give a lower bound on every pair's
+distance, pairs are visited in the order of that bound, and the walk stops
+once the bound exceeds both the threshold and the best distance found, so no
+pair that could be closer than either is skipped.  Overlapping bodies have
+distance 0 (fcl reports -1 for penetration; depth is not computed).
+
+python-fcl is imported here only: the monitor and the reference controller use
+this module, the world (pybullet) does not.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import fcl
+import numpy as np
+
+PrimitiveKind = Literal["box", "sphere", "cylinder", "capsule"]
+Pose = tuple[Sequence[float], Sequence[float]]  # (position xyz, quaternion xyzw)
+
+IDENTITY: Pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class Primitive:
+    """One convex piece of a body, in the body's frame.
+
+    ``size``: box ``(x, y, z)`` full side lengths; sphere ``(radius,)``; cylinder and
+    capsule ``(radius, length)`` along the local z axis (a capsule's length excludes its caps)."""
+
+    kind: PrimitiveKind
+    size: tuple[float, ...]
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        expected = {"box": 3, "sphere": 1, "cylinder": 2, "capsule": 2}
+        if self.kind not in expected:
+            raise ValueError(f"primitive kind must be one of {sorted(expected)}, got {self.kind!r}")
+        size = tuple(float(v) for v in self.size)
+        if len(size) != expected[self.kind] or not all(math.isfinite(v) and v > 0 for v in size):
+            raise ValueError(f"a {self.kind} needs {expected[self.kind]} finite sizes > 0, got {self.size!r}")
+        object.__setattr__(self, "size", size)
+        object.__setattr__(self, "position", tuple(float(v) for v in self.position))
+        object.__setattr__(self, "orientation", _unit_quaternion(self.orientation))
+
+    def geometry(self) -> fcl.CollisionGeometry:
+        if self.kind == "box":
+            return fcl.Box(*self.size)
+        if self.kind == "sphere":
+            return fcl.Sphere(self.size[0])
+        if self.kind == "cylinder":
+            return fcl.Cylinder(*self.size)
+        return fcl.Capsule(*self.size)
+
+    def half_extents(self) -> np.ndarray:
+        """Half extents of the primitive's own-frame bounding box."""
+        if self.kind == "box":
+            return np.array(self.size) / 2
+        if self.kind == "sphere":
+            return np.full(3, self.size[0])
+        r, length = self.size
+        return np.array([r, r, length / 2 + (r if self.kind == "capsule" else 0.0)])
+
+
+def box(size: Sequence[float], position: Sequence[float] = (0.0, 0.0, 0.0),
+        orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> Primitive:
+    return Primitive("box", tuple(size), tuple(position), tuple(orientation))
+
+
+def sphere(radius: float, position: Sequence[float] = (0.0, 0.0, 0.0)) -> Primitive:
+    return Primitive("sphere", (radius,), tuple(position))
+
+
+def cylinder(radius: float, length: float, position: Sequence[float] = (0.0, 0.0, 0.0),
+             orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> Primitive:
+    return Primitive("cylinder", (radius, length), tuple(position), tuple(orientation))
+
+
+def capsule(radius: float, length: float, position: Sequence[float] = (0.0, 0.0, 0.0),
+            orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> Primitive:
+    return Primitive("capsule", (radius, length), tuple(position), tuple(orientation))
+
+
+def _unit_quaternion(q: Sequence[float]) -> tuple[float, float, float, float]:
+    a = np.asarray(q, dtype=float).reshape(-1)
+    n = float(np.linalg.norm(a)) if a.size == 4 else 0.0
+    if a.size != 4 or not math.isfinite(n) or n < 1e-9:
+        raise ValueError(f"an orientation is a quaternion (x, y, z, w) of non-zero length, got {q!r}")
+    return tuple(float(v) for v in a / n)  # type: ignore[return-value]
+
+
+def rotation_matrix(q: Sequence[float]) -> np.ndarray:
+    """3x3 rotation of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def compose(pose: Pose, local: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """World pose of a frame at `local` in the frame at `pose`: (position, 3x3 rotation)."""
+    R = rotation_matrix(_unit_quaternion(pose[1]))
+    return (np.asarray(pose[0], dtype=float) + R @ np.asarray(local[0], dtype=float),
+            R @ rotation_matrix(local[1]))
+
+
+class _Body:
+    """fcl objects of one body's primitives and their world AABBs at its current pose."""
+
+    def __init__(self, name: str, primitives: Sequence[Primitive]) -> None:
+        if not primitives:
+            raise ValueError(f"body {name!r} has no primitives")
+        self.name = name
+        self.primitives = tuple(primitives)
+        self.objects = [fcl.CollisionObject(p.geometry(), fcl.Transform()) for p in self.primitives]
+        self.lo = np.zeros((len(self.primitives), 3))
+        self.hi = np.zeros((len(self.primitives), 3))
+        self.frames: list[tuple[np.ndarray, np.ndarray]] = [(np.zeros(3), np.eye(3))] * len(self.primitives)
+        self.pose: Pose | None = None
+
+    def place(self, pose: Pose) -> None:
+        position = np.asarray(pose[0], dtype=float).reshape(-1)
+        if position.size != 3 or not np.all(np.isfinite(position)):
+            raise ValueError(f"pose of {self.name!r}: a position is 3 finite numbers, got {pose[0]!r}")
+        self.pose = (position, _unit_quaternion(pose[1]))
+        for k, (p, obj) in enumerate(zip(self.primitives, self.objects, strict=True)):
+            t, R = compose(self.pose, (p.position, p.orientation))
+            obj.setTransform(fcl.Transform(R, t))
+            self.frames[k] = (t, R)
+            h = np.abs(R) @ p.half_extents()
+            self.lo[k], self.hi[k] = t - h, t + h
+
+
+@dataclass
+class Clearance:
+    """Answer of one query: the closest pair and every pair nearer than the threshold.
+
+    ``near`` maps (part, obstacle) to that pair's minimum distance."""
+
+    distance: float
+    part: str | None
+    obstacle: str | None
+    near: dict[tuple[str, str], float] = field(default_factory=dict)
+    exact_queries: int = 0
+
+
+class ClearanceScene:
+    """The parts and obstacles of one trial; obstacles come and go, parts move every step."""
+
+    def __init__(self, parts: Mapping[str, Sequence[Primitive]] | None = None) -> None:
+        self._parts: dict[str, _Body] = {}
+        self._obstacles: dict[str, _Body] = {}
+        self._request = fcl.DistanceRequest()
+        for name, prims in (parts or {}).items():
+            self.set_part(name, prims)
+
+    # -- bodies ---------------------------------------------------------
+    def set_part(self, name: str, primitives: Sequence[Primitive]) -> None:
+        """Add or replace a moving part (a link, the mount, a held object)."""
+        self._parts[name] = _Body(name, primitives)
+
+    def remove_part(self, name: str) -> None:
+        self._parts.pop(name, None)
+
+    def set_obstacle(self, name: str, primitives: Sequence[Primitive], pose: Pose = IDENTITY) -> None:
+        """Add or replace an obstacle at `pose`."""
+        body = _Body(name, primitives)
+        body.place(pose)
+        self._obstacles[name] = body
+
+    def move_obstacle(self, name: str, pose: Pose) -> None:
+        self._obstacles[name].place(pose)
+
+    def remove_obstacle(self, name: str) -> None:
+        self._obstacles.pop(name, None)
+
+    @property
+    def parts(self) -> list[str]:
+        return list(self._parts)
+
+    @property
+    def obstacles(self) -> list[str]:
+        return list(self._obstacles)
+
+    def has_obstacle(self, name: str) -> bool:
+        return name in self._obstacles
+
+    # -- queries --------------------------------------------------------
+    def query(self, part_poses: Mapping[str, Pose], threshold: float = 0.0,
+              exempt: Iterable[tuple[str, str]] = (), exhaustive: bool = False) -> Clearance:
+        """Distances at the given poses of the parts (every part needs one).
+
+        `exempt`: (part, obstacle) pairs not checked (the end-effector touching its grasp target).
+        `exhaustive`: compute every pair exactly (the baseline the benchmark compares with)."""
+        missing = set(self._parts) - set(part_poses)
+        if missing:
+            raise ValueError(f"no pose for the parts {sorted(missing)}")
+        for name, body in self._parts.items():
+            body.place(part_poses[name])
+        skip = set(exempt)
+        pieces_a = [(b.name, k) for b in self._parts.values() for k in range(len(b.objects))]
+        pieces_b = [(b.name, k) for b in self._obstacles.values() for k in range(len(b.objects))]
+        best = Clearance(math.inf, None, None)
+        if not pieces_a or not pieces_b:
+            return best
+        lo_a = np.vstack([b.lo for b in self._parts.values()])
+        hi_a = np.vstack([b.hi for b in self._parts.values()])
+        lo_b = np.vstack([b.lo for b in self._obstacles.values()])
+        hi_b = np.vstack([b.hi for b in self._obstacles.values()])
+        gap = np.maximum(0.0, np.maximum(lo_b[None] - hi_a[:, None], lo_a[:, None] - hi_b[None]))
+        bound = np.sqrt((gap * gap).sum(axis=2)).ravel()
+        order = np.argsort(bound, kind="stable")
+        n_b = len(pieces_b)
+        for flat in order:
+            lb = bound[flat]
+            if not exhaustive and lb >= max(threshold, best.distance):
+                break
+            (pa, ka), (ob, kb) = pieces_a[flat // n_b], pieces_b[flat % n_b]
+            if (pa, ob) in skip:
+                continue
+            d = self._distance(self._parts[pa], ka, self._obstacles[ob], kb)
+            best.exact_queries += 1
+            if d < best.distance:
+                best.distance, best.part, best.obstacle = d, pa, ob
+            if d < threshold and d < best.near.get((pa, ob), math.inf):
+                best.near[(pa, ob)] = d
+        return best
+
+    def _distance(self, a: _Body, ka: int, b: _Body, kb: int) -> float:
+        d = max(0.0, float(fcl.distance(a.objects[ka], b.objects[kb], self._request, fcl.DistanceResult())))
+        pa, pb = a.primitives[ka], b.primitives[kb]
+        if d > 0.0 and pa.kind == "box" and pb.kind == "box":
+            # fcl's GJK stops early when an edge or a face lies parallel to a face (a yawed box
+            # above the cart), overestimating; corner-to-box distances are exact there, and every
+            # value is attained by two points of the bodies, so the least is the closest to truth.
+            d = min(d, _corners_to_box(pa, *a.frames[ka], pb, *b.frames[kb]),
+                    _corners_to_box(pb, *b.frames[kb], pa, *a.frames[ka]))
+        return d
+
+
+_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+
+
+def _corners_to_box(a: Primitive, ta: np.ndarray, Ra: np.ndarray, b: Primitive, tb: np.ndarray, Rb: np.ndarray) -> float:
+    """Least distance from a corner of box `a` to box `b` (exact point-box distance in b's frame)."""
+    corners = ta + (_SIGNS * a.half_extents()) @ Ra.T
+    local = (corners - tb) @ Rb
+    h = b.half_extents()
+    gap = np.maximum(0.0, np.abs(local) - h)
+    return float(np.sqrt((gap * gap).sum(axis=1)).min())
