@@ -24,7 +24,8 @@ Assumptions (the environment's part):
 Guarantees (the robot's part):
 
 - clearance always: ``[] clear``;
-- priority order, per pair O, P of one cart with level(O) < level(P): ``(!held_P W binned_O)`` (weak until: P may stay on the cart);
+- priority order, per pair O, P of one cart with level(O) < level(P): ``(!held_P W binned_O)``
+  (weak until: P may stay on the cart);
 - right bins, per object: ``[] !wrong_O && [] !dropped_O``;
 - every cart eventually done, per cart: ``[] (present_K -> <> cleared_K)``.
 
