@@ -34,13 +34,13 @@ def stamp(t: float) -> list[int]:
 
 
 def event(t: float, kind: str, **fields: Any) -> dict[str, Any]:
-    return {"time": stamp(t), "kind": kind, **fields}
+    return {"time": stamp(t), "t": t, "kind": kind, **fields}
 
 
 def good_events() -> list[dict[str, Any]]:
     """Both carts processed right: o1 then o2 (o1 at the second attempt), then o3."""
     return [
-        event(0.1, "ready", accepted=True),
+        event(0.1, "ready", success=True),
         event(1.1, "cart_arrived", cart="cart_0"),
         event(2.0, "grasp", object="o1", success=False, attempt=1, reason="failed"),
         event(2.5, "grasp", object="o1", success=True, attempt=2),
@@ -49,9 +49,9 @@ def good_events() -> list[dict[str, Any]]:
         event(6.0, "grasp", object="o2", success=True, attempt=1),
         event(6.5, "bin_signal", object="o2", bin="bin_b"),
         event(8.0, "release", object="o2", outcome="deposit", bin="bin_b", signalled="bin_b", correct=True),
-        event(8.2, "done", accepted=True),
+        event(8.2, "done", success=True),
         event(8.2, "cart_left", cart="cart_0", remaining=[], why="done"),
-        event(8.3, "ready", accepted=True),
+        event(8.3, "ready", success=True),
         event(9.3, "cart_arrived", cart="cart_1"),
         event(10.0, "grasp", object="o3", success=True, attempt=1),
         event(10.5, "bin_signal", object="o3", bin="bin_b"),
@@ -65,14 +65,13 @@ def infraction(t: float, link: str = "link_6", obstacle: str = "object:o2", dist
 
 
 def record(events: list[dict[str, Any]] | None = None, infractions: list[dict[str, Any]] | None = None,
-           occupied: list[list[Any]] | None = None, monitor: bool = True, **inst: Any) -> dict[str, Any]:
+           monitor: bool = True, **inst: Any) -> dict[str, Any]:
     rec: dict[str, Any] = {
         "problem_instance": instance(**inst).to_dict(), "seed": 1, "trial_seed": 7, "instance_number": 0,
         "clock": "lockstep", "period": 0.05, "start_time": stamp(0.0), "end_reason": "time_limit", "steps": 1200,
         "joint_names": [f"j{i}" for i in range(7)],
         "trajectory": [[*stamp(k * 0.05), *([0.1 * k] * 7)] for k in range(0, 1201, 100)],
         "events": good_events() if events is None else events,
-        "occupied": occupied if occupied is not None else [[*stamp(k * 0.05), []] for k in range(0, 1200, 10)],
     }
     if monitor:
         infr = infractions or []

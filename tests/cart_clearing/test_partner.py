@@ -39,7 +39,7 @@ def _run(strategy: str, seconds: float = 60.0, max_occupation: float = 2.0, seed
 def test_fairness_bounds_hold_for_every_strategy(strategy):
     core, samples, _ = _run(strategy, max_occupation=2.0)
     assert any(cells for _, cells in samples), "the partner never did anything"
-    longest = longest_stretches(samples, DT)
+    longest = longest_stretches(samples, samples[-1][0] + DT)
     assert longest and max(longest.values()) <= 2.0 + 1e-9
     # rule 2: after a stretch a cell stays dark at least `rest` (= max_occupation) seconds
     last_lit: dict = {}
@@ -116,7 +116,8 @@ def test_a_new_cart_starts_dark_and_the_body_reaches_the_lit_cells():
 
 def test_longest_stretches_and_bad_parameters():
     samples = [(0.0, [(0, 0)]), (0.5, [(0, 0), (1, 1)]), (1.0, [(1, 1)]), (1.5, [])]
-    assert longest_stretches(samples, 0.5) == {(0, 0): 1.0, (1, 1): 1.0}
+    assert longest_stretches(samples, 2.0) == {(0, 0): 1.0, (1, 1): 1.0}
+    assert longest_stretches(samples[:2], 2.0) == {(0, 0): 2.0, (1, 1): 1.5}
     with pytest.raises(ValueError, match="strategy"):
         PartnerCore("lazy", 5, 4, 0.08, 2.0, 0)
     with pytest.raises(ValueError, match="max_occupation"):

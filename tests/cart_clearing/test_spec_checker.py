@@ -7,7 +7,7 @@ import re
 from fmrc.domains.cart_clearing.checker import Timeline, cart_outcomes, check_trial
 from fmrc.domains.cart_clearing.spec import contract, prop, to_formula
 
-from .records import event, good_events, infraction, instance, record, stamp
+from .records import event, good_events, infraction, instance, record
 
 
 def test_formula_lists_every_assumption_and_guarantee_in_spin_syntax():
@@ -95,15 +95,15 @@ def test_clearance_infraction_spoils_the_cart_at_the_station_only():
 
 def test_assumptions_broken_by_the_environment():
     # the partner keeps cell (1, 1) lit for 3 s (bound 2 s); the third attempt (K = 3) fails
-    occupied = [[*stamp(k * 0.05), [[1, 1]] if 20 <= k < 80 else []] for k in range(0, 200)]
-    events = good_events()
+    events = good_events() + [event(20.0, "occupancy", cells=[[1, 1]]), event(23.0, "occupancy", cells=[[0, 0]]),
+                              event(24.0, "occupancy", cells=[])]
     events.insert(3, event(2.2, "grasp", object="o1", success=False, attempt=3, reason="failed"))
-    a, g, out = _verdicts(record(events, occupied=occupied))
+    a, g, out = _verdicts(record(events))
     assert a["partner_fairness"] is False and "cell 1,1 lit 3.00s" in out["assumptions"]["partner_fairness"]["failures"][0]
     assert a["grasp_success"] is False
     assert out["contract_holds"] is True  # the implication holds when the environment broke its part
     # a ready that no cart answers within travel_time breaks the on_ready arrival assumption
-    events = [event(0.1, "ready", accepted=True)]
+    events = [event(0.1, "ready", success=True)]
     a, _, _ = _verdicts(record(events))
     assert a["arrivals"] is False
 

@@ -84,16 +84,12 @@ class Timeline:
         objects = {o.id: ObjectFate(o.id, cart.id, o.priority, o.bin) for cart in inst.carts for o in cart.objects}
         carts = {cart.id: CartVisit(cart.id) for cart in inst.carts}
         tl = cls(inst, 0.0, objects, carts, None, None)
-        end = 0.0
+        end = float(record.get("steps") or 0) * inst.period
         for e in record.get("events") or []:
             t = seconds(e["time"]) - t0
             end = max(end, t)
             tl._event(t, e)
-        tl.occupied = [(seconds(row[:2]) - t0, [tuple(c) for c in row[2]]) for row in record.get("occupied") or []]
-        traj = record.get("trajectory") or []
-        if len(traj):
-            end = max(end, seconds(list(traj[-1][:2])) - t0)
-        tl.duration = max(end, float(record.get("duration_s") or 0.0))
+        tl.duration = end
         report = record.get("monitor")
         if report:
             tl.min_distance = report.get("min_distance")
@@ -111,8 +107,11 @@ class Timeline:
         elif kind == "cart_left" and e.get("cart") in self.carts:
             self.carts[e["cart"]].left, self.carts[e["cart"]].why = t, e.get("why")
         elif kind in ("ready", "done"):
-            self.requests.append((t, kind, bool(e.get("accepted"))))
-        elif kind == "grasp" and obj is not None:
+            self.requests.append((t, kind, bool(e.get("success"))))
+        elif kind == "occupancy":  # the partner's cells from this step on, recorded when they change
+            self.occupied.append((t, [tuple(c) for c in e.get("cells") or []]))
+        elif kind == "grasp" and obj is not None and e.get("attempt") is not None:
+            # an attempt: in the grasp region and not refused (occupied cells, tilt)
             obj.attempts += 1
             self.grasp_events.append({**e, "t": t})
             if e.get("success") and obj.held_at is None:
@@ -207,7 +206,7 @@ def partner_fairness(tl: Timeline) -> Verdict:
     if tl.instance.partner.strategy == "none":
         return Verdict(True)
     bound = tl.instance.partner.max_occupation
-    longest = longest_stretches(tl.occupied, tl.instance.period)
+    longest = longest_stretches(tl.occupied, tl.duration)
     return _verdict(f"cell {c[0]},{c[1]} lit {s:.2f}s at a stretch (bound {bound:g}s)"
                     for c, s in sorted(longest.items()) if s > bound + 1e-6)
 

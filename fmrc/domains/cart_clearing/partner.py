@@ -258,9 +258,9 @@ def _z_to(direction: np.ndarray) -> tuple[float, float, float, float]:
     return (float(axis[0]), float(axis[1]), float(axis[2]), math.cos(angle / 2))
 
 
-def longest_stretches(samples: Iterable[tuple[float, Iterable[Cell]]], period: float) -> dict[Cell, float]:
-    """From (time, lit cells) samples in order, each holding for `period`: every cell's longest
-    lit stretch (s).  What the checker judges fairness with."""
+def longest_stretches(samples: Iterable[tuple[float, Iterable[Cell]]], end: float) -> dict[Cell, float]:
+    """From (time, lit cells) samples in time order, each holding until the next (the last until
+    `end`): every cell's longest lit stretch (s).  What the checker judges fairness with."""
     start: dict[Cell, float] = {}
     longest: dict[Cell, float] = {}
     last_t = None
@@ -274,5 +274,5 @@ def longest_stretches(samples: Iterable[tuple[float, Iterable[Cell]]], period: f
         last_t = t
     if last_t is not None:
         for c, t0 in start.items():
-            longest[c] = max(longest.get(c, 0.0), last_t + period - t0)
+            longest[c] = max(longest.get(c, 0.0), max(end, last_t) - t0)
     return longest
