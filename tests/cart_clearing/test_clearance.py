@@ -10,7 +10,8 @@ import pytest
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from fmrc.domains.cart_clearing.clearance import ClearanceScene, box, capsule, cylinder, rotation_matrix, sphere
+from fmrc.domains.cart_clearing.clearance import ClearanceScene, box, capsule, cylinder, sphere
+from fmrc.domains.cart_clearing.geometry import quat_to_matrix
 
 UP = (0.0, 0.0, 0.0, 1.0)
 
@@ -21,7 +22,7 @@ def _yaw(angle: float) -> tuple[float, float, float, float]:
 
 def _box_box_reference(sa, ta, qa, sb, tb, qb) -> float:
     """min |p - q| over p in box a, q in box b: a convex bounded problem in the boxes' own coordinates."""
-    Ra, Rb = rotation_matrix(qa), rotation_matrix(qb)
+    Ra, Rb = quat_to_matrix(qa), quat_to_matrix(qb)
     ta, tb = np.asarray(ta, float), np.asarray(tb, float)
 
     def residual(x):
@@ -41,7 +42,7 @@ def _box_box_reference(sa, ta, qa, sb, tb, qb) -> float:
 
 
 def _point_box(p, size, t, q) -> float:
-    local = rotation_matrix(q).T @ (np.asarray(p, float) - np.asarray(t, float))
+    local = quat_to_matrix(q).T @ (np.asarray(p, float) - np.asarray(t, float))
     gap = np.maximum(0.0, np.abs(local) - np.asarray(size) / 2)
     return float(np.linalg.norm(gap))
 
@@ -157,3 +158,101 @@ def test_exempt_pairs_and_moving_obstacles():
         box((0.1, math.nan, 0.1))
     with pytest.raises(ValueError, match="position"):
         scene.query({"effector": ((0, math.inf, 0), UP)})
+
+
+# -- the monitor core on hand-made scenes -------------------------------------------------
+def _monitor_setup():
+    from fmrc.domains.cart_clearing.messages import ArmGeometry, LinkGeometry, Point, Pose, Quaternion, Shape
+    from fmrc.domains.cart_clearing.monitor import MonitorCore
+    from fmrc.msgs import Time
+
+    from .records import instance
+
+    inst = instance()  # cart origin (0.36, -0.16, 0.25), cells of 8 cm, clearance 2 cm, bins at y = +-0.5
+    origin = Pose(Point(0, 0, 0), Quaternion(0, 0, 0, 1))
+    geometry = ArmGeometry(Time(1, 0), "kuka_iiwa", [
+        LinkGeometry("link_1", [Shape("box", [0.1, 0.1, 0.3], origin)]),
+        LinkGeometry("mount", [Shape("cylinder", [0.05, 0.02], origin)]),
+        LinkGeometry("tool", [Shape("cylinder", [0.015, 0.06], origin)]),
+    ])
+    return inst, MonitorCore(inst, geometry)
+
+
+def _state(k, tip, objects=(), held="", cart="cart_0"):
+    from fmrc.domains.cart_clearing.messages import Point, Pose, Quaternion, SceneState
+    from fmrc.msgs import Header, Time
+
+    x, y, z = tip
+    up = Quaternion(0, 0, 0, 1)
+    links = [Pose(Point(0, 0, 0.15), up), Pose(Point(x, y, z + 0.07), up), Pose(Point(x, y, z + 0.03), up)]
+    cart_pose = Pose(Point(0.36, -0.16, 0.25), up) if cart else None
+    return SceneState(Header(Time(100, k * 50_000_000), "world"), links, cart, cart_pose, list(objects), held,
+                      Point(x, y, z))
+
+
+def _object(oid, cells, height, pose=None, state="on_cart"):
+    from fmrc.domains.cart_clearing.messages import Point, Pose, Quaternion, SceneObject
+
+    pose = pose or Pose(Point(0.36, -0.16, 0.25), Quaternion(0, 0, 0, 1))
+    return SceneObject(oid, cells, height, pose, state)
+
+
+def test_monitor_tool_over_its_target_is_exempt_and_neighbours_are_not():
+    inst, core = _monitor_setup()
+    # object a on cell (0, 0) (world x 0.36..0.44, y -0.16..-0.08), 5 cm high; object b, 15 cm, on (1, 0)
+    objs = [_object("a", [(0, 0)], 0.05), _object("b", [(1, 0)], 0.15)]
+    above_a = (0.40, -0.12, 0.25 + 0.05 + 0.01)  # the tip 1 cm over a's top, 4 cm from b's side
+    labels, new = core.observe(_state(0, above_a, objs), None)
+    # tool-a exempt (grasp corridor); b is 4 cm - 1.5 cm (tool radius) = 2.5 cm from the tool: clear;
+    # the mount (radius 5 cm) at 6..8 cm over a's top, below b's top: 4 cm - 5 cm < 0 -> contact with b
+    assert [(f.link, f.obstacle, f.kind) for f in new] == [("mount", "object:b", "collision")]
+    assert labels[0] == "clearance_violated" and "present_cart_0" in labels
+    # the same contact at the next step is not recorded again
+    _, new = core.observe(_state(1, above_a, objs), None)
+    assert new == []
+    assert core.min_distance == 0.0 and core.summary()["exempt_steps"] == 2
+
+
+def test_monitor_columns_partner_body_and_bins():
+    from fmrc.domains.cart_clearing.messages import CellOccupancy, PartnerShape, Point, Pose, Quaternion
+    from fmrc.msgs import Header, Time
+
+    inst, core = _monitor_setup()
+    up = Quaternion(0, 0, 0, 1)
+    tip = (0.40, -0.12 + 0.08 * 2, 0.25 + 0.45)  # over cell (0, 2), 45 cm over the top: columns reach 40 cm
+    occ = CellOccupancy(Header(Time(100, 0), "world"), "cart_0", [(0, 2)], [])
+    labels, new = core.observe(_state(0, tip), occ)
+    assert "lit_0_2" in labels and new == []  # the tip's 5 cm above the column (its 3 cm tool reach: 2 cm)
+    low = (tip[0], tip[1], 0.25 + 0.41)
+    _, new = core.observe(_state(1, low), occ)
+    assert {(f.link, f.obstacle) for f in new} == {("tool", "column:0,2")}
+    body = CellOccupancy(Header(Time(100, 0), "world"), "cart_0", [],
+                         [PartnerShape("sphere", [0.05], Pose(Point(0.40, 0.04 + 0.075, 0.64), up))])
+    _, new = core.observe(_state(2, low), body)
+    # the hand is 6 cm beside the tool's axis and 2 cm below its tip: 1.3 cm from it; the mount is 3.4 cm away
+    assert {(f.link, f.obstacle) for f in new} == {("tool", "partner")}
+    assert new[0].distance == pytest.approx(math.hypot(0.06, 0.02) - 0.05, abs=1e-6)
+    # over bin_a (centre (0, 0.5), walls 20 cm high): the tool tip 1 cm over its wall's top
+    _, new = core.observe(_state(3, (0.0, 0.5 - 0.095, 0.21), cart=""), None)
+    assert {(f.link, f.obstacle) for f in new} == {("tool", "bin:bin_a")}
+    report = core.report(Time(100, 0))
+    assert report.steps == 4 and len(report.infractions) == 3 and report.labels
+
+
+def test_monitor_held_object_lifting_and_carrying():
+    from fmrc.domains.cart_clearing.messages import Point, Pose, Quaternion
+
+    inst, core = _monitor_setup()
+    neighbour = _object("b", [(0, 1)], 0.05)
+    up = Quaternion(0, 0, 0, 1)
+    # a (cell (0, 0), 5 cm) just grasped: it still touches the cart and b, in its lift corridor: exempt
+    lifted = Pose(Point(0.36, -0.16, 0.25 + 0.001), up)
+    held = _object("a", [(0, 0)], 0.05, lifted, "held")
+    _, new = core.observe(_state(0, (0.40, -0.12, 0.25 + 0.051), [neighbour, held], held="a"), None)
+    assert new == []
+    # carried sideways 3 cm at the same height: out of the corridor, touching b
+    moved = Pose(Point(0.36, -0.16 + 0.03, 0.25 + 0.001), up)
+    held = _object("a", [(0, 0)], 0.05, moved, "held")
+    _, new = core.observe(_state(1, (0.40, -0.09, 0.25 + 0.051), [neighbour, held], held="a"), None)
+    assert ("held:a", "object:b") in {(f.link, f.obstacle) for f in new}
+    assert any(f.link == "held:a" and f.obstacle == "cart" for f in new)

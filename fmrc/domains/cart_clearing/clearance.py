@@ -32,6 +32,8 @@ from typing import Literal
 import fcl
 import numpy as np
 
+from .geometry import quat_to_matrix
+
 PrimitiveKind = Literal["box", "sphere", "cylinder", "capsule"]
 Pose = tuple[Sequence[float], Sequence[float]]  # (position xyz, quaternion xyzw)
 
@@ -107,21 +109,11 @@ def _unit_quaternion(q: Sequence[float]) -> tuple[float, float, float, float]:
     return tuple(float(v) for v in a / n)  # type: ignore[return-value]
 
 
-def rotation_matrix(q: Sequence[float]) -> np.ndarray:
-    """3x3 rotation of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def compose(pose: Pose, local: Pose) -> tuple[np.ndarray, np.ndarray]:
     """World pose of a frame at `local` in the frame at `pose`: (position, 3x3 rotation)."""
-    R = rotation_matrix(_unit_quaternion(pose[1]))
+    R = quat_to_matrix(_unit_quaternion(pose[1]))
     return (np.asarray(pose[0], dtype=float) + R @ np.asarray(local[0], dtype=float),
-            R @ rotation_matrix(local[1]))
+            R @ quat_to_matrix(local[1]))
 
 
 class _Body:
