@@ -83,6 +83,7 @@ class MonitorCore:
     geometry: ArmGeometry
     scene: ClearanceScene = field(init=False)
     steps: int = 0
+    last_ns: int | None = None  # stamp of the last state observed
     min_distance: float | None = None
     closest: tuple[str, str] | None = None
     infractions: list[ClearanceInfraction] = field(default_factory=list)
@@ -126,6 +127,7 @@ class MonitorCore:
         result = self.scene.query(poses, inst.clearance, exempt)
         self.steps += 1
         stamp = state.header.stamp
+        self.last_ns = stamp.to_ns()
         if result.part is not None and (self.min_distance is None or result.distance < self.min_distance):
             self.min_distance, self.closest = result.distance, (result.part, result.obstacle)
         for (part, _), d in result.near.items():

@@ -126,11 +126,23 @@ class PartnerCore:
     def body(self) -> list[Primitive]:
         """Torso, forearm (shoulder to hand) and hand, in the cart frame, at the current hand position."""
         torso_axis = (self.rows * self.cell_size + STAND_OFF, self.cols * self.cell_size / 2, 0.2)
-        parts = [capsule(TORSO_RADIUS, 1.0, torso_axis), sphere(HAND_RADIUS, tuple(self.hand))]
-        arm = self.hand - self.shoulder
+        return [capsule(TORSO_RADIUS, 1.0, torso_axis), *self._limb(self.hand)]
+
+    def hand_goal(self, cells: Iterable[Cell]) -> np.ndarray:
+        """Where the hand works on `cells`: above their mean centre."""
+        centres = np.array([self.cell_centre(c) for c in sorted(cells)])
+        return np.array([*centres.mean(axis=0), HAND_HEIGHT])
+
+    def reach(self, cells: Iterable[Cell]) -> list[Primitive]:
+        """Forearm and hand once reached out to `cells` (what the node checks against the arm first)."""
+        return self._limb(self.hand_goal(cells))
+
+    def _limb(self, hand: np.ndarray) -> list[Primitive]:
+        parts = [sphere(HAND_RADIUS, tuple(hand))]
+        arm = hand - self.shoulder
         length = float(np.linalg.norm(arm))
         if length > 1e-6:
-            parts.append(capsule(FOREARM_RADIUS, length, tuple((self.hand + self.shoulder) / 2), _z_to(arm / length)))
+            parts.append(capsule(FOREARM_RADIUS, length, tuple((hand + self.shoulder) / 2), _z_to(arm / length)))
         return parts
 
     # -- policy ----------------------------------------------------------
@@ -234,11 +246,7 @@ class PartnerCore:
         return frozenset(objects[oid].cells), t + min(WORK_TIME, 0.8 * self.max_occupation), oid, oid
 
     def _move_hand(self, dt: float) -> None:
-        if self._stretch is not None:
-            centres = np.array([self.cell_centre(c) for c in sorted(self._stretch.cells)])
-            goal = np.array([*centres.mean(axis=0), HAND_HEIGHT])
-        else:
-            goal = self.shoulder
+        goal = self.hand_goal(self._stretch.cells) if self._stretch is not None else self.shoulder
         delta = goal - self.hand
         dist = float(np.linalg.norm(delta))
         step = HAND_SPEED * dt

@@ -1,0 +1,226 @@
+"""The partner's node (`fmrc node cart-clearing-partner`): PartnerCore on the bus, its own process.
+
+Per trial it reads the public instance (the strategy and its fairness bound; strategy ``none``:
+it stays silent), the arm's geometry, the perception (the objects' priorities) and every scene
+(the true cells of the objects, the arm's link poses, the tool tip).  It answers each scene with
+a CellOccupancy stamped like it: the cells it lights for the next period and its body (torso,
+forearm, hand) as world-frame shapes.  The helpful partner hands an object over with the
+``partner/take`` service.  Before it lights cells it checks, with the clearance geometry, that
+no arm part is within ``clearance + ARM_MARGIN`` of their columns.  Scenes are handled on a
+worker thread, newest first (in lockstep the runner waits for each answer, so none is skipped).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import threading
+import zlib
+
+from ...bus import Bus, BusConfig, BusError
+from ...launch import StopFlag
+from ...msgs import Header, ProblemInstanceJSON
+from .clearance import ClearanceScene, compose
+from .geometry import matrix_to_quat, world_to_cart
+from .instance import ProblemInstance
+from .messages import (
+    ArmGeometry,
+    CartObjects,
+    CellOccupancy,
+    PartnerShape,
+    PartnerTake,
+    Point,
+    Pose,
+    Quaternion,
+    SceneState,
+    TriggerReply,
+)
+from .monitor import arm_parts, cart_pose, pose_of
+from .partner import ObjectView, PartnerCore
+from .protocol import ARM_GEOMETRY, CELLS, INSTANCE, OBJECTS, SCENE, TAKE
+
+log = logging.getLogger("fmrc.cart_clearing.partner")
+
+NODE = "cart_clearing_partner"
+ARM_MARGIN = 0.05  # m beyond the clearance: the partner does not reach in closer to the arm
+
+
+def partner_seed(msg: ProblemInstanceJSON) -> int:
+    """Reproducible per instance: the same instance (same stamp and text) plays the same partner."""
+    return zlib.crc32(f"{msg.stamp.sec}.{msg.stamp.nanosec}:{msg.problemjson}".encode())
+
+
+class PartnerNode:
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._instance: ProblemInstance | None = None
+        self._stamp = None
+        self._core: PartnerCore | None = None
+        self._arm: ClearanceScene | None = None
+        self._links: list[str] = []
+        self._priorities: dict[str, int] = {}
+        self._pending: SceneState | None = None
+        self._t0: float | None = None
+        self._closed = False
+        self.answers = 0
+        self.takes: list[tuple[str, bool]] = []
+        self._pub = bus.publisher(CELLS, latched=True)
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self.on_instance)
+        bus.subscribe(ARM_GEOMETRY, ArmGeometry, self.on_geometry)
+        bus.subscribe(OBJECTS, CartObjects, self.on_objects)
+        bus.subscribe(SCENE, SceneState, self.on_scene)
+        self._worker = threading.Thread(target=self._work, name="partner", daemon=True)
+        self._worker.start()
+
+    def catch_up(self) -> None:
+        inst = self.bus.get_latched(INSTANCE, ProblemInstanceJSON, timeout=1.0)
+        if inst is not None:
+            self.on_instance(inst)
+            geometry = self.bus.get_latched(ARM_GEOMETRY, ArmGeometry, timeout=1.0)
+            if geometry is not None:
+                self.on_geometry(geometry)
+
+    def close(self) -> None:
+        with self._wake:
+            self._closed = True
+            self._wake.notify_all()
+        self._worker.join(timeout=2.0)
+
+    # -- inputs ----------------------------------------------------------------------
+    def on_instance(self, msg: ProblemInstanceJSON) -> None:
+        with self._lock:
+            if not msg.problemjson:
+                self._instance = self._core = self._arm = None
+                self._pending = None
+                return
+            if msg.stamp == self._stamp and self._instance is not None:
+                return
+            try:
+                inst = ProblemInstance.from_json(json.loads(msg.problemjson))
+            except (ValueError, TypeError) as exc:
+                log.warning("instance refused: %s", exc)
+                return
+            self._instance, self._stamp, self._arm, self._t0 = inst, msg.stamp, None, None
+            self._priorities = {}
+            p, g = inst.partner, inst.cart
+            self._core = None if p.strategy == "none" else PartnerCore(
+                p.strategy, g.rows, g.cols, g.cell_size, p.max_occupation, partner_seed(msg))
+            if self._core is not None:
+                log.info("partner %s for the trial of %s", p.strategy, msg.stamp.as_pair())
+
+    def on_geometry(self, msg: ArmGeometry) -> None:
+        with self._lock:
+            if self._instance is not None and msg.instance_stamp == self._stamp:
+                self._arm = ClearanceScene(arm_parts(msg))
+                self._links = [link.name for link in msg.links]
+
+    def on_objects(self, msg: CartObjects) -> None:
+        with self._lock:
+            self._priorities.update({o.id: o.priority for o in msg.objects})
+
+    def on_scene(self, msg: SceneState) -> None:
+        with self._wake:
+            if self._core is None:
+                return
+            self._pending = msg
+            self._wake.notify_all()
+
+    # -- the worker --------------------------------------------------------------------
+    def _work(self) -> None:
+        while True:
+            with self._wake:
+                while self._pending is None and not self._closed:
+                    self._wake.wait(0.5)
+                if self._closed:
+                    return
+                scene, self._pending = self._pending, None
+                core, inst, arm = self._core, self._instance, self._arm
+                priorities = dict(self._priorities)
+                if self._t0 is None:
+                    self._t0 = scene.header.stamp.to_seconds()
+                t = scene.header.stamp.to_seconds() - self._t0
+            if core is None or inst is None:
+                continue
+            try:
+                self._answer(scene, core, inst, arm, priorities, t)
+            except Exception:  # a bug here must not silence the partner for the rest of the session
+                log.exception("partner step failed at %s", scene.header.stamp.as_pair())
+                self._pub.put(CellOccupancy(scene.header, scene.cart, [], []))
+
+    def _answer(self, scene: SceneState, core: PartnerCore, inst: ProblemInstance, arm: ClearanceScene | None,
+                priorities: dict[str, int], t: float) -> None:
+        # the helpful partner works only on perceived objects (it needs their priorities)
+        objects = {o.id: ObjectView(tuple(map(tuple, o.cells)), priorities.get(o.id, 0))
+                   for o in scene.objects if o.state == "on_cart"
+                   and (core.strategy != "helpful" or o.id in priorities)}
+        tip = world_to_cart(inst.cart, (scene.tool_tip.x, scene.tool_tip.y, scene.tool_tip.z))
+        held = priorities.get(scene.held) if scene.held else None
+
+        def arm_clear_of(cells) -> bool:
+            """No arm part near the columns of `cells` nor near the forearm reaching for them."""
+            if arm is None or len(scene.link_poses) != len(self._links):
+                return False  # without the arm's geometry it does not reach in
+            frame = cart_pose(inst)
+            added = {f"column:{r},{c}": [core.column((r, c))] for r, c in cells}
+            added["reach"] = core.reach(cells)
+            for name, prims in added.items():
+                arm.set_obstacle(name, prims, frame)
+            try:
+                poses = {n: pose_of(p) for n, p in zip(self._links, scene.link_poses, strict=True)}
+                return not arm.query(poses, inst.clearance + ARM_MARGIN).near
+            finally:
+                for name in added:
+                    arm.remove_obstacle(name)
+
+        decision = core.step(t, scene.cart, objects if scene.cart else {}, tip, held, inst.period, arm_clear_of)
+        if decision.take is not None:
+            self._take(decision.take)
+        self._pub.put(CellOccupancy(Header(scene.header.stamp, "world"), scene.cart,
+                                    sorted(decision.cells), self._body(core, inst)))
+        self.answers += 1
+
+    def _take(self, oid: str) -> None:
+        try:
+            reply = self.bus.call(TAKE, PartnerTake(oid), TriggerReply, timeout=2.0)
+            self.takes.append((oid, reply.success))
+            if not reply.success:
+                log.info("take %s refused: %s", oid, reply.message)
+        except BusError as exc:
+            self.takes.append((oid, False))
+            log.warning("take %s: %s", oid, exc)
+
+    @staticmethod
+    def _body(core: PartnerCore, inst: ProblemInstance) -> list[PartnerShape]:
+        out = []
+        frame = cart_pose(inst)
+        for prim in core.body():
+            p, R = compose(frame, (prim.position, prim.orientation))
+            q = matrix_to_quat(R)
+            out.append(PartnerShape(prim.kind, list(prim.size), Pose(Point(*map(float, p)), Quaternion(*map(float, q)))))
+        return out
+
+
+def serve(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    """`fmrc node cart-clearing-partner`: until a signal arrives."""
+    bus = Bus(bus_config, NODE)
+    stop = StopFlag().install()
+    node = None
+    try:
+        node = PartnerNode(bus)
+        node.catch_up()
+        log.info("partner ready")
+        stop.wait()
+    finally:
+        if node is not None:
+            node.close()
+        bus.close()
+    return 0
+
+
+def add_node_parser(commands: dict, bus_args) -> None:
+    p = commands["node"].add_parser("cart-clearing-partner", help="the partner sharing the cart (its own process)")
+    bus_args(p)
+    p.set_defaults(func=serve)
