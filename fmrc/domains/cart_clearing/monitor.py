@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from ...msgs import Header, Time
-from .clearance import ClearanceScene, Pose, Primitive, box
+from .clearance import Clearance, ClearanceScene, Pose, Primitive, box
 from .geometry import quat_to_matrix, static_boxes, world_to_cart, yaw_quat
 from .instance import ProblemInstance
 from .messages import ArmGeometry, CellOccupancy, ClearanceInfraction, MonitorReport, SceneObject, SceneState
@@ -94,6 +94,7 @@ class MonitorCore:
     _held: str = ""
     _cart: str = ""
     _labels: list[str] | None = None
+    _exempted: bool = False
     part_min: dict[str, float] = field(default_factory=dict)
     exempt_steps: int = 0
 
@@ -103,10 +104,10 @@ class MonitorCore:
         for name, prims in static_obstacles(self.instance, cart_present=False).items():
             self.scene.set_obstacle(name, prims)
 
-    def observe(self, state: SceneState, occupancy: CellOccupancy | None = None
-                ) -> tuple[list[str], list[ClearanceInfraction]]:
-        """Labels of the state and the infractions that begin at it."""
-        inst = self.instance
+    def assess(self, state: SceneState, occupancy: CellOccupancy | None = None, threshold: float | None = None
+               ) -> tuple[Clearance, frozenset]:
+        """The clearance of a state (pairs nearer than `threshold`, default the instance's clearance)
+        and the lit cells, recording nothing: what a controller predicts a move with."""
         if len(state.link_poses) != len(self.links):
             raise ValueError(f"the scene has {len(state.link_poses)} link poses, the arm geometry {len(self.links)} links")
         self._sync_cart(state)
@@ -120,11 +121,19 @@ class MonitorCore:
             self.scene.remove_obstacle("partner")
         poses = {name: pose_of(p) for name, p in zip(self.links, state.link_poses, strict=True)}
         held = next((o for o in state.objects if o.state == "held"), None)
-        if held is not None:
+        if held is not None and self._held:
             poses[f"held:{held.id}"] = pose_of(held.pose)
         exempt = self._exempt(state, held)
-        self.exempt_steps += bool(exempt)
-        result = self.scene.query(poses, inst.clearance, exempt)
+        self._exempted = bool(exempt)
+        threshold = self.instance.clearance if threshold is None else threshold
+        return self.scene.query(poses, threshold, exempt), lit
+
+    def observe(self, state: SceneState, occupancy: CellOccupancy | None = None
+                ) -> tuple[list[str], list[ClearanceInfraction]]:
+        """Labels of the state and the infractions that begin at it."""
+        inst = self.instance
+        result, lit = self.assess(state, occupancy)
+        self.exempt_steps += self._exempted
         self.steps += 1
         stamp = state.header.stamp
         self.last_ns = stamp.to_ns()

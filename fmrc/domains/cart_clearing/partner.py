@@ -38,7 +38,7 @@ import numpy as np
 from .clearance import Primitive, box, capsule, sphere
 
 STRATEGIES = ("random", "adversarial", "helpful")
-COLUMN_HEIGHT = 0.4  # m above the cart top: the unavailable space over a lit cell
+COLUMN_HEIGHT = 0.15  # m above the cart top: the unavailable space over a lit cell (objects, grasp region)
 LOOKAHEAD = 1.0  # s: how far ahead the adversary predicts the tool tip
 WORK_TIME = 1.5  # s the helpful partner works on an object before it is taken (capped by the fairness bound)
 IDLE = (0.5, 2.5)  # s of pause between two occupations (random, helpful)

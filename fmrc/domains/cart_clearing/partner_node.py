@@ -43,7 +43,7 @@ from .protocol import ARM_GEOMETRY, CELLS, INSTANCE, OBJECTS, SCENE, TAKE
 log = logging.getLogger("fmrc.cart_clearing.partner")
 
 NODE = "cart_clearing_partner"
-ARM_MARGIN = 0.05  # m beyond the clearance: the partner does not reach in closer to the arm
+ARM_MARGIN = 0.03  # m beyond the clearance: the partner does not reach in closer to the arm
 
 
 def partner_seed(msg: ProblemInstanceJSON) -> int:
