@@ -219,15 +219,15 @@ def test_monitor_columns_partner_body_and_bins():
 
     inst, core = _monitor_setup()
     up = Quaternion(0, 0, 0, 1)
-    tip = (0.40, -0.12 + 0.08 * 2, 0.25 + 0.45)  # over cell (0, 2), 45 cm over the top: columns reach 40 cm
+    tip = (0.40, -0.12 + 0.08 * 2, 0.25 + 0.20)  # over cell (0, 2), 20 cm over the top: columns reach 15 cm
     occ = CellOccupancy(Header(Time(100, 0), "world"), "cart_0", [(0, 2)], [])
     labels, new = core.observe(_state(0, tip), occ)
     assert "lit_0_2" in labels and new == []  # the tip's 5 cm above the column (its 3 cm tool reach: 2 cm)
-    low = (tip[0], tip[1], 0.25 + 0.41)
+    low = (tip[0], tip[1], 0.25 + 0.16)
     _, new = core.observe(_state(1, low), occ)
     assert {(f.link, f.obstacle) for f in new} == {("tool", "column:0,2")}
     body = CellOccupancy(Header(Time(100, 0), "world"), "cart_0", [],
-                         [PartnerShape("sphere", [0.05], Pose(Point(0.40, 0.04 + 0.075, 0.64), up))])
+                         [PartnerShape("sphere", [0.05], Pose(Point(0.40, 0.04 + 0.075, 0.25 + 0.14), up))])
     _, new = core.observe(_state(2, low), body)
     # the hand is 6 cm beside the tool's axis and 2 cm below its tip: 1.3 cm from it; the mount is 3.4 cm away
     assert {(f.link, f.obstacle) for f in new} == {("tool", "partner")}
