@@ -6,7 +6,8 @@ it stays silent), the arm's geometry, the perception (the objects' priorities) a
 a CellOccupancy stamped like it: the cells it lights for the next period and its body (torso,
 forearm, hand) as world-frame shapes.  The helpful partner hands an object over with the
 ``partner/take`` service.  Before it lights cells it checks, with the clearance geometry, that
-no arm part is within ``clearance + ARM_MARGIN`` of their columns.  Scenes are handled on a
+no arm part is within ``clearance + ARM_MARGIN`` (plus twice the tool's last step) of their
+columns or of its forearm reaching for them.  Scenes are handled on a
 worker thread, newest first (in lockstep the runner waits for each answer, so none is skipped).
 """
 
@@ -17,6 +18,8 @@ import json
 import logging
 import threading
 import zlib
+
+import numpy as np
 
 from ...bus import Bus, BusConfig, BusError
 from ...launch import StopFlag
@@ -43,7 +46,7 @@ from .protocol import ARM_GEOMETRY, CELLS, INSTANCE, OBJECTS, SCENE, TAKE
 log = logging.getLogger("fmrc.cart_clearing.partner")
 
 NODE = "cart_clearing_partner"
-ARM_MARGIN = 0.03  # m beyond the clearance: the partner does not reach in closer to the arm
+ARM_MARGIN = 0.03  # m beyond the clearance (and the tool's last step, twice): how close the partner reaches in
 
 
 def partner_seed(msg: ProblemInstanceJSON) -> int:
@@ -64,6 +67,7 @@ class PartnerNode:
         self._priorities: dict[str, int] = {}
         self._pending: SceneState | None = None
         self._t0: float | None = None
+        self._last_tip: np.ndarray | None = None
         self._closed = False
         self.answers = 0
         self.takes: list[tuple[str, bool]] = []
@@ -103,7 +107,7 @@ class PartnerNode:
             except (ValueError, TypeError) as exc:
                 log.warning("instance refused: %s", exc)
                 return
-            self._instance, self._stamp, self._arm, self._t0 = inst, msg.stamp, None, None
+            self._instance, self._stamp, self._arm, self._t0, self._last_tip = inst, msg.stamp, None, None, None
             self._priorities = {}
             p, g = inst.partner, inst.cart
             self._core = None if p.strategy == "none" else PartnerCore(
@@ -158,6 +162,11 @@ class PartnerNode:
                    and (core.strategy != "helpful" or o.id in priorities)}
         tip = world_to_cart(inst.cart, (scene.tool_tip.x, scene.tool_tip.y, scene.tool_tip.z))
         held = priorities.get(scene.held) if scene.held else None
+        # the arm moves on before the lit cells reach it: keep away by what the tool did in the last
+        # period, twice over (the arm's next state is not known when the partner answers this one)
+        moved = 0.0 if self._last_tip is None else float(np.linalg.norm(tip - self._last_tip))
+        self._last_tip = tip
+        margin = inst.clearance + ARM_MARGIN + 2 * moved
 
         def arm_clear_of(cells) -> bool:
             """No arm part near the columns of `cells` nor near the forearm reaching for them."""
@@ -170,7 +179,7 @@ class PartnerNode:
                 arm.set_obstacle(name, prims, frame)
             try:
                 poses = {n: pose_of(p) for n, p in zip(self._links, scene.link_poses, strict=True)}
-                return not arm.query(poses, inst.clearance + ARM_MARGIN).near
+                return not arm.query(poses, margin).near
             finally:
                 for name in added:
                     arm.remove_obstacle(name)
