@@ -38,6 +38,7 @@ PrimitiveKind = Literal["box", "sphere", "cylinder", "capsule"]
 Pose = tuple[Sequence[float], Sequence[float]]  # (position xyz, quaternion xyzw)
 
 IDENTITY: Pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)  # box corners
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,10 @@ class Primitive:
         object.__setattr__(self, "size", size)
         object.__setattr__(self, "position", tuple(float(v) for v in self.position))
         object.__setattr__(self, "orientation", _unit_quaternion(self.orientation))
+        object.__setattr__(self, "_half", self._own_half_extents())
+        object.__setattr__(self, "_corners", _SIGNS * self._half)
+        object.__setattr__(self, "_offset", np.array(self.position))
+        object.__setattr__(self, "_rotation", quat_to_matrix(self.orientation))
 
     def geometry(self) -> fcl.CollisionGeometry:
         if self.kind == "box":
@@ -74,6 +79,9 @@ class Primitive:
 
     def half_extents(self) -> np.ndarray:
         """Half extents of the primitive's own-frame bounding box."""
+        return self._half
+
+    def _own_half_extents(self) -> np.ndarray:
         if self.kind == "box":
             return np.array(self.size) / 2
         if self.kind == "sphere":
@@ -102,11 +110,14 @@ def capsule(radius: float, length: float, position: Sequence[float] = (0.0, 0.0,
 
 
 def _unit_quaternion(q: Sequence[float]) -> tuple[float, float, float, float]:
-    a = np.asarray(q, dtype=float).reshape(-1)
-    n = float(np.linalg.norm(a)) if a.size == 4 else 0.0
-    if a.size != 4 or not math.isfinite(n) or n < 1e-9:
+    try:
+        x, y, z, w = (float(v) for v in q)
+    except (TypeError, ValueError):
+        raise ValueError(f"an orientation is a quaternion (x, y, z, w), got {q!r}") from None
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(n) or n < 1e-9:
         raise ValueError(f"an orientation is a quaternion (x, y, z, w) of non-zero length, got {q!r}")
-    return tuple(float(v) for v in a / n)  # type: ignore[return-value]
+    return (x / n, y / n, z / n, w / n)
 
 
 def compose(pose: Pose, local: Pose) -> tuple[np.ndarray, np.ndarray]:
@@ -129,18 +140,26 @@ class _Body:
         self.hi = np.zeros((len(self.primitives), 3))
         self.frames: list[tuple[np.ndarray, np.ndarray]] = [(np.zeros(3), np.eye(3))] * len(self.primitives)
         self.pose: Pose | None = None
+        self._key: tuple | None = None
 
     def place(self, pose: Pose) -> None:
-        position = np.asarray(pose[0], dtype=float).reshape(-1)
-        if position.size != 3 or not np.all(np.isfinite(position)):
+        key = (tuple(pose[0]), tuple(pose[1]))
+        if key == self._key:
+            return  # not moved: fcl transforms and boxes are still right
+        position = np.array(key[0], dtype=float)
+        if position.shape != (3,) or not np.all(np.isfinite(position)):
             raise ValueError(f"pose of {self.name!r}: a position is 3 finite numbers, got {pose[0]!r}")
-        self.pose = (position, _unit_quaternion(pose[1]))
+        q = _unit_quaternion(key[1])
+        self.pose = (position, q)
+        R = quat_to_matrix(q)
         for k, (p, obj) in enumerate(zip(self.primitives, self.objects, strict=True)):
-            t, R = compose(self.pose, (p.position, p.orientation))
-            obj.setTransform(fcl.Transform(R, t))
-            self.frames[k] = (t, R)
-            h = np.abs(R) @ p.half_extents()
+            t = position + R @ p._offset
+            Rk = R @ p._rotation
+            obj.setTransform(fcl.Transform(Rk, t))
+            self.frames[k] = (t, Rk)
+            h = np.abs(Rk) @ p._half
             self.lo[k], self.hi[k] = t - h, t + h
+        self._key = key
 
 
 @dataclass
@@ -250,13 +269,8 @@ class ClearanceScene:
         return d
 
 
-_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
-
-
 def _corners_to_box(a: Primitive, ta: np.ndarray, Ra: np.ndarray, b: Primitive, tb: np.ndarray, Rb: np.ndarray) -> float:
     """Least distance from a corner of box `a` to box `b` (exact point-box distance in b's frame)."""
-    corners = ta + (_SIGNS * a.half_extents()) @ Ra.T
-    local = (corners - tb) @ Rb
-    h = b.half_extents()
-    gap = np.maximum(0.0, np.abs(local) - h)
-    return float(np.sqrt((gap * gap).sum(axis=1)).min())
+    local = (a._corners @ Ra.T + (ta - tb)) @ Rb
+    gap = np.maximum(np.abs(local) - b._half, 0.0)
+    return float(np.sqrt(np.min((gap * gap).sum(axis=1))))

@@ -95,6 +95,7 @@ class MonitorCore:
     _cart: str = ""
     _labels: list[str] | None = None
     _exempted: bool = False
+    _body: tuple = ()
     part_min: dict[str, float] = field(default_factory=dict)
     exempt_steps: int = 0
 
@@ -115,10 +116,13 @@ class MonitorCore:
         lit = frozenset(tuple(c) for c in occupancy.cells) if occupancy is not None and occupancy.cart == state.cart \
             else frozenset()
         self._sync_columns(lit)
-        if occupancy is not None and occupancy.body:
-            self.scene.set_obstacle("partner", [Primitive(b.type, tuple(b.size), *pose_of(b.pose)) for b in occupancy.body])
-        else:
-            self.scene.remove_obstacle("partner")
+        body = tuple(occupancy.body) if occupancy is not None else ()
+        if body != self._body:  # a new fcl object only when the partner moved
+            self._body = body
+            if body:
+                self.scene.set_obstacle("partner", [Primitive(b.type, tuple(b.size), *pose_of(b.pose)) for b in body])
+            else:
+                self.scene.remove_obstacle("partner")
         poses = {name: pose_of(p) for name, p in zip(self.links, state.link_poses, strict=True)}
         held = next((o for o in state.objects if o.state == "held"), None)
         if held is not None and self._held:

@@ -1,0 +1,456 @@
+"""Reference controller of factory cart clearing: sorts every cart, in priority order, keeping the
+clearance.
+
+Kinematics: `ArmKinematics` of the cart-clearing world module (pybullet's inverse kinematics with
+the joint limits, iterated to a tolerance; forward kinematics for checking), in this process.
+
+Clearance: it predicts every state it commands with the monitor's own core (`MonitorCore.assess`:
+the same parts, obstacles and exemptions) against what it knows: the perceived objects (their
+cells from the bounding polygons), the cart, the bins, the partner's lit cells and body, the held
+object.  A planned move (a straight line in joint space, executed as one: every joint scaled
+together to 90 % of its velocity limit) is sampled every `SAMPLE_RAD` rad and accepted only with
+`PLAN_MARGIN` beyond the clearance; before each step the commanded state itself is checked with
+`STEP_MARGIN`, and the arm holds still instead when it fails (a partner that reached in).
+
+Motions: a travel height above the partner's columns and every object; vertical descents and
+lifts through IK waypoints every `DESCENT_STEP` m; a parking pose beside the cart's near edge.
+
+Policy: the lowest priority level first; among its objects the nearest whose cells are not lit
+and whose approach is clear; when none is, it waits at the parking pose (the partner's fairness
+bounds the wait).  It grasps until the grasp succeeds (at most K attempts), lifts, waits for the
+bin signal, carries the object above its bin and releases it.  `done` when the cart is empty;
+`ready` whenever the on_ready variant has no cart at or coming to the station.
+
+It uses nothing but the public protocol; one command per joint_states message (lockstep-safe).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import queue
+import sys
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from fmrc.domains.cart_clearing.clearance import compose
+from fmrc.domains.cart_clearing.geometry import cart_to_world, matrix_to_quat, quat_to_matrix, yaw_quat
+from fmrc.domains.cart_clearing.instance import ProblemInstance
+from fmrc.domains.cart_clearing.messages import (
+    BinSignal,
+    CartObjects,
+    CartStatus,
+    CellOccupancy,
+    Empty,
+    Float64MultiArray,
+    JointState,
+    Point,
+    Pose,
+    Quaternion,
+    SceneObject,
+    SceneState,
+    TriggerReply,
+)
+from fmrc.domains.cart_clearing.monitor import MonitorCore
+from fmrc.domains.cart_clearing.partner import COLUMN_HEIGHT
+from fmrc.domains.cart_clearing.world import ArmKinematics
+from fmrc.msgs import Header, Time
+
+log = logging.getLogger("fmrc.cart_clearing.reference")
+
+SPEED = 0.9  # fraction of the joint velocity limits
+SAMPLE_RAD = 0.01  # rad between checked states of a planned move
+PLAN_MARGIN = 0.012  # m beyond the clearance for planned moves (covers the sampling)
+STEP_MARGIN = 0.002  # m beyond the clearance for the commanded state of each step
+TRAVEL_MARGIN = 0.05  # m of travel height above the columns and the objects
+DESCENT_STEP = 0.03  # m between IK waypoints of vertical moves
+HOLD_LIMIT = 40  # steps held still before a plan is given up and made again
+NOISE_MARGIN = 0.006  # m added to perceived heights (perception noise)
+RETRY_STEPS = 4  # steps between two decisions that found nothing to do
+
+
+def point_in_polygon(x: float, y: float, poly: list) -> bool:
+    inside = False
+    for (x0, y0), (x1, y1) in zip(poly, poly[1:] + poly[:1], strict=True):
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
+@dataclass
+class Known:
+    """A perceived object: its cells (cell centres inside its polygon), height, priority."""
+
+    id: str
+    cells: list[tuple[int, int]]
+    height: float
+    priority: int
+
+
+class Planner:
+    """Pure policy: (joint positions, latest messages) -> (joint command, service to call or None)."""
+
+    def __init__(self, inst: ProblemInstance) -> None:
+        self.inst = inst
+        self.kin = ArmKinematics(inst)
+        geometry = self.kin.geometry()
+        self.shadow = MonitorCore(inst, geometry)
+        self.step = SPEED * self.kin.velocity * inst.period
+        g = inst.cart
+        self.cart_pose = Pose(Point(*map(float, g.origin)), Quaternion(*yaw_quat(g.yaw)))
+        self.top = g.origin[2]
+        self.objects: dict[str, Known] = {}
+        self.perceived_cart = ""
+        self.status: CartStatus | None = None
+        self.occupancy: CellOccupancy | None = None
+        self.signals: dict[str, str] = {}
+        self.finished: set[str] = set()
+        self.held: tuple[Known, tuple] | None = None  # (object, its frame in the tool frame)
+        self.plan: list[np.ndarray] = []
+        self.stage = "idle"
+        self.target: Known | None = None
+        self.after: str | None = None  # the service to call when the plan is done
+        self.asked_ready = False
+        self.held_steps = 0
+        self.region_misses = 0
+        self.skipped: set[str] = set()
+        self.grasps = 0
+        self._park: np.ndarray | None = None
+        self._idle_until = 0  # step before which a fruitless decision is not made again
+        self.steps = 0
+
+    def close(self) -> None:
+        self.kin.close()
+
+    # -- knowledge -----------------------------------------------------------------------
+    def perceive(self, msg: CartObjects) -> None:
+        s, g = self.inst.cart.cell_size, self.inst.cart
+        self.perceived_cart = msg.cart
+        known = {}
+        for b in msg.objects:
+            cells = [(r, c) for r in range(g.rows) for c in range(g.cols)
+                     if point_in_polygon((r + 0.5) * s, (c + 0.5) * s, b.polygon)]
+            if cells:
+                known[b.id] = Known(b.id, cells, float(b.height), int(b.priority))
+        self.objects = known
+
+    def on_cart(self) -> list[Known]:
+        held = self.held[0].id if self.held else ""
+        return [o for o in self.objects.values() if o.id not in self.finished and o.id != held]
+
+    def _scene(self, q: np.ndarray) -> SceneState:
+        """The state the arm would be in at `q` as far as this controller knows the world."""
+        poses = self.kin.link_poses(q)
+        tool_p, tool_q = poses[-1]
+        axis = quat_to_matrix(tool_q)[:, 2]
+        tip = np.asarray(tool_p) + axis * (self.inst.mount.tool_length / 2)
+        link_poses = [Pose(Point(*p), Quaternion(*o)) for p, o in poses]
+        cart = self.status.at_station if self.status is not None else ""
+        objects = [SceneObject(o.id, o.cells, o.height + NOISE_MARGIN, self.cart_pose, "on_cart")
+                   for o in self.on_cart()] if cart else []
+        held = ""
+        if self.held is not None:
+            obj, rel = self.held
+            p, R = compose((tool_p, tool_q), rel)
+            objects.append(SceneObject(obj.id, obj.cells, obj.height + NOISE_MARGIN,
+                                       Pose(Point(*map(float, p)), Quaternion(*map(float, matrix_to_quat(R)))), "held"))
+            held = obj.id
+        return SceneState(Header(Time(0, 0), "world"), link_poses, cart, self.cart_pose if cart else None,
+                          objects, held, Point(*map(float, tip)))
+
+    def clear_at(self, q: np.ndarray, margin: float) -> bool:
+        result, _ = self.shadow.assess(self._scene(q), self.occupancy, self.inst.clearance + margin)
+        return not result.near
+
+    def move_clear(self, qa: np.ndarray, qb: np.ndarray) -> bool:
+        n = max(1, math.ceil(float(np.max(np.abs(qb - qa))) / SAMPLE_RAD))
+        return all(self.clear_at(qa + (qb - qa) * (k / n), PLAN_MARGIN) for k in range(1, n + 1))
+
+    # -- geometry of the task ------------------------------------------------------------
+    def travel_z(self, held: Known | None = None) -> float:
+        """World height of the tool tip for moves above the cart (with a held object below it)."""
+        tallest = max([o.height for o in self.objects.values()] + [0.0]) + NOISE_MARGIN
+        z = self.top + max(COLUMN_HEIGHT, tallest + self.inst.grasp.max_gap) + self.inst.clearance + TRAVEL_MARGIN
+        if held is not None:
+            rims = max(b.height for b in self.inst.bins)
+            z = max(z + held.height + NOISE_MARGIN, rims + held.height + self.inst.clearance + TRAVEL_MARGIN + 0.02)
+        return z
+
+    def grasp_point(self, o: Known) -> np.ndarray:
+        """The tip's grasp position: the centre of the object's cell nearest its centroid."""
+        s = self.inst.cart.cell_size
+        centroid = np.mean([[(r + 0.5) * s, (c + 0.5) * s] for r, c in o.cells], axis=0)
+        r, c = min(o.cells, key=lambda rc: float(np.hypot((rc[0] + 0.5) * s - centroid[0], (rc[1] + 0.5) * s - centroid[1])))
+        gap = (self.inst.grasp.min_gap + self.inst.grasp.max_gap) / 2
+        return cart_to_world(self.inst.cart, np.array([(r + 0.5) * s, (c + 0.5) * s, o.height + gap]))
+
+    def park(self, q: np.ndarray) -> np.ndarray | None:
+        if self._park is None:
+            g, s = self.inst.cart, self.inst.cart.cell_size
+            spot = cart_to_world(g, np.array([-0.08, g.cols * s / 2, 0.0]))
+            spot[2] = self.travel_z() + 0.05
+            self._park = self._ik(spot, q)
+        return self._park
+
+    def _ik(self, point: np.ndarray, rest: np.ndarray) -> np.ndarray | None:
+        for seed in (rest, None):
+            q = self.kin.ik(point, rest=seed, tolerance=2e-3, iterations=200)
+            if q is not None:
+                return np.array(q)
+        return None
+
+    def vertical(self, q: np.ndarray, start: np.ndarray, end_z: float) -> list[np.ndarray] | None:
+        """IK waypoints moving the tip vertically from `start` (x, y) to height `end_z`."""
+        n = max(1, math.ceil(abs(end_z - start[2]) / DESCENT_STEP))
+        out, rest = [], q
+        for k in range(1, n + 1):
+            p = np.array([start[0], start[1], start[2] + (end_z - start[2]) * k / n])
+            qk = self._ik(p, rest)
+            if qk is None:
+                return None
+            out.append(qk)
+            rest = qk
+        return out
+
+    def tip(self, q: np.ndarray) -> np.ndarray:
+        return np.asarray(self.kin.tool_tip(q))
+
+    # -- acting --------------------------------------------------------------------------
+    def act(self, q: np.ndarray) -> tuple[np.ndarray, str | None]:
+        q = np.asarray(q, dtype=float)
+        self.steps += 1
+        service = None
+        if not self.plan:
+            service = self.after
+            self.after = None
+            if service is None and self.steps >= self._idle_until:
+                self._decide(q)
+                if not self.plan and self.after is None:
+                    self._idle_until = self.steps + RETRY_STEPS  # nothing to do yet: look again later
+        cmd = q
+        if self.plan:
+            goal = self.plan[0]
+            delta = goal - q
+            scale = min(1.0, float(np.min(self.step / np.maximum(np.abs(delta), 1e-12))))
+            nxt = q + delta * scale
+            if self.clear_at(nxt, STEP_MARGIN):
+                cmd, self.held_steps = nxt, 0
+                if scale >= 1.0:
+                    self.plan.pop(0)
+            else:
+                self.held_steps += 1
+                if self.held_steps > HOLD_LIMIT:  # blocked (the partner): plan again from here
+                    log.info("blocked at stage %s; planning again", self.stage)
+                    self.plan, self.after, self.held_steps = [], None, 0
+                    self.stage = "lifted" if self.held else "idle"
+        return cmd, service
+
+    def _go(self, q: np.ndarray, waypoints: list[np.ndarray] | None, after: str | None, stage: str) -> bool:
+        """Take the path through `waypoints` if every move of it keeps the clearance."""
+        if not waypoints:
+            return False
+        prev = q
+        for w in waypoints:
+            if not self.move_clear(prev, w):
+                return False
+            prev = w
+        self.plan, self.after, self.stage = list(waypoints), after, stage
+        return True
+
+    def _decide(self, q: np.ndarray) -> None:
+        if self.held is not None:
+            self._carry(q)
+            return
+        st = self.status
+        at = st.at_station if st is not None else ""
+        if not at:
+            if self.inst.arrival.variant == "on_ready" and not self.asked_ready and (st is None or not st.incoming):
+                self.asked_ready = True
+                self.after = "ready"
+                return
+            self._to_park(q)
+            return
+        self.asked_ready = False
+        if self.perceived_cart != at:
+            self._to_park(q)
+            return
+        todo = [o for o in self.on_cart() if o.id not in self.skipped]
+        if not todo:
+            self.after = "done"
+            return
+        level = min(o.priority for o in todo)
+        lit = set(map(tuple, self.occupancy.cells)) if self.occupancy is not None and self.occupancy.cart == at else set()
+        here = self.tip(q)
+        candidates = sorted((o for o in todo if o.priority == level and not set(o.cells) & lit),
+                            key=lambda o: float(np.linalg.norm(self.grasp_point(o)[:2] - here[:2])))
+        for o in candidates:
+            point = self.grasp_point(o)
+            above = self._ik(np.array([point[0], point[1], self.travel_z()]), q)
+            if above is None:
+                continue
+            down = self.vertical(above, np.array([point[0], point[1], self.travel_z()]), point[2])
+            if down is None:
+                self.skipped.add(o.id)
+                log.warning("%s is out of reach; skipped", o.id)
+                continue
+            if self._go(q, [above, *down], "grasp", "grasping"):
+                self.target = o
+                return
+        self._to_park(q)
+
+    def _to_park(self, q: np.ndarray) -> None:
+        p = self.park(q)
+        if p is None or float(np.max(np.abs(p - q))) < 1e-4:
+            return
+        here = self.tip(q)
+        travel = self.travel_z()
+        if here[2] < travel - 0.01:  # lift first
+            up = self.vertical(q, here, travel)
+            if up is not None and self._go(q, [*up, p], None, "parking"):
+                return
+        self._go(q, [p], None, "parking")
+
+    def _carry(self, q: np.ndarray) -> None:
+        obj, _ = self.held
+        bin_id = self.signals.get(obj.id)
+        if bin_id is None:
+            return  # hold still (lifted) until the bin signal
+        b = next(b for b in self.inst.bins if b.id == bin_id)
+        carry = self.travel_z(obj)
+        release_z = b.height + self.inst.grasp.max_gap + obj.height + NOISE_MARGIN + self.inst.clearance + 0.03
+        over = self._ik(np.array([*b.position, carry]), q)
+        if over is None:
+            return
+        down = self.vertical(over, np.array([*b.position, carry]), release_z) or []
+        if not self._go(q, [over, *down], "release", "to_bin"):
+            # no clear straight move at this height: rise higher first
+            here = self.tip(q)
+            up = self.vertical(q, here, carry + 0.1)
+            if up is not None:
+                self._go(q, up, None, "lifted")
+
+    def replied(self, service: str, reply: TriggerReply, q: np.ndarray) -> None:
+        q = np.asarray(q, dtype=float)
+        if service == "grasp":
+            self.grasps += 1
+            o = self.target
+            if reply.success and o is not None:
+                tool_p, tool_q = self.kin.link_poses(q)[-1]
+                R_tool = quat_to_matrix(tool_q)
+                g = self.inst.cart
+                rel_p = R_tool.T @ (np.asarray(g.origin) - np.asarray(tool_p))
+                rel_R = R_tool.T @ quat_to_matrix(yaw_quat(g.yaw))
+                self.held = (o, (tuple(rel_p), tuple(matrix_to_quat(rel_R))))
+                self.region_misses = 0
+                here = self.tip(q)
+                up = self.vertical(q, here, self.travel_z(o))
+                self.plan, self.after, self.stage = (up or []), None, "lifted"
+            elif "failed" in reply.message:
+                self.after = "grasp"  # try again: the K-th attempt surely succeeds
+            else:  # occupied, outside the region, tilted: back up and decide again
+                self.region_misses += "region" in reply.message or "tilt" in reply.message
+                if self.region_misses >= 3 and o is not None:
+                    self.skipped.add(o.id)
+                    log.warning("grasp of %s keeps failing (%s); skipped", o.id, reply.message)
+                here = self.tip(q)
+                self.plan = self.vertical(q, here, self.travel_z()) or []
+                self.stage = "idle"
+        elif service == "release":
+            if self.held is not None:
+                self.finished.add(self.held[0].id)
+            self.held = None
+            here = self.tip(q)
+            self.plan = self.vertical(q, here, self.travel_z() + 0.05) or []
+            self.stage = "idle"
+        elif service == "done" and reply.success:
+            self.finished.clear()
+            self.skipped.clear()
+            self.objects = {}
+        elif service == "ready" and not reply.success:
+            self.asked_ready = True
+
+
+def play(bus, trials: int | None) -> int:
+    """Play trials on the bus."""
+    from fmrc.domains.cart_clearing import protocol as P
+    from fmrc.msgs import Mode, ModeReply, ModeRequest, ProblemInstanceJSON
+
+    inbox: queue.Queue = queue.Queue()
+    lock = threading.Lock()
+    latest: dict[str, object] = {}
+
+    def keep(name):
+        def on(msg):
+            with lock:
+                latest[name] = msg
+        return on
+
+    signals: list[BinSignal] = []
+    bus.subscribe(P.INSTANCE, ProblemInstanceJSON, lambda m: inbox.put(("instance", m)))
+    bus.subscribe(P.JOINT_STATES, JointState, lambda m: inbox.put(("state", m)))
+    bus.subscribe(P.OBJECTS, CartObjects, keep("objects"))
+    bus.subscribe(P.STATUS, CartStatus, keep("status"))
+    bus.subscribe(P.CELLS, CellOccupancy, keep("cells"))
+    bus.subscribe(P.BIN_SIGNAL, BinSignal, lambda m: (lock.acquire(), signals.append(m), lock.release()))
+    commands = bus.publisher(P.COMMANDS)
+    services = {"grasp": P.GRASP, "release": P.RELEASE, "ready": P.READY, "done": P.DONE}
+    latched = bus.get_latched(P.INSTANCE, ProblemInstanceJSON, timeout=2.0)
+    if latched is not None:
+        inbox.put(("instance", latched))
+    played, planner, stamp = 0, None, None
+    seen_objects = None
+    while trials is None or played < trials:
+        kind, msg = inbox.get()
+        if kind == "instance":
+            if not msg.problemjson:
+                if planner is not None:
+                    planner.close()
+                    planner, played = None, played + 1
+                continue
+            if msg.stamp == stamp:
+                continue
+            stamp = msg.stamp
+            with lock:
+                latest.clear()
+                signals.clear()
+            planner = Planner(ProblemInstance.from_json(json.loads(msg.problemjson)))
+            seen_objects = None
+            bus.call(P.MODE, ModeRequest(Mode.START), ModeReply, timeout=5.0)
+            continue
+        if planner is None:
+            continue
+        with lock:
+            objects = latest.get("objects")
+            planner.status = latest.get("status", planner.status)
+            planner.occupancy = latest.get("cells", planner.occupancy)
+            for s in signals:
+                planner.signals[s.object] = s.bin
+            signals.clear()
+        if objects is not None and objects is not seen_objects:
+            seen_objects = objects
+            planner.perceive(objects)
+        q = np.array(msg.position)
+        target, service = planner.act(q)
+        if service is not None:
+            try:
+                reply = bus.call(services[service], Empty(), TriggerReply, timeout=5.0)
+            except Exception as exc:  # noqa: BLE001 - a refused call is a failed one
+                reply = TriggerReply(False, str(exc))
+            planner.replied(service, reply, q)
+            target, _ = planner.act(q) if planner.plan else (target, None)
+        commands.put(Float64MultiArray([float(v) for v in target]))
+    return played
+
+
+def main(argv: list[str] | None = None) -> int:
+    from fmrc.launch import controller_main
+
+    return controller_main("cart_clearing_reference_controller", lambda bus, args: play(bus, args.trials),
+                           description="reference controller of factory cart clearing", argv=argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
