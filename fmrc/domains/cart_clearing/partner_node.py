@@ -54,6 +54,73 @@ def partner_seed(msg: ProblemInstanceJSON) -> int:
     return zlib.crc32(f"{msg.stamp.sec}.{msg.stamp.nanosec}:{msg.problemjson}".encode())
 
 
+class PartnerAgent:
+    """One trial's partner without the bus: each scene (and the perceived priorities) ->
+    (the CellOccupancy answering it, the object to take now or None).  The node and the
+    in-process benchmark play it alike."""
+
+    def __init__(self, inst: ProblemInstance, seed: int, geometry: ArmGeometry | None = None) -> None:
+        p, g = inst.partner, inst.cart
+        self.inst = inst
+        self.core = PartnerCore(p.strategy, g.rows, g.cols, g.cell_size, p.max_occupation, seed)
+        self.arm: ClearanceScene | None = None
+        self.links: list[str] = []
+        self._t0: float | None = None
+        self._last_tip: np.ndarray | None = None
+        if geometry is not None:
+            self.set_geometry(geometry)
+
+    def set_geometry(self, geometry: ArmGeometry) -> None:
+        self.arm = ClearanceScene(arm_parts(geometry))
+        self.links = [link.name for link in geometry.links]
+
+    def answer(self, scene: SceneState, priorities: dict[str, int]) -> tuple[CellOccupancy, str | None]:
+        inst, core, arm = self.inst, self.core, self.arm
+        if self._t0 is None:
+            self._t0 = scene.header.stamp.to_seconds()
+        t = scene.header.stamp.to_seconds() - self._t0
+        # the helpful partner works only on perceived objects (it needs their priorities)
+        objects = {o.id: ObjectView(tuple(map(tuple, o.cells)), priorities.get(o.id, 0))
+                   for o in scene.objects if o.state == "on_cart"
+                   and (core.strategy != "helpful" or o.id in priorities)}
+        tip = world_to_cart(inst.cart, (scene.tool_tip.x, scene.tool_tip.y, scene.tool_tip.z))
+        held = priorities.get(scene.held) if scene.held else None
+        # the arm moves on before the lit cells reach it: keep away by what the tool did in the last
+        # period, twice over (the arm's next state is not known when the partner answers this one)
+        moved = 0.0 if self._last_tip is None else float(np.linalg.norm(tip - self._last_tip))
+        self._last_tip = tip
+        margin = inst.clearance + ARM_MARGIN + 2 * moved
+
+        def arm_clear_of(cells) -> bool:
+            """No arm part near the columns of `cells` nor near the forearm reaching for them."""
+            if arm is None or len(scene.link_poses) != len(self.links):
+                return False  # without the arm's geometry it does not reach in
+            frame = cart_pose(inst)
+            added = {f"column:{r},{c}": [core.column((r, c))] for r, c in cells}
+            added["reach"] = core.reach(cells)
+            for name, prims in added.items():
+                arm.set_obstacle(name, prims, frame)
+            try:
+                poses = {n: pose_of(p) for n, p in zip(self.links, scene.link_poses, strict=True)}
+                return not arm.query(poses, margin).near
+            finally:
+                for name in added:
+                    arm.remove_obstacle(name)
+
+        decision = core.step(t, scene.cart, objects if scene.cart else {}, tip, held, inst.period, arm_clear_of)
+        return CellOccupancy(Header(scene.header.stamp, "world"), scene.cart, sorted(decision.cells),
+                             self.body()), decision.take
+
+    def body(self) -> list[PartnerShape]:
+        out = []
+        frame = cart_pose(self.inst)
+        for prim in self.core.body():
+            p, R = compose(frame, (prim.position, prim.orientation))
+            q = matrix_to_quat(R)
+            out.append(PartnerShape(prim.kind, list(prim.size), Pose(Point(*map(float, p)), Quaternion(*map(float, q)))))
+        return out
+
+
 class PartnerNode:
     def __init__(self, bus: Bus) -> None:
         self.bus = bus
@@ -61,13 +128,9 @@ class PartnerNode:
         self._wake = threading.Condition(self._lock)
         self._instance: ProblemInstance | None = None
         self._stamp = None
-        self._core: PartnerCore | None = None
-        self._arm: ClearanceScene | None = None
-        self._links: list[str] = []
+        self._agent: PartnerAgent | None = None
         self._priorities: dict[str, int] = {}
         self._pending: SceneState | None = None
-        self._t0: float | None = None
-        self._last_tip: np.ndarray | None = None
         self._closed = False
         self.answers = 0
         self.takes: list[tuple[str, bool]] = []
@@ -97,7 +160,7 @@ class PartnerNode:
     def on_instance(self, msg: ProblemInstanceJSON) -> None:
         with self._lock:
             if not msg.problemjson:
-                self._instance = self._core = self._arm = None
+                self._instance = self._agent = None
                 self._pending = None
                 return
             if msg.stamp == self._stamp and self._instance is not None:
@@ -107,19 +170,15 @@ class PartnerNode:
             except (ValueError, TypeError) as exc:
                 log.warning("instance refused: %s", exc)
                 return
-            self._instance, self._stamp, self._arm, self._t0, self._last_tip = inst, msg.stamp, None, None, None
-            self._priorities = {}
-            p, g = inst.partner, inst.cart
-            self._core = None if p.strategy == "none" else PartnerCore(
-                p.strategy, g.rows, g.cols, g.cell_size, p.max_occupation, partner_seed(msg))
-            if self._core is not None:
-                log.info("partner %s for the trial of %s", p.strategy, msg.stamp.as_pair())
+            self._instance, self._stamp, self._priorities = inst, msg.stamp, {}
+            self._agent = None if inst.partner.strategy == "none" else PartnerAgent(inst, partner_seed(msg))
+            if self._agent is not None:
+                log.info("partner %s for the trial of %s", inst.partner.strategy, msg.stamp.as_pair())
 
     def on_geometry(self, msg: ArmGeometry) -> None:
         with self._lock:
-            if self._instance is not None and msg.instance_stamp == self._stamp:
-                self._arm = ClearanceScene(arm_parts(msg))
-                self._links = [link.name for link in msg.links]
+            if self._agent is not None and msg.instance_stamp == self._stamp:
+                self._agent.set_geometry(msg)
 
     def on_objects(self, msg: CartObjects) -> None:
         with self._lock:
@@ -127,7 +186,7 @@ class PartnerNode:
 
     def on_scene(self, msg: SceneState) -> None:
         with self._wake:
-            if self._core is None:
+            if self._agent is None:
                 return
             self._pending = msg
             self._wake.notify_all()
@@ -141,55 +200,18 @@ class PartnerNode:
                 if self._closed:
                     return
                 scene, self._pending = self._pending, None
-                core, inst, arm = self._core, self._instance, self._arm
-                priorities = dict(self._priorities)
-                if self._t0 is None:
-                    self._t0 = scene.header.stamp.to_seconds()
-                t = scene.header.stamp.to_seconds() - self._t0
-            if core is None or inst is None:
+                agent, priorities = self._agent, dict(self._priorities)
+            if agent is None:
                 continue
             try:
-                self._answer(scene, core, inst, arm, priorities, t)
+                occupancy, take = agent.answer(scene, priorities)
+                if take is not None:
+                    self._take(take)
+                self._pub.put(occupancy)
+                self.answers += 1
             except Exception:  # a bug here must not silence the partner for the rest of the session
                 log.exception("partner step failed at %s", scene.header.stamp.as_pair())
                 self._pub.put(CellOccupancy(scene.header, scene.cart, [], []))
-
-    def _answer(self, scene: SceneState, core: PartnerCore, inst: ProblemInstance, arm: ClearanceScene | None,
-                priorities: dict[str, int], t: float) -> None:
-        # the helpful partner works only on perceived objects (it needs their priorities)
-        objects = {o.id: ObjectView(tuple(map(tuple, o.cells)), priorities.get(o.id, 0))
-                   for o in scene.objects if o.state == "on_cart"
-                   and (core.strategy != "helpful" or o.id in priorities)}
-        tip = world_to_cart(inst.cart, (scene.tool_tip.x, scene.tool_tip.y, scene.tool_tip.z))
-        held = priorities.get(scene.held) if scene.held else None
-        # the arm moves on before the lit cells reach it: keep away by what the tool did in the last
-        # period, twice over (the arm's next state is not known when the partner answers this one)
-        moved = 0.0 if self._last_tip is None else float(np.linalg.norm(tip - self._last_tip))
-        self._last_tip = tip
-        margin = inst.clearance + ARM_MARGIN + 2 * moved
-
-        def arm_clear_of(cells) -> bool:
-            """No arm part near the columns of `cells` nor near the forearm reaching for them."""
-            if arm is None or len(scene.link_poses) != len(self._links):
-                return False  # without the arm's geometry it does not reach in
-            frame = cart_pose(inst)
-            added = {f"column:{r},{c}": [core.column((r, c))] for r, c in cells}
-            added["reach"] = core.reach(cells)
-            for name, prims in added.items():
-                arm.set_obstacle(name, prims, frame)
-            try:
-                poses = {n: pose_of(p) for n, p in zip(self._links, scene.link_poses, strict=True)}
-                return not arm.query(poses, margin).near
-            finally:
-                for name in added:
-                    arm.remove_obstacle(name)
-
-        decision = core.step(t, scene.cart, objects if scene.cart else {}, tip, held, inst.period, arm_clear_of)
-        if decision.take is not None:
-            self._take(decision.take)
-        self._pub.put(CellOccupancy(Header(scene.header.stamp, "world"), scene.cart,
-                                    sorted(decision.cells), self._body(core, inst)))
-        self.answers += 1
 
     def _take(self, oid: str) -> None:
         try:
@@ -200,16 +222,6 @@ class PartnerNode:
         except BusError as exc:
             self.takes.append((oid, False))
             log.warning("take %s: %s", oid, exc)
-
-    @staticmethod
-    def _body(core: PartnerCore, inst: ProblemInstance) -> list[PartnerShape]:
-        out = []
-        frame = cart_pose(inst)
-        for prim in core.body():
-            p, R = compose(frame, (prim.position, prim.orientation))
-            q = matrix_to_quat(R)
-            out.append(PartnerShape(prim.kind, list(prim.size), Pose(Point(*map(float, p)), Quaternion(*map(float, q)))))
-        return out
 
 
 def serve(args: argparse.Namespace, bus_config: BusConfig) -> int:
