@@ -62,12 +62,13 @@ from fmrc.msgs import Header, Time
 log = logging.getLogger("fmrc.cart_clearing.reference")
 
 SPEED = 0.9  # fraction of the joint velocity limits
-SAMPLE_RAD = 0.01  # rad between checked states of a planned move
-PLAN_MARGIN = 0.012  # m beyond the clearance for planned moves (covers the sampling)
+SAMPLE_RAD = 0.04  # rad (largest joint change) between checked states of a planned move, at most
+PLAN_MARGIN = 0.015  # m beyond the clearance for planned moves
+SWEEP = 2.0  # m a point of the arm moves at most per rad of the largest joint change (conservative)
 STEP_MARGIN = 0.002  # m beyond the clearance for the commanded state of each step
 TRAVEL_MARGIN = 0.05  # m of travel height above the columns and the objects
 DESCENT_STEP = 0.03  # m between IK waypoints of vertical moves
-HOLD_LIMIT = 40  # steps held still before a plan is given up and made again
+HOLD_LIMIT = 10  # steps held still before a plan is given up and made again
 NOISE_MARGIN = 0.006  # m added to perceived heights (perception noise)
 RETRY_STEPS = 4  # steps between two decisions that found nothing to do
 
@@ -161,13 +162,32 @@ class Planner:
         return SceneState(Header(Time(0, 0), "world"), link_poses, cart, self.cart_pose if cart else None,
                           objects, held, Point(*map(float, tip)))
 
-    def clear_at(self, q: np.ndarray, margin: float) -> bool:
+    def distance_at(self, q: np.ndarray, margin: float) -> float:
+        """The least distance to an obstacle at `q` (0 when some pair is nearer than clearance + margin)."""
         result, _ = self.shadow.assess(self._scene(q), self.occupancy, self.inst.clearance + margin)
-        return not result.near
+        return 0.0 if result.near else result.distance
 
-    def move_clear(self, qa: np.ndarray, qb: np.ndarray) -> bool:
-        n = max(1, math.ceil(float(np.max(np.abs(qb - qa))) / SAMPLE_RAD))
-        return all(self.clear_at(qa + (qb - qa) * (k / n), PLAN_MARGIN) for k in range(1, n + 1))
+    def clear_at(self, q: np.ndarray, margin: float) -> bool:
+        return self.distance_at(q, margin) > 0.0
+
+    def move_clear(self, qa: np.ndarray, qb: np.ndarray, margin: float = PLAN_MARGIN) -> bool:
+        """Whether the straight joint-space move keeps clearance + `margin` at its sampled states.
+        Far from everything it samples sparsely: no point of the arm moves more than SWEEP m per rad,
+        so the free distance allows that much of the move before the next sample (at most SAMPLE_RAD)."""
+        span = float(np.max(np.abs(qb - qa)))
+        if span == 0.0:
+            return self.clear_at(qb, margin)
+        s = 0.0
+        while s < 1.0:
+            s = min(1.0, s + SAMPLE_RAD / span) if s == 0.0 else s
+            d = self.distance_at(qa + (qb - qa) * s, margin)
+            if d <= 0.0:
+                return False
+            if s >= 1.0:
+                return True
+            free = (d - self.inst.clearance - margin) / SWEEP  # rad of the move that stays clear
+            s = min(1.0, s + max(min(SAMPLE_RAD, max(free, 0.0)), 0.25 * SAMPLE_RAD) / span)
+        return True
 
     # -- geometry of the task ------------------------------------------------------------
     def travel_z(self, held: Known | None = None) -> float:
@@ -248,13 +268,17 @@ class Planner:
                     self.stage = "lifted" if self.held else "idle"
         return cmd, service
 
-    def _go(self, q: np.ndarray, waypoints: list[np.ndarray] | None, after: str | None, stage: str) -> bool:
-        """Take the path through `waypoints` if every move of it keeps the clearance."""
+    def _go(self, q: np.ndarray, waypoints: list[np.ndarray] | None, after: str | None, stage: str,
+            vertical: range = range(0)) -> bool:
+        """Take the path through `waypoints` if every move of it keeps the clearance: PLAN_MARGIN
+        beyond it for the moves in the open, STEP_MARGIN for the short vertical ones (the moves to
+        the waypoints numbered in `vertical`: into a cell between its neighbours little room is spare)."""
         if not waypoints:
             return False
         prev = q
-        for w in waypoints:
-            if not self.move_clear(prev, w):
+        for k, w in enumerate(waypoints):
+            margin = STEP_MARGIN if k in vertical else PLAN_MARGIN
+            if not self.move_clear(prev, w, margin):
                 return False
             prev = w
         self.plan, self.after, self.stage = list(waypoints), after, stage
@@ -296,7 +320,7 @@ class Planner:
                 self.skipped.add(o.id)
                 log.warning("%s is out of reach; skipped", o.id)
                 continue
-            if self._go(q, [above, *down], "grasp", "grasping"):
+            if self._go(q, [above, *down], "grasp", "grasping", vertical=range(1, 1 + len(down))):
                 self.target = o
                 return
         self._to_park(q)
@@ -309,7 +333,7 @@ class Planner:
         travel = self.travel_z()
         if here[2] < travel - 0.01:  # lift first
             up = self.vertical(q, here, travel)
-            if up is not None and self._go(q, [*up, p], None, "parking"):
+            if up is not None and self._go(q, [*up, p], None, "parking", vertical=range(len(up))):
                 return
         self._go(q, [p], None, "parking")
 
@@ -325,12 +349,12 @@ class Planner:
         if over is None:
             return
         down = self.vertical(over, np.array([*b.position, carry]), release_z) or []
-        if not self._go(q, [over, *down], "release", "to_bin"):
+        if not self._go(q, [over, *down], "release", "to_bin", vertical=range(1, 1 + len(down))):
             # no clear straight move at this height: rise higher first
             here = self.tip(q)
             up = self.vertical(q, here, carry + 0.1)
             if up is not None:
-                self._go(q, up, None, "lifted")
+                self._go(q, up, None, "lifted", vertical=range(len(up)))
 
     def replied(self, service: str, reply: TriggerReply, q: np.ndarray) -> None:
         q = np.asarray(q, dtype=float)

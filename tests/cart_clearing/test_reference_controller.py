@@ -1,0 +1,40 @@
+"""One short lockstep trial end to end over the bus: `fmrc run cart-clearing` with the runner, the
+partner, the clearance monitor and the reference controller as processes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from fmrc.bus import free_tcp_endpoint
+from fmrc.domains.cart_clearing.checker import check_trial
+from fmrc.domains.cart_clearing.score import score_trial
+
+
+def test_reference_controller_clears_a_cart_with_a_partner(tmp_path):
+    conf = {"version": 0, "problem_domain": "cart_clearing", "number_trials": 1, "time_limit_bounds": [40, 40],
+            "carts_bounds": [1, 1], "rows_bounds": [2, 2], "cols_bounds": [3, 3], "fill_bounds": [0.5, 0.5],
+            "object_cells_bounds": [1, 2], "priority_levels_bounds": [2, 2], "partner_strategies": ["random"],
+            "arrival_variants": ["on_ready"], "grasp_failure_bounds": [0.5, 0.5], "grasp_max_attempts_bounds": [2, 2],
+            "perception_delay_bounds": [0.2, 0.2], "bin_signal_delay_bounds": [0.3, 0.3],
+            "travel_time_bounds": [0.5, 0.5]}
+    (tmp_path / "conf.json").write_text(json.dumps(conf))
+    results = tmp_path / "results.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "fmrc", "run", "cart-clearing", "--trialconf", str(tmp_path / "conf.json"),
+         "--clock", "lockstep", "--seed", "5", "--controller", "reference", "--results", str(results),
+         "--listen", free_tcp_endpoint()],
+        capture_output=True, text=True, timeout=170)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    trial = json.loads(results.read_text())["trials"][0]
+    logs = tmp_path / "results.logs"
+    assert trial["end_reason"] == "all_carts", (trial["end_reason"], (logs / "controller.log").read_text()[-2000:])
+    assert trial["monitor"] is not None and trial["monitor"]["steps"] >= trial["steps"] - 1
+    assert len(trial["occupied"]) == trial["steps"]  # the partner answered every state
+    s = score_trial(trial)
+    assert s["infractions"] == 0 and s["carts_counted"] == 1, s["cart_outcomes"]
+    verdicts = check_trial(trial)
+    assert all(v["holds"] for v in verdicts["guarantees"].values()), verdicts
+    assert verdicts["assumptions"]["partner_fairness"]["holds"]
+    assert "carts counted" in proc.stdout or "counted" in proc.stdout
