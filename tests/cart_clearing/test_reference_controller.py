@@ -13,7 +13,7 @@ from fmrc.domains.cart_clearing.score import score_trial
 
 
 def test_reference_controller_clears_a_cart_with_a_partner(tmp_path):
-    conf = {"version": 0, "problem_domain": "cart_clearing", "number_trials": 1, "time_limit_bounds": [40, 40],
+    conf = {"version": 0, "problem_domain": "cart_clearing", "number_trials": 1, "time_limit_bounds": [60, 60],
             "carts_bounds": [1, 1], "rows_bounds": [2, 2], "cols_bounds": [3, 3], "fill_bounds": [0.5, 0.5],
             "object_cells_bounds": [1, 2], "priority_levels_bounds": [2, 2], "partner_strategies": ["random"],
             "arrival_variants": ["on_ready"], "grasp_failure_bounds": [0.5, 0.5], "grasp_max_attempts_bounds": [2, 2],

@@ -142,6 +142,10 @@ def main() -> int:
               f"({s['carts']} in all), infractions {s['infractions']}, wrong/dropped "
               f"{len(s['contract']['guarantees']['right_bin']['failures'])}, end {rec['end_reason']}, "
               f"{rec['steps']} steps in {time.perf_counter() - started:.1f} s", flush=True)
+        for f in (rec.get("monitor") or {}).get("infractions") or []:
+            at = f["header"]["stamp"]["sec"] + f["header"]["stamp"]["nanosec"] * 1e-9 - START_NS / 1e9
+            print(f"      infraction at {at:.2f} s: {f['link']} {f['distance'] * 1000:.1f} mm from {f['obstacle']}",
+                  flush=True)
         for c in s["cart_outcomes"]:
             if not c["counted"]:
                 print(f"      {c['cart']}: {'; '.join(c['reasons'])}", flush=True)

@@ -124,9 +124,12 @@ class PartnerCore:
         return box((s, s, COLUMN_HEIGHT), ((cell[0] + 0.5) * s, (cell[1] + 0.5) * s, COLUMN_HEIGHT / 2))
 
     def body(self) -> list[Primitive]:
-        """Torso, forearm (shoulder to hand) and hand, in the cart frame, at the current hand position."""
+        """Torso, forearm (shoulder to hand) and hand, in the cart frame.  While cells are lit the
+        forearm is announced reaching all the way to them from the start (the space the partner
+        uses), so that nothing moves into where its hand is still going."""
         torso_axis = (self.rows * self.cell_size + STAND_OFF, self.cols * self.cell_size / 2, 0.2)
-        return [capsule(TORSO_RADIUS, 1.0, torso_axis), *self._limb(self.hand)]
+        hand = self.hand_goal(self._stretch.cells) if self._stretch is not None else self.hand
+        return [capsule(TORSO_RADIUS, 1.0, torso_axis), *self._limb(hand)]
 
     def hand_goal(self, cells: Iterable[Cell]) -> np.ndarray:
         """Where the hand works on `cells`: above their mean centre."""
