@@ -34,6 +34,16 @@ FINISH_WAIT = 2.0  # s to wait for a trial's last scene after its end was announ
 KEPT_OCCUPANCIES = 64
 
 
+def catch_up(bus: Bus, on_instance, on_geometry) -> None:
+    """A node started after the runner: the latched instance, then the latched arm geometry."""
+    inst = bus.get_latched(INSTANCE, ProblemInstanceJSON, timeout=1.0)
+    if inst is not None:
+        on_instance(inst)
+        geometry = bus.get_latched(ARM_GEOMETRY, ArmGeometry, timeout=1.0)
+        if geometry is not None:
+            on_geometry(geometry)
+
+
 class MonitorNode:
     def __init__(self, bus: Bus) -> None:
         self.bus = bus
@@ -55,12 +65,7 @@ class MonitorNode:
 
     def catch_up(self) -> None:
         """A monitor started after the runner reads its latched instance and geometry."""
-        inst = self.bus.get_latched(INSTANCE, ProblemInstanceJSON, timeout=1.0)
-        if inst is not None:
-            self.on_instance(inst)
-            geometry = self.bus.get_latched(ARM_GEOMETRY, ArmGeometry, timeout=1.0)
-            if geometry is not None:
-                self.on_geometry(geometry)
+        catch_up(self.bus, self.on_instance, self.on_geometry)
 
     def _on_bad(self, bad: BadMessage) -> None:
         with self._lock:

@@ -40,6 +40,7 @@ from .messages import (
     TriggerReply,
 )
 from .monitor import arm_parts, cart_pose, pose_of
+from .monitor_node import catch_up
 from .partner import ObjectView, PartnerCore
 from .protocol import ARM_GEOMETRY, CELLS, INSTANCE, OBJECTS, SCENE, TAKE
 
@@ -143,12 +144,7 @@ class PartnerNode:
         self._worker.start()
 
     def catch_up(self) -> None:
-        inst = self.bus.get_latched(INSTANCE, ProblemInstanceJSON, timeout=1.0)
-        if inst is not None:
-            self.on_instance(inst)
-            geometry = self.bus.get_latched(ARM_GEOMETRY, ArmGeometry, timeout=1.0)
-            if geometry is not None:
-                self.on_geometry(geometry)
+        catch_up(self.bus, self.on_instance, self.on_geometry)
 
     def close(self) -> None:
         with self._wake:

@@ -36,7 +36,7 @@ import msgspec
 from msgspec import Meta
 
 from ...config import dump, load_as_dict
-from ..dubins_traffic.score import rules_trials
+from ..dubins_traffic.score import _cell, rules_trials
 from ..integrator_chains.score import parse_label
 from .checker import Timeline, cart_outcomes, check_trial
 from .instance import PROBLEM_DOMAIN
@@ -200,11 +200,3 @@ def render_report(report: Mapping[str, Any], trials: bool = False) -> str:
 
 def report_json(report: Mapping[str, Any]) -> bytes:
     return json.dumps(report, indent=2).encode()
-
-
-def _cell(v: Any) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.3f}"
-    return str(v)
