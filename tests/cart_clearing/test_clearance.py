@@ -256,3 +256,64 @@ def test_monitor_held_object_lifting_and_carrying():
     _, new = core.observe(_state(1, (0.40, -0.09, 0.25 + 0.051), [neighbour, held], held="a"), None)
     assert ("held:a", "object:b") in {(f.link, f.obstacle) for f in new}
     assert any(f.link == "held:a" and f.obstacle == "cart" for f in new)
+
+
+def test_monitor_node_over_the_bus_reports_and_survives_bad_input(bus_factory):
+    """The monitor node on a real Zenoh session: a trial's instance, geometry and scenes in, a
+    malformed scene and one with the wrong number of link poses counted and skipped, the
+    infraction streamed, the report sent when the runner ends the trial."""
+    import json as _json
+    import threading
+    import time as _time
+
+    from fmrc.domains.cart_clearing import protocol as P
+    from fmrc.domains.cart_clearing.messages import ClearanceInfraction, MonitorReport
+    from fmrc.domains.cart_clearing.monitor_node import MonitorNode
+    from fmrc.msgs import LabelStamped, ProblemInstanceJSON, Time
+
+    inst, core = _monitor_setup()
+    node = MonitorNode(bus_factory("cart_clearing_monitor"))
+    runner = bus_factory("cart_clearing_runner")
+    got: dict[str, list] = {"report": [], "infraction": [], "labels": []}
+    lock = threading.Lock()
+
+    def keep(name):
+        def on(msg):
+            with lock:
+                got[name].append(msg)
+        return on
+
+    runner.subscribe(P.REPORT, MonitorReport, keep("report"))
+    runner.subscribe(P.INFRACTIONS, ClearanceInfraction, keep("infraction"))
+    runner.subscribe(P.LABELS, LabelStamped, keep("labels"))
+    pubs = {k: runner.publisher(k) for k in (P.INSTANCE, P.ARM_GEOMETRY, P.SCENE)}
+    _time.sleep(1.0)  # let the subscriptions meet
+    stamp = Time(100, 0)
+    pubs[P.INSTANCE].put(ProblemInstanceJSON(stamp, _json.dumps(inst.public().to_dict())))
+    _time.sleep(0.3)
+    import msgspec
+
+    pubs[P.ARM_GEOMETRY].put(msgspec.structs.replace(core.geometry, instance_stamp=stamp))
+    _time.sleep(0.3)
+    objs = [_object("a", [(0, 0)], 0.05), _object("b", [(1, 0)], 0.15)]
+    pubs[P.SCENE].put(_state(0, (0.40, -0.12, 0.31), objs))  # the mount touches b (see above)
+    pubs[P.SCENE].put_bytes(b'{"header": 3}')
+    bad = _state(1, (0.40, -0.12, 0.31), objs)
+    pubs[P.SCENE].put(type(bad)(bad.header, bad.link_poses[:2], bad.cart, bad.cart_pose, bad.objects, bad.held,
+                                bad.tool_tip))
+    last = _state(2, (0.40, -0.12, 0.45), objs)
+    pubs[P.SCENE].put(last)
+    _time.sleep(0.5)
+    pubs[P.INSTANCE].put(ProblemInstanceJSON(last.header.stamp, ""))
+    deadline = _time.monotonic() + 10
+    while _time.monotonic() < deadline and not got["report"]:
+        node.tick()
+        _time.sleep(0.1)
+    with lock:
+        assert len(got["report"]) == 1, "no report"
+        report = got["report"][0]
+        assert report.instance_stamp == stamp and report.steps == 2
+        assert [(f.link, f.obstacle) for f in report.infractions] == [("mount", "object:b")]
+        assert report.summary["skipped_messages"] == {"malformed scene": 1, "bad scene": 1}
+        assert [(f.link, f.obstacle) for f in got["infraction"]] == [("mount", "object:b")]
+        assert got["labels"] and got["labels"][0].label[0] == "clearance_violated"
