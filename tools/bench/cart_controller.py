@@ -10,7 +10,9 @@ gives them (the monitor and the controller see the partner's cells of the previo
 The records are scored by `score.py` (section 9.3) and written as a results file, so that
 `fmrc score` and the replay read them too.
 
-    PYTHONPATH=. python tools/bench/cart_controller.py [--trials 20] [--seed 1] [--results FILE]
+    PYTHONPATH=. python tools/bench/cart_controller.py [--trials 20] [--first 0] [--seed 1] [--results FILE]
+
+Trial k (from --first) plays variant x strategy number k mod 12 with the generator's seed seed + k.
 """
 
 from __future__ import annotations
@@ -119,6 +121,7 @@ def play(core: CartCore, log=print) -> list[dict]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--first", type=int, default=0, help="start at this trial number (to split a run in parts)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--results", default=None, help="also write the records here (a results file)")
     ap.add_argument("--time-limit", type=float, nargs=2, default=None, metavar=("LO", "HI"))
@@ -127,7 +130,7 @@ def main() -> int:
     combos = list(itertools.product(variants, strategies))
     records = []
     t0 = time.perf_counter()
-    for k in range(args.trials):
+    for k in range(args.first, args.first + args.trials):
         variant, strategy = combos[k % len(combos)]
         conf = {"number_trials": 1, "arrival_variants": [variant], "partner_strategies": [strategy]}
         if args.time_limit:

@@ -310,12 +310,14 @@ class Planner:
         here = self.tip(q)
         candidates = sorted((o for o in todo if o.priority == level and not set(o.cells) & lit),
                             key=lambda o: float(np.linalg.norm(self.grasp_point(o)[:2] - here[:2])))
+        hover = None
         for o in candidates:
             point = self.grasp_point(o)
-            above = self._ik(np.array([point[0], point[1], self.travel_z()]), q)
+            top = np.array([point[0], point[1], self.travel_z()])
+            above = self._ik(top, q)
             if above is None:
                 continue
-            down = self.vertical(above, np.array([point[0], point[1], self.travel_z()]), point[2])
+            down = self.vertical(above, top, point[2])
             if down is None:
                 self.skipped.add(o.id)
                 log.warning("%s is out of reach; skipped", o.id)
@@ -323,6 +325,12 @@ class Planner:
             if self._go(q, [above, *down], "grasp", "grasping", vertical=range(1, 1 + len(down))):
                 self.target = o
                 return
+            if hover is None:
+                hover = above
+        # the way down is blocked (lit neighbours, the partner's arm): wait above the nearest one,
+        # at the travel height, rather than far away
+        if hover is not None and (float(np.max(np.abs(hover - q))) < 1e-4 or self._go(q, [hover], None, "hovering")):
+            return
         self._to_park(q)
 
     def _to_park(self, q: np.ndarray) -> None:

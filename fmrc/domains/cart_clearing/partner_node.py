@@ -39,7 +39,7 @@ from .messages import (
     SceneState,
     TriggerReply,
 )
-from .monitor import arm_parts, cart_pose, pose_of
+from .monitor import arm_parts, cart_pose, object_boxes, pose_of
 from .monitor_node import catch_up
 from .partner import ObjectView, PartnerCore
 from .protocol import ARM_GEOMETRY, CELLS, INSTANCE, OBJECTS, SCENE, TAKE
@@ -101,12 +101,18 @@ class PartnerAgent:
             added["reach"] = core.reach(cells)
             for name, prims in added.items():
                 arm.set_obstacle(name, prims, frame)
+            held = next((o for o in scene.objects if o.state == "held"), None)
+            if held is not None:  # what the arm carries is kept away from too
+                arm.set_part("held", object_boxes(held.cells, held.height, inst.cart.cell_size))
             try:
                 poses = {n: pose_of(p) for n, p in zip(self.links, scene.link_poses, strict=True)}
+                if held is not None:
+                    poses["held"] = pose_of(held.pose)
                 return not arm.query(poses, margin).near
             finally:
                 for name in added:
                     arm.remove_obstacle(name)
+                arm.remove_part("held")
 
         decision = core.step(t, scene.cart, objects if scene.cart else {}, tip, held, inst.period, arm_clear_of)
         return CellOccupancy(Header(scene.header.stamp, "world"), scene.cart, sorted(decision.cells),
