@@ -58,7 +58,7 @@ DOMAIN = Domain(
     summary="factory cart clearing: an arm sorts the objects of carts into bins (runner: cart_clearing_runner)",
     protocol=PROTOCOL,
     register_cli=_register_cli,
-    requires=(Requirement("pybullet", "pybullet", "sim"),),
+    requires=(Requirement("pybullet", "pybullet", "sim"), Requirement("fcl", "python-fcl", "sim")),
     scorer=Scorer(_score_files, _render, _report_json),
     plotter=Plotter(_plots, _plot),
 )
