@@ -147,9 +147,7 @@ def test_an_instances_file_loads_and_the_protocol_example_is_a_public_instance(t
 
 
 def test_fmrc_plot_draws_an_instance_an_instances_file_and_a_results_trial(tmp_path):
-    import subprocess
-    import sys
-
+    from fmrc.cli import main
     from fmrc.domains.cart_clearing.plot import load_instance
 
     inst = draw_instance(TrialsConfig(carts_bounds=(3, 3)), 8)
@@ -163,7 +161,19 @@ def test_fmrc_plot_draws_an_instance_an_instances_file_and_a_results_trial(tmp_p
     with pytest.raises(ConfigError, match="instance 5"):
         load_instance(many, 5)
     out = tmp_path / "cart.png"
-    proc = subprocess.run([sys.executable, "-m", "fmrc", "plot", str(single), "-o", str(out)], cwd=REPO,
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
+    assert main(["plot", str(single), "-o", str(out)]) == 0  # the domain's plotter claims the file
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+
+
+def test_fmrc_run_refuses_bad_files_with_one_line_and_exit_2(tmp_path, capsys):
+    from fmrc.cli import main
+
+    bad = tmp_path / "conf.json"
+    bad.write_text(json.dumps({"version": 0, "problem_domain": "cart_clearing", "carts_bounds": [3, 1]}))
+    assert main(["run", "cart-clearing", "--trialconf", str(bad), "--results", str(tmp_path / "r.json")]) == 2
+    assert main(["run", "cart-clearing", "--instances", str(tmp_path / "none.json"),
+                 "--results", str(tmp_path / "r.json")]) == 2
+    assert main(["node", "cart-clearing-runner", "--trialconf", str(bad), "--results", str(tmp_path / "r.json")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 3 and "carts_bounds: low 3 is above high 1" in lines[0] and "none.json" in lines[1]
+    assert not (tmp_path / "r.json").exists()
