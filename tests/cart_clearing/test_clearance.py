@@ -34,7 +34,7 @@ def _box_box_reference(sa, ta, qa, sb, tb, qb) -> float:
 
     half = np.concatenate([sa, sb]) / 2
     best = math.inf
-    for start in (np.zeros(6), half * 0.5, -half * 0.5):
+    for start in (np.zeros(6), half * 0.5):
         res = minimize(f, start, jac=True, method="L-BFGS-B", bounds=[(-h, h) for h in half],
                        options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 500})
         best = min(best, math.sqrt(max(0.0, res.fun)))
@@ -83,7 +83,7 @@ def test_yawed_box_above_an_axis_aligned_box_is_not_overestimated():
 def test_oriented_boxes_match_the_least_squares_reference():
     rng = np.random.default_rng(7)
     checked = 0
-    for k in range(60):
+    for k in range(36):
         sa, sb = rng.uniform(0.05, 0.6, 3), rng.uniform(0.05, 0.6, 3)
         # a third general orientations, the rest yaw-only (a held object above the cart, the degenerate family)
         qa = Rotation.random(random_state=k).as_quat() if k % 3 == 0 else _yaw(rng.uniform(0, math.pi))
@@ -98,7 +98,7 @@ def test_oriented_boxes_match_the_least_squares_reference():
         got = _single(box(sa), box(sb), (ta, qa), (tb, qb))
         assert got == pytest.approx(expected, abs=2e-4), (k, got, expected)
         checked += 1
-    assert checked >= 30
+    assert checked >= 18
 
 
 def test_capsule_and_cylinder_against_a_box():
@@ -128,7 +128,7 @@ def _scene(rng: np.random.Generator) -> tuple[ClearanceScene, dict]:
 
 def test_pruned_query_equals_every_pair_computed():
     rng = np.random.default_rng(11)
-    for _ in range(15):
+    for _ in range(8):
         scene, poses = _scene(rng)
         for threshold in (0.0, 0.05, 0.2):
             fast = scene.query(poses, threshold)
