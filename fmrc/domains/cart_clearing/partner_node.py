@@ -6,8 +6,8 @@ it stays silent), the arm's geometry, the perception (the objects' priorities) a
 a CellOccupancy stamped like it: the cells it lights for the next period and its body (torso,
 forearm, hand) as world-frame shapes.  The helpful partner hands an object over with the
 ``partner/take`` service.  Before it lights cells it checks, with the clearance geometry, that
-no arm part is within ``clearance + ARM_MARGIN`` (plus twice the tool's last step) of their
-columns or of its forearm reaching for them.  Scenes are handled on a
+no arm part (nor the held object) is within ``clearance + ARM_MARGIN`` plus what the arm can
+cover in a period (``ARM_SPEED`` x period) of their columns or of its forearm reaching for them.  Scenes are handled on a
 worker thread, newest first (in lockstep the runner waits for each answer, so none is skipped).
 """
 
@@ -47,7 +47,8 @@ from .protocol import ARM_GEOMETRY, CELLS, INSTANCE, OBJECTS, SCENE, TAKE
 log = logging.getLogger("fmrc.cart_clearing.partner")
 
 NODE = "cart_clearing_partner"
-ARM_MARGIN = 0.03  # m beyond the clearance (and the tool's last step, twice): how close the partner reaches in
+ARM_MARGIN = 0.03  # m beyond the clearance and the arm's next step: how close the partner reaches in
+ARM_SPEED = 2.0  # m/s: what a point of the arm may cover at most (the arms' joint limits), per period
 
 
 def partner_seed(msg: ProblemInstanceJSON) -> int:
@@ -86,11 +87,12 @@ class PartnerAgent:
                    and (core.strategy != "helpful" or o.id in priorities)}
         tip = world_to_cart(inst.cart, (scene.tool_tip.x, scene.tool_tip.y, scene.tool_tip.z))
         held = priorities.get(scene.held) if scene.held else None
-        # the arm moves on before the lit cells reach it: keep away by what the tool did in the last
-        # period, twice over (the arm's next state is not known when the partner answers this one)
+        # the arm moves on before the lit cells reach it (its next state is not known when the
+        # partner answers this one): keep away by what it can cover in a period, or twice what the
+        # tool did in the last one if that is more
         moved = 0.0 if self._last_tip is None else float(np.linalg.norm(tip - self._last_tip))
         self._last_tip = tip
-        margin = inst.clearance + ARM_MARGIN + 2 * moved
+        margin = inst.clearance + ARM_MARGIN + max(2 * moved, ARM_SPEED * inst.period)
 
         def arm_clear_of(cells) -> bool:
             """No arm part near the columns of `cells` nor near the forearm reaching for them."""
