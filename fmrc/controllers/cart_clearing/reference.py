@@ -246,6 +246,11 @@ class Planner:
         if not self.plan:
             service = self.after
             self.after = None
+            if service == "grasp" and self.target is not None and self.status is not None \
+                    and set(self.target.cells) & self.blocked_cells(self.status.at_station):
+                # the partner lit a cell by the target meanwhile: do not lift it into that column
+                here = self.tip(q)
+                self.plan, service, self.stage = self.vertical(q, here, self.travel_z()) or [], None, "idle"
             if service is None and self.steps >= self._idle_until:
                 self._decide(q)
                 if not self.plan and self.after is None:
@@ -306,9 +311,9 @@ class Planner:
             self.after = "done"
             return
         level = min(o.priority for o in todo)
-        lit = set(map(tuple, self.occupancy.cells)) if self.occupancy is not None and self.occupancy.cart == at else set()
+        blocked = self.blocked_cells(at)
         here = self.tip(q)
-        candidates = sorted((o for o in todo if o.priority == level and not set(o.cells) & lit),
+        candidates = sorted((o for o in todo if o.priority == level and not set(o.cells) & blocked),
                             key=lambda o: float(np.linalg.norm(self.grasp_point(o)[:2] - here[:2])))
         hover = None
         for o in candidates:
@@ -332,6 +337,13 @@ class Planner:
         if hover is not None and (float(np.max(np.abs(hover - q))) < 1e-4 or self._go(q, [hover], None, "hovering")):
             return
         self._to_park(q)
+
+    def blocked_cells(self, cart: str) -> set[tuple[int, int]]:
+        """The lit cells and their neighbours (diagonal ones too): an object on one of them would
+        touch a lit column the moment it is lifted."""
+        if self.occupancy is None or self.occupancy.cart != cart:
+            return set()
+        return {(r + dr, c + dc) for r, c in map(tuple, self.occupancy.cells) for dr in (-1, 0, 1) for dc in (-1, 0, 1)}
 
     def _to_park(self, q: np.ndarray) -> None:
         p = self.park(q)
