@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..spec import Domain, Plotter, Requirement
+from ..spec import Domain, Plotter, Requirement, Scorer
 from .protocol import PROTOCOL
 
 NAME = "cart_clearing"
@@ -15,6 +15,24 @@ def _register_cli(commands: dict, bus_args) -> None:
     from .app import register_cli
 
     register_cli(commands, bus_args)
+
+
+def _score_files(specs, rules=None):
+    from .score import score_files
+
+    return score_files(specs, rules)
+
+
+def _render(report, trials: bool = False) -> str:
+    from .score import render_report
+
+    return render_report(report, trials=trials)
+
+
+def _report_json(report) -> bytes:
+    from .score import report_json
+
+    return report_json(report)
 
 
 def _plots(path: Path, data: Any) -> bool:
@@ -40,6 +58,7 @@ DOMAIN = Domain(
     summary="factory cart clearing: an arm sorts the objects of carts into bins (runner: cart_clearing_runner)",
     protocol=PROTOCOL,
     register_cli=_register_cli,
-    requires=(Requirement("pybullet", "pybullet", "sim"),),
+    requires=(Requirement("pybullet", "pybullet", "sim"), Requirement("fcl", "python-fcl", "sim")),
+    scorer=Scorer(_score_files, _render, _report_json),
     plotter=Plotter(_plots, _plot),
 )
