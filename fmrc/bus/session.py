@@ -139,6 +139,28 @@ class Publisher(Generic[T]):
         self._pub.undeclare()
 
 
+class SubscriberWatch:
+    """Whether any subscriber on the bus matches a key (Zenoh's matching status of a publisher that
+    never sends).  Zenoh says *whether* one matches, not *who*: a subscriber of this very session
+    counts, and so does one on a wildcard (``**``); liveliness (``Bus.watch_nodes``) says who exists."""
+
+    def __init__(self, bus: Bus, key: str, on_change: Callable[[bool], None]):
+        self.key = key
+        self._pub = bus._session.declare_publisher(key)
+        self._listener = self._pub.declare_matching_listener(lambda status: _guard(on_change, status.matching))
+
+    @property
+    def matching(self) -> bool:
+        return bool(self._pub.matching_status.matching)
+
+    def close(self) -> None:
+        for entity in (self._listener, self._pub):
+            try:
+                entity.undeclare()
+            except Exception:  # the session may be closing already
+                pass
+
+
 class Bus:
     """One Zenoh session of one node, with names resolved in the node's namespace."""
 
@@ -298,6 +320,13 @@ class Bus:
 
         self._keep(self._session.liveliness().declare_subscriber(f"{NODES_PREFIX}/**", callback, history=True))
 
+    def watch_subscribers(self, name: str, on_change: Callable[[bool], None]) -> SubscriberWatch:
+        """Call ``on_change(True)`` when some subscriber comes to match ``name`` and
+        ``on_change(False)`` when none does any more (see SubscriberWatch); ``close()`` it to stop."""
+        watch = SubscriberWatch(self, self.key(name), on_change)
+        self._keep(watch)
+        return watch
+
     def is_alive(self, node: str, timeout: float = 1.0) -> bool:
         prefix = ros_to_key(node, self.namespace) + "/"
         return any(n.startswith(prefix) for n in self.alive_nodes(timeout))
@@ -316,7 +345,7 @@ class Bus:
             entities, self._entities = self._entities, []
         for entity in reversed(entities):
             try:
-                (entity.close if isinstance(entity, Publisher) else entity.undeclare)()
+                (entity.close if isinstance(entity, (Publisher, SubscriberWatch)) else entity.undeclare)()
             except Exception:
                 pass
         try:

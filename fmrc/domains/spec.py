@@ -32,7 +32,10 @@ class ProtocolEntry:
 
     `senders` publish the topic or call the service; `receivers` subscribe or serve it.
     `latched`: a late subscriber gets the last value (Zenoh querier / ROS transient local).
-    `lockstep_only`: published only under the lockstep clock."""
+    `lockstep_only`: published only under the lockstep clock.
+    `organiser_only`: ground truth meant for the organiser's nodes (runner, monitor, tracker,
+    e-agents), not for a competitor's controller; docs/protocol.md marks it, monitors record who
+    subscribed to it, and access control may refuse it to controllers."""
 
     key: str
     message: type
@@ -43,6 +46,7 @@ class ProtocolEntry:
     service: bool = False
     latched: bool = False
     lockstep_only: bool = False
+    organiser_only: bool = False
 
     def __post_init__(self) -> None:
         for role in (*self.senders, *self.receivers):
@@ -65,7 +69,8 @@ class ProtocolEntry:
         """``service``, ``topic``, ``topic, latched``, ``topic, latched (lockstep only)``."""
         if self.service:
             return "service"
-        return "topic" + (", latched" if self.latched else "") + (" (lockstep only)" if self.lockstep_only else "")
+        return ("topic" + (", latched" if self.latched else "") + (" (lockstep only)" if self.lockstep_only else "")
+                + (", organiser only" if self.organiser_only else ""))
 
 
 @dataclass(frozen=True)

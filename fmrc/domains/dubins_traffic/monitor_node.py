@@ -1,4 +1,13 @@
-"""The monitor's node: `MonitorCore` (``monitor``) on the bus, one core per trial."""
+"""The monitor's node: `MonitorCore` (``monitor``) on the bus, one core per trial.
+
+It also watches the organiser-only ground truth keys that no organiser node subscribes to (every
+e-agent's ``<car>/odom``): when a subscriber comes to match one during a trial, the report's
+``ground_truth_subscribers`` says which key, when (the trial's simulated time, s after its first
+state) and which non-organiser nodes were alive then.  Zenoh tells whether a subscriber matches, not
+whose it is, so those nodes are the suspects, not a proof; ``gazebo/model_states`` is subscribed
+by the monitor, the tracker and the e-agents themselves, so a controller reading it cannot be told
+apart and is not recorded (access control is what keeps it out).
+"""
 
 from __future__ import annotations
 
@@ -9,12 +18,15 @@ import time
 
 import numpy as np
 
-from ...bus import Bus
+from ...bus import Bus, SubscriberWatch
 from ...msgs import LabelStamped, ProblemInstanceJSON, Time
 from .instance import ProblemInstance
 from .messages import ModelStates
 from .monitor import MonitorCore
-from .protocol import INFRACTIONS, LABELS, REPORT, follow_trials
+from .protocol import INFRACTIONS, LABELS, MODEL_STATES, REPORT, follow_trials, ground_truth_keys
+
+# node names of the organiser's own nodes (fmrc_* are the command line's probes)
+ORGANISER_NODES = ("dubins_traffic_", "dubins_eagent", "fmrc_")
 
 log = logging.getLogger("fmrc.dubins_traffic.monitor")
 
@@ -34,7 +46,41 @@ class MonitorNode:
         self._labels = bus.publisher(LABELS, latched=True)
         self._infractions = bus.publisher(INFRACTIONS)
         self._report = bus.publisher(REPORT)
+        self._watches: dict[str, SubscriberWatch] = {}
+        self._alive: set[str] = set()
+        self._ground_truth: list[dict] = []  # of the trial in play
+        self._finished_ground_truth: list[dict] = []
+        bus.watch_nodes(self._on_node)
         follow_trials(bus, self._on_instance, self._on_states)
+
+    def _on_node(self, node: str, alive: bool) -> None:
+        with self._lock:
+            (self._alive.add if alive else self._alive.discard)(node)
+
+    def _watch_ground_truth(self, cars: list[str]) -> None:
+        """Watch every e-agent's odometry key of this trial (model_states has organiser subscribers)."""
+        keys = [k for k in ground_truth_keys(cars) if k != MODEL_STATES]
+        for key in keys:
+            if key not in self._watches:
+                self._watches[key] = self.bus.watch_subscribers(key, lambda on, key=key: self._on_match(key, on))
+        for key in keys:
+            if self._watches[key].matching:  # subscribed before this trial began
+                self._on_match(key, True)
+
+    def _on_match(self, key: str, matching: bool) -> None:
+        if matching:
+            with self._lock:
+                self._note_subscriber(key)
+
+    def _note_subscriber(self, key: str) -> None:
+        core = self._core
+        if core is None or any(g["key"] == key for g in self._ground_truth):
+            return
+        at = 0.0 if core._first_ns is None or core._last_ns is None else (core._last_ns - core._first_ns) / 1e9
+        suspects = sorted(n for n in self._alive if not n.startswith(tuple(self.bus.key(p) for p in ORGANISER_NODES)))
+        self._ground_truth.append({"key": key, "time_s": at, "non_organiser_nodes_alive": suspects})
+        log.warning("a subscriber reads the organiser-only key %s (non-organiser nodes alive: %s)",
+                    key, ", ".join(suspects) or "none")
 
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         with self._lock:
@@ -42,18 +88,24 @@ class MonitorNode:
                 if self._core is not None:
                     # the trial ends with the state stamped like this message; it may still be on its way
                     self._finishing = (self._core, self._stamp, msg.stamp.to_ns(), time.monotonic() + FINISH_WAIT)
+                    self._finished_ground_truth = self._ground_truth
                     self._core = None
                     if self._finishing[0]._last_ns is not None and self._finishing[0]._last_ns >= msg.stamp.to_ns():
                         self._finish()
                 return
             self._core = MonitorCore(ProblemInstance.from_dict(json.loads(msg.problemjson)))
             self._stamp = msg.stamp
+            self._ground_truth = []
+            cars = self._core.cars
+        self._watch_ground_truth(cars)  # outside the lock: a matching callback takes it
 
     def _finish(self) -> None:
         core, stamp, _, _ = self._finishing
         self._finishing = None
         if core.steps:
-            self._report.put(core.report(stamp))
+            report = core.report(stamp)
+            report.summary["ground_truth_subscribers"] = self._finished_ground_truth
+            self._report.put(report)
             self.reports += 1
 
     def _on_states(self, msg: ModelStates) -> None:

@@ -28,6 +28,13 @@ REPORT = "dubins_traffic_monitor/report"
 TRACKED = "dubins_traffic_tracker/poses"
 VELOCITY = "<car>/mobile_base/commands/velocity"
 ODOM = "<car>/odom"
+EGO_ODOM = "ego/odom"  # the one `<car>/odom` a competitor's controller may read: its own car's
+
+
+def ground_truth_keys(cars: list[str]) -> list[str]:
+    """The organiser-only keys of a trial with these cars (every odometry but the ego's, and
+    every model state)."""
+    return [MODEL_STATES] + [odom_key(c) for c in cars if odom_key(c) != EGO_ODOM]
 
 
 def velocity_key(car: str) -> str:
@@ -56,10 +63,13 @@ PROTOCOL = (
     # sent by the controller for ego and by each e-agent's node for its own car
     ProtocolEntry(VELOCITY, Twist, ("controller", "e-agent"), ("runner",),
                   "a car's command: linear.x = u, angular.z = omega, held until the next"),
-    ProtocolEntry(ODOM, Odometry, ("runner",), ("controller",),
-                  "a car's true pose and velocity after each step", latched=True),
-    ProtocolEntry(MODEL_STATES, ModelStates, ("runner",), ("controller", "monitor", "tracker", "e-agent"),
-                  "every car's pose and velocity after each step", latched=True),
+    ProtocolEntry(EGO_ODOM, Odometry, ("runner",), ("controller",),
+                  "the ego car's true pose and velocity after each step: its controller's own odometry", latched=True),
+    # ground truth: the ego's controller sees other cars only through the pose tracker
+    ProtocolEntry(ODOM, Odometry, ("runner",), ("organiser",),
+                  "an e-agent car's true pose and velocity after each step", latched=True, organiser_only=True),
+    ProtocolEntry(MODEL_STATES, ModelStates, ("runner",), ("monitor", "tracker", "e-agent"),
+                  "every car's pose and velocity after each step", latched=True, organiser_only=True),
     ProtocolEntry(LABELS, LabelStamped, ("monitor",), ("controller",),
                   "labels of every car (segment, intersection, lane, off-road)", latched=True),
     ProtocolEntry(INFRACTIONS, Infraction, ("monitor",), ("organiser",), "typed infraction records, as they happen"),

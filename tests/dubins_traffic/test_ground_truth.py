@@ -1,0 +1,82 @@
+"""Organiser-only ground truth: the protocol names it, and the monitor records a subscriber to an
+e-agent's odometry (Zenoh's matching status) with the non-organiser nodes alive at the time."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+from fmrc.domains.dubins_traffic import protocol
+from fmrc.domains.dubins_traffic.instance import EAgentSpec, ProblemInstance
+from fmrc.domains.dubins_traffic.messages import ModelStates, MonitorReport, Odometry, pose_msgs, twist
+from fmrc.domains.dubins_traffic.monitor_node import MonitorNode
+from fmrc.domains.dubins_traffic.roads import RoadNetwork
+from fmrc.msgs import Header, ProblemInstanceJSON, Time
+
+
+def test_the_protocol_names_model_states_and_e_agent_odometry_organiser_only_but_not_the_egos():
+    by_key = {e.key: e for e in protocol.PROTOCOL}
+    assert by_key[protocol.MODEL_STATES].organiser_only and "controller" not in by_key[protocol.MODEL_STATES].receivers
+    assert by_key[protocol.ODOM].organiser_only
+    assert not by_key[protocol.EGO_ODOM].organiser_only and by_key[protocol.EGO_ODOM].receivers == ("controller",)
+    assert protocol.ground_truth_keys(["ego", "a0"]) == ["gazebo/model_states", "a0/odom"]
+    assert sum(e.organiser_only for e in protocol.PROTOCOL) == 2
+
+
+def _instance() -> str:
+    net = RoadNetwork.from_segments([[0, 0, 1, 0], [1, 0, 2, 0]], length=3.0)
+    inst = ProblemInstance(goals=((2, 0),), rnd=net, intersection_radius=1.0,
+                           e_agents=(EAgentSpec("a0", "x/wander", "wander", {}),))
+    return json.dumps(inst.to_dict())
+
+
+def _play_trial(runner, instance_pub, states_pub, stamp_s: int, steps: int = 3) -> None:
+    instance_pub.put(ProblemInstanceJSON(Time(stamp_s, 0), _instance()))
+    time.sleep(0.3)
+    for k in range(steps):
+        header = Header(Time(stamp_s + 1, k * 50_000_000))
+        states_pub.put(ModelStates(header, ["ego", "a0"], pose_msgs([(0.5, -0.3, 0.0), (4.5, -0.3, 0.0)]),
+                                   [twist(0, 0), twist(0, 0)]))
+        time.sleep(0.05)
+    instance_pub.put(ProblemInstanceJSON(Time(stamp_s + 1, (steps - 1) * 50_000_000), ""))
+
+
+def test_the_monitor_records_a_controller_subscribed_to_an_e_agents_odometry(bus_factory):
+    monitor_bus = bus_factory("dubins_traffic_monitor")
+    MonitorNode(monitor_bus)
+    runner = bus_factory("dubins_traffic_maestro")
+    instance_pub = runner.publisher(protocol.INSTANCE, latched=True)
+    states_pub = runner.publisher(protocol.MODEL_STATES, latched=True)
+    reports: list[MonitorReport] = []
+    got = threading.Condition()
+
+    def on_report(r: MonitorReport) -> None:
+        with got:
+            reports.append(r)
+            got.notify_all()
+
+    organiser = bus_factory("fmrc_test_organiser")
+    organiser.subscribe(protocol.REPORT, MonitorReport, on_report)
+    time.sleep(0.3)
+
+    def wait_reports(n: int) -> None:
+        with got:
+            assert got.wait_for(lambda: len(reports) >= n, timeout=10)
+
+    honest = bus_factory("honest_controller")  # its own odometry only
+    honest.subscribe(protocol.EGO_ODOM, Odometry, lambda m: None)
+    time.sleep(0.3)
+    _play_trial(runner, instance_pub, states_pub, 100)
+    wait_reports(1)
+    assert reports[0].summary["ground_truth_subscribers"] == []
+
+    sneaky = bus_factory("sneaky_controller")
+    sneaky.subscribe("a0/odom", Odometry, lambda m: None)
+    time.sleep(0.3)
+    _play_trial(runner, instance_pub, states_pub, 200)
+    wait_reports(2)
+    (seen,) = reports[1].summary["ground_truth_subscribers"]
+    assert seen["key"] == "a0/odom" and seen["time_s"] == 0.0
+    assert any(n.startswith("sneaky_controller/") for n in seen["non_organiser_nodes_alive"])
+    assert not any(n.startswith(("dubins_traffic_", "fmrc_")) for n in seen["non_organiser_nodes_alive"])
