@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fmrc.controllers.dubins_traffic.reference import ReferencePolicy
+from fmrc.controllers.dubins_traffic.driving import DrivingPolicy
 from fmrc.domains.dubins_traffic.eagents import EAgent
 from fmrc.domains.dubins_traffic.instance import TrialsConfig
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry
@@ -45,7 +45,7 @@ def run(agents, seconds=24.0):
         t.poses[i] = geo.right_lane(seg, forward).pose_at(s).reshape(3)
     t.instance = inst = replace(t.instance, spawn={c: tuple(map(float, p)) for c, p in zip(t.cars, t.poses)})
     assert core.handle_mode(Mode.START, 0)[0]
-    ego = ReferencePolicy(inst)
+    ego = DrivingPolicy(inst)
     eagents = {n: EAgent(n, inst, s, p, seed=k) for k, (n, s, p, _) in enumerate(agents)}
     monitor = MonitorCore(inst, t.cars)
     monitor.observe(t.last_stamp_ns, t.cars, t.poses, t.u)

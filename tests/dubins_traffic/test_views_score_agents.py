@@ -22,7 +22,7 @@ from ..conftest import fixture_path
 def simulated_trial(strategies=("wander", "blocker"), seconds=12, seed=1, params=None, ego="reference") -> dict:
     """A trial played in-process: e-agents drive with their real policies, the ego car with the
     reference controller's policy (true poses within the sensing radius) or stands still."""
-    from fmrc.controllers.dubins_traffic.reference import ReferencePolicy
+    from fmrc.controllers.dubins_traffic.driving import DrivingPolicy
 
     conf = TrialsConfig.from_dict({
         "version": 0, "problem_domain": "dubins_traffic",
@@ -35,7 +35,7 @@ def simulated_trial(strategies=("wander", "blocker"), seconds=12, seed=1, params
     core.handle_mode(Mode.START, 1)
     inst = core.trial.instance
     agents = {a.name: EAgent(a.name, inst, a.strategy, a.params, seed=k) for k, a in enumerate(inst.e_agents)}
-    policy = ReferencePolicy(inst) if ego == "reference" else None
+    policy = DrivingPolicy(inst) if ego == "reference" else None
     from fmrc.domains.dubins_traffic.messages import twist
 
     while True:

@@ -23,7 +23,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from fmrc.controllers.dubins_traffic.reference import ReferencePolicy  # noqa: E402
+from fmrc.controllers.dubins_traffic.driving import DrivingPolicy  # noqa: E402
 from fmrc.domains.dubins_traffic.eagents import EAgent  # noqa: E402
 from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
@@ -44,7 +44,7 @@ def play(core: MaestroCore) -> dict:
     core.handle_mode(Mode.START, 1)
     inst = core.trial.instance
     agents = {a.name: EAgent(a.name, inst, a.strategy, a.params, seed=k) for k, a in enumerate(inst.e_agents)}
-    ego = ReferencePolicy(inst)
+    ego = DrivingPolicy(inst)
     while True:
         t = core.trial
         now = t.steps * core.period_ns / 1e9
