@@ -69,14 +69,14 @@ def test_the_monitor_records_a_controller_subscribed_to_an_e_agents_odometry(bus
     time.sleep(0.3)
     _play_trial(runner, instance_pub, states_pub, 100)
     wait_reports(1)
-    assert reports[0].summary["ground_truth_subscribers"] == []
+    assert reports[0].ground_truth_subscribers == []
 
     sneaky = bus_factory("sneaky_controller")
     sneaky.subscribe("a0/odom", Odometry, lambda m: None)
     time.sleep(0.3)
     _play_trial(runner, instance_pub, states_pub, 200)
     wait_reports(2)
-    (seen,) = reports[1].summary["ground_truth_subscribers"]
+    (seen,) = reports[1].ground_truth_subscribers
     assert seen["key"] == "a0/odom" and seen["time_s"] == 0.0
     assert any(n.startswith("sneaky_controller/") for n in seen["non_organiser_nodes_alive"])
     assert not any(n.startswith(("dubins_traffic_", "fmrc_")) for n in seen["non_organiser_nodes_alive"])

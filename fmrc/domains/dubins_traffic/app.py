@@ -25,7 +25,7 @@ from ...config import ConfigError
 from ...launch import Session, StopFlag, run_bundled_controller, serve_runner_node
 from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
-from .instance import EGO, PROBLEM_DOMAIN, TrialsConfig, load_trialconf
+from .instance import EGO, PROBLEM_DOMAIN, TrialsConfig, load_instances, load_trialconf
 from .protocol import INSTANCE, SUMMARY
 
 log = logging.getLogger("fmrc.dubins_traffic")
@@ -42,20 +42,34 @@ DEFAULT_TRIALCONF: dict[str, Any] = {
 
 
 def trialconf_from(args: argparse.Namespace) -> TrialsConfig:
+    """The trials configuration of the options; with ``--instances`` (and neither ``--trials`` nor
+    a configured ``number_trials``) there is one trial per listed instance."""
+    from dataclasses import replace
+
     conf = load_trialconf(args.trialconf) if args.trialconf else TrialsConfig.from_dict(DEFAULT_TRIALCONF)
     if args.trials is not None:
         if args.trials < 0:
             raise ConfigError("--trials must be >= 0")
-        from dataclasses import replace
-
         conf = replace(conf, number_trials=args.trials)
+    elif conf.number_trials is None and getattr(args, "instances", None):
+        conf = replace(conf, number_trials=len(load_instances(args.instances)))
     return conf
+
+
+def e_agent_names(conf: TrialsConfig, args: argparse.Namespace) -> list[str]:
+    """Every e-agent that may drive in the session: the configuration's and the listed instances'."""
+    names = [a.name for a in conf.e_agents]
+    for listed in load_instances(args.instances) if getattr(args, "instances", None) else []:
+        names += [a.name for a in listed.instance.e_agents if a.name not in names]
+    return names
 
 
 def add_trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trialconf", help="trials configuration (JSON; the reference's keys plus fmrc's)")
     p.add_argument("--trials", type=int, help="number of trials (overrides number_trials)")
     p.add_argument("--seed", type=int, help="seed of every draw (default: random, recorded)")
+    p.add_argument("--instances", help="play these trials in order, the same for every team: a JSON list of "
+                                       "problem instances or a results file (its instances, spawn poses, durations)")
     p.add_argument("--clock", choices=["realtime", "lockstep"], default="realtime")
     p.add_argument("--period", type=float, default=0.05, help="simulation step in seconds (default 0.05: 20 Hz)")
     p.add_argument("--step-budget", type=float, default=0.2,
@@ -128,12 +142,17 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
               "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
         header.update(step_budget=args.step_budget, lost_after=args.lost_after)
-    cars = [EGO] + [a.name for a in conf.e_agents]
+    listed = load_instances(args.instances) if args.instances else None
+    if listed is not None:
+        header["instances"] = str(args.instances)
+    names = e_agent_names(conf, args)
+    cars = [EGO] + names
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
         # an e-agent car is driven only by the node of that e-agent (see serve_eagent)
-        owners = {a.name: bus.key(eagent_node(a.name)) + "/" for a in conf.e_agents}
-        core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout, owners)
+        owners = {name: bus.key(eagent_node(name)) + "/" for name in names}
+        core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout, owners,
+                           instances=listed)
         writer = ResultsWriter(args.results or default_results_path(), header)
         node = MaestroNode(bus, core, writer, cars, args.step_budget, monitor_wait=args.monitor_wait,
                            lost_after=args.lost_after, start_timeout=args.start_timeout)
@@ -204,16 +223,16 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     maestro_argv = ["dubins-maestro", "--results", results, "--clock", args.clock, "--period", str(args.period),
                     "--step-budget", str(args.step_budget), "--command-timeout", str(args.command_timeout),
                     "--lost-after", str(args.lost_after), "--start-timeout", str(args.start_timeout)]
-    for opt in ("trialconf", "trials", "seed"):
+    for opt in ("trialconf", "trials", "seed", "instances"):
         if getattr(args, opt) is not None:
             maestro_argv += [f"--{opt}", str(getattr(args, opt))]
+    names = e_agent_names(conf, args)
     with Session(bus_config, results, SUMMARY, conf.number_trials) as session:
         session.node("monitor", ["dubins-monitor"])
         session.node("tracker", ["dubins-tracker", *tracker_argv])
-        for agent in conf.e_agents:
-            session.node(f"eagent-{agent.name}", ["dubins-eagent", agent.name])
-        expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [eagent_node(a.name)
-                                                                           for a in conf.e_agents]
+        for name in names:
+            session.node(f"eagent-{name}", ["dubins-eagent", name])
+        expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [eagent_node(n) for n in names]
         # the maestro starts the first trial's clock: every other node must be listening first
         if not _wait_alive(session.watcher, expected, timeout=60, stopping=session.stopping):
             session.console.print(f"[yellow]not every helper node came up; see {session.log_dir}/")

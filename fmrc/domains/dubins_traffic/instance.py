@@ -416,6 +416,46 @@ def load_trialconf(path: str | Path) -> TrialsConfig:
         raise ConfigError(exc.args[0] if str(exc).startswith(str(p)) else f"{p}: {exc}") from None
 
 
+@dataclass(frozen=True)
+class ListedTrial:
+    """One trial of ``--instances``: the instance (its ``spawn`` poses, when it has them for every
+    car, are kept) and its hidden duration in s (None: drawn from the trials configuration)."""
+
+    instance: ProblemInstance
+    duration: int | None = None
+
+
+def load_instances(path: str | Path) -> list[ListedTrial]:
+    """The trials of ``--instances FILE``: a JSON list of problem instances, or a results file of
+    this domain (each trial's instance, spawn poses and duration: the same trials again)."""
+    import json
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"cannot read instances from {path}: {exc}") from None
+    if isinstance(data, dict) and "trials" in data:
+        if data.get("problem_domain", PROBLEM_DOMAIN) != PROBLEM_DOMAIN:
+            raise ConfigError(f"{path}: a results file of {data.get('problem_domain')!r}, not {PROBLEM_DOMAIN}")
+        data = [{"instance": t.get("problem_instance"), "duration": t.get("duration")} for t in data["trials"]]
+    elif isinstance(data, list):
+        data = [{"instance": obj, "duration": None} for obj in data]
+    if not isinstance(data, list) or not data:
+        raise ConfigError(f"{path}: expected a non-empty JSON list of problem instances or a results file")
+    out = []
+    for k, item in enumerate(data):
+        duration = item["duration"]
+        if duration is not None and (isinstance(duration, bool) or not isinstance(duration, int) or duration < 1):
+            raise ConfigError(f"{path}: trial {k}: duration must be an integer >= 1 s, got {duration!r}")
+        if not isinstance(item["instance"], dict):
+            raise ConfigError(f"{path}: instance {k}: expected a problem instance object")
+        try:
+            out.append(ListedTrial(ProblemInstance.from_dict(item["instance"], f"{path}: instance {k}"), duration))
+        except ValueError as exc:
+            raise ConfigError(f"{path}: instance {k}: {exc}") from None
+    return out
+
+
 # -- validation helpers --------------------------------------------------------------
 
 

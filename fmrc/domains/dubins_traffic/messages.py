@@ -111,6 +111,8 @@ class MonitorReport(msgspec.Struct, frozen=True):
     summary: dict[str, Any]
     infractions: list[Infraction]
     labels: list[list[Any]]  # [sec, nanosec, [labels...]] each time the label set changes
+    # subscribers seen on organiser-only keys during the trial (see monitor_node); live only
+    ground_truth_subscribers: list[dict[str, Any]] = []
 
 
 def twist(u: float, omega: float) -> Twist:

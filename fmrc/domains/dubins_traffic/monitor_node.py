@@ -16,6 +16,7 @@ import logging
 import threading
 import time
 
+import msgspec
 import numpy as np
 
 from ...bus import Bus, SubscriberWatch
@@ -103,8 +104,7 @@ class MonitorNode:
         core, stamp, _, _ = self._finishing
         self._finishing = None
         if core.steps:
-            report = core.report(stamp)
-            report.summary["ground_truth_subscribers"] = self._finished_ground_truth
+            report = msgspec.structs.replace(core.report(stamp), ground_truth_subscribers=self._finished_ground_truth)
             self._report.put(report)
             self.reports += 1
 

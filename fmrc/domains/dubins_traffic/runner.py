@@ -39,6 +39,7 @@ wall time.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -49,7 +50,7 @@ from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import clamp_inputs, step
 from .generator import draw_trial
-from .instance import EGO, ProblemInstance, TrialsConfig
+from .instance import EGO, ListedTrial, ProblemInstance, TrialsConfig
 from .lanes import LaneGeometry, spawn_poses
 from .messages import ModelStates, Odometry, PoseWithCovariance, Twist, TwistWithCovariance, pose_msgs, twist
 from .protocol import INSTANCE, MODEL_STATES, ORGANISER_MODE, odom_key
@@ -121,15 +122,23 @@ class MaestroCore:
         period: float = 0.05,
         command_timeout: float = 0.5,
         owners: dict[str, str] | None = None,
+        instances: Sequence[ListedTrial] | None = None,
     ) -> None:
         """``owners``: e-agent car -> the sender-id prefix of the node allowed to drive it
-        (None: the first sender that commands the car in a trial)."""
+        (None: the first sender that commands the car in a trial).  ``instances``: play these
+        trials in order (``--instances``: the same trials for every team) instead of drawing them;
+        a duration or spawn poses they lack are drawn from the configuration and the seed."""
         if clock not in ("realtime", "lockstep"):
             raise ValueError(f"clock must be realtime or lockstep, got {clock!r}")
         if not 0 < period <= 1:
             raise ValueError(f"period must be in (0, 1] s, got {period!r}")
         self.conf, self.seed, self.clock = conf, int(seed), clock
+        self.instances = list(instances) if instances is not None else None
+        if self.instances is not None and not self.instances:
+            raise ValueError("instances must not be empty")
         self.number_trials = conf.number_trials if number_trials is None else number_trials
+        if self.number_trials is None and self.instances is not None:
+            self.number_trials = len(self.instances)
         self.period_ns = round(period * 1e9)
         self.command_timeout_ns = round(command_timeout * 1e9)
         self.completed = 0
@@ -162,9 +171,15 @@ class MaestroCore:
             tseed = trial_seed(self.seed, number)
             draw = draw_trial(self.conf, tseed)
             inst, duration = draw.instance, draw.duration
+            if self.instances is not None:  # listed: cycled when there are more trials than instances
+                listed = self.instances[number % len(self.instances)]
+                inst, duration = listed.instance, listed.duration or duration
             cars = [EGO] + [a.name for a in inst.e_agents]
             self.geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
-            poses = spawn_poses(self.geometry, inst.vehicle, len(cars), np.random.default_rng([tseed, 1]))
+            if inst.spawn is not None and set(inst.spawn) == set(cars):
+                poses = np.array([inst.spawn[c] for c in cars], dtype=float)
+            else:
+                poses = spawn_poses(self.geometry, inst.vehicle, len(cars), np.random.default_rng([tseed, 1]))
             inst = replace(inst, spawn={c: (float(p[0]), float(p[1]), float(p[2])) for c, p in zip(cars, poses, strict=True)})
         else:
             number, tseed, inst, duration, cars = same.number, same.seed, same.instance, same.duration, same.cars

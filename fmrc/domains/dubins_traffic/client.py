@@ -1,0 +1,168 @@
+"""The controller's side of the Dubins-traffic protocol, for controllers written with fmrc.
+
+A controller supplies a driver factory: ``make_driver(instance)`` once per trial, then
+``driver.act(t, pose, others) -> (u, omega)`` for its states; ``DubinsClient`` does the rest:
+READY/START, receiving the instance, feeding the driver the ego's own odometry (``ego/odom``)
+and the other cars the pose tracker reports (within the sensing radius), publishing one command
+per odometry message (which lockstep needs), and noticing the end of each trial (an empty
+instance).  It reads no organiser-only key (see docs/protocol.md).
+
+The driver acts on its own thread, always on the newest pose: a driver slower than the period
+answers the latest state instead of working through a backlog of stale ones (under lockstep only
+one state is ever outstanding, so nothing is skipped there).  An odometry message of an ended
+trial (stamped at or before the stamp its empty instance carries) is never answered.  Every wait
+is bounded: when the maestro stops answering its mode service for ``give_up_after`` seconds,
+``run`` returns.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from ...bus import Bus, BusError
+from ...msgs import ModeReply, ModeRequest, ProblemInstanceJSON
+from .instance import EGO, ProblemInstance
+from .messages import Odometry, TrackedPoses, twist
+from .protocol import EGO_ODOM, INSTANCE, MODE, TRACKED, velocity_key
+from .runner import Mode
+
+log = logging.getLogger("fmrc.controller")
+
+
+class Driver(Protocol):
+    def act(self, t: float, pose: np.ndarray, others: dict[str, np.ndarray]) -> tuple[float, float]:
+        """(u, omega) to hold after the state stamped `t` (s): `pose` is the ego's [x, y, theta],
+        `others` the tracker's latest [x, y, theta] of every other car it senses."""
+
+
+class DubinsClient:
+    def __init__(self, bus: Bus, make_driver: Callable[[ProblemInstance], Driver], give_up_after: float = 5.0):
+        self.bus, self.make_driver = bus, make_driver
+        self.give_up_after = give_up_after
+        self.trials_done = 0
+        self.commands_sent = 0
+        self._lock = threading.Lock()  # the driver, the sensed cars, the trial's bounds
+        self._driver: Driver | None = None
+        self._others: dict[str, np.ndarray] = {}
+        self._ended_ns = -1  # stamp of the last ended trial's last state: older odometry is stale
+        self._instance: ProblemInstanceJSON | None = None
+        self._got_instance = threading.Event()
+        self._trial_over = threading.Event()
+        self._pub = bus.publisher(velocity_key(EGO))
+        self._mailbox: Odometry | None = None  # the newest pose not yet acted on
+        self._mail = threading.Condition()
+        threading.Thread(target=self._act_on_poses, name="driver", daemon=True).start()
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
+        bus.subscribe(EGO_ODOM, Odometry, self._on_odom)
+        bus.subscribe(TRACKED, TrackedPoses, self._on_tracked)
+
+    # -- subscriptions (Zenoh's threads: never block here) ---------------------------
+    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
+        if msg.problemjson:
+            self._instance = msg
+            self._got_instance.set()
+            return
+        with self._lock:  # the trial is over: its state stamps end at msg.stamp
+            self._driver, self._others = None, {}
+            self._ended_ns = max(self._ended_ns, msg.stamp.to_ns())
+        with self._mail:
+            self._mailbox = None
+        self._trial_over.set()
+
+    def _on_tracked(self, msg: TrackedPoses) -> None:
+        others = {n: np.array(p.xytheta()) for n, p in zip(msg.name, msg.pose, strict=True) if n != EGO}
+        with self._lock:
+            self._others = others
+
+    def _on_odom(self, msg: Odometry) -> None:
+        with self._mail:
+            self._mailbox = msg
+            self._mail.notify()
+
+    def _act_on_poses(self) -> None:
+        while True:
+            with self._mail:
+                while self._mailbox is None:
+                    self._mail.wait()
+                msg, self._mailbox = self._mailbox, None
+            with self._lock:
+                stamp_ns = msg.header.stamp.to_ns()
+                if self._driver is None or stamp_ns <= self._ended_ns:
+                    continue  # between trials, or a state of an ended trial
+                try:
+                    u, omega = self._driver.act(stamp_ns / 1e9, np.array(msg.pose.pose.xytheta()), self._others)
+                    self._pub.put(twist(u, omega))
+                    self.commands_sent += 1
+                except Exception:  # a failing driver (or a closing bus) must not end the thread
+                    log.exception("acting on the state stamped %s failed", msg.header.stamp)
+
+    # -- trials ---------------------------------------------------------------------
+    def _mode(self, mode: Mode) -> bool:
+        return self.bus.call(MODE, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
+
+    def run(self, max_trials: int | None = None) -> int:
+        """Play trials until `max_trials` have ended or the maestro stops answering; returns the
+        number played to their end."""
+        while max_trials is None or self.trials_done < max_trials:
+            if not self._wait_ready():
+                break
+            if not self._got_instance.wait(1.0):
+                latched = self.bus.get_latched(INSTANCE, ProblemInstanceJSON)
+                if latched is None or not latched.problemjson:
+                    continue
+                self._instance = latched
+            offered = self._instance
+            instance = ProblemInstance.from_dict(json.loads(offered.problemjson))
+            driver = self.make_driver(instance)
+            self._trial_over.clear()
+            with self._lock:  # before START: the initial state may overtake START's reply
+                self._driver, self._others = driver, {}
+            try:
+                started = self._mode(Mode.START)
+            except BusError:
+                started = False
+            if not started:
+                with self._lock:
+                    self._driver = None
+                continue
+            self._got_instance.clear()
+            log.info("trial started: %d goals, %d e-agents", len(instance.goals), len(instance.e_agents))
+            if not self._wait_trial_over():
+                break
+            self.trials_done += 1
+        return self.trials_done
+
+    def _wait_trial_over(self) -> bool:
+        """Wait for the trial's end (the empty instance); False if the maestro stopped answering its
+        mode service for `give_up_after` seconds first (it died mid-trial: never wait forever).
+        READY during a trial is side-effect free: the maestro answers false and records nothing."""
+        silent_since = time.monotonic()
+        while not self._trial_over.wait(0.5):
+            try:
+                self._mode(Mode.READY)
+                silent_since = time.monotonic()
+            except BusError as exc:
+                if time.monotonic() - silent_since > self.give_up_after:
+                    log.info("maestro gone mid-trial (%s); stopping", exc)
+                    return False
+        return True
+
+    def _wait_ready(self) -> bool:
+        silent_since = time.monotonic()
+        while True:
+            try:
+                if self._mode(Mode.READY):
+                    return True
+                silent_since = time.monotonic()  # it answers, just not ready yet
+            except BusError as exc:
+                if time.monotonic() - silent_since > self.give_up_after:
+                    log.info("maestro gone (%s); stopping", exc)
+                    return False
+            time.sleep(0.02)

@@ -1,0 +1,93 @@
+"""The controller SDK (DubinsClient) against a real maestro process: the bundled reference on it plays
+lockstep trials to their end answering every state; a slow driver acts on the newest pose only; when
+the maestro dies mid-trial the client returns within a bound."""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+
+from fmrc.domains.dubins_traffic.client import DubinsClient
+from fmrc.domains.dubins_traffic.messages import Odometry
+from fmrc.domains.dubins_traffic.protocol import EGO_ODOM
+from fmrc.launch import stop_process
+from fmrc.results import load
+
+from ..conftest import start
+from ..test_bus import wait_until
+
+
+def _conf(tmp_path, duration: int, trials: int) -> str:
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 3]},
+        "e-agents": [{"type": "fmrc/wander", "name": "a0"}], "number_e_agents_bounds": [0, 0],
+        "duration_bounds": [duration, duration], "number_trials": trials, "number_goals_bounds": [2, 2]}))
+    return str(conf)
+
+
+def test_the_reference_controller_on_the_sdk_answers_every_lockstep_state_and_ends_with_the_session(router, tmp_path):
+    results = tmp_path / "results.json"
+    maestro = start([sys.executable, "-m", "fmrc", "node", "dubins-maestro", "--connect", router, "--seed", "5",
+                     "--clock", "lockstep", "--period", "0.1", "--step-budget", "5", "--trialconf",
+                     _conf(tmp_path, 3, 2), "--results", str(results)], tmp_path / "maestro.log")
+    controller = start([sys.executable, "-m", "fmrc", "node", "dubins-controller", "reference", "--connect", router],
+                       tmp_path / "controller.log")
+    try:
+        assert maestro.wait(60) == 0, (tmp_path / "maestro.log").read_text()
+        controller.wait(30)  # the maestro is gone: the client gives up within its bound
+        trials = load(results)["trials"]
+        assert len(trials) == 2
+        for t in trials:
+            assert t["end_reason"] == "duration" and t["steps"] == 30
+            assert t["step_budget_expired"] == 0, "a state the reference did not answer"
+            assert set(t["rejected_input_counts"]) <= {"stale"}
+            assert t["controller"].startswith("dubins_reference_controller/")
+            xy = [(r[4], r[5]) for r in t["trajectory"]]  # ego.x, ego.y
+            assert xy[0] != xy[-1], "the reference did not drive"
+    finally:
+        stop_process(maestro, grace=2)
+        stop_process(controller, grace=2)
+
+
+class SlowDriver:
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def act(self, t, pose, others):
+        self.calls += 1
+        time.sleep(0.25)  # five periods of 0.05 s
+        return 0.1, 0.0
+
+
+def test_a_slow_driver_acts_on_the_newest_pose_and_the_client_returns_when_the_maestro_dies(
+        router, bus_factory, tmp_path):
+    maestro = start([sys.executable, "-m", "fmrc", "node", "dubins-maestro", "--connect", router, "--seed", "5",
+                     "--period", "0.05", "--trialconf", _conf(tmp_path, 120, 1), "--results",
+                     str(tmp_path / "r.json")], tmp_path / "maestro.log")
+    try:
+        assert wait_until(lambda: "maestro ready" in (tmp_path / "maestro.log").read_text(), timeout=30)
+        drivers: list[SlowDriver] = []
+        client = DubinsClient(bus_factory("sdk_controller"), lambda inst: drivers.append(SlowDriver()) or drivers[-1],
+                              give_up_after=2.0)
+        states: list[Odometry] = []
+        bus_factory("watcher").subscribe(EGO_ODOM, Odometry, states.append)
+        played: list[int] = []
+        runner = threading.Thread(target=lambda: played.append(client.run()), daemon=True)
+        runner.start()
+        assert wait_until(lambda: len(states) > 40, timeout=30), (tmp_path / "maestro.log").read_text()
+        maestro.kill()
+        maestro.wait(5)
+        killed = time.monotonic()
+        runner.join(20)
+        assert played == [0], "run() did not return after the maestro died"
+        assert time.monotonic() - killed < 15
+        (driver,) = drivers
+        # about one call per 0.25 s, not one per state: the backlog of stale poses was skipped
+        assert 0 < driver.calls <= len(states) / 3, (driver.calls, len(states))
+        assert client.commands_sent == driver.calls
+    finally:
+        stop_process(maestro, grace=1)
