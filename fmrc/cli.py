@@ -179,7 +179,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "plot":
         return _plot(args)
     if args.command == "stat":
-        return args.stat(args)
+        return _stat(args)
     if args.command == "mend":
         from .results import mend
 
@@ -243,6 +243,21 @@ def _score(args: argparse.Namespace) -> int:
             print(f"== {name}")
             print(scorer.render(report, trials=args.trials))
     return 0
+
+
+def _stat(args: argparse.Namespace) -> int:
+    """A results file of another domain than the stat command's: its replay hook answers --rrd."""
+    from .domains import registry
+    from .results import load
+
+    name = registry.problem_domain(load(args.file))
+    domain = registry.find(name)
+    if domain is None or domain.stat is not None or getattr(args, "stat_domain", None):
+        return args.stat(args)
+    if domain.replay is None or not getattr(args, "rrd", None) or args.trial is None:
+        raise ConfigError(f"{args.file} is a {name} results file: fmrc stat offers it only -t N --rrd OUT "
+                          "(and fmrc plot FILE -t N -o OUT.png, fmrc score FILE)")
+    return domain.replay(args.file, args.trial, args.rrd)
 
 
 def _plot(args: argparse.Namespace) -> int:

@@ -123,6 +123,11 @@ class Plotter:
     plot: Callable[[str, str, int], int]
 
 
+# `fmrc stat FILE -t N --rrd OUT` for a results file of a domain without a stat command of its own:
+# record(path, trial, out) writes the rerun recording of trial N, prints its path, returns the exit code.
+Replayer = Callable[[str, int, str], int]
+
+
 @dataclass(frozen=True)
 class Domain:
     """A problem domain.  `name` is its ``problem_domain`` in results files and trials
@@ -137,6 +142,7 @@ class Domain:
     scorer: Scorer | None = None
     stat: StatCommand | None = None
     plotter: Plotter | None = None
+    replay: Replayer | None = None
     # results files that name no problem_domain (the 2016 reference wrote none) are this domain's
     untagged_results: bool = False
 

@@ -256,11 +256,12 @@ def _wait_alive(bus: Bus, nodes: list[str], timeout: float, stopping: StopFlag) 
 
 # -- plotting and scoring (wired to generic commands by the CLI) ------------------
 
-def plot_file(path: str | Path, out: str | Path) -> Path:
-    """PNG of an RND (.json / .rnd), a problem instance, or the first trial of a results file."""
+def plot_file(path: str | Path, out: str | Path, trial: int | None = None) -> Path:
+    """PNG of an RND (.json / .rnd), a problem instance, or trial `trial` of a results file (None:
+    its first played trial)."""
     from .plot import plot_path
 
-    return plot_path(path, out)
+    return plot_path(path, out, trial)
 
 
 def score_files(paths: list[str | Path], rules: str | Path | dict | None = None) -> dict:

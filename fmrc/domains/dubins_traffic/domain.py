@@ -46,7 +46,15 @@ def _plots(path: Path, data: Any) -> bool:
 def _plot(path: str, output: str, trial: int) -> int:
     from .app import plot_file
 
-    print(plot_file(path, output))
+    print(plot_file(path, output, trial))
+    return 0
+
+
+def _replay(path: str, trial: int, out: str) -> int:
+    """`fmrc stat FILE -t N --rrd OUT` for a Dubins results file."""
+    from .replay import record_results
+
+    print(record_results(path, out, trial))
     return 0
 
 
@@ -60,4 +68,5 @@ DOMAIN = Domain(
     requires=(Requirement("fcl", "python-fcl", "sim"),),
     scorer=Scorer(_score_files, _render, _report_json),
     plotter=Plotter(_plots, _plot),
+    replay=_replay,
 )

@@ -20,6 +20,9 @@ from .record import trajectory_poses
 
 
 def _rr():
+    import os
+
+    os.environ.setdefault("RERUN_ANALYTICS", "false")  # rerun writes analytics under HOME otherwise
     import rerun as rr
 
     return rr
@@ -79,9 +82,17 @@ def record_trial(trial: dict, out: str | Path, every: int = 1) -> Path:
 
 
 def record_results(path: str | Path, out: str | Path, trial: int = 0, every: int = 1) -> Path:
+    """The .rrd of trial `trial` of a results file (`fmrc stat FILE -t N --rrd OUT`)."""
+    from ...config import ConfigError
     from ...results import load
 
-    return record_trial(load(path)["trials"][trial], out, every)
+    trials = load(path)["trials"]
+    if not 0 <= trial < len(trials):
+        raise ConfigError(f"{path}: trial {trial} is outside the valid range [0, {len(trials) - 1}]"
+                          if trials else f"{path}: a results file without trials")
+    if not trials[trial].get("trajectory"):
+        raise ConfigError(f"{path}: trial {trial} was never played: it has no trajectory to replay")
+    return record_trial(trials[trial], out, every)
 
 
 def entity_paths(rrd: str | Path) -> set[str]:
