@@ -67,3 +67,14 @@ def test_an_integrator_chains_episode_ends_with_the_scorers_verdict_on_its_recor
     assert (info["category"], info["score_2016"], info["score_weighted"]) == \
         (outcome.category, outcome.score_2016, outcome.score_weighted)
     assert outcome.category == "violated" and total <= 0  # standing still reaches no goal
+
+
+def test_docs_gym_md_says_what_the_environments_docstrings_say():
+    from fmrc.gym import chains, dubins
+
+    from .conftest import REPO
+
+    text = " ".join((REPO / "docs" / "gym.md").read_text().split())
+    for module in (chains, dubins):
+        body = module.__doc__.split("\n", 1)[1]
+        assert " ".join(body.split()) in text, f"docs/gym.md is stale for {module.__name__}"
