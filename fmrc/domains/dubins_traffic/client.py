@@ -20,13 +20,13 @@ from __future__ import annotations
 import json
 import logging
 import threading
-import time
 from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
 from ...bus import Bus, BusError
+from ...client import wait_ready, wait_trial_over
 from ...msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 from .instance import EGO, ProblemInstance
 from .messages import Odometry, TrackedPoses, twist
@@ -140,29 +140,7 @@ class DubinsClient:
         return self.trials_done
 
     def _wait_trial_over(self) -> bool:
-        """Wait for the trial's end (the empty instance); False if the maestro stopped answering its
-        mode service for `give_up_after` seconds first (it died mid-trial: never wait forever).
-        READY during a trial is side-effect free: the maestro answers false and records nothing."""
-        silent_since = time.monotonic()
-        while not self._trial_over.wait(0.5):
-            try:
-                self._mode(Mode.READY)
-                silent_since = time.monotonic()
-            except BusError as exc:
-                if time.monotonic() - silent_since > self.give_up_after:
-                    log.info("maestro gone mid-trial (%s); stopping", exc)
-                    return False
-        return True
+        return wait_trial_over(self._trial_over, lambda: self._mode(Mode.READY), self.give_up_after)
 
     def _wait_ready(self) -> bool:
-        silent_since = time.monotonic()
-        while True:
-            try:
-                if self._mode(Mode.READY):
-                    return True
-                silent_since = time.monotonic()  # it answers, just not ready yet
-            except BusError as exc:
-                if time.monotonic() - silent_since > self.give_up_after:
-                    log.info("maestro gone (%s); stopping", exc)
-                    return False
-            time.sleep(0.02)
+        return wait_ready(lambda: self._mode(Mode.READY), self.give_up_after)

@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from typing import Protocol
 
 import numpy as np
 
-from ...bus import Bus, BusError
+from ...bus import Bus
+from ...client import wait_ready, wait_trial_over
 from ...msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON
 from .instance import ProblemInstance
 from .messages import Vector, VectorStamped
@@ -121,29 +121,7 @@ class ChainsClient:
         return self.trials_done
 
     def _wait_trial_over(self) -> bool:
-        """Wait for the trial's end (the empty state); False if the runner stopped answering its
-        mode service for `give_up_after` seconds first (it died mid-trial: never wait forever).
-        READY during a trial is side-effect free: the runner answers false and records nothing."""
-        silent_since = time.monotonic()
-        while not self._trial_over.wait(0.5):
-            try:
-                self._mode(Mode.READY)
-                silent_since = time.monotonic()
-            except BusError as exc:
-                if time.monotonic() - silent_since > self.give_up_after:
-                    log.info("runner gone mid-trial (%s); stopping", exc)
-                    return False
-        return True
+        return wait_trial_over(self._trial_over, lambda: self._mode(Mode.READY), self.give_up_after)
 
     def _wait_ready(self) -> bool:
-        silent_since = time.monotonic()
-        while True:
-            try:
-                if self._mode(Mode.READY):
-                    return True
-                silent_since = time.monotonic()  # it answers, just not ready yet
-            except BusError as exc:
-                if time.monotonic() - silent_since > self.give_up_after:
-                    log.info("runner gone (%s); stopping", exc)
-                    return False
-            time.sleep(0.02)
+        return wait_ready(lambda: self._mode(Mode.READY), self.give_up_after)
