@@ -199,7 +199,8 @@ def _schema() -> int:
         keys = {}
         for e in domain.protocol:
             entry = {"kind": e.kind, "direction": e.direction, "latched": e.latched, "service": e.service,
-                     "lockstep_only": e.lockstep_only, "description": e.description, "message": schema(e.message)}
+                     "lockstep_only": e.lockstep_only, "organiser_only": e.organiser_only,
+                     "description": e.description, "message": schema(e.message)}
             if e.reply is not None:
                 entry["reply"] = schema(e.reply)
             keys[e.key] = entry

@@ -69,6 +69,11 @@ def test_an_integrator_chains_episode_ends_with_the_scorers_verdict_on_its_recor
     assert outcome.category == "violated" and total <= 0  # standing still reaches no goal
 
 
+def test_gymnasiums_module_id_form_registers_the_environments_itself():
+    env = gymnasium.make("fmrc.gym:fmrc/IntegratorChains-v0")
+    assert isinstance(env.unwrapped, fmrc.gym.chains.IntegratorChainsEnv)
+
+
 def test_docs_gym_md_says_what_the_environments_docstrings_say():
     from fmrc.gym import chains, dubins
 

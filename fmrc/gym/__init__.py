@@ -1,8 +1,8 @@
 """Gymnasium environments of the fmrc domains, on the same pure cores as a session over the bus
 (optional extra ``gym``): ``fmrc/IntegratorChains-v0`` (``chains.IntegratorChainsEnv``) and
 ``fmrc/DubinsTraffic-v0`` (``dubins.DubinsTrafficEnv``).  Importing this package registers them
-(gymnasium also finds them through the ``gymnasium.envs`` entry point of fmrc's metadata):
-``gymnasium.make("fmrc/DubinsTraffic-v0")``.  Observations and rewards: docs/gym.md.
+(gymnasium 1.x loads no plugin entry points), and gymnasium's ``module:id`` form imports it:
+``gymnasium.make("fmrc.gym:fmrc/DubinsTraffic-v0")``.  Observations and rewards: docs/gym.md.
 """
 
 from __future__ import annotations
