@@ -122,6 +122,7 @@ class DubinsClient:
             instance = ProblemInstance.from_dict(json.loads(offered.problemjson))
             driver = self.make_driver(instance)
             self._trial_over.clear()
+            self._got_instance.clear()  # before START: a short trial's successor may come before its reply
             with self._lock:  # before START: the initial state may overtake START's reply
                 self._driver, self._others = driver, {}
             try:
@@ -132,7 +133,6 @@ class DubinsClient:
                 with self._lock:
                     self._driver = None
                 continue
-            self._got_instance.clear()
             log.info("trial started: %d goals, %d e-agents", len(instance.goals), len(instance.e_agents))
             if not self._wait_trial_over():
                 break
