@@ -8,8 +8,11 @@ import json
 import sys
 import threading
 import time
+from pathlib import Path
 
 from fmrc.domains.dubins_traffic.client import DubinsClient
+from fmrc.domains.dubins_traffic.generator import draw_trial
+from fmrc.domains.dubins_traffic.instance import TrialsConfig
 from fmrc.domains.dubins_traffic.messages import Odometry
 from fmrc.domains.dubins_traffic.protocol import EGO_ODOM
 from fmrc.launch import stop_process
@@ -19,29 +22,38 @@ from ..conftest import start
 from ..test_bus import wait_until
 
 
-def _conf(tmp_path, duration: int, trials: int) -> str:
+def _conf(tmp_path, duration: int, trials: int | None) -> str:
     conf = tmp_path / "conf.json"
     conf.write_text(json.dumps({
         "version": 0, "problem_domain": "dubins_traffic",
         "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 3]},
         "e-agents": [{"type": "fmrc/wander", "name": "a0"}], "number_e_agents_bounds": [0, 0],
-        "duration_bounds": [duration, duration], "number_trials": trials, "number_goals_bounds": [2, 2]}))
+        "duration_bounds": [duration, duration], "number_goals_bounds": [2, 2],
+        **({"number_trials": trials} if trials is not None else {})}))
     return str(conf)
 
 
-def test_the_reference_controller_on_the_sdk_answers_every_lockstep_state_and_ends_with_the_session(router, tmp_path):
+def test_the_reference_controller_on_the_sdk_answers_every_lockstep_state_of_listed_instances(router, tmp_path):
+    """Also `--instances` over the bus: the maestro plays the listed instances, in order."""
+    conf = TrialsConfig.from_dict(json.loads(Path(_conf(tmp_path, 3, 2)).read_text()))
+    listed = [draw_trial(conf, s).instance.to_dict() for s in (11, 12)]
+    instances = tmp_path / "instances.json"
+    instances.write_text(json.dumps(listed))
     results = tmp_path / "results.json"
     maestro = start([sys.executable, "-m", "fmrc", "node", "dubins-maestro", "--connect", router, "--seed", "5",
                      "--clock", "lockstep", "--period", "0.1", "--step-budget", "5", "--trialconf",
-                     _conf(tmp_path, 3, 2), "--results", str(results)], tmp_path / "maestro.log")
+                     _conf(tmp_path, 3, None), "--instances", str(instances), "--results", str(results)],
+                    tmp_path / "maestro.log")
     controller = start([sys.executable, "-m", "fmrc", "node", "dubins-controller", "reference", "--connect", router],
                        tmp_path / "controller.log")
     try:
         assert maestro.wait(60) == 0, (tmp_path / "maestro.log").read_text()
         controller.wait(30)  # the maestro is gone: the client gives up within its bound
-        trials = load(results)["trials"]
-        assert len(trials) == 2
-        for t in trials:
+        data = load(results)
+        trials = data["trials"]
+        assert len(trials) == 2 and data["instances"] == str(instances)  # one trial per listed instance
+        for t, inst in zip(trials, listed, strict=True):
+            assert {k: v for k, v in t["problem_instance"].items() if k != "spawn"} == inst
             assert t["end_reason"] == "duration" and t["steps"] == 30
             assert t["step_budget_expired"] == 0, "a state the reference did not answer"
             assert set(t["rejected_input_counts"]) <= {"stale"}

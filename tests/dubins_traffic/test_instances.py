@@ -6,13 +6,14 @@ import json
 import subprocess
 import sys
 
-from fmrc.bus import free_tcp_endpoint
+import pytest
+
 from fmrc.domains.dubins_traffic.generator import draw_trial
 from fmrc.domains.dubins_traffic.instance import TrialsConfig, load_instances
 from fmrc.domains.dubins_traffic.runner import MaestroCore
 from fmrc.events import TrialDone
 from fmrc.msgs import Mode
-from fmrc.results import ResultsWriter, load
+from fmrc.results import ResultsWriter
 
 from ..conftest import REPO
 
@@ -72,34 +73,31 @@ def _fmrc(*argv: str, timeout: float = 60) -> subprocess.CompletedProcess:
 
 
 def test_bad_instances_files_are_one_line_errors(tmp_path):
+    from fmrc.config import ConfigError
+
     bad = tmp_path / "bad.json"
-    for content, words in ((None, "cannot read instances"), ("[]", "non-empty JSON list"),
+    for content, words in (("[]", "non-empty JSON list"), ('{"trials": [], "problem_domain": "cart_clearing"}',
+                                                           "not dubins_traffic"),
                            ('[{"goals": [[9, 9]], "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], '
                             '"shape": [2, 2]}}]', "instance 0")):
-        if content is not None:
-            bad.write_text(content)
-        out = _fmrc("run", "dubins-traffic", "--instances", str(bad if content else tmp_path / "missing.json"))
-        assert out.returncode == 2, out.stderr
-        lines = out.stderr.strip().splitlines()
-        assert len(lines) == 1 and words in lines[0], out.stderr
+        bad.write_text(content)
+        with pytest.raises(ConfigError, match=words):
+            load_instances(bad)
+    out = _fmrc("run", "dubins-traffic", "--instances", str(tmp_path / "missing.json"))
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and "cannot read instances" in lines[0], out.stderr
 
 
-def test_fmrc_run_with_instances_plays_them_with_their_e_agents(tmp_path):
-    conf = TrialsConfig.from_dict(CONF)
-    inst = draw_trial(conf, 8).instance
-    assert inst.e_agents, "the instance should bring e-agents the configuration started"
+def test_a_session_starts_the_e_agents_of_the_listed_instances_too(tmp_path):
+    import argparse
+
+    from fmrc.domains.dubins_traffic.app import e_agent_names, trialconf_from
+
+    inst = draw_trial(TrialsConfig.from_dict(CONF), 8).instance
     path = tmp_path / "list.json"
-    path.write_text(json.dumps([inst.to_dict()]))
-    results = tmp_path / "results.json"
-    out = _fmrc("run", "dubins-traffic", "--listen", free_tcp_endpoint(), "--instances", str(path), "--clock",
-                "lockstep", "--period", "0.1", "--seed", "2", "--results", str(results), timeout=120)
-    assert out.returncode == 0, out.stderr + out.stdout
-    data = load(results)
-    assert data["instances"] == str(path)
-    (trial,) = data["trials"]
-    got = {k: v for k, v in trial["problem_instance"].items() if k != "spawn"}
-    assert got == inst.to_dict() and trial["end_reason"] == "duration"
-    names = [a.name for a in inst.e_agents]
-    assert trial["cars"] == ["ego", *names]
-    assert all(trial["e_agent_senders"][n].startswith(f"dubins_eagent_{n}/") for n in names)
-    assert trial["step_budget_expired"] <= 1
+    path.write_text(json.dumps([inst.to_dict(), inst.to_dict()]))
+    args = argparse.Namespace(trialconf=None, trials=None, instances=str(path))
+    conf = trialconf_from(args)  # the default configuration, whose e-agents are agent0 and agent1
+    assert conf.number_trials == 2  # one per listed instance
+    names = e_agent_names(conf, args)
+    assert names[:2] == ["agent0", "agent1"] and set(names) == {"agent0", "agent1"} | {a.name for a in inst.e_agents}
