@@ -55,8 +55,8 @@ def test_the_trial_picture_has_a_legend_time_start_end_and_the_infractions(resul
     with before_save(inspect):
         plot_path(path, tmp_path / "t1.png", 1)
     legend = " | ".join(seen["legend"])
-    for words in ("ego (controller), coloured by time", "e-agent a0", "e-agent a1", "start", "end (", "goal",
-                  "collision (where it began)"):
+    for words in ("ego (controller), coloured by time", "e-agent a0", "e-agent a1", "start",
+                  "end: the car's body at 4.0 s", "goal", "collision (where it began)"):
         assert words in legend, legend
     assert "ego's simulated time (s)" in seen["colorbar"]
     start_s = second["trajectory"][0][0] + second["trajectory"][0][1] * 1e-9
