@@ -35,9 +35,9 @@ class ProtocolEntry:
     `lockstep_only`: published only under the lockstep clock.
     `ros_type`: the ROS 2 type the bridge (fmrc/bridge_ros) carries it as, e.g.
     ``dynamaestro/srv/MMode``; None: the bridge's table decides by the message type.
-    `organiser_only`: ground truth that a controller of the domain may not read under access
-    control (`fmrc secure init`), even where it is listed among the receivers (it is there for
-    fmrc's own nodes and for trusted set-ups without access control)."""
+    `organiser_only`: ground truth meant for the organiser's nodes (runner, monitor, tracker,
+    e-agents), not for a competitor's controller: docs/protocol.md marks it, monitors record who
+    subscribed to it, and access control (`fmrc secure init`) refuses it to controllers."""
 
     key: str
     message: type
@@ -72,7 +72,8 @@ class ProtocolEntry:
         """``service``, ``topic``, ``topic, latched``, ``topic, latched (lockstep only)``."""
         if self.service:
             return "service"
-        return "topic" + (", latched" if self.latched else "") + (" (lockstep only)" if self.lockstep_only else "")
+        return ("topic" + (", latched" if self.latched else "") + (" (lockstep only)" if self.lockstep_only else "")
+                + (", organiser only" if self.organiser_only else ""))
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,11 @@ class Plotter:
     plot: Callable[[str, str, int], int]
 
 
+# `fmrc stat FILE -t N --rrd OUT` for a results file of a domain without a stat command of its own:
+# record(path, trial, out) writes the rerun recording of trial N, prints its path, returns the exit code.
+Replayer = Callable[[str, int, str], int]
+
+
 @dataclass(frozen=True)
 class Domain:
     """A problem domain.  `name` is its ``problem_domain`` in results files and trials
@@ -139,6 +145,7 @@ class Domain:
     scorer: Scorer | None = None
     stat: StatCommand | None = None
     plotter: Plotter | None = None
+    replay: Replayer | None = None
     # results files that name no problem_domain (the 2016 reference wrote none) are this domain's
     untagged_results: bool = False
 

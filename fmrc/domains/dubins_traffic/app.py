@@ -34,7 +34,7 @@ from ...launch import (
 )
 from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
-from .instance import EGO, PROBLEM_DOMAIN, TrialsConfig, load_trialconf
+from .instance import EGO, PROBLEM_DOMAIN, TrialsConfig, load_instances, load_trialconf
 from .protocol import INSTANCE, SUMMARY
 
 log = logging.getLogger("fmrc.dubins_traffic")
@@ -51,20 +51,34 @@ DEFAULT_TRIALCONF: dict[str, Any] = {
 
 
 def trialconf_from(args: argparse.Namespace) -> TrialsConfig:
+    """The trials configuration of the options; with ``--instances`` (and neither ``--trials`` nor
+    a configured ``number_trials``) there is one trial per listed instance."""
+    from dataclasses import replace
+
     conf = load_trialconf(args.trialconf) if args.trialconf else TrialsConfig.from_dict(DEFAULT_TRIALCONF)
     if args.trials is not None:
         if args.trials < 0:
             raise ConfigError("--trials must be >= 0")
-        from dataclasses import replace
-
         conf = replace(conf, number_trials=args.trials)
+    elif conf.number_trials is None and getattr(args, "instances", None):
+        conf = replace(conf, number_trials=len(load_instances(args.instances)))
     return conf
+
+
+def e_agent_names(conf: TrialsConfig, args: argparse.Namespace) -> list[str]:
+    """Every e-agent that may drive in the session: the configuration's and the listed instances'."""
+    names = [a.name for a in conf.e_agents]
+    for listed in load_instances(args.instances) if getattr(args, "instances", None) else []:
+        names += [a.name for a in listed.instance.e_agents if a.name not in names]
+    return names
 
 
 def add_trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trialconf", help="trials configuration (JSON; the reference's keys plus fmrc's)")
     p.add_argument("--trials", type=int, help="number of trials (overrides number_trials)")
     p.add_argument("--seed", type=int, help="seed of every draw (default: random, recorded)")
+    p.add_argument("--instances", help="play these trials in order, the same for every team: a JSON list of "
+                                       "problem instances or a results file (its instances, spawn poses, durations)")
     p.add_argument("--clock", choices=["realtime", "lockstep"], default="realtime")
     p.add_argument("--period", type=float, default=0.05, help="simulation step in seconds (default 0.05: 20 Hz)")
     p.add_argument("--step-budget", type=float, default=0.2,
@@ -137,12 +151,17 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
               "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
         header.update(step_budget=args.step_budget, lost_after=args.lost_after)
-    cars = [EGO] + [a.name for a in conf.e_agents]
+    listed = load_instances(args.instances) if args.instances else None
+    if listed is not None:
+        header["instances"] = str(args.instances)
+    names = e_agent_names(conf, args)
+    cars = [EGO] + names
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
         # an e-agent car is driven only by the node of that e-agent (see serve_eagent)
-        owners = {a.name: bus.key(eagent_node(a.name)) + "/" for a in conf.e_agents}
-        core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout, owners)
+        owners = {name: bus.key(eagent_node(name)) + "/" for name in names}
+        core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout, owners,
+                           instances=listed)
         writer = ResultsWriter(args.results or default_results_path(), header)
         node = MaestroNode(bus, core, writer, cars, args.step_budget, monitor_wait=args.monitor_wait,
                            lost_after=args.lost_after, start_timeout=args.start_timeout)
@@ -216,8 +235,10 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     maestro_argv = ["dubins-maestro", "--clock", args.clock, "--period", str(args.period),
                     "--step-budget", str(args.step_budget), "--command-timeout", str(args.command_timeout),
                     "--lost-after", str(args.lost_after), "--start-timeout", str(args.start_timeout)]
-    seed = args.seed if args.seed is not None or not teams else secrets.randbits(32)  # teams: the same trials
-    for opt, value in (("trialconf", args.trialconf), ("trials", args.trials), ("seed", seed)):
+    seed = args.seed if args.seed is not None or not teams or args.instances else secrets.randbits(32)  # teams: the same trials
+    names = e_agent_names(conf, args)
+    for opt, value in (("trialconf", args.trialconf), ("trials", args.trials), ("seed", seed),
+                       ("instances", args.instances)):
         if value is not None:
             maestro_argv += [f"--{opt}", str(value)]
     files = results_per_team(results, teams)
@@ -228,9 +249,9 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
             ns, suffix = (team or None), (f"-{team}" if team else "")
             session.node(f"monitor{suffix}", ["dubins-monitor"], namespace=ns)
             session.node(f"tracker{suffix}", ["dubins-tracker", *tracker_argv], namespace=ns)
-            for agent in conf.e_agents:
-                session.node(f"eagent-{agent.name}{suffix}", ["dubins-eagent", agent.name], namespace=ns)
-        helpers = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [eagent_node(a.name) for a in conf.e_agents]
+            for name in names:
+                session.node(f"eagent-{name}{suffix}", ["dubins-eagent", name], namespace=ns)
+        helpers = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [eagent_node(n) for n in names]
         expected = [f"{team}/{n}" if team else session.watcher.key(n) for team in files for n in helpers]
         # the maestro starts the first trial's clock: every other node must be listening first
         if not _wait_alive(session.watcher, expected, timeout=60, stopping=session.stopping):
@@ -263,11 +284,12 @@ def _wait_alive(bus: Bus, nodes: list[str], timeout: float, stopping: StopFlag) 
 
 # -- plotting and scoring (wired to generic commands by the CLI) ------------------
 
-def plot_file(path: str | Path, out: str | Path) -> Path:
-    """PNG of an RND (.json / .rnd), a problem instance, or the first trial of a results file."""
+def plot_file(path: str | Path, out: str | Path, trial: int | None = None) -> Path:
+    """PNG of an RND (.json / .rnd), a problem instance, or trial `trial` of a results file (None:
+    its first played trial)."""
     from .plot import plot_path
 
-    return plot_path(path, out)
+    return plot_path(path, out, trial)
 
 
 def score_files(paths: list[str | Path], rules: str | Path | dict | None = None) -> dict:
