@@ -151,7 +151,7 @@ def test_commands_sent_between_trials_are_never_applied_to_the_next_trial(router
 def test_an_intruder_drives_no_car_and_every_foreign_command_is_recorded(router, tmp_path):
     nodes = Nodes(router, tmp_path)
     try:
-        maestro, log, results = nodes.maestro(2, 1, "--step-budget", "0.3")
+        maestro, log, results = nodes.maestro(2, 1, "--step-budget", "0.3", "--eagents", "separate")
         nodes.node("eagent", ["dubins-eagent", "a0"])
         assert wait_until(lambda: "e-agent a0 ready" in (tmp_path / "eagent.log").read_text(), timeout=30)
         intruder, iout = nodes.controller("intruder", "--intrude", "ego", "a0", "--u", "0.3", "--omega", "1.234567",

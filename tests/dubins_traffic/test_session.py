@@ -6,12 +6,35 @@ import json
 import subprocess
 import sys
 
+import numpy as np
+
 from fmrc.bus import free_tcp_endpoint
+from fmrc.domains.dubins_traffic.eagents import EAgent, agent_seed
+from fmrc.domains.dubins_traffic.instance import ProblemInstance
+from fmrc.domains.dubins_traffic.messages import pose_msgs
 from fmrc.domains.dubins_traffic.monitor import monitor_record
+from fmrc.domains.dubins_traffic.record import trajectory_poses
 from fmrc.domains.dubins_traffic.score import score_results
 from fmrc.results import load
 
 from ..conftest import REPO
+
+
+def hosted_mismatches(record: dict) -> int:
+    """Steps at which an e-agent's applied command differs from what its pure policy, fed the
+    recorded states as the bus delivered them, answers (lockstep: row k applies the answers to
+    state k-1; only a step whose budget expired may hold an older command)."""
+    problemjson = json.dumps(record["problem_instance"])
+    inst = ProblemInstance.from_dict(record["problem_instance"])
+    agents = [EAgent(a.name, inst, a.strategy, a.params, agent_seed(a.name, problemjson)) for a in inst.e_agents]
+    cars, times, poses, inputs = trajectory_poses(record)
+    mismatches = 0
+    for k in range(len(times) - 1):
+        seen = np.array([p.xytheta() for p in pose_msgs(poses[k])])
+        for a in agents:
+            u, omega = a.act(times[k], cars, seen, inputs[k, :, 0])
+            mismatches += not np.allclose(inputs[k + 1, cars.index(a.name)], [u, omega], rtol=0, atol=1e-9)
+    return mismatches
 
 
 def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_path):
@@ -41,7 +64,9 @@ def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_
         assert set(counts) <= {"stale"} and counts.get("stale", 0) <= len(t["cars"]), counts
         assert t["violation_counts"] == {} and t["time_base"] == "simulated"
         assert t["controller"].startswith("dubins_reference_controller/")
-        assert all(t["e_agent_senders"][a].startswith(f"dubins_eagent_{a}/") for a in ("agent0", "agent1"))
+        # both e-agents hosted in one node (the default), each on its own key, as the in-process core
+        assert all(t["e_agent_senders"][a].startswith("dubins_eagents/") for a in ("agent0", "agent1"))
+        assert hosted_mismatches(t) <= t["step_budget_expired"]
         assert "monitor_missing" not in t
         assert 0 < t["time_to_begin_s"] < 5
         report = t["monitor"]

@@ -1,9 +1,9 @@
 """Command-line entry points of Dubins traffic: every node, a whole session, plotting and scoring.
 
 `fmrc run dubins-traffic` starts a router, the maestro, the monitor, the pose
-tracker, one process per e-agent of the trials configuration and the
-controller, shows a progress bar, and prints the per-trial score table.
-`fmrc node dubins-maestro|dubins-monitor|dubins-tracker|dubins-eagent NAME|
+tracker, the e-agents (all in one process, ``--eagents hosted``, the default; or one process
+per e-agent, ``--eagents separate``) and the controller, shows a progress bar, and prints the per-trial score table.
+`fmrc node dubins-maestro|dubins-monitor|dubins-tracker|dubins-eagents|dubins-eagent NAME|
 dubins-controller NAME` runs one of them (for multi-machine set-ups).
 """
 
@@ -30,6 +30,8 @@ from .protocol import INSTANCE, SUMMARY
 
 log = logging.getLogger("fmrc.dubins_traffic")
 
+EAGENT_HOSTING = ("hosted", "separate")
+EAGENTS_NODE = "dubins_eagents"  # the node hosting every e-agent
 CONTROLLERS = {"reference": "fmrc.controllers.dubins_traffic.reference"}
 DEFAULT_CONTROLLER = "reference"
 
@@ -68,6 +70,9 @@ def add_trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-timeout", type=float, default=600.0,
                    help="seconds a trial on offer waits for START before the session ends (0: for ever)")
     p.add_argument("--results", help="results file (default results/dubins_traffic-<date>.json)")
+    p.add_argument("--eagents", choices=EAGENT_HOSTING, default="hosted",
+                   help="hosted: every e-agent in one node (dubins-eagents); separate: a node per e-agent "
+                        "(the maestro lets only that node drive its car)")
 
 
 def add_tracker_args(p: argparse.ArgumentParser) -> None:
@@ -124,6 +129,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
         if not getattr(args, opt) >= 0:
             raise ConfigError(f"--{opt.replace('_', '-')} must be >= 0, got {getattr(args, opt)}")
     header = {"problem_domain": PROBLEM_DOMAIN, "trialconf": conf.to_dict(), "seed": seed, "clock": args.clock,
+              "eagents": args.eagents,
               "period": args.period, "command_timeout": args.command_timeout, "start_timeout": args.start_timeout,
               "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
@@ -132,7 +138,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
         # an e-agent car is driven only by the node of that e-agent (see serve_eagent)
-        owners = {a.name: bus.key(eagent_node(a.name)) + "/" for a in conf.e_agents}
+        owners = {a.name: bus.key(eagent_node(a.name, args.eagents)) + "/" for a in conf.e_agents}
         core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout, owners)
         writer = ResultsWriter(args.results or default_results_path(), header)
         node = MaestroNode(bus, core, writer, cars, args.step_budget, monitor_wait=args.monitor_wait,
@@ -172,18 +178,21 @@ def serve_tracker(args: argparse.Namespace, bus_config: BusConfig) -> int:
     return 0
 
 
-def eagent_node(name: str) -> str:
-    """The node name of e-agent `name`: the maestro lets only that node drive its car."""
-    return f"dubins_eagent_{name}"
+def eagent_node(name: str | None, hosting: str = "separate") -> str:
+    """The node name driving e-agent `name` (None: the hosting node): the maestro lets only that
+    node drive its car."""
+    return EAGENTS_NODE if hosting == "hosted" or name is None else f"dubins_eagent_{name}"
 
 
 def serve_eagent(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    """`fmrc node dubins-eagent NAME` (one e-agent) or `fmrc node dubins-eagents` (all of them)."""
     from .eagents_node import EAgentNode
 
-    bus = Bus(bus_config, eagent_node(args.name))
-    node = EAgentNode(bus, args.name)
+    name = getattr(args, "name", None)
+    bus = Bus(bus_config, eagent_node(name))
+    node = EAgentNode(bus, name)
     _catch_up(bus, node._on_instance)
-    log.info("e-agent %s ready", args.name)
+    log.info("e-agent %s ready", name or "host (every e-agent)")
     _serve(bus, StopFlag())
     return 0
 
@@ -203,17 +212,22 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
                     for k in ("rate", "noise-xy", "noise-theta", "latency", "dropout")]
     maestro_argv = ["dubins-maestro", "--results", results, "--clock", args.clock, "--period", str(args.period),
                     "--step-budget", str(args.step_budget), "--command-timeout", str(args.command_timeout),
-                    "--lost-after", str(args.lost_after), "--start-timeout", str(args.start_timeout)]
+                    "--lost-after", str(args.lost_after), "--start-timeout", str(args.start_timeout),
+                    "--eagents", args.eagents]
     for opt in ("trialconf", "trials", "seed"):
         if getattr(args, opt) is not None:
             maestro_argv += [f"--{opt}", str(getattr(args, opt))]
     with Session(bus_config, results, SUMMARY, conf.number_trials) as session:
         session.node("monitor", ["dubins-monitor"])
         session.node("tracker", ["dubins-tracker", *tracker_argv])
-        for agent in conf.e_agents:
-            session.node(f"eagent-{agent.name}", ["dubins-eagent", agent.name])
-        expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + [eagent_node(a.name)
-                                                                           for a in conf.e_agents]
+        expected = ["dubins_traffic_monitor", "dubins_traffic_tracker"]
+        if args.eagents == "hosted":
+            session.node("eagents", ["dubins-eagents"])
+            expected.append(EAGENTS_NODE)
+        else:
+            for agent in conf.e_agents:
+                session.node(f"eagent-{agent.name}", ["dubins-eagent", agent.name])
+            expected += [eagent_node(a.name) for a in conf.e_agents]
         # the maestro starts the first trial's clock: every other node must be listening first
         if not _wait_alive(session.watcher, expected, timeout=60, stopping=session.stopping):
             session.console.print(f"[yellow]not every helper node came up; see {session.log_dir}/")
@@ -293,6 +307,10 @@ def register_cli(commands: dict, bus_args) -> None:
     agent.add_argument("name")
     bus_args(agent)
     agent.set_defaults(func=serve_eagent)
+
+    host = commands["node"].add_parser("dubins-eagents", help="every e-agent of each trial, in one process")
+    bus_args(host)
+    host.set_defaults(func=serve_eagent)
 
     ctl = commands["node"].add_parser("dubins-controller", help="a bundled Dubins-traffic controller")
     ctl.add_argument("name", choices=list(CONTROLLERS))

@@ -1,4 +1,12 @@
-"""The node of one e-agent: its `EAgent` policy (``eagents``) on the bus, one trial at a time."""
+"""The e-agents' node: `EAgent` policies (``eagents``) on the bus, one trial at a time.
+
+One node hosts either one named e-agent (``fmrc node dubins-eagent NAME``, a process per e-agent)
+or every e-agent of each trial (``fmrc node dubins-eagents``, the default of ``fmrc run``): it
+decodes each state once and answers with one command per hosted e-agent on that e-agent's own
+velocity key, so the ego's controller and the maestro see exactly the keys and messages they see
+with one process per e-agent.  Hosting them all is what makes lockstep with many cars fast
+(every process decoding every state and waking for it was the cost, not the policies).
+"""
 
 from __future__ import annotations
 
@@ -8,7 +16,7 @@ import threading
 
 import numpy as np
 
-from ...bus import Bus
+from ...bus import Bus, Publisher
 from ...msgs import ProblemInstanceJSON
 from .eagents import EAgent, agent_seed
 from .instance import ProblemInstance
@@ -19,37 +27,50 @@ log = logging.getLogger("fmrc.dubins_traffic.eagent")
 
 
 class EAgentNode:
-    """Plays e-agent `name` in every trial whose instance lists it; idles otherwise."""
+    """Plays e-agent `name` in every trial whose instance lists it (`name` None: every e-agent
+    of every trial); idles otherwise."""
 
-    def __init__(self, bus: Bus, name: str) -> None:
+    def __init__(self, bus: Bus, name: str | None) -> None:
         self.bus, self.name = bus, name
         self._lock = threading.Lock()
-        self._agent: EAgent | None = None
-        self._pub = bus.publisher(velocity_key(name))
+        self._agents: list[EAgent] = []
+        self._pubs: dict[str, Publisher] = {}
+        if name is not None:
+            self._pubs[name] = bus.publisher(velocity_key(name))
         self.trials = 0
         follow_trials(bus, self._on_instance, self._on_states)
 
+    def _publisher(self, name: str) -> Publisher:
+        if name not in self._pubs:
+            self._pubs[name] = self.bus.publisher(velocity_key(name))
+        return self._pubs[name]
+
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         with self._lock:
-            self._agent = None
+            self._agents = []
             if not msg.problemjson:
                 return
             inst = ProblemInstance.from_dict(json.loads(msg.problemjson))
-            spec = next((a for a in inst.e_agents if a.name == self.name), None)
-            if spec is None:
-                return
-            try:
-                self._agent = EAgent(self.name, inst, spec.strategy, spec.params, agent_seed(self.name, msg.problemjson))
+            for spec in inst.e_agents:
+                if self.name is not None and spec.name != self.name:
+                    continue
+                try:
+                    self._agents.append(EAgent(spec.name, inst, spec.strategy, spec.params,
+                                               agent_seed(spec.name, msg.problemjson)))
+                    self._publisher(spec.name)
+                except ValueError as exc:
+                    log.error("%s cannot play this trial: %s", spec.name, exc)
+            if self._agents:
                 self.trials += 1
-            except ValueError as exc:
-                log.error("%s cannot play this trial: %s", self.name, exc)
 
     def _on_states(self, msg: ModelStates) -> None:
         with self._lock:
-            agent = self._agent
-            if agent is None or self.name not in msg.name:
+            agents = [a for a in self._agents if a.name in msg.name]
+            if not agents:
                 return
             poses = np.array([p.xytheta() for p in msg.pose])
             speeds = np.array([tw.linear.x for tw in msg.twist])
-            u, omega = agent.act(msg.header.stamp.to_seconds(), msg.name, poses, speeds)
-            self._pub.put(twist(u, omega))
+            t = msg.header.stamp.to_seconds()
+            commands = [(a.name, a.act(t, msg.name, poses, speeds)) for a in agents]
+        for name, (u, omega) in commands:
+            self._pubs[name].put(twist(u, omega))

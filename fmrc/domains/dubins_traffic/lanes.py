@@ -192,6 +192,10 @@ class LaneGeometry:
         _, lat = self._local(np.asarray(point, dtype=float).reshape(1, 2))
         return "right" if lat[0, k] <= 0 else "left"
 
+    def axis_cosine(self, heading: float, segment: Segment) -> float:
+        """cos of the angle between a heading and the segment's direction (0: across the road)."""
+        return math.cos(heading - self._heading[self._index(segment)])
+
     def travels_forward(self, heading: float, segment: Segment) -> bool:
         """Whether a heading points along the segment's direction rather than against it."""
         return math.cos(heading - self._heading[self._index(segment)]) >= 0

@@ -8,8 +8,15 @@ its segment it is on, in a segment's body), `<car>_wrong_lane` and
 the offender):
 
 - ``collision``: two bodies overlap (python-fcl); one record when contact begins.
-- ``lane_departure``: a car leaves its lane (its body no longer inside the lane
+- ``lane_departure``: a car leaves its lane (its centre no longer inside the lane
   of its direction, in a segment's body) while some other car moves (|u| > 1 cm/s).
+
+A car's direction of travel, which says which lane is its own, is its heading the
+last time it moved (|u| > 1 cm/s) with a heading more than ``HEADING_DEAD_BAND``
+(10 degrees) away from perpendicular to the road it is on: a car turning in place
+(u = 0) or standing or creeping across the road keeps the lane it was driving in,
+so neither begins a lane departure or a wrong-lane stretch (before a car has ever
+moved, its heading counts).
 - ``wrong_lane``: a car enters the lane of the opposite traffic when its own
   lane is not blocked, i.e. no slower car (speed < half of umax) sits in its
   own lane between one body length behind it and ``block_distance`` (2 m)
@@ -35,11 +42,14 @@ from .messages import Infraction, MonitorReport, Point
 from .roads import Vertex
 
 MOVING = 0.01  # m/s: a car slower than this is standing
+# a heading within this of perpendicular to the road says nothing about the direction of travel
+HEADING_DEAD_BAND = np.radians(10.0)
 
 
 class _Car:
     def __init__(self) -> None:
         self.in_lane: bool | None = None
+        self.heading: float | None = None  # the heading it last moved along a road with
         self.off_road = False
         self.wrong = False
         self.justified = False
@@ -116,13 +126,21 @@ class MonitorCore:
             else:
                 st.off_road = False
                 in_lane = st.in_lane
-                if loc.side is not None and loc.segment is not None:  # a side only in a segment's body
+            wrong = False
+            if loc.on_road and loc.segment is not None:
+                theta = float(poses[i, 2])
+                if moving[i] and abs(geo.axis_cosine(theta, loc.segment)) >= np.sin(HEADING_DEAD_BAND):
+                    st.heading = theta
+                # the direction of travel: its heading when it last moved along a road (a car
+                # turning in place, or standing across the road, keeps the lane it was driving in)
+                forward = geo.travels_forward(theta if st.heading is None else st.heading, loc.segment)
+                if loc.side is not None:  # a side only in a segment's body
                     labels.append(f"{car}_lane_{loc.side}")
                     k = geo.segment_index(loc.segment)
-                    forward = geo.travels_forward(float(poses[i, 2]), loc.segment)
                     lane_centre = -w if forward else w
                     in_lane = bool(abs(lat_all[i, k] - lane_centre) <= w / 2 + 1e-9)
-            if loc.wrong_lane:
+                    wrong = (loc.side == "right") != forward
+            if wrong:
                 labels.append(f"{car}_wrong_lane")
                 if not st.wrong:
                     st.justified = self._blocked(i, loc.segment, poses, speeds, s_all, lat_all)

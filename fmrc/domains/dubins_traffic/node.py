@@ -8,13 +8,12 @@ the record holds the labels and infractions (``monitor_missing`` says why when i
 from __future__ import annotations
 
 import logging
-import threading
-import time
 
 import msgspec
 
 from ...bus import BadMessage, Bus
 from ...events import Publish
+from ...monitor_reports import MonitorReports
 from ...msgs import Time
 from ...results import ResultsWriter
 from ...runner_shell import RunnerShell
@@ -34,15 +33,12 @@ class MaestroNode(RunnerShell):
         super().__init__(bus, core, writer, log, latched=[INSTANCE, MODEL_STATES, *map(odom_key, cars)],
                          keys=dict(mode=MODE, organiser_mode=ORGANISER_MODE, clock=CLOCK, summary=SUMMARY),
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
-        self.monitor_wait = monitor_wait
-        self._reports: dict[tuple[int, int], MonitorReport] = {}
-        self._monitors: set[str] = set()  # the monitor nodes on the bus
-        self._report_cv = threading.Condition()
+        self.reports = MonitorReports(bus.key(MONITOR_NODE) + "/", monitor_wait)
         for car in cars:
             bus.subscribe(velocity_key(car), Twist, lambda msg, sender, c=car: self._on_velocity(c, msg, sender),
                           on_error=lambda bad, c=car: self._on_bad_velocity(c, bad), with_sender=True)
-        bus.subscribe(REPORT, MonitorReport, self._on_report)
-        bus.watch_nodes(self._on_node)
+        bus.subscribe(REPORT, MonitorReport, self.reports.on_report)
+        bus.watch_nodes(self.reports.on_node)
 
     def state_stamp(self, ev: Publish) -> Time | None:
         return ev.msg.header.stamp if ev.name == MODEL_STATES else None
@@ -54,38 +50,11 @@ class MaestroNode(RunnerShell):
     def _on_bad_velocity(self, car: str, bad: BadMessage) -> None:
         self.handle(lambda now: self.core.reject(car, now, "malformed", bad.reason, bad.payload, sender=bad.sender))
 
-    def _on_report(self, report: MonitorReport) -> None:
-        with self._report_cv:
-            self._reports[tuple(report.instance_stamp.as_pair())] = report
-            while len(self._reports) > 100:  # reports of trials written without them (given up on)
-                self._reports.pop(next(iter(self._reports)))
-            self._report_cv.notify_all()
-
-    def _on_node(self, node: str, alive: bool) -> None:
-        if node.startswith(self.bus.key(MONITOR_NODE) + "/"):
-            with self._report_cv:
-                (self._monitors.add if alive else self._monitors.discard)(node)
-                self._report_cv.notify_all()
-
     def complete_record(self, record: dict) -> None:
         report, missing = None, None
         if "start_time" in record:
-            report, missing = self._wait_report(tuple(record["instance_time"]))
+            report, missing = self.reports.wait(tuple(record["instance_time"]))
             if report is None:
                 log.warning("trial %d: no monitor report: %s", record["instance_number"], missing)
                 record["monitor_missing"] = missing
         record["monitor"] = msgspec.to_builtins(report) if report is not None else None
-
-    def _wait_report(self, key: tuple[int, int]) -> tuple[MonitorReport | None, str | None]:
-        """The monitor's report of a trial, waited for while the monitor is on the bus (at most
-        --monitor-wait seconds), or None and why it is missing."""
-        deadline = time.monotonic() + self.monitor_wait
-        with self._report_cv:
-            while key not in self._reports:
-                if not self._monitors:
-                    return None, "no monitor on the bus when the trial was written"
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None, f"the monitor sent no report within {self.monitor_wait:g} s (--monitor-wait)"
-                self._report_cv.wait(min(left, 0.5))
-            return self._reports.pop(key), None
