@@ -97,3 +97,29 @@ def test_goal_visits_count_entries_and_unique_visits_skip_repeats():
     run(m, [(p, far, (0.5, 0)) for p in (inside_a, between, inside_a, between, inside_b, between, inside_a)])
     ego = m.summary()["ego"]
     assert ego["goal_visits"] == 4 and ego["unique_goal_visits"] == 3 and ego["goals_visited"] == [0, 1]
+
+
+def test_turning_in_place_is_neither_a_lane_departure_nor_wrong_lane():
+    m = core()
+    turning = [((1.5, -0.3, 0.0), FAR, (0.3, 0.3))]  # drives along its right lane, then turns on the spot
+    turning += [((1.5, -0.3, a), FAR, (0.0, 0.3)) for a in np.linspace(0.3, np.pi, 12)]
+    out = run(m, turning)
+    assert not [lb for labels, _ in out for lb in labels if lb == "ego_wrong_lane"]
+    assert [f for _, new in out for f in new] == []
+    ego = m.summary()["ego"]
+    assert ego["lane_departures"] == 0 and ego["wrong_lane_s"] == 0
+    # once it moves off against the traffic in that lane, it is wrong lane
+    (labels, new), = run(m, [((1.4, -0.3, np.pi), FAR, (0.3, 0.3))])
+    assert "ego_wrong_lane" in labels and "wrong_lane" in [f.kind for f in new]
+
+
+def test_a_car_stopped_just_past_perpendicular_keeps_its_lane():
+    m = core()
+    past = np.pi / 2 + np.radians(0.17)
+    out = run(m, [((1.5, -0.3, 0.0), FAR, (0.3, 0.3)), ((1.5, -0.3, 1.2), FAR, (0.3, 0.3)),
+                  ((1.5, -0.3, past), FAR, (0.05, 0.3)), ((1.5, -0.3, past), FAR, (0.0, 0.3))])
+    assert not [lb for labels, _ in out for lb in labels if lb == "ego_wrong_lane"]
+    assert m.summary()["ego"]["lane_departures"] == 0
+    # a car moving across the road but clearly (> 10 degrees) against the traffic is wrong lane
+    (labels, _), = run(m, [((1.5, -0.3, np.pi / 2 + np.radians(30)), FAR, (0.3, 0.3))])
+    assert "ego_wrong_lane" in labels

@@ -246,3 +246,23 @@ def test_a_trial_nobody_starts_is_recorded_and_ends_the_run():
     rec = next(e.record for e in events if isinstance(e, TrialDone))
     assert rec["end_reason"] == "no_start" and "start_time" not in rec and core.phase is Phase.FINISHED
     assert core.handle_mode(Mode.READY, 21 * S)[0] is False
+
+
+def test_the_ego_is_never_spawned_inside_a_goal_region():
+    # many goals on small networks with a wide goal radius: the draws most likely to hit one
+    c = TrialsConfig.from_dict({
+        "version": 0, "problem_domain": "dubins_traffic", "number_goals_bounds": [3, 6], "intersection_radius": 1.4,
+        "road_network": {"rows_bounds": [2, 4], "cols_bounds": [2, 4], "keep_fraction": [0.5, 1.0], "length": 3},
+        "e-agents": [{"type": "x/wander", "name": f"a{k}"} for k in range(4)], "duration_bounds": [2, 2]})
+    inside_before = 0
+    for seed in range(150):
+        core = MaestroCore(c, seed, number_trials=1)
+        core.begin(0)
+        inst = core.trial.instance
+        goals = inst.rnd.to_world(np.array(inst.goals, dtype=float))
+        ego = np.array(inst.spawn["ego"][:2])
+        assert np.hypot(*(goals - ego).T).min() > inst.intersection_radius, (seed, inst.spawn["ego"])
+        # the e-agents' draws are those a draw without the rule gives: only the ego's slot moved
+        inside_before += any(np.hypot(*(goals - np.array(inst.spawn[a.name][:2])).T).min()
+                             <= inst.intersection_radius for a in inst.e_agents)
+    assert inside_before > 0  # the draws do reach goal regions (e-agents may start there)

@@ -327,8 +327,13 @@ def spawn_poses(
     count: int,
     rng: np.random.Generator | int,
     gap: float | None = None,
+    first_away_from: tuple[Any, float] | None = None,
 ) -> np.ndarray:
     """`count` poses (count, 3) in right lanes, heading along the lane, bodies apart.
+
+    ``first_away_from`` (points (k, 2), radius): the first pose (the ego's) is farther than
+    radius from every point (the goals: a car spawned in a goal region would score a visit
+    without moving); the other draws are the same as without it.
 
     Each lane of each segment, between the intersection squares at its ends, is
     cut into equal slots at least `body.length + gap` long (gap defaults to the
@@ -356,4 +361,18 @@ def spawn_poses(
             f"cannot place {count} cars of length {body.length} with gap {gap}: the lanes hold {len(slots)}"
         )
     chosen = generator.choice(len(slots), size=count, replace=False)
+    if first_away_from is not None and count:
+        points, radius = first_away_from
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+
+        def far(k: int) -> bool:
+            xy = slots[k][0].pose_at(slots[k][1])[:2]
+            return bool(np.hypot(*(points - xy).T).min(initial=np.inf) > radius)
+
+        if not far(int(chosen[0])):
+            taken = set(chosen.tolist())
+            free = (int(k) for k in generator.permutation(len(slots)) if int(k) not in taken)
+            chosen[0] = next((k for k in free if far(k)), -1)
+            if chosen[0] < 0:
+                raise ValueError(f"no free lane slot farther than {radius} m from every goal for the first car")
     return np.array([slots[k][0].pose_at(slots[k][1]) for k in chosen]).reshape(count, 3)

@@ -164,7 +164,9 @@ class MaestroCore:
             inst, duration = draw.instance, draw.duration
             cars = [EGO] + [a.name for a in inst.e_agents]
             self.geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
-            poses = spawn_poses(self.geometry, inst.vehicle, len(cars), np.random.default_rng([tseed, 1]))
+            goals = inst.rnd.to_world(np.array(inst.goals, dtype=float).reshape(-1, 2))
+            poses = spawn_poses(self.geometry, inst.vehicle, len(cars), np.random.default_rng([tseed, 1]),
+                                first_away_from=(goals, inst.intersection_radius))
             inst = replace(inst, spawn={c: (float(p[0]), float(p[1]), float(p[2])) for c, p in zip(cars, poses, strict=True)})
         else:
             number, tseed, inst, duration, cars = same.number, same.seed, same.instance, same.duration, same.cars
