@@ -7,7 +7,7 @@ using under half a core) is 25 ms of CPU per second, i.e. 25 ms per 20 steps:
 1.25 ms per step for both cores, plus what the bus costs.  Bus part: a short
 `fmrc run dubins-traffic` in lockstep; its results give lockstep steps/s.
 
-    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session]
+    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session [--session-seconds 30]]
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def step_cost(n_agents: int, steps: int) -> dict:
             "total_ms": total, "core_share_at_20Hz": total * 20 / 1000, "bytes_per_step": sum(map(len, payloads))}
 
 
-def session(n_agents: int, seconds: int) -> dict:
+def session(n_agents: int, seconds: int, eagents: str = "hosted") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "conf.json"
         cfg.write_text(json.dumps({
@@ -77,10 +77,11 @@ def session(n_agents: int, seconds: int) -> dict:
         from fmrc.bus import free_tcp_endpoint
 
         subprocess.run([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
-                        "--trialconf", str(cfg), "--seed", "1", "--clock", "lockstep", "--results", str(results)],
+                        "--trialconf", str(cfg), "--seed", "1", "--clock", "lockstep", "--results", str(results),
+                        "--eagents", eagents],
                        cwd=REPO, capture_output=True, timeout=600)
         trial = json.loads(results.read_text())["trials"][0]
-        return {"e_agents": n_agents, "steps": trial["steps"], "lockstep_steps_per_s": trial.get("lockstep_steps_per_s"),
+        return {"e_agents": n_agents, "eagents": eagents, "steps": trial["steps"], "lockstep_steps_per_s": trial.get("lockstep_steps_per_s"),
                 "budget_expired": trial.get("step_budget_expired")}
 
 
@@ -88,6 +89,7 @@ def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--session", action="store_true", help="also run short lockstep sessions over the bus")
+    p.add_argument("--session-seconds", type=int, default=30, help="simulated seconds of each session")
     args = p.parse_args()
     print("in-process step cost (CPU ms per step; share of one core at 20 Hz):")
     for n in (1, 10, 50):
@@ -96,9 +98,16 @@ def main() -> int:
               f" = {r['total_ms']:.3f} ms/step -> {100 * r['core_share_at_20Hz']:.1f} % of a core; "
               f"{r['bytes_per_step']} bytes/step")
     if args.session:
-        print("lockstep sessions over the bus (every e-agent its own process):")
+        print("lockstep sessions over the bus: e-agents a process each (before) and hosted in one (after):")
+        rates = {}
         for n in (1, 10):
-            print("  ", session(n, 10))
+            for eagents in ("separate", "hosted"):
+                r = session(n, args.session_seconds, eagents)
+                rates[n, eagents] = r["lockstep_steps_per_s"] or 0.0
+                print("  ", r, flush=True)
+        for n in (1, 10):
+            print(f"  {n} e-agents: hosted / separate = {rates[n, 'hosted'] / max(rates[n, 'separate'], 1e-9):.2f}"
+                  f" (target with 10: >= 1000 steps/s hosted)")
     return 0
 
 

@@ -24,7 +24,6 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from fmrc.domains.dubins_traffic.dynamics import step
 from fmrc.domains.dubins_traffic.roads import RoadNetwork, Segment, Vertex, intersection_name, segment_name
 
 if TYPE_CHECKING:
@@ -70,9 +69,16 @@ class Arc:
 
     def pose_at(self, s: Any) -> np.ndarray:
         """Pose(s) at arc length s (scalar -> (3,), array -> (n, 3))."""
+        # the closed form of `dynamics.step` from the start, written out: drivers call this per state
         s = np.asarray(s, dtype=float)
-        start = np.broadcast_to(np.asarray(self.start, dtype=float), s.shape + (3,))
-        return step(start, s, self.curvature * s, 1.0)
+        x0, y0, h0 = self.start
+        k = self.curvature
+        h = h0 + k * s
+        if k == 0.0:
+            x, y = x0 + s * math.cos(h0), y0 + s * math.sin(h0)
+        else:
+            x, y = x0 + (np.sin(h) - math.sin(h0)) / k, y0 - (np.cos(h) - math.cos(h0)) / k
+        return np.stack(np.broadcast_arrays(x, y, (h + math.pi) % (2 * math.pi) - math.pi), axis=-1)
 
     @property
     def end(self) -> np.ndarray:

@@ -84,6 +84,7 @@ class LaneDriver:
         self.at: Vertex | None = None
         self.s = 0.0
         self.offset = 0.0
+        self._sampled: dict[tuple[int, float], tuple[Arc, np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def reset(self, pose: Any) -> None:
         """Start on the lane the pose is in, heading to the end it faces."""
@@ -143,7 +144,8 @@ class LaneDriver:
         return max(0.0, min(u, self.umax)), omega
 
     def ahead(self, distance: float, spacing: float = 0.1, offset: float | None = None) -> np.ndarray:
-        """Points (M, 3): x, y, path distance from here, along the route for `distance` metres."""
+        """Points (M, 3): x, y, path distance from here, along the route for `distance` metres
+        (the points of each arc every `spacing` metres from its start, sampled once per arc)."""
         offset = self.offset if offset is None else offset
         out = []
         travelled = 0.0
@@ -151,16 +153,29 @@ class LaneDriver:
         for arc, lane in list(self.arcs):
             length = arc.length - start
             if length > 0:
-                ss = np.arange(0.0, min(length, distance - travelled) + 1e-9, spacing)
-                pts = arc.pose_at(start + ss).reshape(-1, 3)
-                off = offset if lane else 0.0
-                xy = pts[:, :2] + off * np.column_stack([-np.sin(pts[:, 2]), np.cos(pts[:, 2])])
-                out.append(np.column_stack([xy, travelled + ss]))
+                grid, xy, normal = self._samples(arc, spacing)
+                lo = int(np.searchsorted(grid, start))
+                hi = int(np.searchsorted(grid, start + distance - travelled, side="right"))
+                pts = xy[lo:hi] + normal[lo:hi] * offset if lane and offset else xy[lo:hi]
+                out.append(np.column_stack([pts, travelled + grid[lo:hi] - start]))
                 travelled += length
             start = 0.0
             if travelled >= distance:
                 break
         return np.vstack(out) if out else np.zeros((0, 3))
+
+    def _samples(self, arc: Arc, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        key = (id(arc), spacing)
+        got = self._sampled.get(key)
+        if got is None or got[0] is not arc:
+            if len(self._sampled) > 32:  # arcs of the route left behind
+                live = {id(a) for a, _ in self.arcs}
+                self._sampled = {k: v for k, v in self._sampled.items() if k[0] in live}
+            grid = np.arange(0.0, arc.length + 1e-9, spacing)
+            pts = arc.pose_at(grid).reshape(-1, 3)
+            got = self._sampled[key] = (arc, grid, pts[:, :2].copy(),
+                                        np.column_stack([-np.sin(pts[:, 2]), np.cos(pts[:, 2])]))
+        return got[1], got[2], got[3]
 
 
 def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> tuple[float, int]:
