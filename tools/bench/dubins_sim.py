@@ -81,8 +81,8 @@ def session(n_agents: int, seconds: int, eagents: str = "hosted") -> dict:
                         "--eagents", eagents],
                        cwd=REPO, capture_output=True, timeout=600)
         trial = json.loads(results.read_text())["trials"][0]
-        return {"e_agents": n_agents, "eagents": eagents, "steps": trial["steps"], "lockstep_steps_per_s": trial.get("lockstep_steps_per_s"),
-                "budget_expired": trial.get("step_budget_expired")}
+        return {"e_agents": n_agents, "eagents": eagents, "steps": trial["steps"],
+                "lockstep_steps_per_s": trial.get("lockstep_steps_per_s"), "budget_expired": trial.get("step_budget_expired")}
 
 
 def main() -> int:

@@ -20,6 +20,9 @@ and moves back.  If a car comes into sight in the other lane before it has
 drawn level with the blocker, it gives up and goes back behind the blocker.
 (A car coming the other way from beyond the sensing radius during the
 manoeuvre is trusted to stop for a car in its path, as every e-agent does.)
+Right of way: with the instance's ``all_way_stop`` it runs the rule's own core
+(`fmrc.domains.dubins_traffic.right_of_way`) on the cars it senses, stops at
+each stop line and enters only with the turn.
 """
 
 from __future__ import annotations
@@ -30,9 +33,10 @@ import math
 
 import numpy as np
 
-from fmrc.domains.dubins_traffic.instance import ProblemInstance
+from fmrc.domains.dubins_traffic.instance import EGO, ProblemInstance
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry
 from fmrc.domains.dubins_traffic.paths import LaneDriver, free_distance, graph_distances, project
+from fmrc.domains.dubins_traffic.right_of_way import AllWayStop
 
 log = logging.getLogger("fmrc.controller.dubins_reference")
 
@@ -57,6 +61,7 @@ class DrivingPolicy:
         self._seen: dict[str, tuple[float, np.ndarray]] = {}  # name -> (time it last moved, pose then)
         # (lane arc id, arc length past which we return, the blocker's arc length, its name)
         self._overtaking: tuple[int, float, float, str] | None = None
+        self.stops = AllWayStop(self.geometry, self.body.length) if instance.all_way_stop else None
 
     def _order_goals(self, at) -> None:
         """Visit the goals in the order of the shortest walk (in hops) from where we start."""
@@ -89,6 +94,10 @@ class DrivingPolicy:
         clearance = self.body.width + 0.15
         free, _ = free_distance(self.driver.ahead(self.body.length + 1.5), xy, clearance)
         u_wanted = max(0.0, 2.0 * (free - (clearance + 0.3 - self.body.width / 2)))
+        if self.stops is not None:  # all-way stops: on what it senses, as the monitor on the truth
+            self.stops.observe(t, [EGO, *names], np.vstack([pose[None, :3], np.array([others[n] for n in names]).reshape(-1, 3)]))
+            if self.driver.on_lane and self.driver.offset == 0.0:
+                u_wanted = min(u_wanted, self.stops.speed_limit(EGO, pose))
         return self.driver.steer(pose, u_wanted)
 
     def _track_standing(self, t: float, others: dict[str, np.ndarray]) -> None:

@@ -19,7 +19,9 @@ e-agent in the trials configuration (`strategy`, `params`):
   again, so the fairness assumption []<> free(goal_i) of rule 7.2 holds.
 - ``follower``: at each intersection takes the way toward the ego car.
 
-Common params: ``speed`` (cruise speed, default 0.5 m/s, capped by umax),
+With the instance's ``all_way_stop`` every e-agent obeys the all-way stops (``right_of_way``):
+it stops at the stop line and enters only with the turn (a rule breaker driving against the
+traffic does not).  Common params: ``speed`` (cruise speed, default 0.5 m/s, capped by umax),
 ``gap`` (distance kept to the car ahead, default 0.25 m between bodies), and
 ``rule_breaking`` (default 0): the probability that a lane is driven in the
 wrong lane instead, while nobody comes the other way (rules 7.2 allow
@@ -37,6 +39,7 @@ import numpy as np
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
 from .paths import LaneDriver, free_distance, graph_distances
+from .right_of_way import AllWayStop
 
 STRATEGIES = ("wander", "blocker", "follower")
 STANDING = 0.02  # m/s: slower than this, an e-agent is waiting
@@ -73,6 +76,7 @@ class EAgent:
         self._started = False
         self._waiting_since: float | None = None
         self._patience = float(self.rng.uniform(*PATIENCE))  # distinct per agent: no two give in at once
+        self.stops = AllWayStop(self.geometry, self.body.length) if instance.all_way_stop else None
 
     # -- route choice ----------------------------------------------------------
     def _choose(self, prev: Any, at: Any) -> Any:
@@ -117,6 +121,10 @@ class EAgent:
         else:
             self._waiting_since = None
         u_wanted = min(u_wanted, self._blocker_speed(t))
+        if self.stops is not None:
+            self.stops.observe(t, names, poses)
+            if self.driver.on_lane and self.driver.offset == 0.0:
+                u_wanted = min(u_wanted, self.stops.speed_limit(self.name, pose))
         return self.driver.steer(pose, u_wanted)
 
     def _on_new_lane(self, t: float) -> None:

@@ -120,6 +120,7 @@ def random_instance(conf: TrialsConfig, seed: Seed) -> ProblemInstance:
         vehicle=conf.vehicle,
         sensing_radius=conf.sensing_radius,
         e_agents=conf.e_agents[:n_agents],
+        all_way_stop=conf.all_way_stop,
     )
 
 

@@ -10,8 +10,9 @@ docs/configuration.md is generated from them.  The reference's keys: instance
 ``number_trials``, ``duration_bounds``, ``number_goals_bounds``.  fmrc adds
 what rules 7.1-7.2 vary (readers default them when absent): ``umax``,
 ``omega_max``, ``vehicle``, ``sensing_radius``, the e-agents' ``strategy`` and
-``params``, the instance's ``spawn`` (set by the trial runner), and in trials
-configurations ``intersection_radius``, ``number_e_agents_bounds`` and
+``params``, the instance's ``spawn`` (set by the trial runner) and
+``all_way_stop`` (right of way at intersections: ``right_of_way``), and in trials
+configurations ``all_way_stop`` (for every instance), ``intersection_radius``, ``number_e_agents_bounds`` and
 ``road_network`` (a random network per trial, instead of ``rnd``).  The
 Structs are the file layer; the frozen dataclasses built from them
 (``ProblemInstance``, ``TrialsConfig``, ``RoadNetworkParams``, ``EAgentSpec``)
@@ -173,6 +174,8 @@ class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         DEFAULT_SENSING_RADIUS
     e_agents: EAgents = msgspec.field(default_factory=list, name="e-agents")
     spawn: Annotated[dict[str, Pose], Meta(description="{car: [x, y, theta]} at the trial start")] | None = None
+    all_way_stop: Annotated[bool, Meta(description=(
+        "intersections of 3+ roads are all-way stops, first come first served (right_of_way.py)"))] = False
 
     def __post_init__(self) -> None:
         self.instance()
@@ -182,7 +185,8 @@ class InstanceFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
             return ProblemInstance(
                 goals=tuple(self.goals), rnd=self.rnd.network(), intersection_radius=self.intersection_radius,
                 umax=self.umax, omega_max=self.omega_max, vehicle=_vehicle(self.vehicle),
-                sensing_radius=self.sensing_radius, e_agents=_e_agents(self.e_agents), spawn=self.spawn)
+                sensing_radius=self.sensing_radius, e_agents=_e_agents(self.e_agents), spawn=self.spawn,
+                all_way_stop=self.all_way_stop)
         except ConfigError:
             raise
         except ValueError as exc:
@@ -214,6 +218,8 @@ class TrialsConfFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         DEFAULT_SENSING_RADIUS
     number_e_agents_bounds: Annotated[CountBounds, Meta(description=(
         "[lo, hi]: each trial uses the first k listed e-agents; absent: all"))] | None = None
+    all_way_stop: Annotated[bool, Meta(description=(
+        "every instance's intersections of 3+ roads are all-way stops (right_of_way.py)"))] = False
 
     def __post_init__(self) -> None:
         _ordered(self)
@@ -236,7 +242,7 @@ class TrialsConfFile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
                 duration_bounds=self.duration_bounds, number_goals_bounds=self.number_goals_bounds,
                 intersection_radius=self.intersection_radius, umax=_range(self.umax),
                 omega_max=_range(self.omega_max), vehicle=_vehicle(self.vehicle), sensing_radius=self.sensing_radius,
-                number_e_agents_bounds=self.number_e_agents_bounds)
+                number_e_agents_bounds=self.number_e_agents_bounds, all_way_stop=self.all_way_stop)
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
 
@@ -308,6 +314,7 @@ class ProblemInstance:
     e_agents: tuple[EAgentSpec, ...] = ()
     version: int = 0
     spawn: Mapping[str, tuple[float, float, float]] | None = None
+    all_way_stop: bool = False
 
     def __post_init__(self) -> None:
         if self.version != 0:
@@ -343,6 +350,7 @@ class ProblemInstance:
             "sensing_radius": self.sensing_radius,
             "e-agents": [a.to_dict() for a in self.e_agents],
             **({"spawn": {k: list(v) for k, v in self.spawn.items()}} if self.spawn is not None else {}),
+            **({"all_way_stop": True} if self.all_way_stop else {}),
         }
 
 
@@ -363,6 +371,7 @@ class TrialsConfig:
     vehicle: CarBody = DEFAULT_VEHICLE
     sensing_radius: float = DEFAULT_SENSING_RADIUS
     number_e_agents_bounds: tuple[int, int] | None = None
+    all_way_stop: bool = False
     version: int = 0
 
     def __post_init__(self) -> None:
@@ -404,6 +413,8 @@ class TrialsConfig:
             sensing_radius=self.sensing_radius,
             number_e_agents_bounds=list(self.number_e_agents_bounds or ()),
         )
+        if self.all_way_stop:
+            out["all_way_stop"] = True
         return out
 
 

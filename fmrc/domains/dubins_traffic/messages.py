@@ -96,7 +96,7 @@ class Infraction(msgspec.Struct, frozen=True):
     """A typed infraction record: kind, time, position and the cars involved (the first is the offender)."""
 
     header: Header
-    kind: str  # collision | lane_departure | wrong_lane | off_road
+    kind: str  # collision | lane_departure | wrong_lane | off_road | all_way_stop
     cars: list[str]
     position: Point
     detail: str = ""

@@ -23,6 +23,9 @@ moved, its heading counts).
   ahead on the same segment.  A wrong-lane stretch that begins blocked is an
   overtaking manoeuvre and justified until the car is back in its lane.
 - ``off_road``: a car's centre leaves every road.
+- ``all_way_stop`` (instances with ``all_way_stop``): a car's centre enters the square of an
+  all-way stop without holding the turn, "without stopping" or "out of turn"
+  (``right_of_way`` states the rule); each car's summary then counts them as ``stops_run``.
 
 The times (off-road, wrong lane, unnecessary wrong lane) are integrated over
 the states: the status at a state counts for the step that led to it.
@@ -39,6 +42,7 @@ from .collision import CollisionChecker
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
 from .messages import Infraction, MonitorReport, Point
+from .right_of_way import AllWayStop
 from .roads import Vertex
 
 MOVING = 0.01  # m/s: a car slower than this is standing
@@ -59,9 +63,11 @@ class _Car:
         self.off_road_s = 0.0
         self.wrong_lane_s = 0.0
         self.wrong_lane_unnecessary_s = 0.0
+        self.stops_run: int | None = None  # counted under an all-way-stop rule
 
     def summary(self) -> dict[str, Any]:
-        return {"collisions": self.collisions, "lane_departures": self.lane_departures,
+        stops = {} if self.stops_run is None else {"stops_run": self.stops_run}
+        return stops | {"collisions": self.collisions, "lane_departures": self.lane_departures,
                 "lane_departures_while_others_move": self.lane_departures_moving,
                 "off_road_s": self.off_road_s, "wrong_lane_s": self.wrong_lane_s,
                 "wrong_lane_unnecessary_s": self.wrong_lane_unnecessary_s}
@@ -78,6 +84,10 @@ class MonitorCore:
         self.block_distance = block_distance
         self.checker = CollisionChecker(instance.vehicle, len(self.cars))
         self.state = {c: _Car() for c in self.cars}
+        self.stops = AllWayStop(self.geometry, instance.vehicle.length) if instance.all_way_stop else None
+        if self.stops is not None:
+            for st in self.state.values():
+                st.stops_run = 0
         self._pairs: set[tuple[int, int]] = set()
         self._last_ns: int | None = None
         self._first_ns: int | None = None
@@ -170,6 +180,11 @@ class MonitorCore:
             new.append(Infraction(Header(stamp), "collision", [self.cars[a], self.cars[b]],
                                   Point(float(mid[0]), float(mid[1]), 0.0), "bodies overlap"))
         self._pairs = pairs
+        if self.stops is not None:
+            for run in self.stops.observe(stamp_ns / 1e9, self.cars, poses):
+                self.state[run.car].stops_run = (self.state[run.car].stops_run or 0) + 1
+                new.append(Infraction(Header(stamp), "all_way_stop", [run.car], Point(*run.position, 0.0),
+                                      f"entered the all-way stop {list(run.vertex)} {run.why}"))
         self._goal_step(poses[self.cars.index(EGO)] if EGO in self.cars else None)
         if labels != self._last_labels:
             self.label_log.append([stamp.sec, stamp.nanosec, labels])
