@@ -102,3 +102,17 @@ def test_the_monitor_records_an_all_way_stop_infraction_and_counts_stops_run():
         _, new = plain.observe(k * 100_000_000, ["ego", "a0"], np.array([west(d), FAR]), np.array([1.0, 0.0]))
         assert all(f.kind != "all_way_stop" for f in new)
     assert "stops_run" not in plain.summary()["ego"]
+
+
+def test_e_agents_and_the_reference_controller_obey_the_all_way_stops():
+    from .test_views_score_agents import simulated_trial
+
+    trial = simulated_trial(("wander", "follower"), seconds=20, seed=4, all_way_stop=True)
+    cars = trial["monitor"]["summary"]["cars"]
+    assert all(c["stops_run"] == 0 and c["collisions"] == 0 and c["off_road_s"] == 0 for c in cars.values()), cars
+    from fmrc.domains.dubins_traffic.record import trajectory_poses
+
+    _, _, poses, inputs = trajectory_poses(trial)
+    for k in range(poses.shape[1]):
+        assert np.hypot(*np.diff(poses[:, k, :2], axis=0).T).sum() > 3.0  # every car drove on through stops
+    assert (inputs[40:, :, 0] < 0.03).any()  # and stood at a stop line now and then

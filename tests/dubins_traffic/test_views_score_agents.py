@@ -19,7 +19,8 @@ from fmrc.domains.dubins_traffic.tracker import TrackerConfig, TrackerCore
 from ..conftest import fixture_path
 
 
-def simulated_trial(strategies=("wander", "blocker"), seconds=12, seed=1, params=None, ego="reference") -> dict:
+def simulated_trial(strategies=("wander", "blocker"), seconds=12, seed=1, params=None, ego="reference",
+                    all_way_stop=False) -> dict:
     """A trial played in-process: e-agents drive with their real policies, the ego car with the
     reference controller's policy (true poses within the sensing radius) or stands still."""
     from fmrc.controllers.dubins_traffic.driving import DrivingPolicy
@@ -29,7 +30,7 @@ def simulated_trial(strategies=("wander", "blocker"), seconds=12, seed=1, params
         "rnd": {"version": 0, "length": 3, "transform": [0.5, -1, 0.4], "shape": [3, 3]},
         "e-agents": [{"type": f"fmrc/{s}", "name": f"a{i}", "params": (params or {}).get(s, {})}
                      for i, s in enumerate(strategies)],
-        "duration_bounds": [seconds, seconds], "number_trials": 1})
+        "duration_bounds": [seconds, seconds], "number_trials": 1, "all_way_stop": all_way_stop})
     core = MaestroCore(conf, seed, clock="lockstep", period=0.05)
     core.begin(0)
     core.handle_mode(Mode.START, 1)

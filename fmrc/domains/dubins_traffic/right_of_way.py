@@ -71,6 +71,7 @@ class AllWayStop:
         self.waiting: dict[str, tuple[Vertex, float, str]] = {}  # car -> (stop, arrival time, name tie-break)
         self.turn: dict[Vertex, str] = {}  # stop -> the car holding its turn
         self._granted: dict[Vertex, float] = {}
+        self._zones: dict[str, tuple[Vertex, float] | None] = {}  # of the cars in the last state
 
     # -- geometry ------------------------------------------------------------------
     def stop_ahead(self, xy: Sequence[float]) -> tuple[Vertex, float] | None:
@@ -82,14 +83,14 @@ class AllWayStop:
         v, centre_to_vertex = zone
         return v, centre_to_vertex - self._centre_near - PAST_LINE
 
-    def _approach(self, xy: np.ndarray) -> list[tuple[Vertex, float] | None]:
+    def _approach(self, xy: np.ndarray, squares: np.ndarray | None = None) -> list[tuple[Vertex, float] | None]:
         """Per point: (the stop it approaches, its centre's distance to the vertex along the road)
         when it is in the right lane of a road's body leading to a stop."""
         geo = self.geometry
         s, lat = geo.local_coordinates(xy)
         length = geo._seg_length[None, :]
         inside = (s >= 0) & (s <= length) & (np.abs(lat) <= geo.half_width)
-        body = geo._square_index(xy) < 0
+        body = (geo._square_index(xy) if squares is None else squares) < 0
         first = np.argmax(inside, axis=1)
         rows = np.arange(len(xy))
         lat_k, s_k = lat[rows, first], s[rows, first]
@@ -117,7 +118,8 @@ class AllWayStop:
         for gone in [c for c in self._last if c not in seen]:
             self._forget(gone)
         squares = geo._square_index(xy)
-        zones = self._approach(xy)
+        zones = self._approach(xy, squares)
+        self._zones = dict(zip(names, zones, strict=True))
         vertices = geo.network.intersections
         runs: list[StopRun] = []
         for i, car in enumerate(names):
@@ -164,10 +166,10 @@ class AllWayStop:
     def speed_limit(self, car: str, pose: Sequence[float]) -> float:
         """For a driver obeying the rule (after ``observe`` of this state): the speed that stops
         `car` at the stop line of the stop it drives toward unless it holds that stop's turn."""
-        zone = self.stop_ahead(pose[:2])
+        zone = self._zones[car] if car in self._zones else self._approach(np.asarray(pose[:2], float).reshape(1, 2))[0]
         if zone is None:
             return math.inf
-        v, gap = zone
+        v, gap = zone[0], zone[1] - self._centre_near - PAST_LINE
         vx, vy = self.geometry.network.to_world(np.array([v], dtype=float))[0]
         if math.cos(math.atan2(vy - pose[1], vx - pose[0]) - float(pose[2])) <= 0 or self.may_enter(car, v):
             return math.inf  # driving away from it (against the traffic), or its turn
