@@ -9,7 +9,7 @@ collisions, >= 95 % of goals, no deadlock longer than 10 s (the ego standing, |u
 that long), no e-agent off road unless it is a rule breaker.  ``--all-way-stop`` turns the
 intersections into all-way stops (``right_of_way``) and counts the stops run.
 
-    .venv/bin/python tools/bench/dubins_dense.py [--trials 50] [--seconds 40] [--all-way-stop] [--rule-breakers]
+    .venv/bin/python tools/bench/dubins_dense.py [--trials 50] [--seconds 120] [--all-way-stop] [--rule-breakers]
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def longest_standing(times: np.ndarray, u: np.ndarray) -> float:
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--trials", type=int, default=50)
-    p.add_argument("--seconds", type=int, default=40)
+    p.add_argument("--seconds", type=int, default=120, help="simulated seconds per trial (goals need the time to reach them)")
     p.add_argument("--seed", type=int, default=9)
     p.add_argument("--all-way-stop", action="store_true")
     p.add_argument("--rule-breakers", action="store_true")
