@@ -116,3 +116,34 @@ def test_e_agents_and_the_reference_controller_obey_the_all_way_stops():
     for k in range(poses.shape[1]):
         assert np.hypot(*np.diff(poses[:, k, :2], axis=0).T).sum() > 3.0  # every car drove on through stops
     assert (inputs[40:, :, 0] < 0.03).any()  # and stood at a stop line now and then
+
+
+def test_e_agents_sharing_one_core_drive_as_with_one_core_each():
+    from fmrc.domains.dubins_traffic.eagents import EAgent
+    from fmrc.domains.dubins_traffic.instance import TrialsConfig
+    from fmrc.domains.dubins_traffic.messages import twist
+    from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode
+
+    conf = TrialsConfig.from_dict({
+        "version": 0, "problem_domain": "dubins_traffic", "all_way_stop": True,
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [3, 3]},
+        "e-agents": [{"type": "fmrc/wander", "name": f"a{i}"} for i in range(4)],
+        "duration_bounds": [60, 60], "number_trials": 1})
+    core = MaestroCore(conf, 5, clock="lockstep")
+    core.begin(0)
+    core.handle_mode(Mode.START, 1)
+    inst = core.trial.instance
+    geometry = LaneGeometry(inst.rnd, W)
+    shared = AllWayStop(geometry, L)
+    hosted = [EAgent(a.name, inst, a.strategy, a.params, k, geometry, shared) for k, a in enumerate(inst.e_agents)]
+    alone = [EAgent(a.name, inst, a.strategy, a.params, k) for k, a in enumerate(inst.e_agents)]
+    granted = 0
+    for k in range(200):
+        t = core.trial
+        got = [a.act(k * 0.05, t.cars, t.poses, t.u) for a in hosted]
+        assert got == [a.act(k * 0.05, t.cars, t.poses, t.u) for a in alone], k
+        for a, (u, w) in zip(hosted, got, strict=True):
+            core.handle_velocity(a.name, twist(u, w), 0)
+        core.step(wall_ns=0)
+        granted += bool(shared.turn)
+    assert granted > 0  # the stops were in play

@@ -50,7 +50,8 @@ class EAgent:
     """One e-agent's policy: (simulated time, every car's pose and speed) -> (u, omega)."""
 
     def __init__(self, name: str, instance: ProblemInstance, strategy: str, params: dict[str, Any],
-                 seed: int, geometry: LaneGeometry | None = None) -> None:
+                 seed: int, geometry: LaneGeometry | None = None, stops: AllWayStop | None = None) -> None:
+        """``stops``: the all-way-stop core to use (e-agents seeing the same states may share one)."""
         if strategy not in STRATEGIES:
             raise ValueError(f"unknown e-agent strategy {strategy!r}; known: {', '.join(STRATEGIES)}")
         known = {"speed", "gap", "rule_breaking", "stop_probability", "stop_bounds"}
@@ -76,7 +77,9 @@ class EAgent:
         self._started = False
         self._waiting_since: float | None = None
         self._patience = float(self.rng.uniform(*PATIENCE))  # distinct per agent: no two give in at once
-        self.stops = AllWayStop(self.geometry, self.body.length) if instance.all_way_stop else None
+        self.stops = None
+        if instance.all_way_stop:
+            self.stops = stops if stops is not None else AllWayStop(self.geometry, self.body.length)
 
     # -- route choice ----------------------------------------------------------
     def _choose(self, prev: Any, at: Any) -> Any:

@@ -20,8 +20,10 @@ from ...bus import Bus, Publisher
 from ...msgs import ProblemInstanceJSON
 from .eagents import EAgent, agent_seed
 from .instance import ProblemInstance
+from .lanes import LaneGeometry
 from .messages import ModelStates, twist
 from .protocol import follow_trials, velocity_key
+from .right_of_way import AllWayStop
 
 log = logging.getLogger("fmrc.dubins_traffic.eagent")
 
@@ -51,12 +53,15 @@ class EAgentNode:
             if not msg.problemjson:
                 return
             inst = ProblemInstance.from_dict(json.loads(msg.problemjson))
+            # one geometry and one all-way-stop core for all: they see the same states
+            geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
+            stops = AllWayStop(geometry, inst.vehicle.length) if inst.all_way_stop else None
             for spec in inst.e_agents:
                 if self.name is not None and spec.name != self.name:
                     continue
                 try:
                     self._agents.append(EAgent(spec.name, inst, spec.strategy, spec.params,
-                                               agent_seed(spec.name, msg.problemjson)))
+                                               agent_seed(spec.name, msg.problemjson), geometry, stops))
                     self._publisher(spec.name)
                 except ValueError as exc:
                     log.error("%s cannot play this trial: %s", spec.name, exc)

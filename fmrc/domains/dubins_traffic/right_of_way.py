@@ -72,6 +72,7 @@ class AllWayStop:
         self.turn: dict[Vertex, str] = {}  # stop -> the car holding its turn
         self._granted: dict[Vertex, float] = {}
         self._zones: dict[str, tuple[Vertex, float] | None] = {}  # of the cars in the last state
+        self._observed: tuple[float, list[str], np.ndarray] | None = None
 
     # -- geometry ------------------------------------------------------------------
     def stop_ahead(self, xy: Sequence[float]) -> tuple[Vertex, float] | None:
@@ -112,6 +113,11 @@ class AllWayStop:
         """Update with the poses (N, 3) of the cars seen at time `t` (s); the stops run since the
         previous state.  Cars not seen are forgotten."""
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        seen_before = self._observed
+        if seen_before is not None and seen_before[0] == t and seen_before[1] == list(names) \
+                and np.array_equal(seen_before[2], poses):
+            return []  # the same state again (e-agents hosted in one node share one core)
+        self._observed = (t, list(names), poses.copy())
         xy = poses[:, :2]
         geo = self.geometry
         seen = set(names)
