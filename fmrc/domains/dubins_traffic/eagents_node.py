@@ -36,6 +36,7 @@ class EAgentNode:
         self.bus, self.name = bus, name
         self._lock = threading.Lock()
         self._agents: list[EAgent] = []
+        self._instance_key: tuple[int, int, bool] | None = None
         self._pubs: dict[str, Publisher] = {}
         if name is not None:
             self._pubs[name] = bus.publisher(velocity_key(name))
@@ -49,6 +50,10 @@ class EAgentNode:
 
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         with self._lock:
+            key = (msg.stamp.sec, msg.stamp.nanosec, bool(msg.problemjson))
+            if key == self._instance_key:
+                return  # a repeat (the latched instance read at start-up, then delivered): keep the agents
+            self._instance_key = key
             self._agents = []
             if not msg.problemjson:
                 return
