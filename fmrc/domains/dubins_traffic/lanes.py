@@ -24,7 +24,6 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from fmrc.domains.dubins_traffic.dynamics import step
 from fmrc.domains.dubins_traffic.roads import RoadNetwork, Segment, Vertex, intersection_name, segment_name
 
 if TYPE_CHECKING:
@@ -70,9 +69,16 @@ class Arc:
 
     def pose_at(self, s: Any) -> np.ndarray:
         """Pose(s) at arc length s (scalar -> (3,), array -> (n, 3))."""
+        # the closed form of `dynamics.step` from the start, written out: drivers call this per state
         s = np.asarray(s, dtype=float)
-        start = np.broadcast_to(np.asarray(self.start, dtype=float), s.shape + (3,))
-        return step(start, s, self.curvature * s, 1.0)
+        x0, y0, h0 = self.start
+        k = self.curvature
+        h = h0 + k * s
+        if k == 0.0:
+            x, y = x0 + s * math.cos(h0), y0 + s * math.sin(h0)
+        else:
+            x, y = x0 + (np.sin(h) - math.sin(h0)) / k, y0 - (np.cos(h) - math.cos(h0)) / k
+        return np.stack(np.broadcast_arrays(x, y, (h + math.pi) % (2 * math.pi) - math.pi), axis=-1)
 
     @property
     def end(self) -> np.ndarray:
@@ -191,6 +197,10 @@ class LaneGeometry:
         k = self._index(segment)
         _, lat = self._local(np.asarray(point, dtype=float).reshape(1, 2))
         return "right" if lat[0, k] <= 0 else "left"
+
+    def axis_cosine(self, heading: float, segment: Segment) -> float:
+        """cos of the angle between a heading and the segment's direction (0: across the road)."""
+        return math.cos(heading - self._heading[self._index(segment)])
 
     def travels_forward(self, heading: float, segment: Segment) -> bool:
         """Whether a heading points along the segment's direction rather than against it."""
@@ -323,8 +333,13 @@ def spawn_poses(
     count: int,
     rng: np.random.Generator | int,
     gap: float | None = None,
+    first_away_from: tuple[Any, float] | None = None,
 ) -> np.ndarray:
     """`count` poses (count, 3) in right lanes, heading along the lane, bodies apart.
+
+    ``first_away_from`` (points (k, 2), radius): the first pose (the ego's) is farther than
+    radius from every point (the goals: a car spawned in a goal region would score a visit
+    without moving); the other draws are the same as without it.
 
     Each lane of each segment, between the intersection squares at its ends, is
     cut into equal slots at least `body.length + gap` long (gap defaults to the
@@ -352,4 +367,18 @@ def spawn_poses(
             f"cannot place {count} cars of length {body.length} with gap {gap}: the lanes hold {len(slots)}"
         )
     chosen = generator.choice(len(slots), size=count, replace=False)
+    if first_away_from is not None and count:
+        points, radius = first_away_from
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+
+        def far(k: int) -> bool:
+            xy = slots[k][0].pose_at(slots[k][1])[:2]
+            return bool(np.hypot(*(points - xy).T).min(initial=np.inf) > radius)
+
+        if not far(int(chosen[0])):
+            taken = set(chosen.tolist())
+            free = (int(k) for k in generator.permutation(len(slots)) if int(k) not in taken)
+            chosen[0] = next((k for k in free if far(k)), -1)
+            if chosen[0] < 0:
+                raise ValueError(f"no free lane slot farther than {radius} m from every goal for the first car")
     return np.array([slots[k][0].pose_at(slots[k][1]) for k in chosen]).reshape(count, 3)

@@ -8,14 +8,24 @@ its segment it is on, in a segment's body), `<car>_wrong_lane` and
 the offender):
 
 - ``collision``: two bodies overlap (python-fcl); one record when contact begins.
-- ``lane_departure``: a car leaves its lane (its body no longer inside the lane
+- ``lane_departure``: a car leaves its lane (its centre no longer inside the lane
   of its direction, in a segment's body) while some other car moves (|u| > 1 cm/s).
+
+A car's direction of travel, which says which lane is its own, is its heading the
+last time it moved (|u| > 1 cm/s) with a heading more than ``HEADING_DEAD_BAND``
+(10 degrees) away from perpendicular to the road it is on: a car turning in place
+(u = 0) or standing or creeping across the road keeps the lane it was driving in,
+so neither begins a lane departure or a wrong-lane stretch (before a car has ever
+moved, its heading counts).
 - ``wrong_lane``: a car enters the lane of the opposite traffic when its own
   lane is not blocked, i.e. no slower car (speed < half of umax) sits in its
   own lane between one body length behind it and ``block_distance`` (2 m)
   ahead on the same segment.  A wrong-lane stretch that begins blocked is an
   overtaking manoeuvre and justified until the car is back in its lane.
 - ``off_road``: a car's centre leaves every road.
+- ``all_way_stop`` (instances with ``all_way_stop``): a car's centre enters the square of an
+  all-way stop without holding the turn, "without stopping" or "out of turn"
+  (``right_of_way`` states the rule); each car's summary then counts them as ``stops_run``.
 
 The times (off-road, wrong lane, unnecessary wrong lane) are integrated over
 the states: the status at a state counts for the step that led to it.
@@ -32,14 +42,18 @@ from .collision import CollisionChecker
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
 from .messages import Infraction, MonitorReport, Point
+from .right_of_way import AllWayStop
 from .roads import Vertex
 
 MOVING = 0.01  # m/s: a car slower than this is standing
+# a heading within this of perpendicular to the road says nothing about the direction of travel
+HEADING_DEAD_BAND = np.radians(10.0)
 
 
 class _Car:
     def __init__(self) -> None:
         self.in_lane: bool | None = None
+        self.heading: float | None = None  # the heading it last moved along a road with
         self.off_road = False
         self.wrong = False
         self.justified = False
@@ -49,9 +63,11 @@ class _Car:
         self.off_road_s = 0.0
         self.wrong_lane_s = 0.0
         self.wrong_lane_unnecessary_s = 0.0
+        self.stops_run: int | None = None  # counted under an all-way-stop rule
 
     def summary(self) -> dict[str, Any]:
-        return {"collisions": self.collisions, "lane_departures": self.lane_departures,
+        stops = {} if self.stops_run is None else {"stops_run": self.stops_run}
+        return stops | {"collisions": self.collisions, "lane_departures": self.lane_departures,
                 "lane_departures_while_others_move": self.lane_departures_moving,
                 "off_road_s": self.off_road_s, "wrong_lane_s": self.wrong_lane_s,
                 "wrong_lane_unnecessary_s": self.wrong_lane_unnecessary_s}
@@ -68,6 +84,10 @@ class MonitorCore:
         self.block_distance = block_distance
         self.checker = CollisionChecker(instance.vehicle, len(self.cars))
         self.state = {c: _Car() for c in self.cars}
+        self.stops = AllWayStop(self.geometry, instance.vehicle.length) if instance.all_way_stop else None
+        if self.stops is not None:
+            for st in self.state.values():
+                st.stops_run = 0
         self._pairs: set[tuple[int, int]] = set()
         self._last_ns: int | None = None
         self._first_ns: int | None = None
@@ -116,13 +136,21 @@ class MonitorCore:
             else:
                 st.off_road = False
                 in_lane = st.in_lane
-                if loc.side is not None and loc.segment is not None:  # a side only in a segment's body
+            wrong = False
+            if loc.on_road and loc.segment is not None:
+                theta = float(poses[i, 2])
+                if moving[i] and abs(geo.axis_cosine(theta, loc.segment)) >= np.sin(HEADING_DEAD_BAND):
+                    st.heading = theta
+                # the direction of travel: its heading when it last moved along a road (a car
+                # turning in place, or standing across the road, keeps the lane it was driving in)
+                forward = geo.travels_forward(theta if st.heading is None else st.heading, loc.segment)
+                if loc.side is not None:  # a side only in a segment's body
                     labels.append(f"{car}_lane_{loc.side}")
                     k = geo.segment_index(loc.segment)
-                    forward = geo.travels_forward(float(poses[i, 2]), loc.segment)
                     lane_centre = -w if forward else w
                     in_lane = bool(abs(lat_all[i, k] - lane_centre) <= w / 2 + 1e-9)
-            if loc.wrong_lane:
+                    wrong = (loc.side == "right") != forward
+            if wrong:
                 labels.append(f"{car}_wrong_lane")
                 if not st.wrong:
                     st.justified = self._blocked(i, loc.segment, poses, speeds, s_all, lat_all)
@@ -152,6 +180,11 @@ class MonitorCore:
             new.append(Infraction(Header(stamp), "collision", [self.cars[a], self.cars[b]],
                                   Point(float(mid[0]), float(mid[1]), 0.0), "bodies overlap"))
         self._pairs = pairs
+        if self.stops is not None:
+            for run in self.stops.observe(stamp_ns / 1e9, self.cars, poses):
+                self.state[run.car].stops_run = (self.state[run.car].stops_run or 0) + 1
+                new.append(Infraction(Header(stamp), "all_way_stop", [run.car], Point(*run.position, 0.0),
+                                      f"entered the all-way stop {list(run.vertex)} {run.why}"))
         self._goal_step(poses[self.cars.index(EGO)] if EGO in self.cars else None)
         if labels != self._last_labels:
             self.label_log.append([stamp.sec, stamp.nanosec, labels])

@@ -179,7 +179,9 @@ class MaestroCore:
             if inst.spawn is not None and set(inst.spawn) == set(cars):
                 poses = np.array([inst.spawn[c] for c in cars], dtype=float)
             else:
-                poses = spawn_poses(self.geometry, inst.vehicle, len(cars), np.random.default_rng([tseed, 1]))
+                goals = inst.rnd.to_world(np.array(inst.goals, dtype=float).reshape(-1, 2))
+                poses = spawn_poses(self.geometry, inst.vehicle, len(cars), np.random.default_rng([tseed, 1]),
+                                    first_away_from=(goals, inst.intersection_radius))
             inst = replace(inst, spawn={c: (float(p[0]), float(p[1]), float(p[2])) for c, p in zip(cars, poses, strict=True)})
         else:
             number, tseed, inst, duration, cars = same.number, same.seed, same.instance, same.duration, same.cars
