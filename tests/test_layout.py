@@ -113,3 +113,35 @@ def test_a_node_module_does_import_the_bus():
             "print('zenoh' in sys.modules, 'fmrc.bus.session' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert out.stdout.split() == ["True", "True"], out.stderr
+
+
+def test_offline_commands_import_no_zenoh(tmp_path):
+    """`fmrc score`, `stat`, `plot`, `schema`, `report` and `--help` run without loading zenoh: only
+    joining the bus does.  All in one interpreter (each command through fmrc.cli.main), checked at
+    the end; then opening the session module must bring zenoh in, so that the check can fail."""
+    samples = ROOT / "tests" / "samples"
+    results = str(samples / "integrator_chains-results-reference-run.json")
+    commands = [
+        ["score", results], ["stat", results], ["plot", results, "-o", str(tmp_path / "trial.png")],
+        ["plot", str(samples / "dubins_traffic-rnd-square.json"), "-o", str(tmp_path / "rnd.png")],
+        ["schema"], ["--help"], ["report", "--help"],
+    ]
+    code = (
+        "import contextlib, io, sys\n"
+        "from fmrc.cli import main\n"
+        f"for argv in {commands!r}:\n"
+        "    out = io.StringIO()\n"
+        "    with contextlib.redirect_stdout(out):\n"
+        "        try:\n"
+        "            code = main(argv)\n"
+        "        except SystemExit as exc:  # --help\n"
+        "            code = exc.code\n"
+        "    assert code == 0 and out.getvalue(), (argv, code)\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'zenoh'))\n"
+        "import fmrc.bus.session\n"
+        "print('zenoh' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[:2] == ["[]", "True"], out.stdout
+    assert (tmp_path / "trial.png").stat().st_size > 0 and (tmp_path / "rnd.png").stat().st_size > 0

@@ -13,8 +13,10 @@ import json
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import zenoh
+if TYPE_CHECKING:  # zenoh is imported when a configuration is turned into zenoh's: offline commands never do
+    import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 _MODES = ("peer", "client", "router")
@@ -60,6 +62,8 @@ class BusConfig:
         return "peer" if self.listen else "client"
 
     def to_zenoh(self) -> zenoh.Config:
+        import zenoh
+
         for ep in self.listen + self.connect:
             _check_endpoint(ep)
         if self.config_file:
@@ -92,6 +96,8 @@ class BusConfig:
 
 def config_endpoints(path: str, section: str) -> list[str]:
     """The ``listen`` or ``connect`` endpoints of a Zenoh configuration file."""
+    import zenoh
+
     try:
         conf = zenoh.Config.from_file(path)
     except Exception as exc:

@@ -17,14 +17,18 @@ import secrets
 import time
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ... import __version__
-from ...bus import Bus, BusConfig
+from ...bus import BusConfig
 from ...config import ConfigError
 from ...launch import Session, StopFlag, serve_runner_node
 from ...results import ResultsWriter, load
 from .instance import InstancesFile, ProblemInstance, TrialsConfig
 from .protocol import SUMMARY
+
+if TYPE_CHECKING:  # the session (and zenoh) is imported by the commands that join the bus, not by `fmrc score`
+    from ...bus import Bus
 
 log = logging.getLogger("fmrc.cart_clearing")
 
@@ -78,6 +82,7 @@ def default_results_path() -> str:
 
 def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc node cart-clearing-runner`: serve trials until the last is recorded or a signal arrives."""
+    from ...bus import Bus
     from .node import RUNNER_NODE, CartNode
     from .runner import CartCore
 

@@ -18,14 +18,18 @@ import logging
 import threading
 import time
 from collections import Counter, deque
+from typing import TYPE_CHECKING
 
-from ...bus import BadMessage, Bus, BusConfig
+from ...bus import BusConfig
 from ...launch import StopFlag
 from ...msgs import LabelStamped, ProblemInstanceJSON, Time
 from .instance import ProblemInstance
 from .messages import ArmGeometry, CellOccupancy, SceneState
 from .monitor import MonitorCore
 from .protocol import ARM_GEOMETRY, CELLS, INFRACTIONS, INSTANCE, LABELS, REPORT, SCENE
+
+if TYPE_CHECKING:  # `fmrc` registers this node's command without joining the bus (nor importing zenoh)
+    from ...bus import BadMessage, Bus
 
 log = logging.getLogger("fmrc.cart_clearing.monitor")
 
@@ -153,6 +157,8 @@ class MonitorNode:
 
 def serve(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc node cart-clearing-monitor`: until a signal arrives."""
+    from ...bus import Bus
+
     bus = Bus(bus_config, NODE)
     stop = StopFlag().install()
     try:

@@ -18,10 +18,11 @@ import json
 import logging
 import threading
 import zlib
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ...bus import Bus, BusConfig, BusError
+from ...bus import BusConfig, BusError
 from ...launch import StopFlag
 from ...msgs import Header, ProblemInstanceJSON
 from .clearance import ClearanceScene, compose
@@ -43,6 +44,9 @@ from .monitor import arm_parts, cart_pose, object_boxes, pose_of
 from .monitor_node import catch_up
 from .partner import ObjectView, PartnerCore
 from .protocol import ARM_GEOMETRY, CELLS, INSTANCE, OBJECTS, SCENE, TAKE
+
+if TYPE_CHECKING:  # `fmrc` registers this node's command without joining the bus (nor importing zenoh)
+    from ...bus import Bus
 
 log = logging.getLogger("fmrc.cart_clearing.partner")
 
@@ -230,6 +234,8 @@ class PartnerNode:
 
 def serve(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc node cart-clearing-partner`: until a signal arrives."""
+    from ...bus import Bus
+
     bus = Bus(bus_config, NODE)
     stop = StopFlag().install()
     node = None

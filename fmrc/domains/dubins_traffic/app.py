@@ -17,10 +17,10 @@ import threading
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ... import __version__
-from ...bus import Bus, BusConfig
+from ...bus import BusConfig
 from ...config import ConfigError
 from ...launch import (
     Session,
@@ -36,6 +36,9 @@ from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
 from .instance import EGO, PROBLEM_DOMAIN, TrialsConfig, load_trialconf
 from .protocol import INSTANCE, SUMMARY
+
+if TYPE_CHECKING:  # the session (and zenoh) is imported by the commands that join the bus, not by `fmrc score`
+    from ...bus import Bus
 
 log = logging.getLogger("fmrc.dubins_traffic")
 
@@ -124,6 +127,7 @@ def _once_per_stamp(handler):
 
 def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc node dubins-maestro`: serve trials until the last is recorded or a signal arrives."""
+    from ...bus import Bus
     from .node import MaestroNode
     from .runner import MaestroCore
 
@@ -155,6 +159,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 
 def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    from ...bus import Bus
     from .monitor_node import MonitorNode
 
     bus = Bus(bus_config, "dubins_traffic_monitor")
@@ -168,6 +173,7 @@ def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 
 def serve_tracker(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    from ...bus import Bus
     from .tracker import TrackerConfig
     from .tracker_node import TrackerNode
 
@@ -187,6 +193,7 @@ def eagent_node(name: str) -> str:
 
 
 def serve_eagent(args: argparse.Namespace, bus_config: BusConfig) -> int:
+    from ...bus import Bus
     from .eagents_node import EAgentNode
 
     bus = Bus(bus_config, eagent_node(args.name))

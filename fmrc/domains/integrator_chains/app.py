@@ -12,7 +12,7 @@ from datetime import datetime
 from pathlib import Path
 
 from ... import __version__
-from ...bus import Bus, BusConfig
+from ...bus import BusConfig
 from ...config import ConfigError
 from ...launch import (
     Session,
@@ -25,7 +25,6 @@ from ...launch import (
 )
 from ...results import ResultsWriter, load
 from .instance import ProblemInstance, TrialsConfig
-from .node import DynamaestroNode
 from .protocol import SUMMARY
 from .runner import DynamaestroCore, InputPolicy, generated_source, listed_source
 
@@ -101,6 +100,9 @@ def _realtime_priority() -> str:
 
 def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc node dynamaestro`: serve trials until the last is recorded or a signal arrives."""
+    from ...bus import Bus  # the session (and zenoh) only for the commands that join the bus
+    from .node import DynamaestroNode
+
     conf = TrialsConfig.load(args.trialconf) if args.trialconf else TrialsConfig()
     if args.trials is not None:
         if args.trials < 0:
