@@ -146,6 +146,12 @@ class DynamaestroCore:
         else:
             self._new_trial()
 
+    def _current(self) -> _Trial:
+        """The trial on offer or in play (every phase but FINISHED has one)."""
+        if self.trial is None:
+            raise RuntimeError(f"no trial in phase {self.phase.value}")
+        return self.trial
+
     # -- trials ------------------------------------------------------------
     def _new_trial(self, same: _Trial | None = None) -> None:
         if same is not None:
@@ -154,18 +160,18 @@ class DynamaestroCore:
             number = self._drawn
             inst, duration, extra = self.source.draw(number)
             self._drawn += 1
-        self.trial = _Trial(
+        self.trial = t = _Trial(
             number=number, instance=inst, duration=duration, extra=extra,
             chain=Chain(inst.n, inst.m, inst.period), labeler=Labeler(inst), x=inst.Xinit.copy(),
             drawn_duration=duration,
         )
         if same is not None:
-            self.trial.first_start_ns = same.first_start_ns
-            self.trial.restarts = same.restarts + 1
+            t.first_start_ns = same.first_start_ns
+            t.restarts = same.restarts + 1
         noise = noise_of(inst)
         if noise is not None:  # a RESTART replays the same noise streams (the same recorded seeds)
             seeds = extra.setdefault("noise_seeds", noise_seeds(0, number))
-            self.trial.noise = TrialNoise(noise, inst.n, inst.m, seeds)
+            t.noise = TrialNoise(noise, inst.n, inst.m, seeds)
         self.phase = Phase.READY
 
     def begin(self, now_ns: int) -> list[Event]:
@@ -176,7 +182,7 @@ class DynamaestroCore:
         """Publish the state (with η when the instance has sensor noise) and its labels: the
         controller sees only the measurement; the true state is recorded in ``trajectory``."""
         header = Header(Time.from_ns(stamp_ns))
-        t = self.trial
+        t = self._current()
         if t.noise is not None:
             x = x + t.noise.sensor(x)
             stamp = header.stamp
@@ -187,7 +193,7 @@ class DynamaestroCore:
         ]
 
     def _end_trial(self, now_ns: int, reason: str) -> list[Event]:
-        t = self.trial
+        t = self._current()
         events: list[Event] = [Publish(STATE, VectorStamped(Header(Time.from_ns(now_ns)), Vector([])))]
         if t.paused_at is not None:
             t.pauses.append([Time.from_ns(t.paused_at).as_pair(), Time.from_ns(now_ns).as_pair()])
@@ -211,7 +217,7 @@ class DynamaestroCore:
         budget expire for too long): end the trial in progress and go on."""
         if self.phase not in IN_TRIAL:
             return []
-        return [Log("warning", f"trial {self.trial.number}: controller lost ({why})")] + \
+        return [Log("warning", f"trial {self._current().number}: controller lost ({why})")] + \
             self._end_trial(now_ns, "controller_lost")
 
     def give_up(self, now_ns: int, detail: str) -> list[Event]:
@@ -241,7 +247,7 @@ class DynamaestroCore:
         if parsed is None:
             return False, [Log("warning", refused, kind="bad_mode")]
         mode = parsed
-        p, t = self.phase, self.trial
+        p = self.phase
         if mode is Mode.READY:
             return p is Phase.READY, []
         if mode is Mode.START:
@@ -251,6 +257,7 @@ class DynamaestroCore:
             self._past_grids = [g for g in self._past_grids if g[3] >= now_ns]
             while self._is_past_stamp(now_ns):  # the instance's stamp is one no earlier state had
                 now_ns += 1
+            t = self._current()
             t.start_ns = now_ns
             if t.first_start_ns is None:
                 t.first_start_ns = now_ns
@@ -265,11 +272,14 @@ class DynamaestroCore:
         if mode is Mode.PAUSE:
             if p is not Phase.RUNNING:
                 return False, []
+            t = self._current()
             self.phase, t.paused_at = Phase.PAUSED, now_ns
             return True, [Log("info", f"trial {t.number} paused")]
         if mode is Mode.UNPAUSE:
             if p is not Phase.PAUSED:
                 return False, []
+            t = self._current()
+            assert t.paused_at is not None  # PAUSE set it
             t.pauses.append([Time.from_ns(t.paused_at).as_pair(), Time.from_ns(now_ns).as_pair()])
             t.paused_at = None
             # the next step is one period from now: no burst of catch-up steps
@@ -300,7 +310,7 @@ class DynamaestroCore:
         return [Log("warning", text, kind=reason)]
 
     def handle_input(self, msg: VectorStamped, now_ns: int, sender: str | None = None) -> list[Event]:
-        p, t = self.phase, self.trial
+        p = self.phase
         if p is Phase.FINISHED:
             return [Log("warning", "input ignored: the run has finished", kind="finished")]
         if p is Phase.READY:
@@ -308,6 +318,7 @@ class DynamaestroCore:
                 # the answer to the last state of the trial that just ended: nothing to apply it to
                 return [Log("debug", "input after the end of the previous trial ignored")]
             return self.reject(now_ns, "before_start", "an input arrived before START")
+        t = self._current()
         if sender != t.controller:
             return self.reject(now_ns, "foreign", f"from {sender or 'a sender without identity'}, not from the "
                                                   f"trial's controller ({t.controller or 'anonymous'})")
@@ -361,7 +372,7 @@ class DynamaestroCore:
                    for first, origin, period, last in self._past_grids)
 
     def _valid_input(self, point: list[float], now_ns: int) -> np.ndarray | None:
-        n = self.trial.instance.n
+        n = self._current().instance.n
         if len(point) != n:
             self._last_problem = ("wrong_length", f"expected {n} numbers (the output dimension), got {len(point)}")
             return None
@@ -376,10 +387,10 @@ class DynamaestroCore:
         """A declared minimum execution time lengthens the trial (up to the organiser's cap)."""
         from .lasso import required_duration
 
-        t = self.trial
         if self.phase not in IN_TRIAL:
             return self.reject(now_ns, "min_execution_time_outside_trial",
                                "a minimum execution time was declared outside a trial")
+        t = self._current()
         if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
             return self.reject(now_ns, "bad_min_execution_time", f"{seconds!r} is not a positive number of seconds")
         t.declared_min_s = float(seconds)
@@ -391,14 +402,15 @@ class DynamaestroCore:
         """Keep the submitted lasso with the trial; `fmrc stat` and the checker verify it."""
         if self.phase not in IN_TRIAL:
             return self.reject(now_ns, "lasso_outside_trial", "a lasso was submitted outside a trial")
-        inst = self.trial.instance
+        t = self._current()
+        inst = t.instance
         rows = [*lasso.get("prefix", []), *lasso.get("loop", [])]
         width = 1 + inst.n + inst.n * inst.m
         if len(rows) > MAX_LASSO_ROWS or any(len(r) > width for r in rows):
             return self.reject(now_ns, "lasso_too_large", f"{len(rows)} rows (at most {MAX_LASSO_ROWS} of at "
                                                           f"most {width} numbers); not kept")
-        self.trial.lasso = {"time": Time.from_ns(now_ns).as_pair(), **lasso}
-        return [Log("info", f"trial {self.trial.number}: lasso received ({len(lasso.get('prefix', []))} prefix "
+        t.lasso = {"time": Time.from_ns(now_ns).as_pair(), **lasso}
+        return [Log("info", f"trial {t.number}: lasso received ({len(lasso.get('prefix', []))} prefix "
                             f"rows, {len(lasso.get('loop', []))} loop rows)")]
 
     @property
@@ -412,21 +424,25 @@ class DynamaestroCore:
         """Nominal time of the next step while running, else None."""
         if self.phase is not Phase.RUNNING:
             return None
-        return self.trial.nominal_ns(self.trial.steps + 1)
+        t = self._current()
+        return t.nominal_ns(t.steps + 1)
 
     def wait_deadline_ns(self) -> int | None:
         """While waiting for a decision or paused, the time at which the trial ends (the hidden
         duration runs through pauses)."""
-        return self.trial.end_ns if self.phase in (Phase.WAITING, Phase.PAUSED) else None
+        return self._current().end_ns if self.phase in (Phase.WAITING, Phase.PAUSED) else None
 
     def expire(self, now_ns: int) -> list[Event]:
         """Called when ``wait_deadline_ns`` has passed: no decision, or paused to the end."""
-        if self.phase not in (Phase.WAITING, Phase.PAUSED) or now_ns < self.trial.end_ns:
+        if self.phase not in (Phase.WAITING, Phase.PAUSED):
+            return []
+        t = self._current()
+        if now_ns < t.end_ns:
             return []
         if self.phase is Phase.PAUSED:
-            return [Log("warning", f"trial {self.trial.number}: the duration ran out while paused")] + \
+            return [Log("warning", f"trial {t.number}: the duration ran out while paused")] + \
                 self._end_trial(now_ns, "duration")
-        return [Log("warning", f"trial {self.trial.number}: no decision within the trial duration")] + \
+        return [Log("warning", f"trial {t.number}: no decision within the trial duration")] + \
             self._end_trial(now_ns, "no_decision")
 
     def step(self, actual_ns: int | None = None, budget_expired: bool = False,
@@ -439,7 +455,7 @@ class DynamaestroCore:
         """
         if self.phase is not Phase.RUNNING:
             return []
-        t = self.trial
+        t = self._current()
         k = t.steps + 1
         stamp_ns = t.nominal_ns(k)
         n = t.instance.n
@@ -450,8 +466,10 @@ class DynamaestroCore:
         events: list[Event] = []
         U = t.instance.U
         outside = U is not None and not U.contains(u)
-        applied = {InputPolicy.APPLY: u, InputPolicy.CLIP: U.pull_inside(u),
-                   InputPolicy.ZERO: np.zeros(n)}[self.input_policy] if outside else u
+        applied = u
+        if outside and U is not None:
+            applied = {InputPolicy.APPLY: u, InputPolicy.CLIP: U.pull_inside(u),
+                       InputPolicy.ZERO: np.zeros(n)}[self.input_policy]
         # the plant is driven by u + ξ, ξ held over the period like u (exact ZOH: dynamics.py)
         xi = t.noise.process(applied) if t.noise is not None and t.noise.has_process else None
         with np.errstate(over="ignore", invalid="ignore"):
