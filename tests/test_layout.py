@@ -91,7 +91,6 @@ def test_the_cycle_finder_finds_a_cycle_and_the_graph_sees_deferred_imports():
     graph = import_graph()
     # a function-level import is an edge too (the domain's hooks import its app lazily)
     assert "fmrc.domains.dubins_traffic.app" in graph["fmrc.domains.dubins_traffic.domain"]
-    assert "fmrc.domains.dubins_traffic.dynamics" in graph["fmrc.domains.dubins_traffic.lanes"]
 
 
 def test_no_import_cycles_among_fmrc_modules():

@@ -3,15 +3,14 @@
 `fmrc run cart-clearing` starts a router, the clearance monitor, the partner (when a trial may
 have one), the runner (world and trials) and the controller, shows a progress bar, and prints
 the per-trial table.  `fmrc node cart-clearing-runner` runs the runner alone (multi-machine
-set-ups); the monitor's and the partner's node commands come from their modules
-(``monitor_node``, ``partner_node``: ``add_node_parser`` and ``serve``).
+set-ups); `fmrc node cart-clearing-monitor` and `cart-clearing-partner` run the ``serve`` of
+``monitor_node`` and ``partner_node``, imported only when the command runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import logging
 import secrets
 import time
@@ -38,13 +37,6 @@ DEFAULT_CONTROLLER = "reference"
 MONITOR = ("fmrc.domains.cart_clearing.monitor_node", "cart_clearing_monitor", "cart-clearing-monitor")
 PARTNER = ("fmrc.domains.cart_clearing.partner_node", "cart_clearing_partner", "cart-clearing-partner")
 RUNNER_COMMAND = "cart-clearing-runner"
-
-
-def _available(module: str) -> bool:
-    try:
-        return importlib.util.find_spec(module) is not None
-    except (ImportError, ValueError):
-        return False
 
 
 def trialconf_from(args: argparse.Namespace) -> TrialsConfig:
@@ -136,12 +128,9 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
             runner_argv += [f"--{opt}", str(getattr(args, opt))]
     with Session(bus_config, results, SUMMARY, total) as session:
         helpers = []
-        if _available(MONITOR[0]):
-            session.node("monitor", [MONITOR[2]])
-            helpers.append(MONITOR[1])
-        else:
-            session.console.print("[yellow]no clearance monitor in this installation: records have no monitor report")
-        if _available(PARTNER[0]) and _may_have_partner(conf, instances):
+        session.node("monitor", [MONITOR[2]])
+        helpers.append(MONITOR[1])
+        if _may_have_partner(conf, instances):
             session.node("partner", [PARTNER[2]])
             helpers.append(PARTNER[1])
         # the runner starts the first trial's clock: every helper must be listening first
@@ -185,6 +174,16 @@ def register_cli(commands: dict, bus_args) -> None:
     bus_args(node)
     node.set_defaults(func=serve_runner)
 
-    for module, _, _ in (MONITOR, PARTNER):
-        if _available(module):
-            importlib.import_module(module).add_node_parser(commands, bus_args)
+    # registering a command imports nothing of its node: `fmrc --help` and the offline commands must
+    # run without python-fcl (the clearance geometry) and without zenoh
+    for (module, _, command), text in ((MONITOR, "clearance monitor of cart clearing"),
+                                       (PARTNER, "the partner sharing the cart (its own process)")):
+        p = commands["node"].add_parser(command, help=text)
+        bus_args(p)
+        p.set_defaults(func=_serve_with(module))
+
+
+def _serve_with(module: str):
+    def serve(args: argparse.Namespace, bus_config: BusConfig) -> int:
+        return importlib.import_module(module).serve(args, bus_config)
+    return serve

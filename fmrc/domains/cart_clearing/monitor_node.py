@@ -170,9 +170,3 @@ def serve(args: argparse.Namespace, bus_config: BusConfig) -> int:
     finally:
         bus.close()
     return 0
-
-
-def add_node_parser(commands: dict, bus_args) -> None:
-    p = commands["node"].add_parser("cart-clearing-monitor", help="clearance monitor of cart clearing")
-    bus_args(p)
-    p.set_defaults(func=serve)

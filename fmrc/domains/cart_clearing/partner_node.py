@@ -249,9 +249,3 @@ def serve(args: argparse.Namespace, bus_config: BusConfig) -> int:
             node.close()
         bus.close()
     return 0
-
-
-def add_node_parser(commands: dict, bus_args) -> None:
-    p = commands["node"].add_parser("cart-clearing-partner", help="the partner sharing the cart (its own process)")
-    bus_args(p)
-    p.set_defaults(func=serve)
