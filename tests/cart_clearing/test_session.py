@@ -37,7 +37,7 @@ def test_a_session_with_the_scripted_controller_sorts_every_cart(tmp_path):
          "--listen", free_tcp_endpoint(), "--monitor-wait", "2"],
         cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "cart clearing" in proc.stdout and "sorted" in proc.stdout  # the per-trial table
+    assert "cart clearing" in proc.stdout and "counted" in proc.stdout  # the per-trial table and its caption
     data = load(results)
     assert data["trialconf"]["problem_domain"] == "cart_clearing"
     trials = data["trials"]
