@@ -10,7 +10,7 @@ FMRC   := $(VENV)/bin/fmrc
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,sim,viz]'
+	$(PY) -m pip install --quiet -e '.[test,sim,viz,gym]'
 	touch $@
 
 install: $(VENV)/.installed
