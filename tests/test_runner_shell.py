@@ -12,6 +12,7 @@ from __future__ import annotations
 import threading
 import time
 
+from fmrc.bus import BusError
 from fmrc.events import Log, Phase, Publish, TrialDone
 from fmrc.msgs import Clock, Mode, ModeReply, ModeRequest, Time, TrialSummary
 from fmrc.results import ResultsWriter, load
@@ -130,7 +131,12 @@ def serve(bus, tmp_path, core, **kw):
 
 def start(ctl) -> None:
     deadline = time.monotonic() + 30
-    while not ctl.call(MODE, ModeRequest(int(Mode.READY)), ModeReply, timeout=5).result:
+    while True:
+        try:  # the runner's service may not have reached this session through the router yet
+            if ctl.call(MODE, ModeRequest(int(Mode.READY)), ModeReply, timeout=5).result:
+                break
+        except BusError:
+            pass
         assert time.monotonic() < deadline
         time.sleep(0.05)
     assert ctl.call(MODE, ModeRequest(int(Mode.START)), ModeReply, timeout=5).result
