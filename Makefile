@@ -43,7 +43,7 @@ ros2-or-skip:
 # most tests wait (leases, grace periods, step budgets, real-time trials): TEST_WORKERS xdist workers run
 # them side by side beyond the core count; loadgroup keeps each module-scoped session on one worker.
 # The ROS 2 set-up (downloads, a C++ build) runs meanwhile at low priority; tests/ros2 run after it.
-TEST_WORKERS ?= 4
+TEST_WORKERS ?= 3
 
 test: install browser
 	$(VENV)/bin/ruff check .

@@ -13,17 +13,27 @@ from .bus import BusError
 log = logging.getLogger("fmrc.controller")
 
 
+# A runner that has never answered yet may still be starting (a loaded machine imports slowly):
+# it gets this long before the controller gives up; one that answered before, ``give_up_after``.
+FIRST_CONTACT_S = 60.0
+_heard_a_runner = False
+
+
 def wait_ready(ready: Callable[[], bool], give_up_after: float) -> bool:
     """Ask ``ready()`` (the mode service's READY) until it says true; False once it has raised
-    BusError (no answer) for ``give_up_after`` seconds in a row: the runner is gone."""
+    BusError (no answer) for ``give_up_after`` seconds in a row (FIRST_CONTACT_S before this
+    process first heard a runner): the runner is gone."""
+    global _heard_a_runner
     silent_since = time.monotonic()
     while True:
         try:
-            if ready():
+            answer = ready()
+            _heard_a_runner = True
+            if answer:
                 return True
             silent_since = time.monotonic()  # it answers, just not ready yet
         except BusError as exc:
-            if time.monotonic() - silent_since > give_up_after:
+            if time.monotonic() - silent_since > (give_up_after if _heard_a_runner else FIRST_CONTACT_S):
                 log.info("runner gone (%s); stopping", exc)
                 return False
         time.sleep(0.02)
