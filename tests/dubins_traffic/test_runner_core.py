@@ -114,11 +114,16 @@ def test_lockstep_waits_for_every_car_and_trials_end_with_an_empty_instance():
         assert not core.all_answered
     core.handle_velocity("a1", twist(0.1, 0), 0)
     assert core.all_answered
-    events = []
+    events, states = [], []
     while core.trial.number == 0:
         events = core.step(wall_ns=0)
+        states += published(events, MODEL_STATES)
     instances = published(events, INSTANCE)
     assert instances[0].problemjson == "" and json.loads(instances[1].problemjson)["goals"]
+    # only the state the trial ends with is marked last (nobody answers it), and the empty
+    # instance carries its stamp
+    assert [s.last for s in states] == [False] * (len(states) - 1) + [True]
+    assert instances[0].stamp == states[-1].header.stamp
     assert core.phase is Phase.READY and core.trial.number == 1
 
 

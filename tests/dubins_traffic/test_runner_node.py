@@ -6,6 +6,7 @@ import json
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from fmrc.bus import BusError
@@ -13,7 +14,7 @@ from fmrc.domains.dubins_traffic.messages import ModelStates, Odometry, Twist, V
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, MODEL_STATES, ORGANISER_MODE, odom_key, velocity_key
 from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.launch import stop_process
-from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
+from fmrc.msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON, Time
 from fmrc.results import load
 
 from ..conftest import start
@@ -113,3 +114,56 @@ def test_bad_mode_requests_do_not_crash_the_maestro(maestro, bus_factory):
     assert ctl.call(ORGANISER_MODE, ModeRequest(int(Mode.RESET)), ModeReply, timeout=3.0).result is True
     assert proc.poll() is None and _ready(ctl)
     assert "RESET and RESTART are served on dubins_traffic_maestro/organiser/mode" in log.read_text()
+
+
+def test_the_e_agents_node_never_answers_a_trials_last_state_nor_replays_an_older_instance(bus_factory, router,
+                                                                                            tmp_path):
+    """A late answer to the state a trial ends with would be taken for the answer to the next
+    trial's first state (and shift every answer by one state): the node does not send one."""
+    from fmrc.domains.dubins_traffic.instance import TrialsConfig
+    from fmrc.domains.dubins_traffic.messages import pose_msgs
+    from fmrc.domains.dubins_traffic.runner import MaestroCore, Publish
+
+    conf = TrialsConfig.from_dict({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 3]},
+        "e-agents": [{"type": "fmrc/wander", "name": "a0"}], "duration_bounds": [2, 2]})
+    core = MaestroCore(conf, seed=1, clock="lockstep")
+    offered = [e.msg for e in core.begin(10**18) if isinstance(e, Publish) and e.name == INSTANCE][0]
+    inst = json.loads(offered.problemjson)
+    bus = bus_factory("test_eagents_driver")
+    answers: list[Twist] = []
+    bus.subscribe(velocity_key("a0"), Twist, answers.append)
+    instance_pub = bus.publisher(INSTANCE, latched=True)
+    states = bus.publisher(MODEL_STATES)
+    proc = start([sys.executable, "-m", "fmrc", "node", "dubins-eagents", "--connect", router],
+                 tmp_path / "eagents.log")
+    try:
+        instance_pub.put(offered)
+        poses = pose_msgs(np.array([inst["spawn"]["ego"], inst["spawn"]["a0"]]))
+        zero = [twist(0.0, 0.0)] * 2
+
+        def state(k: int, last: bool = False) -> ModelStates:
+            return ModelStates(Header(Time.from_ns(10**18 + k * 50_000_000)), ["ego", "a0"], poses, zero, last)
+
+        assert wait_until(lambda: (states.put(state(0)), len(answers) >= 1)[1], timeout=30), \
+            (tmp_path / "eagents.log").read_text()
+        time.sleep(0.5)
+        answers.clear()
+        for k in range(1, 4):
+            states.put(state(k))
+            assert wait_until(lambda k=k: len(answers) == k, timeout=10)
+        states.put(state(4, last=True))
+        time.sleep(1.0)
+        assert len(answers) == 3  # the last state got no answer
+        # an older trial's instance arriving late is not played again
+        older = ProblemInstanceJSON(Time.from_ns(offered.stamp.to_ns() - 10**9), offered.problemjson)
+        instance_pub.put(ProblemInstanceJSON(Time.from_ns(10**18 + 4 * 50_000_000), ""))  # the trial ends
+        instance_pub.put(older)
+        time.sleep(1.0)
+        states.put(state(5))
+        time.sleep(1.0)
+        assert len(answers) == 3
+        assert "older than the trial being played" in (tmp_path / "eagents.log").read_text()
+    finally:
+        stop_process(proc, grace=5)

@@ -66,10 +66,9 @@ def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_
         assert t["controller"].startswith("dubins_reference_controller/")
         # both e-agents hosted in one node (the default), each on its own key, as the in-process core
         assert all(t["e_agent_senders"][a].startswith("dubins_eagents/") for a in ("agent0", "agent1"))
-        # Known defect (issue 9): on a loaded machine the hosted e-agents' commands sometimes differ
-        # from a replay of their pure policies for a few steps (7 of 160 in one of four CI runs), so
-        # hosted trials are not yet exactly reproducible; bounded here, not hidden.
-        assert hosted_mismatches(t) <= max(t["step_budget_expired"], t["steps"] // 10)
+        # exactly reproducible: an e-agent never answers a trial's last state (`last`), so a late
+        # answer to it cannot be taken for an answer to the next trial's first state
+        assert hosted_mismatches(t) <= t["step_budget_expired"]
         assert "monitor_missing" not in t
         assert 0 < t["time_to_begin_s"] < 5
         report = t["monitor"]

@@ -37,6 +37,7 @@ class EAgentNode:
         self._lock = threading.Lock()
         self._agents: list[EAgent] = []
         self._instance_key: tuple[int, int, bool] | None = None
+        self._newest_ns = -1  # stamp of the newest non-empty instance played
         self._pubs: dict[str, Publisher] = {}
         if name is not None:
             self._pubs[name] = bus.publisher(velocity_key(name))
@@ -53,10 +54,16 @@ class EAgentNode:
             key = (msg.stamp.sec, msg.stamp.nanosec, bool(msg.problemjson))
             if key == self._instance_key:
                 return  # a repeat (the latched instance read at start-up, then delivered): keep the agents
+            stamp_ns = msg.stamp.to_ns()
+            if msg.problemjson and stamp_ns < self._newest_ns:
+                # an older trial's instance coming late (the start-up catch-up's reply): never replay it
+                log.warning("ignored an instance older than the trial being played")
+                return
             self._instance_key = key
             self._agents = []
             if not msg.problemjson:
                 return
+            self._newest_ns = stamp_ns
             inst = ProblemInstance.from_dict(json.loads(msg.problemjson))
             # one geometry and one all-way-stop core for all: they see the same states
             geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
@@ -74,6 +81,11 @@ class EAgentNode:
                 self.trials += 1
 
     def _on_states(self, msg: ModelStates) -> None:
+        if msg.last:
+            # the trial ends with this state: an answer could only reach the next trial, where
+            # it would be taken for the answer to its first state (and every answer would then
+            # lag one state behind); the replayed policy does not see it either
+            return
         with self._lock:
             agents = [a for a in self._agents if a.name in msg.name]
             if not agents:

@@ -75,12 +75,16 @@ class Odometry(msgspec.Struct, frozen=True):
 
 
 class ModelStates(msgspec.Struct, frozen=True):
-    """Every car's pose and velocity (gazebo_msgs/ModelStates, stamped)."""
+    """Every car's pose and velocity (gazebo_msgs/ModelStates, stamped).
+
+    `last` (fmrc's, not gazebo's) marks the state a trial ends with: nobody answers it, so that no
+    answer to it can be taken, however late it comes, as an answer to the next trial's first state."""
 
     header: Header
     name: list[str]
     pose: list[Pose]
     twist: list[Twist]
+    last: bool = False
 
 
 class TrackedPoses(msgspec.Struct, frozen=True):

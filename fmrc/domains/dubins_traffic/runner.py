@@ -429,8 +429,9 @@ class MaestroCore:
             t.last_wall_ns = wall
         sec, nsec = Time.from_ns(stamp_ns).as_pair()
         t.rows.append(sec, nsec, self._row(t, u, omega))
-        events = self._state_events(stamp_ns, u, omega)
-        if k * self.period_ns >= t.duration * 1_000_000_000:
+        last = k * self.period_ns >= t.duration * 1_000_000_000
+        events = self._state_events(stamp_ns, u, omega, last)
+        if last:
             events += self._end_trial(stamp_ns, "duration", wall_ns=wall)
         return events
 
@@ -440,7 +441,8 @@ class MaestroCore:
         omega = np.zeros(n) if omega is None else omega
         return np.column_stack([u, omega, t.poses]).ravel()
 
-    def _state_events(self, stamp_ns: int, u: np.ndarray | None = None, omega: np.ndarray | None = None) -> list[Event]:
+    def _state_events(self, stamp_ns: int, u: np.ndarray | None = None, omega: np.ndarray | None = None,
+                      last: bool = False) -> list[Event]:
         t = self._current()
         n = len(t.cars)
         u = np.zeros(n) if u is None else u
@@ -448,7 +450,7 @@ class MaestroCore:
         header = Header(Time.from_ns(stamp_ns))
         poses = pose_msgs(t.poses)
         twists = [twist(a, b) for a, b in zip(u.tolist(), omega.tolist(), strict=True)]
-        events: list[Event] = [Publish(MODEL_STATES, ModelStates(header, list(t.cars), poses, twists))]
+        events: list[Event] = [Publish(MODEL_STATES, ModelStates(header, list(t.cars), poses, twists, last))]
         for car, pose, tw in zip(t.cars, poses, twists, strict=True):
             events.append(Publish(odom_key(car), Odometry(Header(header.stamp, "odom"), f"{car}/base_footprint",
                                                           PoseWithCovariance(pose), TwistWithCovariance(tw))))
