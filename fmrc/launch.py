@@ -12,6 +12,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -34,10 +35,23 @@ class StopFlag:
         os.set_blocking(self._r, False)
         os.set_blocking(self._w, False)
 
-    def install(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> StopFlag:
-        """Make ``signals`` raise this flag (call from the main thread)."""
+    def install(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM),
+                exit_within: float | None = None) -> StopFlag:
+        """Make ``signals`` raise this flag (call from the main thread).
+
+        With ``exit_within`` the process ends by itself at most that many seconds after the first
+        signal, even if its main thread is stuck in a call that never returns (a node must never
+        outlive a killed launcher): Python runs a signal's handler only between bytecodes of the
+        main thread, but its C-level handler writes to the wake-up fd at once, and a watchdog
+        thread waiting on that fd ends the process when the bound has passed."""
         for sig in signals:
             signal.signal(sig, self._on_signal)
+        if exit_within is not None:
+            r, w = os.pipe()
+            os.set_blocking(w, False)
+            signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+            threading.Thread(target=_exit_after_signal, args=(r, exit_within), daemon=True,
+                             name="stop-watchdog").start()
         return self
 
     def _on_signal(self, signum: int, _frame: object) -> None:
@@ -59,6 +73,17 @@ class StopFlag:
         if not self._raised:
             select.select([self._r], [], [], timeout)  # the byte is never read: every waiter wakes
         return self._raised
+
+
+# a node asked to stop by a signal (Ctrl-C, `stop_process`, its launcher's death) is gone within this
+NODE_EXIT_BOUND_S = 10.0
+
+
+def _exit_after_signal(wakeup_r: int, within: float) -> None:
+    signum = os.read(wakeup_r, 1)  # blocks until a signal's C-level handler writes its number
+    time.sleep(within)
+    os.write(2, f"fmrc: still running {within:g} s after signal {signum[0] if signum else '?'}: exiting\n".encode())
+    os._exit(128 + (signum[0] if signum else 0))
 
 
 @dataclass
@@ -492,7 +517,7 @@ def serve_runner_node(bus, node, log, what: str) -> None:
     try:
         # the node's main loop reads stop_event.is_set() at least every step period
         # or 0.1 s; a StopFlag gives it that without a lock in the signal handler
-        node.stop_event = StopFlag().install()
+        node.stop_event = StopFlag().install(exit_within=NODE_EXIT_BOUND_S)
         # what exists now lives for the whole run: keep the collector's full passes from walking it
         gc.collect()
         gc.freeze()

@@ -152,3 +152,33 @@ def test_fmrc_run_killed_with_sigkill_leaves_nothing_behind(tmp_path):
     print(f"\n{kills} SIGKILLs of `fmrc run` at random instants ({with_children} with nodes running); "
           "nothing left behind")
     assert with_children >= 2
+
+
+STUCK = """
+import sys, threading
+from fmrc.launch import StopFlag
+StopFlag().install(exit_within={within})
+print("ready", flush=True)
+lock = threading.Lock()
+lock.acquire()
+lock.acquire()  # a main thread stuck for ever: the signal's Python handler runs, the call goes on
+"""
+
+
+@pytest.mark.parametrize("within", [1.0, None])
+def test_a_node_stuck_in_a_call_still_exits_within_its_bound_after_a_signal(within, tmp_path):
+    """The backstop of every node (NODE_EXIT_BOUND_S): whatever its main thread is stuck in, a
+    process that got SIGTERM ends itself; without the bound, the same process would live on."""
+    proc = subprocess.Popen([sys.executable, "-c", STUCK.format(within=within)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        os.kill(proc.pid, signal.SIGTERM)
+        if within is None:
+            with pytest.raises(subprocess.TimeoutExpired):
+                proc.wait(timeout=3)
+        else:
+            assert proc.wait(timeout=30) == 128 + signal.SIGTERM
+            assert "still running 1 s after signal 15: exiting" in proc.stderr.read()
+    finally:
+        stop_process(proc, grace=1)

@@ -20,7 +20,7 @@ ROUTER_LOG = ("warn,zenoh_link_tls::unicast=debug,zenoh_transport::unicast::esta
 def run_router(config: BusConfig, ready: threading.Event | None = None, stop=None) -> None:
     """Serve until SIGINT/SIGTERM (or ``stop``, a ``fmrc.launch.StopFlag``, is raised).
     Routers route between clients and peers."""
-    from ..launch import StopFlag
+    from ..launch import NODE_EXIT_BOUND_S, StopFlag
 
     router_config = BusConfig(
         listen=config.listen, connect=config.connect, mode="router", config_file=config.config_file
@@ -41,7 +41,7 @@ def run_router(config: BusConfig, ready: threading.Event | None = None, stop=Non
         if stop is None:
             stop = StopFlag()
             if threading.current_thread() is threading.main_thread():
-                stop.install()
+                stop.install(exit_within=NODE_EXIT_BOUND_S)
         if ready is not None:
             ready.set()
         stop.wait()

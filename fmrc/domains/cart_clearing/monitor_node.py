@@ -21,7 +21,7 @@ from collections import Counter, deque
 from typing import TYPE_CHECKING
 
 from ...bus import BusConfig
-from ...launch import StopFlag
+from ...launch import NODE_EXIT_BOUND_S, StopFlag
 from ...msgs import LabelStamped, ProblemInstanceJSON, Time
 from .instance import ProblemInstance
 from .messages import ArmGeometry, CellOccupancy, SceneState
@@ -160,7 +160,7 @@ def serve(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from ...bus import Bus
 
     bus = Bus(bus_config, NODE)
-    stop = StopFlag().install()
+    stop = StopFlag().install(exit_within=NODE_EXIT_BOUND_S)
     try:
         node = MonitorNode(bus)
         node.catch_up()

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...bus import BusConfig, BusError
-from ...launch import StopFlag
+from ...launch import NODE_EXIT_BOUND_S, StopFlag
 from ...msgs import Header, ProblemInstanceJSON
 from .clearance import ClearanceScene, compose
 from .geometry import matrix_to_quat, world_to_cart
@@ -237,7 +237,7 @@ def serve(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from ...bus import Bus
 
     bus = Bus(bus_config, NODE)
-    stop = StopFlag().install()
+    stop = StopFlag().install(exit_within=NODE_EXIT_BOUND_S)
     node = None
     try:
         node = PartnerNode(bus)

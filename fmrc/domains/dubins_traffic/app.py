@@ -23,6 +23,7 @@ from ... import __version__
 from ...bus import BusConfig
 from ...config import ConfigError
 from ...launch import (
+    NODE_EXIT_BOUND_S,
     Session,
     StopFlag,
     add_team_args,
@@ -115,7 +116,7 @@ def default_results_path() -> str:
 
 
 def _serve(bus: Bus, stop: StopFlag) -> None:
-    stop.install()  # a signal handler that takes no lock (see StopFlag)
+    stop.install(exit_within=NODE_EXIT_BOUND_S)  # a signal handler that takes no lock (see StopFlag)
     try:
         stop.wait()
     finally:
