@@ -1,5 +1,6 @@
 """What every domain's controller SDK (``<domain>/client.py``) does alike: bounded waits on the
-runner's mode service, so that a controller never waits for ever for a runner that died."""
+runner's mode service, so that a controller never waits for ever for a runner that died, and a
+policy thread that acts on the newest state only."""
 
 from __future__ import annotations
 
@@ -7,10 +8,57 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from typing import Generic, TypeVar
 
 from .bus import BusError
 
 log = logging.getLogger("fmrc.controller")
+
+T = TypeVar("T")
+
+
+class Newest(Generic[T]):
+    """A one-message mailbox between Zenoh's callback threads (which must never block) and the
+    policy's own thread: a new message replaces the one not yet taken, so a slow policy acts on
+    the newest state, never on a backlog of stale ones."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._msg: T | None = None
+
+    def put(self, msg: T) -> None:
+        with self._cv:
+            self._msg = msg
+            self._cv.notify()
+
+    def clear(self) -> None:
+        with self._cv:
+            self._msg = None
+
+    def take(self) -> T:
+        """The newest message, waiting for one; it is gone from the mailbox afterwards."""
+        with self._cv:
+            while self._msg is None:
+                self._cv.wait()
+            msg, self._msg = self._msg, None
+            return msg
+
+
+def act_on_newest(mailbox: Newest[T], act: Callable[[T], None], name: str) -> threading.Thread:
+    """Start a daemon thread that calls ``act`` on each message taken from ``mailbox``; a failing
+    ``act`` (a policy's bug, a closing bus) is logged and does not end the thread."""
+
+    def loop() -> None:
+        while True:
+            msg = mailbox.take()
+            try:
+                act(msg)
+            except Exception:
+                log.exception("acting on %s failed", type(msg).__name__)
+
+    thread = threading.Thread(target=loop, name=name, daemon=True)
+    thread.start()
+    return thread
 
 
 # A runner that has never answered yet may still be starting (a loaded machine imports slowly):

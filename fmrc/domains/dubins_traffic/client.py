@@ -26,7 +26,7 @@ from typing import Protocol
 import numpy as np
 
 from ...bus import Bus, BusError
-from ...client import wait_ready, wait_trial_over
+from ...client import Newest, act_on_newest, wait_ready, wait_trial_over
 from ...msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 from .instance import EGO, ProblemInstance
 from .messages import Odometry, TrackedPoses, twist
@@ -56,9 +56,8 @@ class DubinsClient:
         self._got_instance = threading.Event()
         self._trial_over = threading.Event()
         self._pub = bus.publisher(velocity_key(EGO))
-        self._mailbox: Odometry | None = None  # the newest pose not yet acted on
-        self._mail = threading.Condition()
-        threading.Thread(target=self._act_on_poses, name="driver", daemon=True).start()
+        self._poses: Newest[Odometry] = Newest()  # the newest pose not yet acted on
+        act_on_newest(self._poses, self._act_on_pose, "driver")
         bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
         bus.subscribe(EGO_ODOM, Odometry, self._on_odom)
         bus.subscribe(TRACKED, TrackedPoses, self._on_tracked)
@@ -72,8 +71,7 @@ class DubinsClient:
         with self._lock:  # the trial is over: its state stamps end at msg.stamp
             self._driver, self._others = None, {}
             self._ended_ns = max(self._ended_ns, msg.stamp.to_ns())
-        with self._mail:
-            self._mailbox = None
+        self._poses.clear()
         self._trial_over.set()
 
     def _on_tracked(self, msg: TrackedPoses) -> None:
@@ -82,26 +80,16 @@ class DubinsClient:
             self._others = others
 
     def _on_odom(self, msg: Odometry) -> None:
-        with self._mail:
-            self._mailbox = msg
-            self._mail.notify()
+        self._poses.put(msg)
 
-    def _act_on_poses(self) -> None:
-        while True:
-            with self._mail:
-                while self._mailbox is None:
-                    self._mail.wait()
-                msg, self._mailbox = self._mailbox, None
-            with self._lock:
-                stamp_ns = msg.header.stamp.to_ns()
-                if self._driver is None or stamp_ns <= self._ended_ns:
-                    continue  # between trials, or a state of an ended trial
-                try:
-                    u, omega = self._driver.act(stamp_ns / 1e9, np.array(msg.pose.pose.xytheta()), self._others)
-                    self._pub.put(twist(u, omega))
-                    self.commands_sent += 1
-                except Exception:  # a failing driver (or a closing bus) must not end the thread
-                    log.exception("acting on the state stamped %s failed", msg.header.stamp)
+    def _act_on_pose(self, msg: Odometry) -> None:
+        with self._lock:
+            stamp_ns = msg.header.stamp.to_ns()
+            if self._driver is None or stamp_ns <= self._ended_ns:
+                return  # between trials, or a state of an ended trial
+            u, omega = self._driver.act(stamp_ns / 1e9, np.array(msg.pose.pose.xytheta()), self._others)
+            self._pub.put(twist(u, omega))
+            self.commands_sent += 1
 
     # -- trials ---------------------------------------------------------------------
     def _mode(self, mode: Mode) -> bool:

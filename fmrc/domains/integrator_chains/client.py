@@ -20,7 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from ...bus import Bus
-from ...client import wait_ready, wait_trial_over
+from ...client import Newest, act_on_newest, wait_ready, wait_trial_over
 from ...msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON
 from .instance import ProblemInstance
 from .messages import Vector, VectorStamped
@@ -50,9 +50,8 @@ class ChainsClient:
         self._lock = threading.Lock()
         self._deciding = True
         self._input = bus.publisher(INPUT)
-        self._mailbox: VectorStamped | None = None  # the newest state not yet acted on
-        self._mail = threading.Condition()
-        threading.Thread(target=self._act_on_states, name="policy", daemon=True).start()
+        self._states: Newest[VectorStamped] = Newest()  # the newest state not yet acted on
+        act_on_newest(self._states, self._act_on_state, "policy")
         bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
         bus.subscribe(STATE, VectorStamped, self._on_state)
 
@@ -63,29 +62,18 @@ class ChainsClient:
     def _on_state(self, msg: VectorStamped) -> None:
         if not msg.v.point:  # the trial is over (possibly before we decided)
             self._trial_over.set()
-            with self._mail:
-                self._mailbox = None
+            self._states.clear()
             with self._lock:
                 self._deciding = True
             return
-        with self._mail:
-            self._mailbox = msg
-            self._mail.notify()
+        self._states.put(msg)
 
-    def _act_on_states(self) -> None:
-        while True:
-            with self._mail:
-                while self._mailbox is None:
-                    self._mail.wait()
-                msg, self._mailbox = self._mailbox, None
-            with self._lock:
-                if self._deciding or self._trial_over.is_set():
-                    continue  # the initial state (the decision answers it), or a state of an ended trial
-                try:
-                    u = self.policy.act(np.asarray(msg.v.point))
-                    self._input.put(VectorStamped(Header(msg.header.stamp), Vector(np.asarray(u, dtype=float).tolist())))
-                except Exception:  # a failing policy (or a closing bus) must not end the thread
-                    log.exception("acting on the state stamped %s failed", msg.header.stamp)
+    def _act_on_state(self, msg: VectorStamped) -> None:
+        with self._lock:
+            if self._deciding or self._trial_over.is_set():
+                return  # the initial state (the decision answers it), or a state of an ended trial
+            u = self.policy.act(np.asarray(msg.v.point))
+            self._input.put(VectorStamped(Header(msg.header.stamp), Vector(np.asarray(u, dtype=float).tolist())))
 
     def _mode(self, mode: Mode) -> bool:
         return self.bus.call(MODE, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
