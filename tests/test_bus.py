@@ -110,6 +110,37 @@ def test_publish_subscribe_typed_and_bad_messages_reported(bus_factory):
     assert "malformed JSON" in bad[0].reason and bad[0].payload == b"{garbage"
 
 
+def test_messages_on_several_keys_are_handled_in_the_order_they_were_sent(bus_factory):
+    """subscribe_in_order: one sender's messages on two keys reach one handler thread in the order
+    they were sent, whatever a slow handler does (a monitor must never see a trial's end before its
+    last state); an undecodable message is dropped without ending that thread.  (Plain
+    ``subscribe`` calls fail this: each key's callbacks run on a thread of their own.)"""
+    a, b = bus_factory("a"), bus_factory("b")
+    got: list[tuple[str, int]] = []
+
+    def slow_state(m: VectorStamped) -> None:
+        if m.header.stamp.sec % 7 == 0:
+            time.sleep(0.002)  # the other key's messages keep coming meanwhile
+        got.append(("state", m.header.stamp.sec))
+
+    b.subscribe_in_order([("/state", VectorStamped, slow_state),
+                          ("/mode_of", ModeRequest, lambda m: got.append(("mode", m.mode)))])
+    time.sleep(0.3)
+    state, mode = a.publisher("/state"), a.publisher("/mode_of")
+    sent = []
+    for i in range(400):
+        if i % 3 == 0:
+            mode.put(ModeRequest(i % 250))
+            sent.append(("mode", i % 250))
+        else:
+            state.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
+            sent.append(("state", i))
+        if i == 200:
+            state.put_bytes(b"{garbage")
+    assert wait_until(lambda: len(got) == len(sent), timeout=20)
+    assert got == sent
+
+
 def test_namespaces_keep_trials_apart(bus_factory):
     pub1, pub2 = bus_factory("r", "team1"), bus_factory("r", "team2")
     sub1 = bus_factory("c", "team1")

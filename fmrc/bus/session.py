@@ -15,6 +15,7 @@ import socket
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from queue import SimpleQueue
 from typing import Any, Generic, TypeVar
 
 import zenoh
@@ -213,6 +214,36 @@ class Bus:
 
         With ``with_sender`` the call is ``on_message(msg, sender)``, ``sender`` being the
         identity the sender attached (``Bus.sender_id`` of an fmrc node) or None."""
+        self._keep(self._session.declare_subscriber(self.key(name), self._handler(name, type_, on_message, on_error,
+                                                                                   with_sender)))
+
+    def subscribe_in_order(self, subscriptions: list[tuple[str, type, Callable[..., None]]]) -> None:
+        """Subscribe to several keys, ``(name, type, on_message)`` each, whose messages are handled
+        one at a time on one thread of this call's, in the order they arrived.
+
+        Zenoh keeps one sender's messages in order on a link, but its Python binding runs each
+        subscriber's callback on a thread of its own, which loses that order across keys: a trial's
+        end could be handled before its last state, or its first state before its instance.  Here
+        the network thread only queues each sample (no decoding, no lock of ours)."""
+        queue: SimpleQueue[tuple[Callable[[zenoh.Sample], None], zenoh.Sample]] = SimpleQueue()
+
+        def drain() -> None:
+            while True:
+                handler, sample = queue.get()
+                handler(sample)
+
+        threading.Thread(target=drain, name=f"in-order:{subscriptions[0][0]}", daemon=True).start()
+        def enqueue(handler: Callable[[zenoh.Sample], None]) -> Callable[[zenoh.Sample], None]:
+            return lambda sample: queue.put((handler, sample))
+
+        for name, type_, on_message in subscriptions:
+            handler = self._handler(name, type_, on_message, None, False)
+            self._keep(self._session.declare_subscriber(
+                self.key(name), zenoh.handlers.Callback(enqueue(handler), indirect=False)))
+
+    def _handler(self, name: str, type_: type[T], on_message: Callable[..., None],
+                 on_error: Callable[[BadMessage], None] | None, with_sender: bool) -> Callable[[zenoh.Sample], None]:
+        """Decode a sample of key ``name`` and hand it on (see ``subscribe``)."""
         key = self.key(name)
 
         def callback(sample: zenoh.Sample) -> None:
@@ -234,7 +265,7 @@ class Bus:
             else:
                 _guard(on_message, msg)
 
-        self._keep(self._session.declare_subscriber(key, callback))
+        return callback
 
     def subscribe_raw(self, name: str, on_bytes: Callable[[bytes], None]) -> None:
         """Subscribe without decoding (tools that print or relay payloads)."""

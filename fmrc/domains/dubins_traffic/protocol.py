@@ -48,9 +48,10 @@ def odom_key(car: str) -> str:
 def follow_trials(bus: Any, on_instance: Callable[[ProblemInstanceJSON], None],
                   on_states: Callable[[ModelStates], None]) -> None:
     """Subscribe a helper node (monitor, tracker, e-agent) on `bus` (an ``fmrc.bus.Bus``) to the
-    runner's instances (an empty one ends a trial) and to every state."""
-    bus.subscribe(INSTANCE, ProblemInstanceJSON, on_instance)
-    bus.subscribe(MODEL_STATES, ModelStates, on_states)
+    runner's instances (an empty one ends a trial) and to every state, handled in the order the
+    runner sent them (a trial's first state never before its instance, its end never before its
+    last state)."""
+    bus.subscribe_in_order([(INSTANCE, ProblemInstanceJSON, on_instance), (MODEL_STATES, ModelStates, on_states)])
 
 
 PROTOCOL = (
