@@ -141,6 +141,30 @@ def test_messages_on_several_keys_are_handled_in_the_order_they_were_sent(bus_fa
     assert got == sent
 
 
+def test_arrival_stamps_keep_the_senders_order_however_late_the_handler_runs(bus_factory):
+    """subscribe(..., arrival_clock=...): each message is stamped as it comes off the link, so
+    messages put before a request of the same sender are stamped before the request is handled,
+    although a slow handler takes them long after (what the Dubins maestro's stale rule needs)."""
+    a, b = bus_factory("a"), bus_factory("b")
+    handled: list[tuple[int, int]] = []  # (arrival stamp, time handled)
+    served: list[int] = []
+
+    def slow(msg: VectorStamped, arrival: int) -> None:
+        time.sleep(0.05)
+        handled.append((arrival, time.monotonic_ns()))
+
+    b.subscribe("/cmd", VectorStamped, slow, arrival_clock=time.monotonic_ns)
+    b.serve("/mode_of", ModeRequest, lambda req: (served.append(time.monotonic_ns()), ModeReply(True))[1])
+    time.sleep(0.3)
+    pub = a.publisher("/cmd")
+    for i in range(6):
+        pub.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
+    assert a.call("/mode_of", ModeRequest(5), ModeReply, timeout=5.0).result
+    assert wait_until(lambda: len(handled) == 6, timeout=10)
+    assert all(arrival < served[0] for arrival, _ in handled)
+    assert handled[-1][1] > served[0]  # the handler ran after the request: a stamp taken there would be later
+
+
 def test_namespaces_keep_trials_apart(bus_factory):
     pub1, pub2 = bus_factory("r", "team1"), bus_factory("r", "team2")
     sub1 = bus_factory("c", "team1")

@@ -209,13 +209,34 @@ class Bus:
         on_message: Callable[..., None],
         on_error: Callable[[BadMessage], None] | None = None,
         with_sender: bool = False,
+        arrival_clock: Callable[[], int] | None = None,
     ) -> None:
         """Call ``on_message`` with each decoded message; undecodable ones go to ``on_error``.
 
         With ``with_sender`` the call is ``on_message(msg, sender)``, ``sender`` being the
-        identity the sender attached (``Bus.sender_id`` of an fmrc node) or None."""
-        self._keep(self._session.declare_subscriber(self.key(name), self._handler(name, type_, on_message, on_error,
-                                                                                   with_sender)))
+        identity the sender attached (``Bus.sender_id`` of an fmrc node) or None.  With
+        ``arrival_clock`` it is ``on_message(msg, sender, arrival)`` (or ``(msg, arrival)``),
+        ``arrival`` being ``arrival_clock()`` read on Zenoh's network thread when the sample came
+        off the link, in the order of that link: a message sent before a request of the same
+        sender arrived before it, however late this subscription's thread handles it."""
+        handler = self._handler(name, type_, on_message, on_error, with_sender)
+        if arrival_clock is None:
+            self._keep(self._session.declare_subscriber(self.key(name), handler))
+            return
+        queue: SimpleQueue[tuple[zenoh.Sample, int]] = SimpleQueue()
+
+        def drain() -> None:
+            while True:
+                sample, arrival = queue.get()
+                handler(sample, arrival)
+
+        threading.Thread(target=drain, name=f"arrival:{name}", daemon=True).start()
+        clock = arrival_clock
+
+        def arrived(sample: zenoh.Sample) -> None:  # on the network thread: stamp and queue, nothing else
+            queue.put((sample, clock()))
+
+        self._keep(self._session.declare_subscriber(self.key(name), zenoh.handlers.Callback(arrived, indirect=False)))
 
     def subscribe_in_order(self, subscriptions: list[tuple[str, type, Callable[..., None]]]) -> None:
         """Subscribe to several keys, ``(name, type, on_message)`` each, whose messages are handled
@@ -242,11 +263,11 @@ class Bus:
                 self.key(name), zenoh.handlers.Callback(enqueue(handler), indirect=False)))
 
     def _handler(self, name: str, type_: type[T], on_message: Callable[..., None],
-                 on_error: Callable[[BadMessage], None] | None, with_sender: bool) -> Callable[[zenoh.Sample], None]:
+                 on_error: Callable[[BadMessage], None] | None, with_sender: bool) -> Callable[..., None]:
         """Decode a sample of key ``name`` and hand it on (see ``subscribe``)."""
         key = self.key(name)
 
-        def callback(sample: zenoh.Sample) -> None:
+        def callback(sample: zenoh.Sample, *extra: Any) -> None:
             sender = sender_of(sample.attachment)
             data = b""  # an oversized payload is not even copied: its size is the reason
             try:
@@ -261,9 +282,9 @@ class Bus:
                     log.warning("%s: dropped bad message on %s: %s", self.node, key, exc)
                 return
             if with_sender:
-                _guard(on_message, msg, sender)
+                _guard(on_message, msg, sender, *extra)
             else:
-                _guard(on_message, msg)
+                _guard(on_message, msg, *extra)
 
         return callback
 

@@ -116,12 +116,8 @@ def play(bus: Bus, args, stats: dict) -> None:
             continue
         if ready and between.is_set():  # READY: a trial is on offer
             if args.stale is not None:
-                pub.put(twist(args.stale, 0.0))  # shortly before START
-                stats["stale_sent"] += 1
-                # Not closer: zenoh-python runs each subscriber's and queryable's callbacks on threads
-                # of their own, so a command put just before a START request may reach the maestro's
-                # callback after the START (a known limit, docs/protocol.md "Dubins commands").
-                time.sleep(0.2)
+                pub.put(twist(args.stale, 0.0))  # immediately before START: it arrives before it,
+                stats["stale_sent"] += 1         # and the maestro stamps commands as they arrive
             between.clear()
             with lock:
                 states["n"] = 0

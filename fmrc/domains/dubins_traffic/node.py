@@ -35,17 +35,20 @@ class MaestroNode(RunnerShell):
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
         self.reports = MonitorReports(bus.key(MONITOR_NODE) + "/", monitor_wait)
         for car in cars:
-            bus.subscribe(velocity_key(car), Twist, lambda msg, sender, c=car: self._on_velocity(c, msg, sender),
-                          on_error=lambda bad, c=car: self._on_bad_velocity(c, bad), with_sender=True)
+            # stamped as they come off the link: a command put before its sender's START is stale,
+            # however late the subscriber's thread gets to it
+            bus.subscribe(velocity_key(car), Twist,
+                          lambda msg, sender, arrival, c=car: self._on_velocity(c, msg, sender, arrival),
+                          on_error=lambda bad, c=car: self._on_bad_velocity(c, bad), with_sender=True,
+                          arrival_clock=self.clock.now_ns)
         bus.subscribe(REPORT, MonitorReport, self.reports.on_report)
         bus.watch_nodes(self.reports.on_node)
 
     def state_stamp(self, ev: Publish) -> Time | None:
         return ev.msg.header.stamp if ev.name == MODEL_STATES else None
 
-    def _on_velocity(self, car: str, msg: Twist, sender: str | None) -> None:
-        received = self.clock.now_ns()  # before waiting for the lock: a command the START overtook is stale
-        self.answer(lambda now: self.core.handle_velocity(car, msg, now, sender, received))
+    def _on_velocity(self, car: str, msg: Twist, sender: str | None, arrival: int) -> None:
+        self.answer(lambda now: self.core.handle_velocity(car, msg, now, sender, arrival))
 
     def _on_bad_velocity(self, car: str, bad: BadMessage) -> None:
         self.handle(lambda now: self.core.reject(car, now, "malformed", bad.reason, bad.payload, sender=bad.sender))
