@@ -238,9 +238,9 @@ class Bus:
 
         self._keep(self._session.declare_subscriber(self.key(name), zenoh.handlers.Callback(arrived, indirect=False)))
 
-    def subscribe_in_order(self, subscriptions: list[tuple[str, type, Callable[..., None]]]) -> None:
-        """Subscribe to several keys, ``(name, type, on_message)`` each, whose messages are handled
-        one at a time on one thread of this call's, in the order they arrived.
+    def subscribe_in_order(self, subscriptions: list[tuple]) -> None:
+        """Subscribe to several keys, ``(name, type, on_message[, on_error])`` each, whose messages
+        are handled one at a time on one thread of this call's, in the order they arrived.
 
         Zenoh keeps one sender's messages in order on a link, but its Python binding runs each
         subscriber's callback on a thread of its own, which loses that order across keys: a trial's
@@ -257,8 +257,8 @@ class Bus:
         def enqueue(handler: Callable[[zenoh.Sample], None]) -> Callable[[zenoh.Sample], None]:
             return lambda sample: queue.put((handler, sample))
 
-        for name, type_, on_message in subscriptions:
-            handler = self._handler(name, type_, on_message, None, False)
+        for name, type_, on_message, *on_error in subscriptions:
+            handler = self._handler(name, type_, on_message, on_error[0] if on_error else None, False)
             self._keep(self._session.declare_subscriber(
                 self.key(name), zenoh.handlers.Callback(enqueue(handler), indirect=False)))
 

@@ -62,9 +62,11 @@ class MonitorNode:
         self._labels = bus.publisher(LABELS, latched=True)
         self._infractions = bus.publisher(INFRACTIONS)
         self._report = bus.publisher(REPORT)
-        bus.subscribe(INSTANCE, ProblemInstanceJSON, self.on_instance, on_error=self._on_bad)
-        bus.subscribe(ARM_GEOMETRY, ArmGeometry, self.on_geometry, on_error=self._on_bad)
-        bus.subscribe(SCENE, SceneState, self.on_scene, on_error=self._on_bad)
+        # the runner's keys in the order it sent them: a trial's first scene never before its
+        # instance, its end never before its last scene
+        bus.subscribe_in_order([(INSTANCE, ProblemInstanceJSON, self.on_instance, self._on_bad),
+                                (ARM_GEOMETRY, ArmGeometry, self.on_geometry, self._on_bad),
+                                (SCENE, SceneState, self.on_scene, self._on_bad)])
         bus.subscribe(CELLS, CellOccupancy, self.on_cells, on_error=self._on_bad)
 
     def catch_up(self) -> None:

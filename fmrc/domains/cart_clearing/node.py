@@ -55,8 +55,10 @@ class CartNode(RunnerShell):
                          keys=dict(mode=MODE, organiser_mode=ORGANISER_MODE, clock=CLOCK, summary=SUMMARY),
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
         self.reports = MonitorReports(bus.key(MONITOR_NODE) + "/", monitor_wait)
+        # stamped as they come off the link: a command put before its sender's START is stale,
+        # however late the subscriber's thread gets to it
         bus.subscribe(COMMANDS, Float64MultiArray, self._on_command, on_error=self._on_bad("command"),
-                      with_sender=True)
+                      with_sender=True, arrival_clock=self.clock.now_ns)
         bus.subscribe(CELLS, CellOccupancy, self._on_cells, on_error=self._on_bad("partner"), with_sender=True)
         for key, service in TRIGGERS.items():
             bus.serve(key, Empty, lambda req, sender, s=service: self._trigger(s, sender),
@@ -68,9 +70,8 @@ class CartNode(RunnerShell):
     def state_stamp(self, ev: Publish) -> Time | None:
         return ev.msg.header.stamp if ev.name == JOINT_STATES else None
 
-    def _on_command(self, msg: Float64MultiArray, sender: str | None) -> None:
-        received = self.clock.now_ns()  # before the lock: a command the START overtook is stale
-        self.answer(lambda now: self.core.handle_command(msg, now, sender, received))
+    def _on_command(self, msg: Float64MultiArray, sender: str | None, arrival: int) -> None:
+        self.answer(lambda now: self.core.handle_command(msg, now, sender, arrival))
 
     def _on_cells(self, msg: CellOccupancy, sender: str | None) -> None:
         self.answer(lambda now: self.core.handle_occupancy(msg, now, sender))
