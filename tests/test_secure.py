@@ -102,6 +102,7 @@ def test_access_control_comes_from_the_protocol_tables():
     keys = acl.team_keys("t1", protocols)
     assert {"t1/input", "t1/dynamaestro/lasso", "t1/ego/mobile_base/commands/velocity"} <= set(keys["put"])
     assert "t1/state" not in keys["put"] and "t1/clock" not in keys["put"]
+    assert "t1/dubins_traffic_eagents/commands" not in keys["put"]  # the hosted e-agents' (organiser only)
     assert {"t1/state", "t1/dynamaestro/probleminstance_JSON", "t1/clock", "t1/ego/odom"} <= set(keys["subscribe"])
     assert "t1/gazebo/model_states" not in keys["subscribe"]  # ground truth: organiser only
     assert not [k for k in keys["subscribe"] if k.endswith("/odom") and k != "t1/ego/odom"]

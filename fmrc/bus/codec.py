@@ -27,6 +27,7 @@ def _enc_hook(obj: Any) -> Any:
 
 _encoder = msgspec.json.Encoder(enc_hook=_enc_hook)
 _decoders: dict[type, msgspec.json.Decoder] = {}
+_plain_encoder = msgspec.json.Encoder()  # of untyped trees (check_structure)
 
 
 MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
@@ -34,6 +35,7 @@ MAX_DEPTH = 32
 
 _STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"')
 _NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
+_DEPTH_STEPS = bytes(1 if b in b"[{" else 255 for b in range(256))  # 255 is -1 as int8
 
 
 class DecodeError(ValueError):
@@ -47,54 +49,33 @@ def check_size(size: int, limit: int = MAX_PAYLOAD_BYTES) -> None:
         raise DecodeError(f"payload of {size} bytes is over the limit of {limit} bytes")
 
 
+def _outside_strings(data: bytes) -> bytes:
+    """The JSON text ``data`` with every string literal taken out."""
+    if b"\\" in data:
+        return _STRING.sub(b"", data)
+    return b"".join(data.split(b'"')[::2])  # no escapes: every quote opens or closes a string
+
+
 def check_structure(data: bytes, max_depth: int = MAX_DEPTH) -> None:
     """Refuse nesting deeper than ``max_depth`` and duplicate keys (msgspec keeps the last value
     of a repeated key silently).  The text outside strings tells the nesting and the number of
-    keys (one colon each); an untyped decode tells how many distinct keys there were."""
-    if b"\\" in data:
-        outside = _STRING.sub(b"", data)
-    else:  # no escapes: every quote opens or closes a string
-        outside = b"".join(data.split(b'"')[::2])
+    keys (one colon each); the same count on an untyped decode written out again tells how many
+    distinct keys there were (all of it in C: a Python walk of the tree cost more than the decode)."""
+    outside = _outside_strings(data)
     brackets = outside.translate(None, _NOT_BRACKETS)
     if len(brackets) > 2 * max_depth:  # fewer brackets cannot nest deeper
-        opens = np.frombuffer(brackets, np.uint8)
-        depth = np.cumsum(np.where((opens == ord("[")) | (opens == ord("{")), 1, -1)).max()
+        steps = np.frombuffer(brackets.translate(_DEPTH_STEPS), np.int8)  # +1 an opening, -1 a closing
+        depth = steps.cumsum(dtype=np.int64).max()
         if depth > max_depth:
             raise DecodeError(f"JSON nested deeper than {max_depth} levels")
     keys = outside.count(b":")
     if keys:
         try:
-            tree = msgspec.json.decode(data)
-        except (msgspec.DecodeError, RecursionError):
+            distinct = _outside_strings(_plain_encoder.encode(msgspec.json.decode(data))).count(b":")
+        except (msgspec.DecodeError, msgspec.EncodeError, RecursionError, OverflowError):
             return  # the typed decode says what is wrong with it
-        opened = brackets.count(b"[") + brackets.count(b"{")
-        if _distinct_keys(tree, opened) != keys:
+        if distinct != keys:
             raise DecodeError("a JSON object has the same key twice")
-
-
-def _distinct_keys(tree: Any, containers: int) -> int:
-    """How many keys the objects of ``tree`` hold.  ``tree`` has ``containers`` objects and
-    arrays; objects are walked before arrays and the walk stops once it has found them all, so
-    that a long array of numbers is not walked."""
-    keys, unseen = 0, containers - 1
-    objects, arrays = ([tree], []) if isinstance(tree, dict) else ([], [tree])
-    while objects or arrays:
-        if objects:
-            node = objects.pop()
-            keys += len(node)
-            values = node.values()
-        else:
-            values = arrays.pop()
-        for v in values:
-            if not unseen:
-                break
-            if isinstance(v, dict):
-                objects.append(v)
-                unseen -= 1
-            elif isinstance(v, list):
-                arrays.append(v)
-                unseen -= 1
-    return keys
 
 
 def encode(msg: Any) -> bytes:

@@ -21,7 +21,10 @@ def test_the_protocol_names_model_states_and_e_agent_odometry_organiser_only_but
     assert by_key[protocol.ODOM].organiser_only
     assert not by_key[protocol.EGO_ODOM].organiser_only and by_key[protocol.EGO_ODOM].receivers == ("controller",)
     assert protocol.ground_truth_keys(["ego", "a0"]) == ["gazebo/model_states", "a0/odom"]
-    assert sum(e.organiser_only for e in protocol.PROTOCOL) == 2
+    # the hosted e-agents' commands are the organiser's too: no controller sends or reads them
+    batch = by_key[protocol.EAGENT_COMMANDS]
+    assert batch.organiser_only and "controller" not in batch.senders + batch.receivers
+    assert sum(e.organiser_only for e in protocol.PROTOCOL) == 3
 
 
 def _instance() -> str:

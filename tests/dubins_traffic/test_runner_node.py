@@ -10,8 +10,16 @@ import numpy as np
 import pytest
 
 from fmrc.bus import BusError
-from fmrc.domains.dubins_traffic.messages import ModelStates, Odometry, Twist, Vector3, twist
-from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, MODEL_STATES, ORGANISER_MODE, odom_key, velocity_key
+from fmrc.domains.dubins_traffic.messages import EAgentCommands, ModelStates, Odometry, Twist, Vector3, twist
+from fmrc.domains.dubins_traffic.protocol import (
+    EAGENT_COMMANDS,
+    INSTANCE,
+    MODE,
+    MODEL_STATES,
+    ORGANISER_MODE,
+    odom_key,
+    velocity_key,
+)
 from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.launch import stop_process
 from fmrc.msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON, Time
@@ -57,6 +65,7 @@ def test_every_bad_velocity_command_is_rejected_and_recorded_and_nothing_crashes
     ctl.subscribe(MODEL_STATES, ModelStates, states.append)
     ego = ctl.publisher(velocity_key("ego"))
     other = ctl.publisher(velocity_key("a0"))
+    batch = ctl.publisher(EAGENT_COMMANDS)  # the hosted e-agents' key: the same rules per command
     assert wait_until(lambda: _ready(ctl), timeout=20), log.read_text()
     latched = ctl.get_latched(INSTANCE, ProblemInstanceJSON)
     problem = json.loads(latched.problemjson)  # the instance is there before START
@@ -80,18 +89,24 @@ def test_every_bad_velocity_command_is_rejected_and_recorded_and_nothing_crashes
     ego.put(twist(5.0, -7.0))  # outside the bounds: applied clipped, recorded
     ego.put(Twist(Vector3(0.1, 0.3), Vector3(0.2, 0.0, 0.1)))  # a unicycle cannot slip sideways
     other.put(twist(0.1, 0.0))  # a0 is not in this trial
+    header = Header(states[-1].header.stamp)
+    batch.put_bytes(b'{"header": 1, "name": [], "twist": []}')
+    batch.put(EAgentCommands(header, ["a0", "ego"], [twist(0.1, 0.0)]))  # a name without its twist
+    batch.put(EAgentCommands(header, ["a0"], [twist(0.1, 0.0)]))  # as on a0's own key
     ego.put(twist(0.3, 0.1))
     assert wait_until(lambda: instances and instances[-1].problemjson == "", timeout=15), log.read_text()
     proc.wait(timeout=15)
     assert proc.returncode == 0, log.read_text()
 
     trial = load(results)["trials"][0]
-    assert trial["rejected_input_counts"] == {"before_start": 1, "malformed": 6, "not_in_trial": 1}
+    assert trial["rejected_input_counts"] == {"before_start": 1, "malformed": 8, "not_in_trial": 2}
     assert trial["violation_counts"] == {"input_bounds": 1, "ignored_components": 1}
     bounds = next(v for v in trial["violations"] if v["kind"] == "input_bounds")
     assert bounds["value"] == [5.0, -7.0] and bounds["applied"] == [0.7, -2.0]
     details = " ".join(r["detail"] for r in trial["rejected_inputs"])
     assert "malformed JSON" in details and "Number out of range" in details and "Twist" in details
+    assert "invalid EAgentCommands" in details and "2 names but 1 twists" in details
+    assert {r["car"] for r in trial["rejected_inputs"] if r["reason"] == "not_in_trial"} == {"a0"}
     assert trial["end_reason"] == "duration" and trial["steps"] == 40
     assert trial["seed"] == 7 and trial["time_to_begin_s"] > 0.3
     assert trial["monitor"] is None  # no monitor on this bus: the scorer recomputes it
@@ -132,8 +147,8 @@ def test_the_e_agents_node_never_answers_a_trials_last_state_nor_replays_an_olde
     offered = [e.msg for e in core.begin(10**18) if isinstance(e, Publish) and e.name == INSTANCE][0]
     inst = json.loads(offered.problemjson)
     bus = bus_factory("test_eagents_driver")
-    answers: list[Twist] = []
-    bus.subscribe(velocity_key("a0"), Twist, answers.append)
+    answers: list[EAgentCommands] = []  # hosted: one message a state, every e-agent's command in it
+    bus.subscribe(EAGENT_COMMANDS, EAgentCommands, answers.append)
     instance_pub = bus.publisher(INSTANCE, latched=True)
     states = bus.publisher(MODEL_STATES)
     proc = start([sys.executable, "-m", "fmrc", "node", "dubins-eagents", "--connect", router],
@@ -156,6 +171,8 @@ def test_the_e_agents_node_never_answers_a_trials_last_state_nor_replays_an_olde
         states.put(state(4, last=True))
         time.sleep(1.0)
         assert len(answers) == 3  # the last state got no answer
+        assert all(a.name == ["a0"] and len(a.twist) == 1 for a in answers)
+        assert [a.header.stamp.to_ns() for a in answers] == [10**18 + k * 50_000_000 for k in range(1, 4)]
         # an older trial's instance arriving late is not played again
         older = ProblemInstanceJSON(Time.from_ns(offered.stamp.to_ns() - 10**9), offered.problemjson)
         instance_pub.put(ProblemInstanceJSON(Time.from_ns(10**18 + 4 * 50_000_000), ""))  # the trial ends

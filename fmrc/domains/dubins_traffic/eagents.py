@@ -103,7 +103,8 @@ class EAgent:
             self.driver.reset(pose)
             self._started = True
         self.driver.advance(pose)
-        others = np.delete(poses[:, :2], me, axis=0)
+        xy = poses[:, :2]
+        others = np.concatenate((xy[:me], xy[me + 1:]))  # np.delete's overhead was a third of this call
         self._on_new_lane(t)
         self._choose_lane(others)
         clearance = self.body.width + 0.1

@@ -2,10 +2,12 @@
 
 One node hosts either one named e-agent (``fmrc node dubins-eagent NAME``, a process per e-agent)
 or every e-agent of each trial (``fmrc node dubins-eagents``, the default of ``fmrc run``): it
-decodes each state once and answers with one command per hosted e-agent on that e-agent's own
-velocity key, so the ego's controller and the maestro see exactly the keys and messages they see
-with one process per e-agent.  Hosting them all is what makes lockstep with many cars fast
-(every process decoding every state and waking for it was the cost, not the policies).
+decodes each state once and answers it with one message carrying every hosted e-agent's command
+(``dubins_traffic_eagents/commands``, organiser-only), which the maestro takes command by command
+as if each had come on its car's velocity key (same rejections, records and owners); a node of
+one e-agent answers on that car's velocity key.  The ego's controller sees neither.  Hosting them
+all and batching their answers is what makes lockstep with many cars fast (every process decoding
+every state, and a message, a wake-up and a lock per car, were the cost, not the policies).
 """
 
 from __future__ import annotations
@@ -21,8 +23,8 @@ from ...msgs import ProblemInstanceJSON
 from .eagents import EAgent, agent_seed
 from .instance import ProblemInstance
 from .lanes import LaneGeometry
-from .messages import ModelStates, twist
-from .protocol import follow_trials, velocity_key
+from .messages import EAgentCommands, ModelStates, twist
+from .protocol import EAGENT_COMMANDS, follow_trials, velocity_key
 from .right_of_way import AllWayStop
 
 log = logging.getLogger("fmrc.dubins_traffic.eagent")
@@ -38,16 +40,10 @@ class EAgentNode:
         self._agents: list[EAgent] = []
         self._instance_key: tuple[int, int, bool] | None = None
         self._newest_ns = -1  # stamp of the newest non-empty instance played
-        self._pubs: dict[str, Publisher] = {}
-        if name is not None:
-            self._pubs[name] = bus.publisher(velocity_key(name))
+        # one e-agent: its car's velocity key; hosted: every command of a state in one message
+        self._pub: Publisher = bus.publisher(velocity_key(name) if name is not None else EAGENT_COMMANDS)
         self.trials = 0
         follow_trials(bus, self._on_instance, self._on_states)
-
-    def _publisher(self, name: str) -> Publisher:
-        if name not in self._pubs:
-            self._pubs[name] = self.bus.publisher(velocity_key(name))
-        return self._pubs[name]
 
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         with self._lock:
@@ -74,7 +70,6 @@ class EAgentNode:
                 try:
                     self._agents.append(EAgent(spec.name, inst, spec.strategy, spec.params,
                                                agent_seed(spec.name, msg.problemjson), geometry, stops))
-                    self._publisher(spec.name)
                 except ValueError as exc:
                     log.error("%s cannot play this trial: %s", spec.name, exc)
             if self._agents:
@@ -93,6 +88,8 @@ class EAgentNode:
             poses = np.array([p.xytheta() for p in msg.pose])
             speeds = np.array([tw.linear.x for tw in msg.twist])
             t = msg.header.stamp.to_seconds()
-            commands = [(a.name, a.act(t, msg.name, poses, speeds)) for a in agents]
-        for name, (u, omega) in commands:
-            self._pubs[name].put(twist(u, omega))
+            commands = [twist(*a.act(t, msg.name, poses, speeds)) for a in agents]
+        if self.name is not None:
+            self._pub.put(commands[0])
+        else:
+            self._pub.put(EAgentCommands(msg.header, [a.name for a in agents], commands))

@@ -227,21 +227,23 @@ class LaneGeometry:
         rows = np.arange(len(p))
         on_road = inside.any(axis=1)
         square = self._square_index(xy)
-        right = lat[rows, nearest] <= 0
-        forward = np.cos(p[:, 2] - self._heading[nearest]) >= 0
+        right = (lat[rows, nearest] <= 0).tolist()
+        forward = (np.cos(p[:, 2] - self._heading[nearest]) >= 0).tolist()
+        segments, vertices = self.network.segments, self._vertices
         out = []
-        for i in range(len(p)):
-            if not on_road[i]:
+        # plain lists in the loop: indexing numpy arrays element by element cost more than the rest
+        for i, (road, k, sq) in enumerate(zip(on_road.tolist(), nearest.tolist(), square.tolist(), strict=True)):
+            if not road:
                 out.append(Location(False, None, None, None, False))
                 continue
-            in_body = square[i] < 0
+            in_body = sq < 0
             out.append(
                 Location(
                     on_road=True,
-                    segment=self.network.segments[nearest[i]],
-                    intersection=None if in_body else self._vertices[square[i]],
+                    segment=segments[k],
+                    intersection=None if in_body else vertices[sq],
                     side=("right" if right[i] else "left") if in_body else None,
-                    wrong_lane=bool(in_body and right[i] != forward[i]),
+                    wrong_lane=in_body and right[i] != forward[i],
                 )
             )
         return out
@@ -249,18 +251,25 @@ class LaneGeometry:
     def locate(self, pose: Any) -> Location:
         return self.locate_many(np.asarray(pose, dtype=float).reshape(1, 3))[0]
 
-    def labels_many(self, cars: Sequence[str], poses: Any, intersection_radius: float) -> list[str]:
+    def labels_many(self, cars: Sequence[str], poses: Any, intersection_radius: float,
+                    locations: Sequence[Location] | None = None) -> list[str]:
         """Labels of all cars: `<car>_s_x0_y0_x1_y1` for the segment it is on (when on a road)
-        and `<car>_t_x_y` for each intersection within `intersection_radius` (world distance)."""
+        and `<car>_t_x_y` for each intersection within `intersection_radius` (world distance).
+        ``locations``: ``locate_many(poses)``, when the caller has it already."""
         p = np.asarray(poses, dtype=float).reshape(-1, 3)
         if len(cars) != len(p):
             raise ValueError(f"{len(cars)} car names for {len(p)} poses")
         near = np.linalg.norm(p[:, None, :2] - self._vertex_world[None, :, :], axis=2) <= intersection_radius
+        cars_near, vertices_near = np.nonzero(near)  # row-major: each car's intersections in order
+        close: list[list[int]] = [[] for _ in cars]
+        for i, k in zip(cars_near.tolist(), vertices_near.tolist(), strict=True):
+            close[i].append(k)
         labels: list[str] = []
-        for i, (car, loc) in enumerate(zip(cars, self.locate_many(p), strict=True)):
+        locations = self.locate_many(p) if locations is None else locations
+        for car, loc, ks in zip(cars, locations, close, strict=True):
             if loc.segment is not None:
                 labels.append(f"{car}_{segment_name(loc.segment)}")
-            labels.extend(f"{car}_{intersection_name(self._vertices[k])}" for k in np.flatnonzero(near[i]))
+            labels.extend(f"{car}_{intersection_name(self._vertices[k])}" for k in ks)
         return labels
 
     def labels(self, car: str, pose: Any, intersection_radius: float) -> list[str]:

@@ -87,6 +87,15 @@ class ModelStates(msgspec.Struct, frozen=True):
     last: bool = False
 
 
+class EAgentCommands(msgspec.Struct, frozen=True):
+    """The commands of every e-agent one node hosts, answering the state stamped `header.stamp`:
+    `twist[i]` is car `name[i]`'s, taken as if it had come on that car's velocity key."""
+
+    header: Header
+    name: list[str]
+    twist: list[Twist]
+
+
 class TrackedPoses(msgspec.Struct, frozen=True):
     """What the pose tracker lets the ego controller know: its own pose and the cars
     within the sensing radius, as measured at `header.stamp` (published later by the latency)."""

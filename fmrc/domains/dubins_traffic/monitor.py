@@ -48,6 +48,7 @@ from .roads import Vertex
 MOVING = 0.01  # m/s: a car slower than this is standing
 # a heading within this of perpendicular to the road says nothing about the direction of travel
 HEADING_DEAD_BAND = np.radians(10.0)
+_SIN_DEAD_BAND = float(np.sin(HEADING_DEAD_BAND))
 
 
 class _Car:
@@ -116,15 +117,17 @@ class MonitorCore:
         geo, inst = self.geometry, self.instance
         stamp = Time.from_ns(stamp_ns)
         new: list[Infraction] = []
-        labels = geo.labels_many(self.cars, poses, inst.intersection_radius)
         locs = geo.locate_many(poses)
+        labels = geo.labels_many(self.cars, poses, inst.intersection_radius, locs)
         s_all, lat_all = geo.local_coordinates(poses[:, :2])
-        moving = np.abs(speeds) > MOVING
+        moving = (np.abs(speeds) > MOVING).tolist()
+        n_moving = sum(moving)
+        xytheta = poses.tolist()
         w = geo.vehicle_width
         for i, (car, loc) in enumerate(zip(self.cars, locs, strict=True)):
             st = self.state[car]
-            pos = Point(float(poses[i, 0]), float(poses[i, 1]), 0.0)
-            others_move = bool(np.delete(moving, i).any())
+            pos = Point(xytheta[i][0], xytheta[i][1], 0.0)
+            others_move = n_moving - moving[i] > 0
             in_lane: bool | None
             if not loc.on_road:
                 labels.append(f"{car}_off_road")
@@ -138,8 +141,8 @@ class MonitorCore:
                 in_lane = st.in_lane
             wrong = False
             if loc.on_road and loc.segment is not None:
-                theta = float(poses[i, 2])
-                if moving[i] and abs(geo.axis_cosine(theta, loc.segment)) >= np.sin(HEADING_DEAD_BAND):
+                theta = xytheta[i][2]
+                if moving[i] and abs(geo.axis_cosine(theta, loc.segment)) >= _SIN_DEAD_BAND:
                     st.heading = theta
                 # the direction of travel: its heading when it last moved along a road (a car
                 # turning in place, or standing across the road, keeps the lane it was driving in)

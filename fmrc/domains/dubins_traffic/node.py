@@ -1,6 +1,7 @@
 """The maestro node: MaestroCore on the shared runner shell (``fmrc.runner_shell``), plus this
 domain's parts: one velocity subscription per car (e-agent cars are bound to their e-agent's
-node by the core's ``owners``), and the monitor's report, which completes each record: when a
+node by the core's ``owners``), the hosted e-agents' commands (one message a state, each command
+handled exactly as if it had come on its car's key), and the monitor's report, which completes each record: when a
 trial ends the node waits (bounded, on the main thread) for the monitor's report of it, so that
 the record holds the labels and infractions (``monitor_missing`` says why when it is not there).
 """
@@ -17,8 +18,19 @@ from ...monitor_reports import MonitorReports
 from ...msgs import Time
 from ...results import ResultsWriter
 from ...runner_shell import RunnerShell
-from .messages import MonitorReport, Twist
-from .protocol import CLOCK, INSTANCE, MODE, MODEL_STATES, ORGANISER_MODE, REPORT, SUMMARY, odom_key, velocity_key
+from .messages import EAgentCommands, MonitorReport, Twist
+from .protocol import (
+    CLOCK,
+    EAGENT_COMMANDS,
+    INSTANCE,
+    MODE,
+    MODEL_STATES,
+    ORGANISER_MODE,
+    REPORT,
+    SUMMARY,
+    odom_key,
+    velocity_key,
+)
 from .runner import MaestroCore
 
 log = logging.getLogger("fmrc.dubins_traffic.maestro")
@@ -37,6 +49,8 @@ class MaestroNode(RunnerShell):
         for car in cars:
             bus.subscribe(velocity_key(car), Twist, lambda msg, sender, c=car: self._on_velocity(c, msg, sender),
                           on_error=lambda bad, c=car: self._on_bad_velocity(c, bad), with_sender=True)
+        bus.subscribe(EAGENT_COMMANDS, EAgentCommands, self._on_eagent_commands,
+                      on_error=lambda bad: self._on_bad_velocity(EAGENT_COMMANDS, bad), with_sender=True)
         bus.subscribe(REPORT, MonitorReport, self.reports.on_report)
         bus.watch_nodes(self.reports.on_node)
 
@@ -46,6 +60,16 @@ class MaestroNode(RunnerShell):
     def _on_velocity(self, car: str, msg: Twist, sender: str | None) -> None:
         received = self.clock.now_ns()  # before waiting for the lock: a command the START overtook is stale
         self.answer(lambda now: self.core.handle_velocity(car, msg, now, sender, received))
+
+    def _on_eagent_commands(self, msg: EAgentCommands, sender: str | None) -> None:
+        received = self.clock.now_ns()
+        if len(msg.name) != len(msg.twist):
+            detail = f"{len(msg.name)} names but {len(msg.twist)} twists on {EAGENT_COMMANDS}"
+            self.handle(lambda now: self.core.reject(EAGENT_COMMANDS, now, "malformed", detail, sender=sender))
+            return
+        # one answer: the step waits until every command of the message has been handled
+        self.answer(lambda now: [ev for car, cmd in zip(msg.name, msg.twist, strict=True)
+                                 for ev in self.core.handle_velocity(car, cmd, now, sender, received)])
 
     def _on_bad_velocity(self, car: str, bad: BadMessage) -> None:
         self.handle(lambda now: self.core.reject(car, now, "malformed", bad.reason, bad.payload, sender=bad.sender))

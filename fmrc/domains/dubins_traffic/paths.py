@@ -17,6 +17,7 @@ car still turn to the path.  `offset`
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from collections.abc import Callable
@@ -150,21 +151,25 @@ class LaneDriver:
         out = []
         travelled = 0.0
         start = max(self.s, 0.0)
+        # called for every car at every state: bisect on lists and one preallocated array per
+        # arc (numpy's searchsorted/column_stack/vstack on a few points cost most of the call)
         for arc, lane in list(self.arcs):
             length = arc.length - start
             if length > 0:
-                grid, xy, normal = self._samples(arc, spacing)
-                lo = int(np.searchsorted(grid, start))
-                hi = int(np.searchsorted(grid, start + distance - travelled, side="right"))
-                pts = xy[lo:hi] + normal[lo:hi] * offset if lane and offset else xy[lo:hi]
-                out.append(np.column_stack([pts, travelled + grid[lo:hi] - start]))
+                grid, grid_list, xy, normal = self._samples(arc, spacing)
+                lo = bisect.bisect_left(grid_list, start)
+                hi = bisect.bisect_right(grid_list, start + distance - travelled)
+                part = np.empty((max(hi - lo, 0), 3))
+                part[:, :2] = xy[lo:hi] + normal[lo:hi] * offset if lane and offset else xy[lo:hi]
+                part[:, 2] = travelled + grid[lo:hi] - start
+                out.append(part)
                 travelled += length
             start = 0.0
             if travelled >= distance:
                 break
-        return np.vstack(out) if out else np.zeros((0, 3))
+        return (out[0] if len(out) == 1 else np.concatenate(out)) if out else np.zeros((0, 3))
 
-    def _samples(self, arc: Arc, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _samples(self, arc: Arc, spacing: float) -> tuple[np.ndarray, list[float], np.ndarray, np.ndarray]:
         key = (id(arc), spacing)
         got = self._sampled.get(key)
         if got is None or got[0] is not arc:
@@ -173,9 +178,9 @@ class LaneDriver:
                 self._sampled = {k: v for k, v in self._sampled.items() if k[0] in live}
             grid = np.arange(0.0, arc.length + 1e-9, spacing)
             pts = arc.pose_at(grid).reshape(-1, 3)
-            got = self._sampled[key] = (arc, grid, pts[:, :2].copy(),
+            got = self._sampled[key] = (arc, grid, grid.tolist(), pts[:, :2].copy(),
                                         np.column_stack([-np.sin(pts[:, 2]), np.cos(pts[:, 2])]))
-        return got[1], got[2], got[3]
+        return got[1], got[2], got[3], got[4]
 
 
 def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> tuple[float, int]:
@@ -185,8 +190,8 @@ def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> t
         return math.inf, -1
     d = np.hypot(points[:, None, 0] - others[None, :, 0], points[:, None, 1] - others[None, :, 1])
     hit = d < clearance
-    rows = np.flatnonzero(hit.any(axis=1))
-    if len(rows) == 0:
+    any_hit = hit.any(axis=1)
+    first = int(any_hit.argmax())
+    if not any_hit[first]:
         return math.inf, -1
-    first = rows[0]
     return float(points[first, 2]), int(np.argmax(hit[first]))

@@ -14,7 +14,7 @@ from typing import Any
 
 from ...msgs import Clock, LabelStamped, ModeReply, ModeRequest, ProblemInstanceJSON, TrialSummary
 from ..spec import ProtocolEntry
-from .messages import Infraction, ModelStates, MonitorReport, Odometry, TrackedPoses, Twist
+from .messages import EAgentCommands, Infraction, ModelStates, MonitorReport, Odometry, TrackedPoses, Twist
 
 INSTANCE = "dubins_traffic_maestro/probleminstance_JSON"
 MODE = "dubins_traffic_maestro/mode"
@@ -27,6 +27,7 @@ INFRACTIONS = "dubins_traffic_monitor/infractions"
 REPORT = "dubins_traffic_monitor/report"
 TRACKED = "dubins_traffic_tracker/poses"
 VELOCITY = "<car>/mobile_base/commands/velocity"
+EAGENT_COMMANDS = "dubins_traffic_eagents/commands"  # the hosted e-agents' commands, one message a state
 ODOM = "<car>/odom"
 EGO_ODOM = "ego/odom"  # the one `<car>/odom` a competitor's controller may read: its own car's
 
@@ -64,6 +65,10 @@ PROTOCOL = (
     # sent by the controller for ego and by each e-agent's node for its own car
     ProtocolEntry(VELOCITY, Twist, ("controller", "e-agent"), ("runner",),
                   "a car's command: linear.x = u, angular.z = omega, held until the next"),
+    # one message instead of one per e-agent: lockstep with many cars is bound by messages a state
+    ProtocolEntry(EAGENT_COMMANDS, EAgentCommands, ("e-agent",), ("runner",),
+                  "every hosted e-agent's command answering one state, each taken as if it had come on its "
+                  "car's velocity key", organiser_only=True),
     ProtocolEntry(EGO_ODOM, Odometry, ("runner",), ("controller",),
                   "the ego car's true pose and velocity after each step: its controller's own odometry", latched=True),
     # ground truth: the ego's controller sees other cars only through the pose tracker

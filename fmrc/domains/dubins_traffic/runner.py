@@ -38,6 +38,7 @@ wall time.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -48,7 +49,7 @@ import numpy as np
 from ...events import Event, Log, Phase, Publish, TrialDone, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
-from .dynamics import clamp_inputs, step
+from .dynamics import step
 from .generator import draw_trial
 from .instance import EGO, ListedTrial, ProblemInstance, TrialsConfig
 from .lanes import LaneGeometry, spawn_poses
@@ -331,12 +332,14 @@ class MaestroCore:
         if foreign:
             return self.reject(car, now_ns, "foreign", foreign, sender=sender)
         values = [cmd.linear.x, cmd.linear.y, cmd.linear.z, cmd.angular.x, cmd.angular.y, cmd.angular.z]
-        if not all(np.isfinite(values)):
+        if not all(map(math.isfinite, values)):
             return self.reject(car, now_ns, "not_finite", f"command {values} holds NaN or infinity", sender=sender)
         inst = t.instance
         sim_ns = self._sim_now(now_ns)
-        u, omega, clipped = clamp_inputs(cmd.linear.x, cmd.angular.z, inst.umax, inst.omega_max)
-        if bool(clipped):
+        # clamp_inputs' clipping on two floats (numpy on scalars cost more than the rest of a command)
+        u = min(max(cmd.linear.x, -inst.umax), inst.umax)
+        omega = min(max(cmd.angular.z, -inst.omega_max), inst.omega_max)
+        if u != cmd.linear.x or omega != cmd.angular.z:
             self._violation(t, car, sim_ns, "input_bounds", [cmd.linear.x, cmd.angular.z],
                             [float(u), float(omega)], f"|u| <= {inst.umax}, |omega| <= {inst.omega_max}")
         if any(values[i] != 0 for i in (1, 2, 3, 4)):
