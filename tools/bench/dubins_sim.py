@@ -7,13 +7,14 @@ using under half a core) is 25 ms of CPU per second, i.e. 25 ms per 20 steps:
 1.25 ms per step for both cores, plus what the bus costs.  Bus part: a short
 `fmrc run dubins-traffic` in lockstep; its results give lockstep steps/s.
 
-    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session [--session-seconds 30]]
+    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session [--session-seconds 10]]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -28,6 +29,7 @@ from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
 from fmrc.domains.dubins_traffic.monitor import MonitorCore  # noqa: E402
 from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, Publish  # noqa: E402
+from fmrc.results import load  # noqa: E402
 
 
 def conf(n_agents: int) -> TrialsConfig:
@@ -65,7 +67,20 @@ def step_cost(n_agents: int, steps: int) -> dict:
             "total_ms": total, "core_share_at_20Hz": total * 20 / 1000, "bytes_per_step": sum(map(len, payloads))}
 
 
+NODES = ("dubins-maestro", "dubins-eagents", "dubins-eagent", "dubins-monitor", "dubins-tracker", "controllers",
+         "router")
+
+
+def _node_name(cmdline: list[str]) -> str:
+    word = next((w for w in cmdline if w in NODES or "controllers" in w), "fmrc run")
+    return "controller" if "controllers" in word else word
+
+
 def session(n_agents: int, seconds: int, eagents: str = "hosted") -> dict:
+    """One lockstep session; its steps/s and every node's CPU seconds (polled until it ends; the
+    e-agents' processes summed)."""
+    import psutil
+
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "conf.json"
         cfg.write_text(json.dumps({
@@ -76,20 +91,41 @@ def session(n_agents: int, seconds: int, eagents: str = "hosted") -> dict:
         results = Path(tmp) / "r.json"
         from fmrc.bus import free_tcp_endpoint
 
-        subprocess.run([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
-                        "--trialconf", str(cfg), "--seed", "1", "--clock", "lockstep", "--results", str(results),
-                        "--eagents", eagents],
-                       cwd=REPO, capture_output=True, timeout=600)
-        trial = json.loads(results.read_text())["trials"][0]
-        return {"e_agents": n_agents, "eagents": eagents, "steps": trial["steps"],
-                "lockstep_steps_per_s": trial.get("lockstep_steps_per_s"), "budget_expired": trial.get("step_budget_expired")}
+        proc = subprocess.Popen([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
+                                 "--trialconf", str(cfg), "--seed", "1", "--clock", "lockstep", "--results",
+                                 str(results), "--eagents", eagents],
+                                cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        cpu: dict[int, tuple[str, float]] = {}
+        root = psutil.Process(proc.pid)
+        while proc.poll() is None:
+            for p in [root, *root.children(recursive=True)]:
+                try:
+                    t = p.cpu_times()
+                    cpu[p.pid] = (_node_name(p.cmdline()) if p.pid != proc.pid else "fmrc run", t.user + t.system)
+                except psutil.Error:
+                    pass
+            time.sleep(0.1)
+        trial = load(results)["trials"][0] if results.exists() else {}
+        nodes: dict[str, float] = {}
+        for name, c in cpu.values():
+            nodes[name] = nodes.get(name, 0.0) + c
+        return {"e_agents": n_agents, "eagents": eagents, "steps": trial.get("steps", 0),
+                "lockstep_steps_per_s": trial.get("lockstep_steps_per_s"),
+                "budget_expired": trial.get("step_budget_expired"), "cpu_s": nodes}
+
+
+def marginal_cpu_ms(short: dict, long: dict) -> dict[str, float]:
+    """CPU ms per step of each node between a short and a long session (start-up cancels out)."""
+    steps = long["steps"] - short["steps"]
+    return {k: 1e3 * (v - short["cpu_s"].get(k, 0.0)) / steps for k, v in long["cpu_s"].items()} if steps > 0 else {}
 
 
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--session", action="store_true", help="also run short lockstep sessions over the bus")
-    p.add_argument("--session-seconds", type=int, default=30, help="simulated seconds of each session")
+    p.add_argument("--session-seconds", type=int, default=10,
+                   help="simulated seconds of the short session (the long one: 3x)")
     args = p.parse_args()
     print("in-process step cost (CPU ms per step; share of one core at 20 Hz):")
     for n in (1, 10, 50):
@@ -98,16 +134,24 @@ def main() -> int:
               f" = {r['total_ms']:.3f} ms/step -> {100 * r['core_share_at_20Hz']:.1f} % of a core; "
               f"{r['bytes_per_step']} bytes/step")
     if args.session:
-        print("lockstep sessions over the bus: e-agents a process each (before) and hosted in one (after):")
+        print(f"lockstep sessions over the bus ({args.session_seconds} s and {3 * args.session_seconds} s "
+              f"simulated each): e-agents a process each (separate) and hosted in one, answering each state "
+              f"with one message (hosted); CPU ms per step is the long session's minus the short one's:")
         rates = {}
         for n in (1, 10):
             for eagents in ("separate", "hosted"):
-                r = session(n, args.session_seconds, eagents)
-                rates[n, eagents] = r["lockstep_steps_per_s"] or 0.0
-                print("  ", r, flush=True)
+                short = session(n, args.session_seconds, eagents)
+                long = session(n, 3 * args.session_seconds, eagents)
+                rates[n, eagents] = long["lockstep_steps_per_s"] or 0.0
+                cpu = marginal_cpu_ms(short, long)
+                print(f"  {n:2d} e-agents {eagents:8s}: {rates[n, eagents]:6.0f} steps/s ({long['steps']} steps, "
+                      f"{long['budget_expired']} budgets expired); CPU ms/step "
+                      + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
+                      + f"; total {sum(cpu.values()):.2f}", flush=True)
         for n in (1, 10):
             print(f"  {n} e-agents: hosted / separate = {rates[n, 'hosted'] / max(rates[n, 'separate'], 1e-9):.2f}"
                   f" (target with 10: >= 1000 steps/s hosted)")
+        print(f"  load average during the sessions: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     return 0
 
 
