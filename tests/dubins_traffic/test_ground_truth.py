@@ -83,3 +83,37 @@ def test_the_monitor_records_a_controller_subscribed_to_an_e_agents_odometry(bus
     assert seen["key"] == "a0/odom" and seen["time_s"] == 0.0
     assert any(n.startswith("sneaky_controller/") for n in seen["non_organiser_nodes_alive"])
     assert not any(n.startswith(("dubins_traffic_", "fmrc_")) for n in seen["non_organiser_nodes_alive"])
+
+
+def test_a_monitor_two_trials_behind_reports_each_trial_with_all_its_states(bus_factory):
+    """In fast lockstep the monitor lags: trials can end (their empty instances arrive) before their
+    states have been handled; each is still reported, with every state."""
+    monitor_bus = bus_factory("dubins_traffic_monitor")
+    MonitorNode(monitor_bus)
+    runner = bus_factory("dubins_traffic_maestro")
+    instance_pub = runner.publisher(protocol.INSTANCE, latched=True)
+    states_pub = runner.publisher(protocol.MODEL_STATES, latched=True)
+    reports: list[MonitorReport] = []
+    got = threading.Condition()
+
+    def on_report(r: MonitorReport) -> None:
+        with got:
+            reports.append(r)
+            got.notify_all()
+
+    organiser = bus_factory("fmrc_test_organiser")
+    organiser.subscribe(protocol.REPORT, MonitorReport, on_report)
+    time.sleep(0.5)
+    steps = {100: 3, 200: 4}
+    for stamp_s, n in steps.items():  # both trials announced and ended before any of their states
+        instance_pub.put(ProblemInstanceJSON(Time(stamp_s, 0), _instance()))
+        time.sleep(0.2)
+        instance_pub.put(ProblemInstanceJSON(Time(stamp_s + 1, (n - 1) * 50_000_000), ""))
+        time.sleep(0.2)
+    for stamp_s, n in steps.items():
+        for k in range(n):
+            states_pub.put(ModelStates(Header(Time(stamp_s + 1, k * 50_000_000)), ["ego", "a0"],
+                                       pose_msgs([(0.5, -0.3, 0.0), (4.5, -0.3, 0.0)]), [twist(0, 0), twist(0, 0)]))
+    with got:
+        assert got.wait_for(lambda: len(reports) >= 2, timeout=10), reports
+    assert {r.instance_stamp.sec: r.steps for r in reports} == steps

@@ -34,6 +34,14 @@ log = logging.getLogger("fmrc.dubins_traffic.monitor")
 FINISH_WAIT = 2.0  # s to wait for a trial's last state after its end was announced
 
 
+class _Finishing:
+    """A trial whose end was announced (its last state is stamped ``end_ns``), not yet reported."""
+
+    def __init__(self, core: MonitorCore, stamp: Time | None, end_ns: int, ground_truth: list[dict]) -> None:
+        self.core, self.stamp, self.end_ns, self.ground_truth = core, stamp, end_ns, ground_truth
+        self.deadline = time.monotonic() + FINISH_WAIT
+
+
 class MonitorNode:
     """Labels every state on `loutput`, streams infractions, and reports each trial when it ends."""
 
@@ -42,7 +50,7 @@ class MonitorNode:
         self._lock = threading.Lock()
         self._core: MonitorCore | None = None
         self._stamp: Time | None = None
-        self._finishing: tuple[MonitorCore, Time, int, float] | None = None
+        self._finishing: list[_Finishing] = []  # ended trials whose last state has not been seen yet
         self.reports = 0
         self._labels = bus.publisher(LABELS, latched=True)
         self._infractions = bus.publisher(INFRACTIONS)
@@ -50,7 +58,6 @@ class MonitorNode:
         self._watches: dict[str, SubscriberWatch] = {}
         self._alive: set[str] = set()
         self._ground_truth: list[dict] = []  # of the trial in play
-        self._finished_ground_truth: list[dict] = []
         bus.watch_nodes(self._on_node)
         follow_trials(bus, self._on_instance, self._on_states)
 
@@ -87,12 +94,15 @@ class MonitorNode:
         with self._lock:
             if not msg.problemjson:
                 if self._core is not None:
-                    # the trial ends with the state stamped like this message; it may still be on its way
-                    self._finishing = (self._core, self._stamp, msg.stamp.to_ns(), time.monotonic() + FINISH_WAIT)
-                    self._finished_ground_truth = self._ground_truth
+                    # the trial ends with the state stamped like this message; it may still be on its
+                    # way, behind states of this trial (a monitor slower than lockstep lags behind,
+                    # and more than one trial may be finishing at once)
+                    ending = _Finishing(self._core, self._stamp, msg.stamp.to_ns(), self._ground_truth)
                     self._core = None
-                    if self._finishing[0]._last_ns is not None and self._finishing[0]._last_ns >= msg.stamp.to_ns():
-                        self._finish()
+                    if ending.core._last_ns is not None and ending.core._last_ns >= ending.end_ns:
+                        self._finish(ending)
+                    else:
+                        self._finishing.append(ending)
                 return
             self._core = MonitorCore(ProblemInstance.from_dict(json.loads(msg.problemjson)))
             self._stamp = msg.stamp
@@ -100,19 +110,21 @@ class MonitorNode:
             cars = self._core.cars
         self._watch_ground_truth(cars)  # outside the lock: a matching callback takes it
 
-    def _finish(self) -> None:
-        core, stamp, _, _ = self._finishing
-        self._finishing = None
-        if core.steps:
-            report = msgspec.structs.replace(core.report(stamp), ground_truth_subscribers=self._finished_ground_truth)
+    def _finish(self, ending: _Finishing) -> None:
+        if ending in self._finishing:
+            self._finishing.remove(ending)
+        if ending.core.steps:
+            report = msgspec.structs.replace(ending.core.report(ending.stamp),
+                                             ground_truth_subscribers=ending.ground_truth)
             self._report.put(report)
             self.reports += 1
 
     def _on_states(self, msg: ModelStates) -> None:
         with self._lock:
             stamp_ns = msg.header.stamp.to_ns()
-            late = self._finishing is not None and stamp_ns <= self._finishing[2]
-            core = self._finishing[0] if late else self._core
+            # a state belongs to the oldest finishing trial whose end it does not pass
+            ending = next((f for f in self._finishing if stamp_ns <= f.end_ns), None)
+            core = ending.core if ending is not None else self._core
             if core is None:
                 return
             poses = np.array([p.xytheta() for p in msg.pose])
@@ -121,12 +133,14 @@ class MonitorNode:
             self._labels.put(LabelStamped(msg.header, labels))
             for f in new:
                 self._infractions.put(f)
-            if late and stamp_ns >= self._finishing[2]:
-                self._finish()
+            if ending is not None:
+                ending.deadline = time.monotonic() + FINISH_WAIT  # its states still come: wait on
+                if stamp_ns >= ending.end_ns:
+                    self._finish(ending)
 
     def tick(self) -> None:
         """Report a finishing trial whose last state never came (called periodically)."""
         with self._lock:
-            if self._finishing is not None and time.monotonic() > self._finishing[3]:
+            for ending in [f for f in self._finishing if time.monotonic() > f.deadline]:
                 log.warning("the last state of a trial never arrived; reporting without it")
-                self._finish()
+                self._finish(ending)
