@@ -93,19 +93,20 @@ def test_every_bad_velocity_command_is_rejected_and_recorded_and_nothing_crashes
     batch.put_bytes(b'{"header": 1, "name": [], "twist": []}')
     batch.put(EAgentCommands(header, ["a0", "ego"], [twist(0.1, 0.0)]))  # a name without its twist
     batch.put(EAgentCommands(header, ["a0"], [twist(0.1, 0.0)]))  # as on a0's own key
+    batch.put(EAgentCommands(header, ["a0"] * 1001, [twist(0.1, 0.0)] * 1001))  # over the bound: one rejection
     ego.put(twist(0.3, 0.1))
     assert wait_until(lambda: instances and instances[-1].problemjson == "", timeout=15), log.read_text()
     proc.wait(timeout=15)
     assert proc.returncode == 0, log.read_text()
 
     trial = load(results)["trials"][0]
-    assert trial["rejected_input_counts"] == {"before_start": 1, "malformed": 8, "not_in_trial": 2}
+    assert trial["rejected_input_counts"] == {"before_start": 1, "malformed": 9, "not_in_trial": 2}
     assert trial["violation_counts"] == {"input_bounds": 1, "ignored_components": 1}
     bounds = next(v for v in trial["violations"] if v["kind"] == "input_bounds")
     assert bounds["value"] == [5.0, -7.0] and bounds["applied"] == [0.7, -2.0]
     details = " ".join(r["detail"] for r in trial["rejected_inputs"])
     assert "malformed JSON" in details and "Number out of range" in details and "Twist" in details
-    assert "invalid EAgentCommands" in details and "2 names but 1 twists" in details
+    assert "invalid EAgentCommands" in details and "2 names but 1 twists" in details and "length <= 1000" in details
     assert {r["car"] for r in trial["rejected_inputs"] if r["reason"] == "not_in_trial"} == {"a0"}
     assert trial["end_reason"] == "duration" and trial["steps"] == 40
     assert trial["seed"] == 7 and trial["time_to_begin_s"] > 0.3

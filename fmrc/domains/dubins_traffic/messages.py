@@ -10,11 +10,13 @@ and `angular`: a payload without them is a malformed command, not "stop".
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Annotated, Any
 
 import msgspec
 
 from ...msgs import Header, Time
+
+MAX_BATCH = 1000  # commands in one EAgentCommands (far more cars than any trial has)
 
 
 class Vector3(msgspec.Struct, frozen=True):
@@ -92,8 +94,9 @@ class EAgentCommands(msgspec.Struct, frozen=True):
     `twist[i]` is car `name[i]`'s, taken as if it had come on that car's velocity key."""
 
     header: Header
-    name: list[str]
-    twist: list[Twist]
+    # bounded: the maestro handles a whole message under its lock, one command after another
+    name: Annotated[list[str], msgspec.Meta(max_length=MAX_BATCH)]
+    twist: Annotated[list[Twist], msgspec.Meta(max_length=MAX_BATCH)]
 
 
 class TrackedPoses(msgspec.Struct, frozen=True):
