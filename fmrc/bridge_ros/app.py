@@ -17,6 +17,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--car", action="append", default=[], metavar="NAME",
                    help="Dubins traffic: the car(s) the ROS controller drives (default ego)")
     p.add_argument("--node-name", default="ros2_bridge", help="the bridge's ROS node and fmrc node name")
+    p.add_argument("--executor", choices=("events", "single"), default="events",
+                   help="rclpy executor: events (rclpy's EventsExecutor, the default) or single "
+                        "(SingleThreadedExecutor; tools/bench/ros2_bridge.py compares them)")
 
 
 def run(args: argparse.Namespace, bus_config: BusConfig) -> int:
@@ -36,7 +39,7 @@ def run(args: argparse.Namespace, bus_config: BusConfig) -> int:
         return 2
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     rclpy.init()
-    bridge = Bridge(domain, bus_config, tuple(args.car) or ("ego",), args.node_name)
+    bridge = Bridge(domain, bus_config, tuple(args.car) or ("ego",), args.node_name, args.executor)
     try:
         bridge.spin()
     finally:

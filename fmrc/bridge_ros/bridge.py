@@ -34,7 +34,7 @@ from typing import Any
 
 import msgspec
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..bus import Bus, BusConfig, BusError, Publisher, encode
@@ -53,6 +53,23 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+EXECUTORS = ("events", "single")
+
+
+def make_executor(kind: str = "events") -> Executor:
+    """``events``: rclpy's EventsExecutor (C++, woken by each event: a message is handled as it
+    arrives, tools/bench/ros2_bridge.py measures how much sooner); ``single``: the
+    SingleThreadedExecutor, which rebuilds a wait set and walks every entity in Python per wake-up."""
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # an rclpy older than Jazzy's
+            log.warning("this rclpy has no EventsExecutor: the bridge spins a SingleThreadedExecutor")
+        else:
+            return EventsExecutor()
+    elif kind != "single":
+        raise ValueError(f"executor {kind!r}: one of {', '.join(EXECUTORS)}")
+    return SingleThreadedExecutor()
 
 
 @dataclass(frozen=True)
@@ -85,8 +102,9 @@ def links(domain: Domain, namespace: str = "", cars: tuple[str, ...] = ("ego",))
 
 class Bridge:
     def __init__(self, domain: Domain, bus_config: BusConfig, cars: tuple[str, ...] = ("ego",),
-                 node_name: str = "ros2_bridge") -> None:
+                 node_name: str = "ros2_bridge", executor: str = "events") -> None:
         self.domain, self.bus_config, self.node_name = domain, bus_config, node_name
+        self.executor = make_executor(executor)  # made first: a bad choice fails before any session opens
         self.links = links(domain, bus_config.namespace, cars)
         self.counts = {"to_ros": 0, "to_zenoh": 0, "bad_from_zenoh": 0, "service_calls": 0, "service_failures": 0}
         self._lock = threading.Lock()  # the controller session: opened, used and closed by several threads
@@ -121,7 +139,7 @@ class Bridge:
     # -- Zenoh -> ROS ----------------------------------------------------------------
     def _to_ros(self, link: Link, data: bytes) -> None:
         try:
-            msg = link.crossing.to_ros(data, link.entry.message)
+            msg = link.crossing.to_ros(data)
         except Exception as exc:  # a bad payload from a Zenoh node: dropped here, never crashes the bridge
             self.counts["bad_from_zenoh"] += 1
             text = self._limiter.admit("bad_from_zenoh", f"dropped a bad message on {link.key}: {exc}")
@@ -252,11 +270,10 @@ class Bridge:
 
     # -- lifetime -----------------------------------------------------------------------
     def spin(self, stop: Callable[[], bool] = lambda: False) -> None:
-        executor = SingleThreadedExecutor()  # one for the bridge's life: its wait set is built once
-        executor.add_node(self.node)
+        self.executor.add_node(self.node)  # one executor for the bridge's life
         try:
             while rclpy.ok() and not stop():
-                executor.spin_once(timeout_sec=0.1)
+                self.executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
 
@@ -266,5 +283,6 @@ class Bridge:
         if bus is not None:
             bus.close()
         self.bus.close()
+        self.executor.shutdown()
         self.node.destroy_node()
         log.info("bridge closed: %s", self.counts)

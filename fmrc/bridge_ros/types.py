@@ -2,7 +2,8 @@
 
 ONE table: a new domain adds rows here (or names a ``ros_type`` on its ProtocolEntry).  fmrc's
 message types mirror their ROS types field for field (fmrc/msgs.py), so one generic pair of
-converters serves every row; a message type without a ROS counterpart travels as its JSON text in
+converters serves every row, planned once per type from the ROS class's SLOT_TYPES (the per-message
+work is the copying, not a look at each value's type); a message type without a ROS counterpart travels as its JSON text in
 std_msgs/String.  Floats cross as IEEE doubles both ways (msgspec writes the shortest repr that
 reads back exactly), stamps are copied field by field, an empty float64[] stays empty.
 """
@@ -10,13 +11,16 @@ reads back exactly), stamps are copied field by field, an empty float64[] stays 
 from __future__ import annotations
 
 import array
+import functools
 import importlib
+import typing
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import msgspec
 
-from ..domains.cart_clearing.messages import Float64MultiArray, JointState
+from ..domains.cart_clearing.messages import Empty, Float64MultiArray, JointState, TriggerReply
 from ..domains.dubins_traffic.messages import Odometry, Twist
 from ..domains.integrator_chains.messages import Vector, VectorStamped
 from ..domains.spec import ProtocolEntry
@@ -41,6 +45,7 @@ ROS_TYPES: dict[type, str] = {
 # a service's ROS type when its entry names none (ModeRequest: DMMode unless the entry says MMode)
 ROS_SERVICE_TYPES: dict[tuple[type, type], str] = {
     (ModeRequest, ModeReply): "dynamaestro/srv/DMMode",
+    (Empty, TriggerReply): "std_srvs/srv/Trigger",
 }
 
 
@@ -48,8 +53,12 @@ def ros_type_name(entry: ProtocolEntry) -> str:
     """The ROS 2 type of an entry: its own ``ros_type``, else the table's, else JSON text."""
     if entry.ros_type is not None:
         return entry.ros_type
-    if entry.service:
-        return ROS_SERVICE_TYPES.get((entry.message, entry.reply), JSON_TEXT)
+    if entry.service:  # a service has no JSON-text fallback: a request and a reply need a srv type
+        try:
+            return ROS_SERVICE_TYPES[entry.message, entry.reply]
+        except KeyError:
+            raise ValueError(f"{entry.key}: no ROS 2 service type for {entry.message.__name__} -> "
+                             f"{entry.reply.__name__}; name one (ros_type) or add it to ROS_SERVICE_TYPES") from None
     return ROS_TYPES.get(entry.message, JSON_TEXT)
 
 
@@ -59,58 +68,126 @@ def import_ros_type(name: str) -> Any:
     return getattr(importlib.import_module(f"{package}.{kind}"), type_name)
 
 
-def to_ros(msg: msgspec.Struct, ros_cls: Any) -> Any:
-    """An fmrc message as a ROS message of ``ros_cls``: fields of the same names, recursively.
-    ROS fields fmrc does not carry (an Odometry's covariances) keep their defaults."""
-    out = ros_cls()
-    for name in msg.__struct_fields__:
-        value = getattr(msg, name)
-        if isinstance(value, msgspec.Struct):
-            setattr(out, name, to_ros(value, type(getattr(out, name))))
-        elif isinstance(value, list) and isinstance(getattr(out, name), array.array):
-            setattr(out, name, array.array(getattr(out, name).typecode, value))
+# How one field crosses, decided once per (fmrc type, ROS class) from the ROS class's SLOT_TYPES:
+MESSAGE, MESSAGES, ARRAY, VALUE = "message", "messages", "array", "value"
+FieldPlan = tuple[str, str, Any]  # (name, kind, the nested ROS class of a message or of a sequence's elements)
+
+
+@functools.cache
+def field_plan(ros_cls: Any) -> tuple[FieldPlan, ...]:
+    """Every field of a ROS message class and how it crosses: a nested message, a sequence of
+    messages, an array of numbers (``array.array`` or numpy: ``tolist()``), or a plain value."""
+    from rosidl_parser.definition import AbstractNestedType, NamespacedType
+
+    sample = ros_cls()
+    plan = []
+    for name, slot in zip(ros_cls.get_fields_and_field_types(), ros_cls.SLOT_TYPES):
+        if isinstance(slot, NamespacedType):
+            plan.append((name, MESSAGE, type(getattr(sample, name))))
+        elif isinstance(slot, AbstractNestedType) and isinstance(slot.value_type, NamespacedType):
+            t = slot.value_type
+            plan.append((name, MESSAGES, import_ros_type("/".join([*t.namespaces, t.name]))))
+        elif hasattr(getattr(sample, name), "tolist"):
+            plan.append((name, ARRAY, None))
         else:
-            setattr(out, name, value)
-    return out
+            plan.append((name, VALUE, None))
+    return tuple(plan)
 
 
-def from_ros(msg: Any) -> Any:
+@functools.cache
+def to_ros_converter(fmrc_type: type, ros_cls: Any) -> Callable[[msgspec.Struct], Any]:
+    """fmrc message -> ROS message, planned once: fields of the same names, recursively.  ROS
+    fields fmrc does not carry (an Odometry's covariances, a Float64MultiArray's layout) keep
+    their defaults; arrays of numbers are handed over as ``array.array`` (no per-element check)."""
+    carried = set(fmrc_type.__struct_fields__)
+    hints = typing.get_type_hints(fmrc_type)
+    sample = ros_cls()
+    steps: list[tuple[str, Callable[[Any], Any] | None]] = []
+    for name, kind, sub_cls in field_plan(ros_cls):
+        if name not in carried:
+            continue
+        if kind == MESSAGE:
+            steps.append((name, to_ros_converter(hints[name], sub_cls)))
+        elif kind == MESSAGES:
+            steps.append((name, _each(to_ros_converter(typing.get_args(hints[name])[0], sub_cls))))
+        elif kind == ARRAY and isinstance(getattr(sample, name), array.array):
+            steps.append((name, functools.partial(array.array, getattr(sample, name).typecode)))
+        else:
+            steps.append((name, None))
+
+    def convert(msg: msgspec.Struct) -> Any:
+        out = ros_cls()
+        for name, f in steps:
+            value = getattr(msg, name)
+            setattr(out, name, value if f is None else f(value))
+        return out
+    return convert
+
+
+@functools.cache
+def from_ros_converter(ros_cls: Any) -> Callable[[Any], dict[str, Any]]:
+    """ROS message -> plain JSON-able data, every field, planned once per ROS class."""
+    steps: list[tuple[str, Callable[[Any], Any] | None]] = []
+    for name, kind, sub_cls in field_plan(ros_cls):
+        if kind == MESSAGE:
+            steps.append((name, from_ros_converter(sub_cls)))
+        elif kind == MESSAGES:
+            steps.append((name, _each(from_ros_converter(sub_cls))))
+        elif kind == ARRAY:
+            steps.append((name, _tolist))
+        else:
+            steps.append((name, None))
+
+    def convert(msg: Any) -> dict[str, Any]:
+        return {name: (getattr(msg, name) if f is None else f(getattr(msg, name))) for name, f in steps}
+    return convert
+
+
+def _tolist(value: Any) -> list:
+    return value.tolist()
+
+
+def _each(convert: Callable[[Any], Any]) -> Callable[[list], list]:
+    return lambda values: [convert(v) for v in values]
+
+
+def to_ros(msg: msgspec.Struct, ros_cls: Any) -> Any:
+    """An fmrc message as a ROS message of ``ros_cls`` (see to_ros_converter)."""
+    return to_ros_converter(type(msg), ros_cls)(msg)
+
+
+def from_ros(msg: Any) -> dict[str, Any]:
     """A ROS message as plain JSON-able data (every field, recursively), for the receiver to judge."""
-    if hasattr(msg, "get_fields_and_field_types"):
-        return {name: from_ros(getattr(msg, name)) for name in msg.get_fields_and_field_types()}
-    if isinstance(msg, array.array):
-        return msg.tolist()
-    if isinstance(msg, (list, tuple)):
-        return [from_ros(v) for v in msg]
-    if hasattr(msg, "tolist"):  # numpy arrays of fixed-size fields
-        return msg.tolist()
-    return msg
+    return from_ros_converter(type(msg))(msg)
 
 
 @dataclass(frozen=True)
 class Crossing:
-    """How one key's messages cross: the ROS class and the two directions as bytes <-> ROS."""
+    """How one key's messages cross: the ROS class and the two directions as bytes <-> ROS, their
+    converters planned when the crossing is made (the per-message work is only the copying)."""
 
     ros_name: str
     ros_cls: Any
     json_text: bool
+    fmrc_type: type
 
-    def to_ros(self, payload: bytes, fmrc_type: type) -> Any:
+    def to_ros(self, payload: bytes) -> Any:
         """A Zenoh payload (JSON) as a ROS message; raises msgspec errors on a bad payload."""
         if self.json_text:
             return self.ros_cls(data=payload.decode("utf-8"))
-        return to_ros(msgspec.json.decode(payload, type=fmrc_type), self.ros_cls)
+        return to_ros_converter(self.fmrc_type, self.ros_cls)(msgspec.json.decode(payload, type=self.fmrc_type))
 
     def from_ros(self, msg: Any) -> bytes:
         """A ROS message as the Zenoh payload, unjudged: the runner validates it as any other."""
         if self.json_text:
             return msg.data.encode("utf-8")
-        return msgspec.json.encode(from_ros(msg))
+        return msgspec.json.encode(from_ros_converter(self.ros_cls)(msg))
 
 
 def crossing(entry: ProtocolEntry) -> Crossing:
+    """How ``entry``'s messages cross (importing its ROS class, which needs rclpy's environment)."""
     name = ros_type_name(entry)
-    return Crossing(name, import_ros_type(name), name == JSON_TEXT)
+    return Crossing(name, import_ros_type(name), name == JSON_TEXT, entry.message)
 
 
 def ros_table(protocol: tuple[ProtocolEntry, ...]) -> str:

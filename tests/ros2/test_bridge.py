@@ -199,6 +199,45 @@ def test_a_dubins_trial_with_a_ros2_controller_through_fmrc_run(ros_env, procs, 
     assert ctl.wait(timeout=20) == 0, procs.log("controller")
 
 
+CART_CONF = {"version": 0, "problem_domain": "cart_clearing", "number_trials": 1, "time_limit_bounds": [30, 30],
+             "carts_bounds": [1, 1], "rows_bounds": [1, 1], "cols_bounds": [2, 2], "fill_bounds": [0.5, 0.5],
+             "object_cells_bounds": [1, 1], "priority_levels_bounds": [1, 1], "partner_strategies": ["none"],
+             "arrival_variants": ["on_ready"], "grasp_failure_bounds": [0.0, 0.0], "grasp_max_attempts_bounds": [1, 1],
+             "perception_delay_bounds": [0.2, 0.2], "bin_signal_delay_bounds": [0.3, 0.3],
+             "travel_time_bounds": [0.5, 0.5]}
+
+
+def test_a_cart_clearing_trial_with_a_ros2_controller_through_fmrc_run(ros_env, procs, tmp_path, endpoint):
+    """sensor_msgs/JointState in, std_msgs/Float64MultiArray out, every std_srvs/Trigger service of the
+    station and the tool called from ROS: the example node clears the cart and it is counted."""
+    from fmrc.domains.cart_clearing.score import score_trial
+
+    (tmp_path / "conf.json").write_text(json.dumps(CART_CONF))
+    results = tmp_path / "results.json"
+    session = subprocess.Popen(
+        [sys.executable, "-m", "fmrc", "run", "cart-clearing", "--controller", "ros2", "--listen", endpoint,
+         "--trialconf", str(tmp_path / "conf.json"), "--seed", "5", "--clock", "lockstep", "--step-budget", "5",
+         "--results", str(results)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+        env={**os.environ, "FMRC_ROS2_PYTHON": str(ROS_PYTHON)}, start_new_session=True)
+    procs.procs.append(session)
+    ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.cart_clearing", "--trials", "1"])
+    out, _ = session.communicate(timeout=120)
+    assert session.returncode == 0, out + procs.log("controller")
+    (t,) = load(results)["trials"]
+    assert t["controller"].startswith("ros2_bridge/cart_controller/"), t["controller"]
+    assert t["end_reason"] == "all_carts", (t["end_reason"], procs.log("controller")[-2000:])
+    # every state answered in time by a command of the right length, nothing rejected
+    assert t["rejected_input_counts"] == {} and t["step_budget_expired"] == 0, (t["rejected_inputs"],
+                                                                                 t["step_budget_expired"])
+    # the Trigger services crossed both ways: the runner's answers are the ROS responses the node acted on
+    calls = {e["kind"]: e["success"] for e in t["events"] if e["kind"] in ("ready", "grasp", "release", "done")}
+    assert calls == {"ready": True, "grasp": True, "release": True, "done": True}, t["events"]
+    s = score_trial(t)
+    assert s["carts_counted"] == 1 and s["infractions"] == 0, s["cart_outcomes"]
+    assert ctl.wait(timeout=20) == 0, procs.log("controller")
+
+
 ROS_SERVER = """
 import sys, threading
 import rclpy

@@ -35,51 +35,141 @@ from fmrc.msgs import Header, Time  # noqa: E402
 
 ROS_PYTHON = REPO / ".venv-ros2" / "bin" / "python"
 
-# the round trip's controller as a ROS 2 node: the same work as roundtrip.py's Zenoh one
+# the round trip's controller as a ROS 2 node (the same work as roundtrip.py's Zenoh one), spun by
+# the executor named on its command line: argv = n, executor, state topic, input topic
 ROS_ECHO = r"""
 import sys
 import rclpy
 from dynamaestro.msg import Vector, VectorStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-n = int(sys.argv[1])
+n, kind, state, answer = int(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4]
 rclpy.init()
 node = rclpy.create_node("echo_controller")
-pub = node.create_publisher(VectorStamped, "/input", 100)
+pub = node.create_publisher(VectorStamped, answer, 100)
 qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-node.create_subscription(VectorStamped, "/state", lambda m: pub.publish(
+node.create_subscription(VectorStamped, state, lambda m: pub.publish(
     VectorStamped(header=m.header, v=Vector(point=[-v for v in m.v.point[:n]]))), qos)
+executor = EventsExecutor() if kind == "events" else SingleThreadedExecutor()
+executor.add_node(node)
 print("ready", flush=True)
 try:
-    rclpy.spin(node)
+    while True:  # spin_once: this rclpy's EventsExecutor.spin() stalls a publisher in another thread
+        executor.spin_once(timeout_sec=0.1)
 except BaseException:
     pass
 """
 
+# the floor: the bridge's two DDS hops without the bridge: an rclpy node publishes the state from its
+# main thread (as the bridge does from Zenoh's) and its executor, in another thread, receives the
+# answer of ROS_ECHO; argv = n, m, count, warmup, executor.  Prints the round trips (s) as JSON.
+ROS_PING = r"""
+import json, os, sys, threading, time
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from dynamaestro.msg import Vector, VectorStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+n, m, count, warmup, kind = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+rclpy.init()
+node = rclpy.create_node("bench_ping")
+got = threading.Event()
+qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+pub = node.create_publisher(VectorStamped, "/ping", qos)
+node.create_subscription(VectorStamped, "/pong", lambda msg: got.set(), 100)
+executor = EventsExecutor() if kind == "events" else SingleThreadedExecutor()
+executor.add_node(node)
 
-def bridge_roundtrip(ep: str, n: int, m: int, count: int, listen: list[str], warmup: int = 200) -> list[float]:
-    ctl = subprocess.Popen([str(ROS_PYTHON), "-c", ROS_ECHO, str(n)], stdout=subprocess.PIPE, text=True, cwd=REPO)
+
+def spin():
+    while True:
+        executor.spin_once(timeout_sec=0.1)
+
+
+threading.Thread(target=spin, daemon=True).start()
+x = np.random.default_rng(0).normal(size=n * m)
+
+def state():
+    ns = time.time_ns()
+    return VectorStamped(header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9)), v=Vector(point=x.tolist()))
+
+deadline = time.monotonic() + 30  # until the echo node has been discovered and answers
+while not got.is_set() and time.monotonic() < deadline:
+    pub.publish(state())
+    got.wait(0.2)
+rtts = []
+for i in range(warmup + count):
+    got.clear()
+    t0 = time.perf_counter()
+    pub.publish(state())
+    if not got.wait(5.0):
+        sys.exit("the echo node did not answer")
+    if i >= warmup:
+        rtts.append(time.perf_counter() - t0)
+print(json.dumps(rtts), flush=True)
+os._exit(0)  # not through interpreter teardown: the EventsExecutor's spinning thread would abort it
+"""
+
+
+def ros_echo(n: int, executor: str, state: str = "/state", answer: str = "/input") -> subprocess.Popen:
+    ctl = subprocess.Popen([str(ROS_PYTHON), "-c", ROS_ECHO, str(n), executor, state, answer],
+                           stdout=subprocess.PIPE, text=True, cwd=REPO)
     ctl.stdout.readline()
+    return ctl
+
+
+def start_bridge(ep: str, listen: list[str], executor: str) -> subprocess.Popen:
+    return subprocess.Popen([str(ROS_PYTHON), "-m", "fmrc", "bridge", "ros2", "--connect", ep, "--executor", executor,
+                             *(f"--listen={ep}" for ep in listen)], cwd=REPO, stderr=subprocess.DEVNULL)
+
+
+def bridge_roundtrip(ep: str, n: int, m: int, count: int, listen: list[str], executor: str,
+                     warmup: int = 200) -> list[float]:
+    """Zenoh state -> bridge -> rclpy echo -> bridge -> Zenoh input, the bridge and the echo node
+    both spun by `executor`."""
+    bridge = start_bridge(ep, listen, executor)
+    ctl = ros_echo(n, executor)
     bus = Bus(BusConfig(connect=[ep], listen=listen), "bench_runner")
     got = threading.Event()
     bus.subscribe("input", VectorStamped, lambda msg: got.set())
     pub = bus.publisher("state", latched=True)
     x = np.random.default_rng(0).normal(size=n * m)
     rtts: list[float] = []
-    deadline = time.monotonic() + 30  # until the bridge and the node have found each other
-    while not got.is_set() and time.monotonic() < deadline:
-        pub.put(VectorStamped(Header(Time.now()), Vector(x.tolist())))
-        got.wait(0.2)
-    for i in range(warmup + count):
-        got.clear()
-        t0 = time.perf_counter()
-        pub.put(VectorStamped(Header(Time.now()), Vector(x.tolist())))
-        if not got.wait(5.0):
-            raise RuntimeError("the ROS controller did not answer through the bridge")
-        if i >= warmup:
-            rtts.append(time.perf_counter() - t0)
-    bus.close()
-    stop_process(ctl, grace=5)
+    try:
+        deadline = time.monotonic() + 30  # until the bridge and the node have found each other
+        while not got.is_set() and time.monotonic() < deadline:
+            pub.put(VectorStamped(Header(Time.now()), Vector(x.tolist())))
+            got.wait(0.2)
+        for i in range(warmup + count):
+            got.clear()
+            t0 = time.perf_counter()
+            pub.put(VectorStamped(Header(Time.now()), Vector(x.tolist())))
+            if not got.wait(5.0):
+                raise RuntimeError("the ROS controller did not answer through the bridge")
+            if i >= warmup:
+                rtts.append(time.perf_counter() - t0)
+    finally:
+        bus.close()
+        stop_process(ctl, grace=5)
+        stop_process(bridge, grace=5)
     return rtts
+
+
+def rclpy_roundtrip(n: int, m: int, count: int, executor: str, warmup: int = 200) -> list[float]:
+    """The floor: the same echo node answering an rclpy publisher directly (two DDS hops, no bridge)."""
+    ctl = ros_echo(n, executor, "/ping", "/pong")
+    try:
+        out = subprocess.run([str(ROS_PYTHON), "-c", ROS_PING, str(n), str(m), str(count), str(warmup), executor],
+                             capture_output=True, text=True, cwd=REPO, timeout=600)
+    finally:
+        stop_process(ctl, grace=5)
+    if out.returncode != 0:
+        raise RuntimeError(f"the rclpy ping-pong failed: {out.stderr[-1000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def lockstep_session(tmp: Path, controller: str, n: int, m: int, duration: int) -> dict:
@@ -102,39 +192,50 @@ def lockstep_session(tmp: Path, controller: str, n: int, m: int, duration: int) 
     return json.loads(results.read_text())["trials"][0]
 
 
+def load() -> str:
+    return "load average " + " ".join(f"{v:.1f}" for v in os.getloadavg())
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--count", type=int, default=2000)
     p.add_argument("--duration", type=int, default=10, help="lockstep trial, simulated seconds of 0.01 s steps")
+    p.add_argument("--sizes", default="3x1,10x3,10x10,100x10", help="n x m of the round trips")
     p.add_argument("--lockstep-only", action="store_true", help="skip the round trips")
     args = p.parse_args()
     if not ROS_PYTHON.exists():
         sys.exit(f"{ROS_PYTHON} is missing: run `make ros2` first")
-    print(f"# {' '.join(sys.argv)}")
+    print(f"# {' '.join(sys.argv)}  ({os.cpu_count()} cores, {load()})")
     domain_id = str(100 + os.getpid() % 100)
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=domain_id, PYTHONPATH=str(REPO))
+    sizes = [tuple(map(int, s.split("x"))) for s in args.sizes.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["ROS_LOG_DIR"] = str(Path(tmp) / "ros-logs")
         ep = free_tcp_endpoint()
         listen = ["tcp/127.0.0.1:0"]  # every node a peer of the others, as `fmrc run` makes them
         router = subprocess.Popen([sys.executable, "-m", "fmrc", "router", "--listen", ep], stderr=subprocess.DEVNULL)
         assert wait_for_endpoint(ep, 15)
-        bridge = subprocess.Popen([str(ROS_PYTHON), "-m", "fmrc", "bridge", "ros2", "--connect", ep, "--listen",
-                                   listen[0]], cwd=REPO, stderr=subprocess.DEVNULL)
-        print(f"{'n*m':>6} {'bridge median us':>17} {'zenoh median us':>16} {'ratio':>6} {'bridge p99 us':>14}")
+        print("median round trips (us); ratios against raw Zenoh of the same row; 'events' = rclpy's EventsExecutor in "
+              "the bridge and the echo node, 'single' = SingleThreadedExecutor in both; floor = rclpy ping-pong, no bridge")
+        print(f"{'n*m':>6} {'zenoh':>7} {'events':>7} {'ratio':>6} {'p99':>7} {'single':>7} {'ratio':>6} "
+              f"{'floor ev':>8} {'floor st':>8}  load")
         try:
-            for n, m in () if args.lockstep_only else ((3, 1), (10, 3), (10, 10), (100, 10)):
-                via_bridge = bridge_roundtrip(ep, n, m, args.count, listen)
-                raw = fmrc_roundtrip(ep, n, m, args.count, listen)
-                b, z = np.median(via_bridge) * 1e6, np.median(raw) * 1e6
-                print(f"{n * m:>6} {b:>17.0f} {z:>16.0f} {b / z:>6.2f} {np.percentile(via_bridge, 99) * 1e6:>14.0f}")
+            for n, m in () if args.lockstep_only else sizes:
+                raw = np.median(fmrc_roundtrip(ep, n, m, args.count, listen)) * 1e6
+                events = np.array(bridge_roundtrip(ep, n, m, args.count, listen, "events")) * 1e6
+                single = np.median(bridge_roundtrip(ep, n, m, args.count, listen, "single")) * 1e6
+                floor_ev = np.median(rclpy_roundtrip(n, m, args.count, "events")) * 1e6
+                floor_st = np.median(rclpy_roundtrip(n, m, args.count, "single")) * 1e6
+                ev = np.median(events)
+                print(f"{n * m:>6} {raw:>7.0f} {ev:>7.0f} {ev / raw:>6.2f} {np.percentile(events, 99):>7.0f} "
+                      f"{single:>7.0f} {single / raw:>6.2f} {floor_ev:>8.0f} {floor_st:>8.0f}  {load()}", flush=True)
         finally:
-            stop_process(bridge, grace=5)
             stop_process(router, grace=5)
-        print(f"\n{'n*m':>6} {'controller':>22} {'steps':>7} {'steps/s':>8} {'budget expired':>14}")
+        print(f"\n{'n*m':>6} {'controller':>22} {'steps':>7} {'steps/s':>8} {'budget expired':>14}  load")
         for controller, label in (("ros2", "rclpy through bridge"), ("example", "zenoh example")):
             t = lockstep_session(Path(tmp) / controller, controller, 3, 1, args.duration)
-            print(f"{3:>6} {label:>22} {t['steps']:>7} {t['lockstep_steps_per_s']:>8.0f} {t['step_budget_expired']:>14}")
+            print(f"{3:>6} {label:>22} {t['steps']:>7} {t['lockstep_steps_per_s']:>8.0f} {t['step_budget_expired']:>14}"
+                  f"  {load()}", flush=True)
 
 
 if __name__ == "__main__":

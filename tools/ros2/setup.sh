@@ -21,7 +21,7 @@ fi
 
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 "$VENV/bin/python" -m pip install --quiet --upgrade pip
-"$VENV/bin/python" -m pip install --quiet -r tools/ros2/build-requirements.txt -e '.[ros]'
+"$VENV/bin/python" -m pip install --quiet -r tools/ros2/build-requirements.txt -e '.[ros,sim]'
 # the interfaces are rebuilt only when their sources or the build script changed (a stamp of its own:
 # a change of pyproject.toml reinstalls fmrc, which takes seconds, but need not rebuild them)
 stamp="$VENV/.interfaces-built"

@@ -21,7 +21,8 @@ from dynamaestro.msg import ProblemInstanceJSON
 from dynamaestro.srv import MMode
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -72,8 +73,9 @@ class DubinsController(Node):
         return future.result() is not None and future.result().result
 
     def play(self, trials: int) -> int:
-        # one executor for the node's life (rclpy.spin_once(node) would rebuild its wait set every call)
-        self.spinner = SingleThreadedExecutor()
+        # one executor for the node's life, rclpy's events executor: each message handled as it arrives
+        # (a SingleThreadedExecutor rebuilds its wait set in Python at every wake-up: 4x slower round trips)
+        self.spinner = EventsExecutor()
         self.spinner.add_node(self)
         self.mode.wait_for_service()
         # a DDS publisher drops what it sends before it has discovered the subscriber: wait for it

@@ -19,7 +19,8 @@ from math import comb
 import rclpy
 from dynamaestro.msg import ProblemInstanceJSON, Vector, VectorStamped
 from dynamaestro.srv import DMMode
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -90,8 +91,9 @@ class ChainsController(Node):
         return future.result() is not None and future.result().result
 
     def play(self, trials: int) -> int:
-        # one executor for the node's life (rclpy.spin_once(node) would rebuild its wait set every call)
-        self.spinner = SingleThreadedExecutor()
+        # one executor for the node's life, rclpy's events executor: each message handled as it arrives
+        # (a SingleThreadedExecutor rebuilds its wait set in Python at every wake-up: 4x slower round trips)
+        self.spinner = EventsExecutor()
         self.spinner.add_node(self)
         self.mode.wait_for_service()
         # a DDS publisher drops what it sends before it has discovered the subscriber: wait for it

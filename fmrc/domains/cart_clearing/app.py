@@ -23,7 +23,7 @@ from ...bus import BusConfig
 from ...config import ConfigError
 from ...launch import Session, StopFlag, serve_runner_node
 from ...results import ResultsWriter, load
-from .instance import InstancesFile, ProblemInstance, TrialsConfig
+from .instance import PROBLEM_DOMAIN, InstancesFile, ProblemInstance, TrialsConfig
 from .protocol import SUMMARY
 
 if TYPE_CHECKING:  # the session (and zenoh) is imported by the commands that join the bus, not by `fmrc score`
@@ -137,8 +137,11 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         if not _wait_alive(session.watcher, helpers, timeout=60, stopping=session.stopping):
             session.console.print(f"[yellow]not every helper node came up; see {session.log_dir}/")
         runner = session.node("runner", runner_argv)
-        module = None if args.controller == "none" else CONTROLLERS.get(args.controller, args.controller)
-        controller = session.controller(module)
+        if args.controller == "ros2":  # the bridge plays; a ROS 2 node behind it is the controller
+            controller = session.ros2_bridge(PROBLEM_DOMAIN)
+        else:
+            controller = session.controller(None if args.controller == "none"
+                                            else CONTROLLERS.get(args.controller, args.controller))
         code = session.play(runner, controller)
     if Path(results).exists():
         session.print_table(results_table(load(results), title=f"cart clearing: {results}"))
@@ -160,9 +163,9 @@ def register_cli(commands: dict, bus_args) -> None:
     add_trial_args(run)
     run.add_argument("--monitor-wait", type=float, default=10.0,
                      help="seconds to wait for the monitor's report of a trial before writing it")
-    run.add_argument("--controller", default=DEFAULT_CONTROLLER, metavar="NAME|MODULE|none",
+    run.add_argument("--controller", default=DEFAULT_CONTROLLER, metavar="NAME|MODULE|none|ros2",
                      help=f"controller to start: {', '.join(CONTROLLERS)}, a Python module run as a process, "
-                          "or 'none' to wait for an external one")
+                          "'none' to wait for an external one, or 'ros2' to start the ROS 2 bridge for a ROS 2 controller")
     bus_args(run)
     run.set_defaults(func=run_session)
 
