@@ -18,8 +18,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Dubins traffic: the car(s) the ROS controller drives (default ego)")
     p.add_argument("--node-name", default="ros2_bridge", help="the bridge's ROS node and fmrc node name")
     p.add_argument("--executor", choices=("events", "single"), default="events",
-                   help="rclpy executor: events (rclpy's EventsExecutor, the default) or single "
-                        "(SingleThreadedExecutor; tools/bench/ros2_bridge.py compares them)")
+                   help="ROS 2 executor: events (the EventsExecutor, the default) or single "
+                        "(the SingleThreadedExecutor; tools/bench/ros2_bridge.py compares them)")
 
 
 def run(args: argparse.Namespace, bus_config: BusConfig) -> int:

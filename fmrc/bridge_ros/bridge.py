@@ -181,7 +181,7 @@ class Bridge:
 
     def _call_runner(self, link: Link, request: Any, response: Any) -> Any:
         """A ROS client's request, forwarded as the controller's; the runner's answer is the response
-        (a refusal, or no answer, is ``result: false`` and logged)."""
+        (no answer is the response's defaults, ``result``/``success`` false, and logged)."""
         self.counts["service_calls"] += 1
         try:
             reply = self._controller(link).call(link.key, from_ros(request), link.entry.reply)
@@ -189,6 +189,8 @@ class Bridge:
                 setattr(response, name, getattr(reply, name))
         except Exception as exc:
             self.counts["service_failures"] += 1
+            if hasattr(response, "message"):  # std_srvs/Trigger: success false, and why
+                response.message = f"no answer from the runner: {exc}"
             text = self._limiter.admit("service_failure", f"{link.ros_name}: {exc}")
             if text is not None:  # a ROS client polling a runner that is not up yet must not flood the log
                 log.warning("%s", text)

@@ -31,9 +31,10 @@ def ic_runner(procs, endpoint, tmp_path, duration, trials, *, m=3, extra=()):
 
 
 def test_lockstep_trials_through_the_bridge_under_a_namespace_are_exact_and_name_the_ros_controller(ros_router, procs, tmp_path):
-    # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time
+    # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time; 2 s
+    # trials: the decision (the first input) must come within the duration, and a loaded machine once took 1 s
     # under a namespace: Zenoh keys team1/..., ROS names /team1/... (the node's own relative names)
-    runner, results = ic_runner(procs, ros_router, tmp_path, duration=1, trials=2,
+    runner, results = ic_runner(procs, ros_router, tmp_path, duration=2, trials=2,
                                 extra=["--step-budget", "5", "--namespace", "team1"])
     procs.bridge(ros_router, "--namespace", "team1")
     sent = tmp_path / "sent.jsonl"
@@ -61,7 +62,7 @@ def test_lockstep_trials_through_the_bridge_under_a_namespace_are_exact_and_name
         chain = Chain(1, 3, inst["period"])
         x = np.array(inst["Xinit"], dtype=float)
         stamp = tuple(t["start_time"])
-        assert len(t["trajectory"]) >= 40  # 1 s of 0.02 s steps, less the decision time
+        assert len(t["trajectory"]) >= 40  # 2 s of 0.02 s steps, less the decision time
         for row in t["trajectory"]:
             u, nxt = np.array(row[2:3]), np.array(row[3:])
             # the input applied is, bit for bit, the one the ROS node sent for the previous state

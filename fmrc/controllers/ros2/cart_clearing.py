@@ -70,6 +70,10 @@ class CartController(Node):
         self.instance: ProblemInstanceJSON | None = None
         self.ended = False
         self.sent = 0
+        # one executor for the node's life, rclpy's events executor: each message handled as it arrives
+        # (a SingleThreadedExecutor rebuilds its wait set in Python at every wake-up)
+        self.spinner = EventsExecutor()
+        self.spinner.add_node(self)
 
     def on_instance(self, msg: ProblemInstanceJSON) -> None:
         if not msg.problemjson:  # an empty instance ends the trial
@@ -134,9 +138,6 @@ class CartController(Node):
             planner.close()
 
     def play(self, trials: int) -> int:
-        # one executor for the node's life, rclpy's events executor: each message handled as it arrives
-        self.spinner = EventsExecutor()
-        self.spinner.add_node(self)
         self.mode.wait_for_service()
         # a DDS publisher drops what it sends before it has discovered the subscriber: wait for it
         while self.commands.get_subscription_count() == 0 and rclpy.ok():
@@ -171,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        node.spinner.shutdown()  # before destroy_node: the executor holds the node's entities, and a
+        node.destroy_node()      # participant left undestroyed lingers in the ROS graph until its lease
         if rclpy.ok():
             rclpy.shutdown()
     return 0

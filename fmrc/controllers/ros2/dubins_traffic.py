@@ -42,6 +42,10 @@ class DubinsController(Node):
         self.goal: tuple[float, float] | None = None
         self.ended = False
         self.commands = 0
+        # one executor for the node's life, rclpy's events executor: each message handled as it arrives
+        # (a SingleThreadedExecutor rebuilds its wait set in Python at every wake-up)
+        self.spinner = EventsExecutor()
+        self.spinner.add_node(self)
 
     def on_instance(self, msg: ProblemInstanceJSON) -> None:
         if not msg.problemjson:  # an empty instance ends the trial
@@ -73,10 +77,6 @@ class DubinsController(Node):
         return future.result() is not None and future.result().result
 
     def play(self, trials: int) -> int:
-        # one executor for the node's life, rclpy's events executor: each message handled as it arrives
-        # (a SingleThreadedExecutor rebuilds its wait set in Python at every wake-up: 4x slower round trips)
-        self.spinner = EventsExecutor()
-        self.spinner.add_node(self)
         self.mode.wait_for_service()
         # a DDS publisher drops what it sends before it has discovered the subscriber: wait for it
         while self.cmd.get_subscription_count() == 0 and rclpy.ok():
@@ -108,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        node.spinner.shutdown()  # before destroy_node: the executor holds the node's entities, and a
+        node.destroy_node()      # participant left undestroyed lingers in the ROS graph until its lease
         if rclpy.ok():
             rclpy.shutdown()
     return 0
