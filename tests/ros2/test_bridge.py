@@ -218,7 +218,7 @@ def test_a_cart_clearing_trial_with_a_ros2_controller_through_fmrc_run(ros_env, 
     session = subprocess.Popen(
         [sys.executable, "-m", "fmrc", "run", "cart-clearing", "--controller", "ros2", "--listen", endpoint,
          "--trialconf", str(tmp_path / "conf.json"), "--seed", "5", "--clock", "lockstep", "--step-budget", "5",
-         "--results", str(results)],
+         "--monitor-wait", "60", "--results", str(results)],  # a loaded machine once kept the monitor 10 s behind
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
         env={**os.environ, "FMRC_ROS2_PYTHON": str(ROS_PYTHON)}, start_new_session=True)
     procs.procs.append(session)
@@ -234,6 +234,7 @@ def test_a_cart_clearing_trial_with_a_ros2_controller_through_fmrc_run(ros_env, 
     # the Trigger services crossed both ways: the runner's answers are the ROS responses the node acted on
     calls = {e["kind"]: e["success"] for e in t["events"] if e["kind"] in ("ready", "grasp", "release", "done")}
     assert calls == {"ready": True, "grasp": True, "release": True, "done": True}, t["events"]
+    assert t["monitor"] is not None, t.get("monitor_missing")
     s = score_trial(t)
     assert s["carts_counted"] == 1 and s["infractions"] == 0, s["cart_outcomes"]
     assert ctl.wait(timeout=20) == 0, procs.log("controller")
