@@ -15,7 +15,9 @@ from fmrc.launch import stop_process
 
 from ..conftest import REPO, start
 
-ROS_PYTHON = REPO / ".venv-ros2" / "bin" / "python"
+# the ROS 2 environment of `make ros2` in this tree, or another one named by FMRC_ROS2_PYTHON (as `fmrc run`
+# --controller ros2 reads it): a worktree can use the main checkout's instead of building its own
+ROS_PYTHON = Path(os.environ.get("FMRC_ROS2_PYTHON") or REPO / ".venv-ros2" / "bin" / "python")
 
 
 @functools.cache

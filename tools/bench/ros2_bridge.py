@@ -3,8 +3,10 @@ rclpy controller, divided by the same controller over raw Zenoh (fmrc's bus) in 
 lockstep steps per second of a whole session with the example rclpy controller behind the bridge,
 beside the same session with the Zenoh example controller.
 
+Also, as the floor, an rclpy node pinging the same echo node directly (the bridge's two DDS hops
+without the bridge), and every round trip with both executors (EventsExecutor, SingleThreadedExecutor).
 Targets: round-trip ratio of medians <= 2.0 at n·m = 3 (reported up to n·m = 1000); lockstep
->= 1000 steps/s through the bridge at n·m = 3.  Needs `make ros2` (.venv-ros2).
+>= 1000 steps/s through the bridge at n·m = 3.  Needs `make ros2` (.venv-ros2, or $FMRC_ROS2_PYTHON).
 
     .venv/bin/python tools/bench/ros2_bridge.py [--count 2000]
 """
@@ -33,7 +35,7 @@ from fmrc.domains.integrator_chains.messages import Vector, VectorStamped  # noq
 from fmrc.launch import stop_process  # noqa: E402
 from fmrc.msgs import Header, Time  # noqa: E402
 
-ROS_PYTHON = REPO / ".venv-ros2" / "bin" / "python"
+ROS_PYTHON = Path(os.environ.get("FMRC_ROS2_PYTHON") or REPO / ".venv-ros2" / "bin" / "python")
 
 # the round trip's controller as a ROS 2 node (the same work as roundtrip.py's Zenoh one), spun by
 # the executor named on its command line: argv = n, executor, state topic, input topic
