@@ -275,6 +275,8 @@ class Bridge:
         self.executor.add_node(self.node)  # one executor for the bridge's life
         try:
             while rclpy.ok() and not stop():
+                # spin_once in a loop, not spin(): this rclpy's EventsExecutor.spin() kept the GIL and
+                # stalled every other thread (Zenoh's callbacks publish into rclpy from theirs)
                 self.executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
