@@ -31,15 +31,17 @@ def ic_runner(procs, endpoint, tmp_path, duration, trials, *, m=3, extra=()):
 
 
 def test_lockstep_trials_through_the_bridge_under_a_namespace_are_exact_and_name_the_ros_controller(ros_router, procs, tmp_path):
-    # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time; 2 s
-    # trials: the decision (the first input) must come within the duration, and a loaded machine once took 1 s
     # under a namespace: Zenoh keys team1/..., ROS names /team1/... (the node's own relative names)
-    runner, results = ic_runner(procs, ros_router, tmp_path, duration=2, trials=2,
-                                extra=["--step-budget", "5", "--namespace", "team1"])
     procs.bridge(ros_router, "--namespace", "team1")
     sent = tmp_path / "sent.jsonl"
     ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--trials", "2",
                                    "--sent-log", str(sent), "--ros-args", "-r", "__ns:=/team1"])
+    # the ROS side up first (it is asking READY through the bridge): a trial's duration runs from its
+    # instance, before START, and a cold start of rclpy on a loaded machine took longer than a trial
+    assert wait_until(lambda: "plays as" in procs.log("bridge"), timeout=60), procs.log("bridge") + procs.log("controller")
+    # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time
+    runner, results = ic_runner(procs, ros_router, tmp_path, duration=2, trials=2,
+                                extra=["--step-budget", "5", "--namespace", "team1"])
     with Bus(BusConfig(connect=[ros_router]), "test_watcher") as bus:  # what `fmrc nodes` lists
         assert wait_until(lambda: any(n.startswith("team1/ros2_bridge/") for n in bus.alive_nodes()), timeout=30), \
             procs.log("bridge")
