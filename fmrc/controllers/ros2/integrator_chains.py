@@ -50,6 +50,7 @@ class ChainsController(Node):
         self.instance: dict | None = None
         self.instance_stamp = (0, 0)
         self.ended = False
+        self.early_state: VectorStamped | None = None  # a state that came before its trial's instance
         self.sent_log = open(sent_log, "a") if sent_log else None
         # one executor for the node's life, rclpy's events executor: each message handled as it arrives
         # (a SingleThreadedExecutor rebuilds its wait set in Python at every wake-up)
@@ -69,10 +70,16 @@ class ChainsController(Node):
         U = self.instance.get("U")
         self.u_lo, self.u_hi = box_bounds(U["H"], U["K"], n) if U else ([-1.0] * n, [1.0] * n)
         self.ended = False
+        early, self.early_state = self.early_state, None
+        if early is not None:
+            self.on_state(early)
 
     def on_state(self, msg: VectorStamped) -> None:
         if self.instance is None or (msg.header.stamp.sec, msg.header.stamp.nanosec) < self.instance_stamp:
-            return  # a state of an earlier trial
+            # a state of an earlier trial, or the first of a trial whose instance is still on its way (two
+            # topics: DDS keeps no order between them); answered when that instance comes, if it is its own
+            self.early_state = msg
+            return
         if len(msg.v.point) == 0:  # an empty state ends the trial
             self.ended = True
             return
