@@ -31,14 +31,17 @@ def ic_runner(procs, endpoint, tmp_path, duration, trials, *, m=3, extra=()):
 
 
 def test_lockstep_trials_through_the_bridge_under_a_namespace_are_exact_and_name_the_ros_controller(ros_router, procs, tmp_path):
-    # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time
     # under a namespace: Zenoh keys team1/..., ROS names /team1/... (the node's own relative names)
-    runner, results = ic_runner(procs, ros_router, tmp_path, duration=1, trials=2,
-                                extra=["--step-budget", "5", "--namespace", "team1"])
     procs.bridge(ros_router, "--namespace", "team1")
     sent = tmp_path / "sent.jsonl"
     ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--trials", "2",
                                    "--sent-log", str(sent), "--ros-args", "-r", "__ns:=/team1"])
+    # the ROS side up first (it is asking READY through the bridge): a trial's duration runs from its
+    # instance, before START, and a cold start of rclpy on a loaded machine took longer than a trial
+    assert wait_until(lambda: "plays as" in procs.log("bridge"), timeout=60), procs.log("bridge") + procs.log("controller")
+    # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time
+    runner, results = ic_runner(procs, ros_router, tmp_path, duration=2, trials=2,
+                                extra=["--step-budget", "5", "--namespace", "team1"])
     with Bus(BusConfig(connect=[ros_router]), "test_watcher") as bus:  # what `fmrc nodes` lists
         assert wait_until(lambda: any(n.startswith("team1/ros2_bridge/") for n in bus.alive_nodes()), timeout=30), \
             procs.log("bridge")
@@ -61,7 +64,7 @@ def test_lockstep_trials_through_the_bridge_under_a_namespace_are_exact_and_name
         chain = Chain(1, 3, inst["period"])
         x = np.array(inst["Xinit"], dtype=float)
         stamp = tuple(t["start_time"])
-        assert len(t["trajectory"]) >= 40  # 1 s of 0.02 s steps, less the decision time
+        assert len(t["trajectory"]) >= 40  # 2 s of 0.02 s steps, less the decision time
         for row in t["trajectory"]:
             u, nxt = np.array(row[2:3]), np.array(row[3:])
             # the input applied is, bit for bit, the one the ROS node sent for the previous state
@@ -196,6 +199,46 @@ def test_a_dubins_trial_with_a_ros2_controller_through_fmrc_run(ros_env, procs, 
     assert t["controller"].startswith("ros2_bridge/dubins_controller/"), t["controller"]
     assert t["rejected_input_counts"] == {} or set(t["rejected_input_counts"]) <= {"stale"}
     assert len(t["trajectory"]) == t["steps"] + 1 and t["step_budget_expired"] == 0  # the ROS node answered every state
+    assert ctl.wait(timeout=20) == 0, procs.log("controller")
+
+
+CART_CONF = {"version": 0, "problem_domain": "cart_clearing", "number_trials": 1, "time_limit_bounds": [30, 30],
+             "carts_bounds": [1, 1], "rows_bounds": [1, 1], "cols_bounds": [2, 2], "fill_bounds": [0.5, 0.5],
+             "object_cells_bounds": [1, 1], "priority_levels_bounds": [1, 1], "partner_strategies": ["none"],
+             "arrival_variants": ["on_ready"], "grasp_failure_bounds": [0.0, 0.0], "grasp_max_attempts_bounds": [1, 1],
+             "perception_delay_bounds": [0.2, 0.2], "bin_signal_delay_bounds": [0.3, 0.3],
+             "travel_time_bounds": [0.5, 0.5]}
+
+
+def test_a_cart_clearing_trial_with_a_ros2_controller_through_fmrc_run(ros_env, procs, tmp_path, endpoint):
+    """sensor_msgs/JointState in, std_msgs/Float64MultiArray out, every std_srvs/Trigger service of the
+    station and the tool called from ROS: the example node clears the cart and it is counted."""
+    from fmrc.domains.cart_clearing.score import score_trial
+
+    (tmp_path / "conf.json").write_text(json.dumps(CART_CONF))
+    results = tmp_path / "results.json"
+    session = subprocess.Popen(
+        [sys.executable, "-m", "fmrc", "run", "cart-clearing", "--controller", "ros2", "--listen", endpoint,
+         "--trialconf", str(tmp_path / "conf.json"), "--seed", "5", "--clock", "lockstep", "--step-budget", "5",
+         "--monitor-wait", "60", "--results", str(results)],  # a loaded machine once kept the monitor 10 s behind
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+        env={**os.environ, "FMRC_ROS2_PYTHON": str(ROS_PYTHON)}, start_new_session=True)
+    procs.procs.append(session)
+    ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.cart_clearing", "--trials", "1"])
+    out, _ = session.communicate(timeout=120)
+    assert session.returncode == 0, out + procs.log("controller")
+    (t,) = load(results)["trials"]
+    assert t["controller"].startswith("ros2_bridge/cart_controller/"), t["controller"]
+    assert t["end_reason"] == "all_carts", (t["end_reason"], procs.log("controller")[-2000:])
+    # every state answered in time by a command of the right length, nothing rejected
+    assert t["rejected_input_counts"] == {} and t["step_budget_expired"] == 0, (t["rejected_inputs"],
+                                                                                 t["step_budget_expired"])
+    # the Trigger services crossed both ways: the runner's answers are the ROS responses the node acted on
+    calls = {e["kind"]: e["success"] for e in t["events"] if e["kind"] in ("ready", "grasp", "release", "done")}
+    assert calls == {"ready": True, "grasp": True, "release": True, "done": True}, t["events"]
+    assert t["monitor"] is not None, t.get("monitor_missing")
+    s = score_trial(t)
+    assert s["carts_counted"] == 1 and s["infractions"] == 0, s["cart_outcomes"]
     assert ctl.wait(timeout=20) == 0, procs.log("controller")
 
 

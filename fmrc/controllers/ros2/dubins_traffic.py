@@ -21,7 +21,8 @@ from dynamaestro.msg import ProblemInstanceJSON
 from dynamaestro.srv import MMode
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -41,6 +42,10 @@ class DubinsController(Node):
         self.goal: tuple[float, float] | None = None
         self.ended = False
         self.commands = 0
+        # one executor for the node's life, rclpy's events executor: each message handled as it arrives
+        # (a SingleThreadedExecutor rebuilds its wait set in Python at every wake-up)
+        self.spinner = EventsExecutor()
+        self.spinner.add_node(self)
 
     def on_instance(self, msg: ProblemInstanceJSON) -> None:
         if not msg.problemjson:  # an empty instance ends the trial
@@ -72,9 +77,6 @@ class DubinsController(Node):
         return future.result() is not None and future.result().result
 
     def play(self, trials: int) -> int:
-        # one executor for the node's life (rclpy.spin_once(node) would rebuild its wait set every call)
-        self.spinner = SingleThreadedExecutor()
-        self.spinner.add_node(self)
         self.mode.wait_for_service()
         # a DDS publisher drops what it sends before it has discovered the subscriber: wait for it
         while self.cmd.get_subscription_count() == 0 and rclpy.ok():
@@ -106,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        node.spinner.shutdown()  # before destroy_node: the executor holds the node's entities, and a
+        node.destroy_node()      # participant left undestroyed lingers in the ROS graph until its lease
         if rclpy.ok():
             rclpy.shutdown()
     return 0

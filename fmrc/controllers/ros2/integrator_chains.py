@@ -19,7 +19,8 @@ from math import comb
 import rclpy
 from dynamaestro.msg import ProblemInstanceJSON, Vector, VectorStamped
 from dynamaestro.srv import DMMode
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -49,7 +50,12 @@ class ChainsController(Node):
         self.instance: dict | None = None
         self.instance_stamp = (0, 0)
         self.ended = False
+        self.early_state: VectorStamped | None = None  # a state that came before its trial's instance
         self.sent_log = open(sent_log, "a") if sent_log else None
+        # one executor for the node's life, rclpy's events executor: each message handled as it arrives
+        # (a SingleThreadedExecutor rebuilds its wait set in Python at every wake-up)
+        self.spinner = EventsExecutor()
+        self.spinner.add_node(self)
 
     def on_instance(self, msg: ProblemInstanceJSON) -> None:
         if not msg.problemjson:
@@ -64,10 +70,16 @@ class ChainsController(Node):
         U = self.instance.get("U")
         self.u_lo, self.u_hi = box_bounds(U["H"], U["K"], n) if U else ([-1.0] * n, [1.0] * n)
         self.ended = False
+        early, self.early_state = self.early_state, None
+        if early is not None:
+            self.on_state(early)
 
     def on_state(self, msg: VectorStamped) -> None:
         if self.instance is None or (msg.header.stamp.sec, msg.header.stamp.nanosec) < self.instance_stamp:
-            return  # a state of an earlier trial
+            # a state of an earlier trial, or the first of a trial whose instance is still on its way (two
+            # topics: DDS keeps no order between them); answered when that instance comes, if it is its own
+            self.early_state = msg
+            return
         if len(msg.v.point) == 0:  # an empty state ends the trial
             self.ended = True
             return
@@ -90,9 +102,6 @@ class ChainsController(Node):
         return future.result() is not None and future.result().result
 
     def play(self, trials: int) -> int:
-        # one executor for the node's life (rclpy.spin_once(node) would rebuild its wait set every call)
-        self.spinner = SingleThreadedExecutor()
-        self.spinner.add_node(self)
         self.mode.wait_for_service()
         # a DDS publisher drops what it sends before it has discovered the subscriber: wait for it
         while self.input_pub.get_subscription_count() == 0 and rclpy.ok():
@@ -124,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        node.spinner.shutdown()  # before destroy_node: the executor holds the node's entities, and a
+        node.destroy_node()      # participant left undestroyed lingers in the ROS graph until its lease
         if rclpy.ok():
             rclpy.shutdown()
     return 0
