@@ -56,7 +56,7 @@ from fmrc.domains.cart_clearing.messages import (
 )
 from fmrc.domains.cart_clearing.monitor import MonitorCore
 from fmrc.domains.cart_clearing.partner import COLUMN_HEIGHT
-from fmrc.domains.cart_clearing.world import ArmKinematics
+from fmrc.domains.cart_clearing.world import TOOL_RADIUS, ArmKinematics
 from fmrc.msgs import Header, Time
 
 log = logging.getLogger("fmrc.cart_clearing.reference")
@@ -71,6 +71,8 @@ DESCENT_STEP = 0.03  # m between IK waypoints of vertical moves
 HOLD_LIMIT = 10  # steps held still before a plan is given up and made again
 NOISE_MARGIN = 0.006  # m added to perceived heights (perception noise)
 RETRY_STEPS = 4  # steps between two decisions that found nothing to do
+GRASP_GAP = 0.006  # m below the top of the grasp region the tip aims at (perception noise on heights)
+PULL_IN = 0.1  # m toward the base a held object is brought when no move to its bin is clear
 
 
 def point_in_polygon(x: float, y: float, poly: list) -> bool:
@@ -193,19 +195,39 @@ class Planner:
     def travel_z(self, held: Known | None = None) -> float:
         """World height of the tool tip for moves above the cart (with a held object below it)."""
         tallest = max([o.height for o in self.objects.values()] + [0.0]) + NOISE_MARGIN
-        z = self.top + max(COLUMN_HEIGHT, tallest + self.inst.grasp.max_gap) + self.inst.clearance + TRAVEL_MARGIN
+        # above the lit columns only when there is a partner to light them: the lower the travel, the
+        # shorter the moves and the farther the reach (a tall held object over the far row)
+        columns = COLUMN_HEIGHT if self.inst.partner.strategy != "none" else 0.0
+        z = self.top + max(columns, tallest + self.inst.grasp.max_gap) + self.inst.clearance + TRAVEL_MARGIN
         if held is not None:
             rims = max(b.height for b in self.inst.bins)
             z = max(z + held.height + NOISE_MARGIN, rims + held.height + self.inst.clearance + TRAVEL_MARGIN + 0.02)
         return z
 
     def grasp_point(self, o: Known) -> np.ndarray:
-        """The tip's grasp position: the centre of the object's cell nearest its centroid."""
-        s = self.inst.cart.cell_size
+        """The tip's grasp position: high in the grasp region (GRASP_GAP below its top, so that the tool
+        stays above most neighbours), at the point of the object's cells (centres, and shifted toward
+        the sides within the region) farthest from the other objects; ties: nearest the centroid."""
+        g, s = self.inst.grasp, self.inst.cart.cell_size
+        gap = max((g.min_gap + g.max_gap) / 2, g.max_gap - GRASP_GAP)
+        tip_z = o.height + gap
+        shift = max(0.0, s / 2 - g.inset - 0.003)
+        others = [(r, c, k.height + NOISE_MARGIN) for k in self.on_cart() if k.id != o.id for r, c in k.cells]
         centroid = np.mean([[(r + 0.5) * s, (c + 0.5) * s] for r, c in o.cells], axis=0)
-        r, c = min(o.cells, key=lambda rc: float(np.hypot((rc[0] + 0.5) * s - centroid[0], (rc[1] + 0.5) * s - centroid[1])))
-        gap = (self.inst.grasp.min_gap + self.inst.grasp.max_gap) / 2
-        return cart_to_world(self.inst.cart, np.array([(r + 0.5) * s, (c + 0.5) * s, o.height + gap]))
+
+        def room(x: float, y: float) -> float:
+            """Least distance from the tool (its tip at x, y, tip_z) to a cell of another object."""
+            least = math.inf
+            for r, c, h in others:
+                dx = max(r * s - x, 0.0, x - (r + 1) * s)
+                dy = max(c * s - y, 0.0, y - (c + 1) * s)
+                least = min(least, math.hypot(max(math.hypot(dx, dy) - TOOL_RADIUS, 0.0), max(tip_z - h, 0.0)))
+            return least
+
+        points = [((r + 0.5) * s + dx, (c + 0.5) * s + dy) for r, c in o.cells
+                  for dx in (-shift, 0.0, shift) for dy in (-shift, 0.0, shift)]
+        x, y = max(points, key=lambda p: (round(min(room(*p), 0.05), 3), -math.hypot(p[0] - centroid[0], p[1] - centroid[1])))
+        return cart_to_world(self.inst.cart, np.array([x, y, tip_z]))
 
     def park(self, q: np.ndarray) -> np.ndarray | None:
         if self._park is None:
@@ -222,15 +244,16 @@ class Planner:
                 return np.array(q)
         return None
 
-    def vertical(self, q: np.ndarray, start: np.ndarray, end_z: float) -> list[np.ndarray] | None:
-        """IK waypoints moving the tip vertically from `start` (x, y) to height `end_z`."""
+    def vertical(self, q: np.ndarray, start: np.ndarray, end_z: float, partial: bool = False) -> list[np.ndarray] | None:
+        """IK waypoints moving the tip vertically from `start` (x, y) to height `end_z` (`partial`: as far
+        as the arm reaches)."""
         n = max(1, math.ceil(abs(end_z - start[2]) / DESCENT_STEP))
         out, rest = [], q
         for k in range(1, n + 1):
             p = np.array([start[0], start[1], start[2] + (end_z - start[2]) * k / n])
             qk = self._ik(p, rest)
             if qk is None:
-                return None
+                return out if partial else None
             out.append(qk)
             rest = qk
         return out
@@ -370,11 +393,16 @@ class Planner:
             return
         down = self.vertical(over, np.array([*b.position, carry]), release_z) or []
         if not self._go(q, [over, *down], "release", "to_bin", vertical=range(1, 1 + len(down))):
-            # no clear straight move at this height: rise higher first
+            # no clear straight move from here: rise higher first, or, out of reach (the far row), come
+            # in toward the base at this height, where the arm reaches higher
             here = self.tip(q)
-            up = self.vertical(q, here, carry + 0.1)
-            if up is not None:
-                self._go(q, up, None, "lifted", vertical=range(len(up)))
+            up = self.vertical(q, here, max(carry, here[2]) + 0.1, partial=True)
+            if up and self._go(q, up, None, "lifted", vertical=range(len(up))):
+                return
+            inward = here[:2] * max(0.0, 1.0 - PULL_IN / max(float(np.hypot(*here[:2])), 1e-9))
+            closer = self._ik(np.array([*inward, here[2] + 0.02]), q)
+            if closer is not None:
+                self._go(q, [closer], None, "lifted")
 
     def replied(self, service: str, reply: TriggerReply, q: np.ndarray) -> None:
         q = np.asarray(q, dtype=float)
@@ -390,7 +418,7 @@ class Planner:
                 self.held = (o, (tuple(rel_p), tuple(matrix_to_quat(rel_R))))
                 self.region_misses = 0
                 here = self.tip(q)
-                up = self.vertical(q, here, self.travel_z(o))
+                up = self.vertical(q, here, self.travel_z(o), partial=True)  # the far row: as high as it reaches
                 self.plan, self.after, self.stage = (up or []), None, "lifted"
             elif "failed" in reply.message:
                 self.after = "grasp"  # try again: the K-th attempt surely succeeds

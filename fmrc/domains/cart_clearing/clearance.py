@@ -128,7 +128,10 @@ def compose(pose: Pose, local: Pose) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Body:
-    """fcl objects of one body's primitives and their world AABBs at its current pose."""
+    """fcl objects of one body's primitives and their world frames and AABBs at its current pose.
+
+    The frames and boxes are computed for all primitives at once (numpy); an fcl object's
+    transform is set only when a distance query needs it (most pairs are pruned by their boxes)."""
 
     def __init__(self, name: str, primitives: Sequence[Primitive]) -> None:
         if not primitives:
@@ -136,30 +139,47 @@ class _Body:
         self.name = name
         self.primitives = tuple(primitives)
         self.objects = [fcl.CollisionObject(p.geometry(), fcl.Transform()) for p in self.primitives]
+        self.offsets = np.array([p._offset for p in self.primitives])
+        self.rotations = np.array([p._rotation for p in self.primitives])
+        self.halves = np.array([p._half for p in self.primitives])
+        self.t = np.zeros((len(self.primitives), 3))
+        self.R = np.tile(np.eye(3), (len(self.primitives), 1, 1))
         self.lo = np.zeros((len(self.primitives), 3))
         self.hi = np.zeros((len(self.primitives), 3))
-        self.frames: list[tuple[np.ndarray, np.ndarray]] = [(np.zeros(3), np.eye(3))] * len(self.primitives)
+        self._stale = [True] * len(self.primitives)  # fcl transform behind the frame
         self.pose: Pose | None = None
         self._key: tuple | None = None
 
-    def place(self, pose: Pose) -> None:
+    def place(self, pose: Pose) -> bool:
+        """Move the body to `pose`; False when it was there already."""
         key = (tuple(pose[0]), tuple(pose[1]))
         if key == self._key:
-            return  # not moved: fcl transforms and boxes are still right
+            return False  # not moved: frames and boxes are still right
         position = np.array(key[0], dtype=float)
         if position.shape != (3,) or not np.all(np.isfinite(position)):
             raise ValueError(f"pose of {self.name!r}: a position is 3 finite numbers, got {pose[0]!r}")
         q = _unit_quaternion(key[1])
         self.pose = (position, q)
-        R = quat_to_matrix(q)
-        for k, (p, obj) in enumerate(zip(self.primitives, self.objects, strict=True)):
-            t = position + R @ p._offset
-            Rk = R @ p._rotation
-            obj.setTransform(fcl.Transform(Rk, t))
-            self.frames[k] = (t, Rk)
-            h = np.abs(Rk) @ p._half
-            self.lo[k], self.hi[k] = t - h, t + h
+        self._set_frames(position, quat_to_matrix(q))
         self._key = key
+        return True
+
+    def _set_frames(self, position: np.ndarray, R: np.ndarray) -> None:
+        self.t = position + self.offsets @ R.T
+        self.R = R @ self.rotations
+        h = np.einsum("kij,kj->ki", np.abs(self.R), self.halves)
+        self.lo, self.hi = self.t - h, self.t + h
+        self._stale = [True] * len(self.primitives)
+
+    def frame(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.t[k], self.R[k]
+
+    def fcl_object(self, k: int) -> fcl.CollisionObject:
+        obj = self.objects[k]
+        if self._stale[k]:
+            obj.setTransform(fcl.Transform(self.R[k], self.t[k]))
+            self._stale[k] = False
+        return obj
 
 
 @dataclass
@@ -182,6 +202,9 @@ class ClearanceScene:
         self._parts: dict[str, _Body] = {}
         self._obstacles: dict[str, _Body] = {}
         self._request = fcl.DistanceRequest()
+        self._stacks: dict[str, tuple] = {}  # "parts"/"obstacles": their pieces and boxes, dropped on a change
+        self._part_key: list | None = None  # the part poses of the last query
+        self._part_lo = self._part_hi = np.zeros((0, 3))
         for name, prims in (parts or {}).items():
             self.set_part(name, prims)
 
@@ -189,21 +212,84 @@ class ClearanceScene:
     def set_part(self, name: str, primitives: Sequence[Primitive]) -> None:
         """Add or replace a moving part (a link, the mount, a held object)."""
         self._parts[name] = _Body(name, primitives)
+        self._stacks.pop("parts", None)
+        self._part_key = None
 
     def remove_part(self, name: str) -> None:
-        self._parts.pop(name, None)
+        if self._parts.pop(name, None) is not None:
+            self._stacks.pop("parts", None)
+            self._part_key = None
 
     def set_obstacle(self, name: str, primitives: Sequence[Primitive], pose: Pose = IDENTITY) -> None:
         """Add or replace an obstacle at `pose`."""
         body = _Body(name, primitives)
         body.place(pose)
         self._obstacles[name] = body
+        self._stacks.pop("obstacles", None)
 
     def move_obstacle(self, name: str, pose: Pose) -> None:
-        self._obstacles[name].place(pose)
+        if self._obstacles[name].place(pose):
+            self._stacks.pop("obstacles", None)
 
     def remove_obstacle(self, name: str) -> None:
-        self._obstacles.pop(name, None)
+        if self._obstacles.pop(name, None) is not None:
+            self._stacks.pop("obstacles", None)
+
+    def _place_parts(self, part_poses: Mapping[str, Pose]) -> tuple[list[tuple[str, int]], np.ndarray, np.ndarray]:
+        """Move every part to its pose, all primitives at once; their pieces and boxes, stacked."""
+        pack = self._stacks.get("parts")
+        if pack is None:
+            bodies = list(self._parts.values())
+            sizes = [len(b.primitives) for b in bodies]
+            ends = np.cumsum(sizes)
+            pack = self._stacks["parts"] = (
+                [(b.name, k) for b in bodies for k in range(len(b.objects))], bodies,
+                [slice(e - n, e) for e, n in zip(ends, sizes, strict=True)], np.repeat(np.arange(len(bodies)), sizes),
+                np.concatenate([b.offsets for b in bodies]) if bodies else np.zeros((0, 3)),
+                np.concatenate([b.rotations for b in bodies]) if bodies else np.zeros((0, 3, 3)),
+                np.concatenate([b.halves for b in bodies]) if bodies else np.zeros((0, 3)))
+        pieces, bodies, slices, index, offsets, rotations, halves = pack
+        if not bodies:
+            return pieces, offsets, offsets
+        key = [part_poses[b.name] for b in bodies]
+        if key == self._part_key:  # not moved since the last query
+            return pieces, self._part_lo, self._part_hi
+        try:
+            positions = np.array([part_poses[b.name][0] for b in bodies], dtype=float)
+            quats = np.array([part_poses[b.name][1] for b in bodies], dtype=float)
+        except (TypeError, ValueError):
+            positions = quats = None
+        if positions is None or positions.shape != (len(bodies), 3) or quats.shape != (len(bodies), 4) \
+                or not np.all(np.isfinite(positions)):
+            for b in bodies:  # the per-body check names the bad one
+                b.place(part_poses[b.name])
+            raise ValueError(f"poses of the parts: each a finite position and a quaternion, got {dict(part_poses)!r}")
+        norms = np.sqrt((quats * quats).sum(axis=1))
+        if not np.all(np.isfinite(norms) & (norms >= 1e-9)):
+            bad = bodies[int(np.argmin(np.where(np.isfinite(norms), norms, -1.0)))]
+            _unit_quaternion(part_poses[bad.name][1])  # raises, naming the quaternion
+        R = _matrices(quats / norms[:, None])[index]
+        t = positions[index] + np.einsum("kij,kj->ki", R, offsets)
+        R = R @ rotations
+        h = np.einsum("kij,kj->ki", np.abs(R), halves)
+        lo, hi = t - h, t + h
+        for b, sl, p, q in zip(bodies, slices, positions, quats, strict=True):
+            b.t, b.R, b.lo, b.hi = t[sl], R[sl], lo[sl], hi[sl]
+            b._stale = [True] * len(b.primitives)
+            b.pose, b._key = (p, tuple(q)), None
+        self._part_key, self._part_lo, self._part_hi = key, lo, hi
+        return pieces, lo, hi
+
+    def _stack(self, which: str) -> tuple[list[tuple[str, int]], np.ndarray, np.ndarray]:
+        """Every piece (body, primitive) of the parts or the obstacles and their boxes, stacked."""
+        cached = self._stacks.get(which)
+        if cached is None:
+            bodies = (self._parts if which == "parts" else self._obstacles).values()
+            pieces = [(b.name, k) for b in bodies for k in range(len(b.objects))]
+            lo = np.concatenate([b.lo for b in bodies]) if pieces else np.zeros((0, 3))
+            hi = np.concatenate([b.hi for b in bodies]) if pieces else np.zeros((0, 3))
+            cached = self._stacks[which] = (pieces, lo, hi)
+        return cached
 
     @property
     def parts(self) -> list[str]:
@@ -226,18 +312,12 @@ class ClearanceScene:
         missing = set(self._parts) - set(part_poses)
         if missing:
             raise ValueError(f"no pose for the parts {sorted(missing)}")
-        for name, body in self._parts.items():
-            body.place(part_poses[name])
+        pieces_a, lo_a, hi_a = self._place_parts(part_poses)
         skip = set(exempt)
-        pieces_a = [(b.name, k) for b in self._parts.values() for k in range(len(b.objects))]
-        pieces_b = [(b.name, k) for b in self._obstacles.values() for k in range(len(b.objects))]
+        pieces_b, lo_b, hi_b = self._stack("obstacles")
         best = Clearance(math.inf, None, None)
         if not pieces_a or not pieces_b:
             return best
-        lo_a = np.vstack([b.lo for b in self._parts.values()])
-        hi_a = np.vstack([b.hi for b in self._parts.values()])
-        lo_b = np.vstack([b.lo for b in self._obstacles.values()])
-        hi_b = np.vstack([b.hi for b in self._obstacles.values()])
         gap = np.maximum(0.0, np.maximum(lo_b[None] - hi_a[:, None], lo_a[:, None] - hi_b[None]))
         bound = np.sqrt((gap * gap).sum(axis=2)).ravel()
         order = np.argsort(bound, kind="stable")
@@ -258,19 +338,29 @@ class ClearanceScene:
         return best
 
     def _distance(self, a: _Body, ka: int, b: _Body, kb: int) -> float:
-        d = max(0.0, float(fcl.distance(a.objects[ka], b.objects[kb], self._request, fcl.DistanceResult())))
+        d = max(0.0, float(fcl.distance(a.fcl_object(ka), b.fcl_object(kb), self._request, fcl.DistanceResult())))
         pa, pb = a.primitives[ka], b.primitives[kb]
         if d > 0.0 and pa.kind == "box" and pb.kind == "box":
             # fcl's GJK stops early when an edge or a face lies parallel to a face (a yawed box
             # above the cart), overestimating; corner-to-box distances are exact there, and every
             # value is attained by two points of the bodies, so the least is the closest to truth.
-            d = min(d, _corners_to_box(pa, *a.frames[ka], pb, *b.frames[kb]),
-                    _corners_to_box(pb, *b.frames[kb], pa, *a.frames[ka]))
+            d = min(d, _corners_to_box(pa, *a.frame(ka), pb, *b.frame(kb)),
+                    _corners_to_box(pb, *b.frame(kb), pa, *a.frame(ka)))
         return d
+
+
+def _matrices(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) in (x, y, z, w) order: `quat_to_matrix`, batched."""
+    x, y, z, w = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=1)
 
 
 def _corners_to_box(a: Primitive, ta: np.ndarray, Ra: np.ndarray, b: Primitive, tb: np.ndarray, Rb: np.ndarray) -> float:
     """Least distance from a corner of box `a` to box `b` (exact point-box distance in b's frame)."""
     local = (a._corners @ Ra.T + (ta - tb)) @ Rb
     gap = np.maximum(np.abs(local) - b._half, 0.0)
-    return float(np.sqrt(np.min((gap * gap).sum(axis=1))))
+    return float(np.sqrt((gap * gap).sum(axis=1).min()))

@@ -10,6 +10,7 @@ sampled by thinning (Lewis and Shedler).
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 
 from .instance import (
@@ -90,6 +91,20 @@ def arrival_times(rng: np.random.Generator, n: int, rate_per_min: float, amplitu
     return times
 
 
+def serving_bounds(carts: list[Cart], variant: str, times: list[float], travel: float, perception: float,
+                   object_time: float) -> tuple[float, float]:
+    """(time limit, dwell time) that a controller taking `object_time` s per object needs: carts served
+    one after the other, each from when it is at the station (its travel after its appearance or the
+    previous cart's done, whichever is later) until its last object is in its bin."""
+    end, longest = 0.0, 0.0
+    for k, cart in enumerate(carts):
+        serve = perception + object_time * len(cart.objects)
+        appears = times[k] if variant == "rate" else end
+        end = max(appears, end) + travel + serve
+        longest = max(longest, serve)
+    return end, longest
+
+
 def draw_instance(conf: TrialsConfig, seed: int) -> ProblemInstance:
     rng = np.random.default_rng(seed)
     rows, cols = _integer(rng, conf.rows_bounds), _integer(rng, conf.cols_bounds)
@@ -103,7 +118,7 @@ def draw_instance(conf: TrialsConfig, seed: int) -> ProblemInstance:
     variant = conf.arrival_variants[int(rng.integers(len(conf.arrival_variants)))]
     times = (arrival_times(rng, len(carts), _uniform(rng, conf.rate_bounds), _uniform(rng, conf.rate_amplitude_bounds),
                            _uniform(rng, conf.rate_period_bounds)) if variant == "rate" else [])
-    return ProblemInstance(
+    inst = ProblemInstance(
         period=conf.period,
         time_limit=round(_uniform(rng, conf.time_limit_bounds), 3),
         clearance=round(_uniform(rng, conf.clearance_bounds), 4),
@@ -122,3 +137,11 @@ def draw_instance(conf: TrialsConfig, seed: int) -> ProblemInstance:
         partner=Partner(strategy=conf.partner_strategies[int(rng.integers(len(conf.partner_strategies)))],
                         max_occupation=round(_uniform(rng, conf.partner_max_occupation_bounds), 3)),
     )
+    if conf.object_time == 0:
+        return inst
+    # no trial that no controller could finish (docs/cart_clearing.md, "Time limits")
+    a = inst.arrival
+    need, stay = serving_bounds(carts, variant, times, a.travel_time, inst.perception.delay, conf.object_time)
+    return msgspec.structs.replace(
+        inst, time_limit=min(3600.0, max(inst.time_limit, round(need, 3))),
+        arrival=a if a.dwell_time is None else msgspec.structs.replace(a, dwell_time=max(a.dwell_time, round(stay, 3))))

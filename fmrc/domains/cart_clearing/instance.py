@@ -260,6 +260,9 @@ class TrialsConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         min_length=1, description="drawn uniformly per trial")] = \
         msgspec.field(default_factory=lambda: ["none"])
     partner_max_occupation_bounds: _bound(float, "partner's longest stay (s) on a cell", gt=0, le=60) = (2.0, 5.0)
+    object_time: Annotated[float, Meta(ge=0, le=60, description=(
+        "s allowed per object: the drawn time limit and dwell time are raised to what a controller "
+        "taking this long per object needs to serve every cart (docs/cart_clearing.md); 0: as drawn"))] = 5.0
 
     def __post_init__(self) -> None:
         for f in msgspec.structs.fields(self):

@@ -89,7 +89,7 @@ class MonitorCore:
     infractions: list[ClearanceInfraction] = field(default_factory=list)
     label_log: list[list[Any]] = field(default_factory=list)
     _pairs: dict[tuple[str, str], str] = field(default_factory=dict)
-    _objects: dict[str, tuple[tuple[tuple[int, int], ...], float]] = field(default_factory=dict)
+    _objects: dict[str, SceneObject] = field(default_factory=dict)  # as last synchronised
     _columns: frozenset = frozenset()
     _held: str = ""
     _cart: str = ""
@@ -182,12 +182,14 @@ class MonitorCore:
             self.scene.remove_obstacle(f"object:{oid}")
             del self._objects[oid]
         for oid, o in on_cart.items():
-            shape = (tuple(map(tuple, o.cells)), o.height)
-            if self._objects.get(oid) != shape:
+            last = self._objects.get(oid)
+            if last == o:
+                continue  # the same message fields: nothing moved (most objects, most steps)
+            if last is None or last.cells != o.cells or last.height != o.height:
                 self.scene.set_obstacle(f"object:{oid}", object_boxes(o.cells, o.height, s), pose_of(o.pose))
-                self._objects[oid] = shape
             else:
                 self.scene.move_obstacle(f"object:{oid}", pose_of(o.pose))
+            self._objects[oid] = o
         held = state.held
         if held != self._held:
             if self._held:
