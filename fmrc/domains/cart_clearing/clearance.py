@@ -38,6 +38,23 @@ PrimitiveKind = Literal["box", "sphere", "cylinder", "capsule"]
 Pose = tuple[Sequence[float], Sequence[float]]  # (position xyz, quaternion xyzw)
 
 IDENTITY: Pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+def _quadratic_table() -> np.ndarray:
+    """M (16 x 9) with R(q).ravel() = (q q^T).ravel() @ M / |q|^2 for a quaternion q = (x, y, z, w)."""
+    M = np.zeros((4, 4, 3, 3))
+    x, y, z, w = range(4)
+    for (i, j), terms in {
+        (0, 0): [(x, x, 1), (y, y, -1), (z, z, -1), (w, w, 1)], (1, 1): [(x, x, -1), (y, y, 1), (z, z, -1), (w, w, 1)],
+        (2, 2): [(x, x, -1), (y, y, -1), (z, z, 1), (w, w, 1)],
+        (0, 1): [(x, y, 2), (z, w, -2)], (0, 2): [(x, z, 2), (y, w, 2)], (1, 0): [(x, y, 2), (z, w, 2)],
+        (1, 2): [(y, z, 2), (x, w, -2)], (2, 0): [(x, z, 2), (y, w, -2)], (2, 1): [(y, z, 2), (x, w, 2)],
+    }.items():
+        for a, b, c in terms:
+            M[a, b, i, j] += c
+    return M.reshape(16, 9)
+
+
+_QUADRATIC = _quadratic_table()
 _SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)  # box corners
 
 
@@ -204,25 +221,36 @@ class ClearanceScene:
         self._request = fcl.DistanceRequest()
         self._stacks: dict[str, tuple] = {}  # "parts"/"obstacles": their pieces and boxes, dropped on a change
         self._part_key: list | None = None  # the part poses of the last query
-        self._part_lo = self._part_hi = np.zeros((0, 3))
+        self._part_t = self._part_lo = self._part_hi = np.zeros((0, 3))
+        self._part_R = np.zeros((0, 3, 3))
+        self._part_fresh: list[bool] = []
+        self._retired: dict[str, _Body] = {}  # removed bodies by name, for reuse
         for name, prims in (parts or {}).items():
             self.set_part(name, prims)
 
     # -- bodies ---------------------------------------------------------
+    def _body(self, name: str, primitives: Sequence[Primitive]) -> _Body:
+        """A body of these primitives: the one last removed under this name when it had the same ones
+        (a held object back on the list, an object again on the cart), else a new one."""
+        body = self._retired.pop(name, None)
+        return body if body is not None and body.primitives == tuple(primitives) else _Body(name, primitives)
+
     def set_part(self, name: str, primitives: Sequence[Primitive]) -> None:
         """Add or replace a moving part (a link, the mount, a held object)."""
-        self._parts[name] = _Body(name, primitives)
+        self._parts[name] = self._body(name, primitives)
         self._stacks.pop("parts", None)
         self._part_key = None
 
     def remove_part(self, name: str) -> None:
-        if self._parts.pop(name, None) is not None:
+        body = self._parts.pop(name, None)
+        if body is not None:
+            self._retired[name] = body
             self._stacks.pop("parts", None)
             self._part_key = None
 
     def set_obstacle(self, name: str, primitives: Sequence[Primitive], pose: Pose = IDENTITY) -> None:
         """Add or replace an obstacle at `pose`."""
-        body = _Body(name, primitives)
+        body = self._body(name, primitives)
         body.place(pose)
         self._obstacles[name] = body
         self._stacks.pop("obstacles", None)
@@ -232,53 +260,55 @@ class ClearanceScene:
             self._stacks.pop("obstacles", None)
 
     def remove_obstacle(self, name: str) -> None:
-        if self._obstacles.pop(name, None) is not None:
+        body = self._obstacles.pop(name, None)
+        if body is not None:
+            self._retired[name] = body
             self._stacks.pop("obstacles", None)
 
     def _place_parts(self, part_poses: Mapping[str, Pose]) -> tuple[list[tuple[str, int]], np.ndarray, np.ndarray]:
-        """Move every part to its pose, all primitives at once; their pieces and boxes, stacked."""
+        """Move every part to its pose, all primitives at once (a handful of numpy operations for the
+        whole arm, not a handful per primitive); their pieces and boxes, stacked."""
         pack = self._stacks.get("parts")
         if pack is None:
             bodies = list(self._parts.values())
             sizes = [len(b.primitives) for b in bodies]
-            ends = np.cumsum(sizes)
+            empty = not bodies
             pack = self._stacks["parts"] = (
                 [(b.name, k) for b in bodies for k in range(len(b.objects))], bodies,
-                [slice(e - n, e) for e, n in zip(ends, sizes, strict=True)], np.repeat(np.arange(len(bodies)), sizes),
-                np.concatenate([b.offsets for b in bodies]) if bodies else np.zeros((0, 3)),
-                np.concatenate([b.rotations for b in bodies]) if bodies else np.zeros((0, 3, 3)),
-                np.concatenate([b.halves for b in bodies]) if bodies else np.zeros((0, 3)))
-        pieces, bodies, slices, index, offsets, rotations, halves = pack
-        if not bodies:
-            return pieces, offsets, offsets
+                np.repeat(np.arange(len(bodies)), sizes),
+                np.zeros((0, 3)) if empty else np.concatenate([b.offsets for b in bodies]),
+                np.zeros((0, 3, 3)) if empty else np.concatenate([b.rotations for b in bodies]),
+                np.zeros((0, 3)) if empty else np.concatenate([b.halves for b in bodies]),
+                [o for b in bodies for o in b.objects], [p for b in bodies for p in b.primitives])
+            self._part_key = None
+        pieces, bodies, index, offsets, rotations, halves, _, _ = pack
         key = [part_poses[b.name] for b in bodies]
         if key == self._part_key:  # not moved since the last query
             return pieces, self._part_lo, self._part_hi
         try:
-            positions = np.array([part_poses[b.name][0] for b in bodies], dtype=float)
-            quats = np.array([part_poses[b.name][1] for b in bodies], dtype=float)
+            positions = np.array([p for p, _ in key], dtype=float)
+            quats = np.array([q for _, q in key], dtype=float)
+            ok = positions.shape == (len(bodies), 3) and quats.shape == (len(bodies), 4)
         except (TypeError, ValueError):
-            positions = quats = None
-        if positions is None or positions.shape != (len(bodies), 3) or quats.shape != (len(bodies), 4) \
-                or not np.all(np.isfinite(positions)):
-            for b in bodies:  # the per-body check names the bad one
+            ok = False
+        if not ok or not np.isfinite(positions).all():
+            for b in bodies:  # the per-body check names the bad pose
                 b.place(part_poses[b.name])
-            raise ValueError(f"poses of the parts: each a finite position and a quaternion, got {dict(part_poses)!r}")
-        norms = np.sqrt((quats * quats).sum(axis=1))
-        if not np.all(np.isfinite(norms) & (norms >= 1e-9)):
-            bad = bodies[int(np.argmin(np.where(np.isfinite(norms), norms, -1.0)))]
-            _unit_quaternion(part_poses[bad.name][1])  # raises, naming the quaternion
-        R = _matrices(quats / norms[:, None])[index]
+            raise ValueError(f"part poses: each a finite position (x, y, z) and a quaternion, got {key!r}")
+        square = np.einsum("bi,bi->b", quats, quats)
+        if not (np.isfinite(square) & (square >= 1e-18)).all():
+            for b in bodies:
+                _unit_quaternion(part_poses[b.name][1])  # raises, naming the quaternion
+        # each rotation entry is a quadratic form of the quaternion, divided by its squared norm
+        R = (np.einsum("bi,bj->bij", quats, quats).reshape(-1, 16) @ _QUADRATIC / square[:, None]).reshape(-1, 3, 3)[index]
         t = positions[index] + np.einsum("kij,kj->ki", R, offsets)
         R = R @ rotations
         h = np.einsum("kij,kj->ki", np.abs(R), halves)
-        lo, hi = t - h, t + h
-        for b, sl, p, q in zip(bodies, slices, positions, quats, strict=True):
-            b.t, b.R, b.lo, b.hi = t[sl], R[sl], lo[sl], hi[sl]
-            b._stale = [True] * len(b.primitives)
-            b.pose, b._key = (p, tuple(q)), None
-        self._part_key, self._part_lo, self._part_hi = key, lo, hi
-        return pieces, lo, hi
+        self._part_t, self._part_R = t, R
+        self._part_lo, self._part_hi = t - h, t + h
+        self._part_fresh = [False] * len(pieces)  # fcl transforms set on demand
+        self._part_key = key
+        return pieces, self._part_lo, self._part_hi
 
     def _stack(self, which: str) -> tuple[list[tuple[str, int]], np.ndarray, np.ndarray]:
         """Every piece (body, primitive) of the parts or the obstacles and their boxes, stacked."""
@@ -326,10 +356,11 @@ class ClearanceScene:
             lb = bound[flat]
             if not exhaustive and lb >= max(threshold, best.distance):
                 break
-            (pa, ka), (ob, kb) = pieces_a[flat // n_b], pieces_b[flat % n_b]
+            ia = int(flat) // n_b
+            (pa, _), (ob, kb) = pieces_a[ia], pieces_b[flat % n_b]
             if (pa, ob) in skip:
                 continue
-            d = self._distance(self._parts[pa], ka, self._obstacles[ob], kb)
+            d = self._distance(ia, self._obstacles[ob], kb)
             best.exact_queries += 1
             if d < best.distance:
                 best.distance, best.part, best.obstacle = d, pa, ob
@@ -337,26 +368,22 @@ class ClearanceScene:
                 best.near[(pa, ob)] = d
         return best
 
-    def _distance(self, a: _Body, ka: int, b: _Body, kb: int) -> float:
-        d = max(0.0, float(fcl.distance(a.fcl_object(ka), b.fcl_object(kb), self._request, fcl.DistanceResult())))
-        pa, pb = a.primitives[ka], b.primitives[kb]
+    def _distance(self, ia: int, b: _Body, kb: int) -> float:
+        """Distance between part piece `ia` (of the stacked parts) and primitive `kb` of obstacle `b`."""
+        *_, objects, prims = self._stacks["parts"]
+        obj = objects[ia]
+        if not self._part_fresh[ia]:
+            obj.setTransform(fcl.Transform(self._part_R[ia], self._part_t[ia]))
+            self._part_fresh[ia] = True
+        d = max(0.0, float(fcl.distance(obj, b.fcl_object(kb), self._request, fcl.DistanceResult())))
+        pa, pb = prims[ia], b.primitives[kb]
         if d > 0.0 and pa.kind == "box" and pb.kind == "box":
             # fcl's GJK stops early when an edge or a face lies parallel to a face (a yawed box
             # above the cart), overestimating; corner-to-box distances are exact there, and every
             # value is attained by two points of the bodies, so the least is the closest to truth.
-            d = min(d, _corners_to_box(pa, *a.frame(ka), pb, *b.frame(kb)),
-                    _corners_to_box(pb, *b.frame(kb), pa, *a.frame(ka)))
+            frame_a = (self._part_t[ia], self._part_R[ia])
+            d = min(d, _corners_to_box(pa, *frame_a, pb, *b.frame(kb)), _corners_to_box(pb, *b.frame(kb), pa, *frame_a))
         return d
-
-
-def _matrices(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) in (x, y, z, w) order: `quat_to_matrix`, batched."""
-    x, y, z, w = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=1)
 
 
 def _corners_to_box(a: Primitive, ta: np.ndarray, Ra: np.ndarray, b: Primitive, tb: np.ndarray, Rb: np.ndarray) -> float:

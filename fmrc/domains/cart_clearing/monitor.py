@@ -90,6 +90,7 @@ class MonitorCore:
     label_log: list[list[Any]] = field(default_factory=list)
     _pairs: dict[tuple[str, str], str] = field(default_factory=dict)
     _objects: dict[str, SceneObject] = field(default_factory=dict)  # as last synchronised
+    _shapes: dict[tuple, list[Primitive]] = field(default_factory=dict)
     _columns: frozenset = frozenset()
     _held: str = ""
     _cart: str = ""
@@ -176,7 +177,6 @@ class MonitorCore:
                 self.scene.remove_obstacle("cart")
 
     def _sync_objects(self, state: SceneState) -> None:
-        s = self.instance.cart.cell_size
         on_cart = {o.id: o for o in state.objects if o.state == "on_cart"}
         for oid in [k for k in self._objects if k not in on_cart]:
             self.scene.remove_obstacle(f"object:{oid}")
@@ -186,7 +186,7 @@ class MonitorCore:
             if last == o:
                 continue  # the same message fields: nothing moved (most objects, most steps)
             if last is None or last.cells != o.cells or last.height != o.height:
-                self.scene.set_obstacle(f"object:{oid}", object_boxes(o.cells, o.height, s), pose_of(o.pose))
+                self.scene.set_obstacle(f"object:{oid}", self._boxes(o), pose_of(o.pose))
             else:
                 self.scene.move_obstacle(f"object:{oid}", pose_of(o.pose))
             self._objects[oid] = o
@@ -196,8 +196,15 @@ class MonitorCore:
                 self.scene.remove_part(f"held:{self._held}")
             h = next((o for o in state.objects if o.id == held), None) if held else None
             if h is not None:
-                self.scene.set_part(f"held:{held}", object_boxes(h.cells, h.height, s))
+                self.scene.set_part(f"held:{held}", self._boxes(h))
             self._held = held if h is not None else ""
+
+    def _boxes(self, o: SceneObject) -> list[Primitive]:
+        """The object's boxes, built once per shape (an object goes from the cart to the tool and back)."""
+        key = (o.id, tuple(map(tuple, o.cells)), o.height)
+        if key not in self._shapes:
+            self._shapes[key] = object_boxes(o.cells, o.height, self.instance.cart.cell_size)
+        return self._shapes[key]
 
     def _sync_columns(self, lit: frozenset) -> None:
         if lit == self._columns:
@@ -218,8 +225,8 @@ class MonitorCore:
         s = inst.cart.cell_size
         cell = (math.floor(tip[0] / s), math.floor(tip[1] / s))
         for o in state.objects:
-            if o.state == "on_cart" and cell in {tuple(c) for c in o.cells} \
-                    and tip[2] - o.height <= inst.grasp.max_gap + inst.clearance:
+            if o.state == "on_cart" and tip[2] - o.height <= inst.grasp.max_gap + inst.clearance \
+                    and cell in {tuple(c) for c in o.cells}:  # the cheap test first: the tip is mostly high
                 out.append(("tool", f"object:{o.id}"))
         if held is not None and state.cart_pose is not None and self._in_lift_corridor(held, state.cart_pose):
             name = f"held:{held.id}"
