@@ -72,6 +72,7 @@ HOLD_LIMIT = 10  # steps held still before a plan is given up and made again
 NOISE_MARGIN = 0.006  # m added to perceived heights (perception noise)
 RETRY_STEPS = 4  # steps between two decisions that found nothing to do
 GRASP_GAP = 0.006  # m below the top of the grasp region the tip aims at (perception noise on heights)
+BLOCKED_STEPS = 100  # steps an object whose way was blocked (an adversarial partner) comes after the others
 PULL_IN = 0.1  # m toward the base a held object is brought when no move to its bin is clear
 
 
@@ -120,6 +121,7 @@ class Planner:
         self.held_steps = 0
         self.region_misses = 0
         self.skipped: set[str] = set()
+        self.blocked_at: dict[str, int] = {}  # step at which the way to an object was last found blocked
         self.grasps = 0
         self._park: np.ndarray | None = None
         self._idle_until = 0  # step before which a fruitless decision is not made again
@@ -233,8 +235,7 @@ class Planner:
         if self._park is None:
             g, s = self.inst.cart, self.inst.cart.cell_size
             spot = cart_to_world(g, np.array([-0.08, g.cols * s / 2, 0.0]))
-            spot[2] = self.travel_z() + 0.05
-            self._park = self._ik(spot, q)
+            self._park, _ = self.highest(spot, self.travel_z() + 0.05, self.travel_z() - 0.1, q)
         return self._park
 
     def _ik(self, point: np.ndarray, rest: np.ndarray) -> np.ndarray | None:
@@ -243,6 +244,16 @@ class Planner:
             if q is not None:
                 return np.array(q)
         return None
+
+    def highest(self, point: np.ndarray, high: float, low: float, rest: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """IK of the tip over `point` (x, y) at `high`, or if the arm does not reach that (near the
+        base, the tool pointing down), at the highest height down to `low` it reaches; (q, height)."""
+        z = high
+        while True:
+            q = self._ik(np.array([point[0], point[1], z]), rest)
+            if q is not None or z <= low:
+                return q, z
+            z = max(low, z - 0.02)
 
     def vertical(self, q: np.ndarray, start: np.ndarray, end_z: float, partial: bool = False) -> list[np.ndarray] | None:
         """IK waypoints moving the tip vertically from `start` (x, y) to height `end_z` (`partial`: as far
@@ -292,6 +303,8 @@ class Planner:
                 self.held_steps += 1
                 if self.held_steps > HOLD_LIMIT:  # blocked (the partner): plan again from here
                     log.info("blocked at stage %s; planning again", self.stage)
+                    if self.target is not None and not self.held:
+                        self.blocked_at[self.target.id] = self.steps  # try the others of its level first
                     self.plan, self.after, self.held_steps = [], None, 0
                     self.stage = "lifted" if self.held else "idle"
         return cmd, service
@@ -336,15 +349,17 @@ class Planner:
         level = min(o.priority for o in todo)
         blocked = self.blocked_cells(at)
         here = self.tip(q)
+        recent = self.steps - BLOCKED_STEPS
         candidates = sorted((o for o in todo if o.priority == level and not set(o.cells) & blocked),
-                            key=lambda o: float(np.linalg.norm(self.grasp_point(o)[:2] - here[:2])))
+                            key=lambda o: (self.blocked_at.get(o.id, -BLOCKED_STEPS) > recent,
+                                           float(np.linalg.norm(self.grasp_point(o)[:2] - here[:2]))))
         hover = None
         for o in candidates:
             point = self.grasp_point(o)
-            top = np.array([point[0], point[1], self.travel_z()])
-            above = self._ik(top, q)
+            above, z = self.highest(point, self.travel_z(), point[2] + DESCENT_STEP, q)
             if above is None:
                 continue
+            top = np.array([point[0], point[1], z])
             down = self.vertical(above, top, point[2])
             if down is None:
                 self.skipped.add(o.id)
