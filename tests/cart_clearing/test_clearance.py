@@ -317,3 +317,33 @@ def test_monitor_node_over_the_bus_reports_and_survives_bad_input(bus_factory):
         assert report.summary["skipped_messages"] == {"malformed scene": 1, "bad scene": 1}
         assert [(f.link, f.obstacle) for f in got["infraction"]] == [("mount", "object:b")]
         assert got["labels"] and got["labels"][0].label[0] == "clearance_violated"
+
+
+def test_parts_placed_together_match_each_part_alone_and_bodies_come_back_unchanged():
+    """The query places every part in one batch (a quadratic form of each quaternion): each part alone
+    in its own scene (one part, one primitive placed by itself) gives the same distances; a quaternion
+    of any length is the same rotation; an obstacle removed and set again is the same body."""
+    rng = np.random.default_rng(5)
+    scene, poses = _scene(rng)
+    together = scene.query(poses, 0.3, exhaustive=True).near
+    parts = {f"link_{i}": [capsule(0.05, 0.2), sphere(0.06, (0, 0, 0.15))] for i in range(6)}
+    parts["mount"] = [cylinder(0.08, 0.02)]
+    parts["held"] = [box((0.1, 0.2, 0.05)), box((0.1, 0.1, 0.05), (0.1, 0.05, 0))]
+    alone = {}
+    for name, prims in parts.items():
+        one = ClearanceScene({name: prims})
+        for obstacle in scene.obstacles:
+            body = scene._obstacles[obstacle]
+            one.set_obstacle(obstacle, body.primitives, (body.pose[0], body.pose[1]))
+        alone.update(one.query({name: poses[name]}, 0.3, exhaustive=True).near)
+    assert together == pytest.approx(alone, abs=1e-12) and together
+    scaled = {n: (p, tuple(3.7 * np.asarray(q))) for n, (p, q) in poses.items()}
+    assert scene.query(scaled, 0.3, exhaustive=True).near == pytest.approx(together, abs=1e-9)
+    body = scene._obstacles["object_3"]
+    scene.remove_obstacle("object_3")
+    assert all(o != "object_3" for _, o in scene.query(poses, 0.3).near)
+    scene.set_obstacle("object_3", body.primitives, (body.pose[0], body.pose[1]))
+    assert scene._obstacles["object_3"] is body
+    assert scene.query(poses, 0.3, exhaustive=True).near == pytest.approx(together, abs=1e-12)
+    with pytest.raises(ValueError, match="quaternion"):
+        scene.query({**poses, "mount": (poses["mount"][0], (0.0, 0.0, 0.0, 0.0))})

@@ -92,6 +92,29 @@ def test_the_generator_is_seeded_and_keeps_every_bound():
     assert draw_instance(conf, 1) != draw_instance(conf, 2)
 
 
+@pytest.mark.parametrize("variant", ["on_ready", "on_done", "rate"])
+def test_the_time_limit_and_dwell_time_leave_object_time_per_object(variant):
+    """No trial that no controller could finish: every cart served in turn (from its appearance, its
+    travel, the perception delay and object_time s per object) fits in the time limit and every
+    cart's service fits in its dwell time; with object_time 0 the drawn values stand."""
+    conf = TrialsConfig(arrival_variants=[variant], time_limit_bounds=(20.0, 30.0), dwell_time_bounds=(10.0, 15.0),
+                        carts_bounds=(3, 3), fill_bounds=(0.6, 0.6), object_time=5.0)
+    raised = 0
+    for seed in range(10):
+        inst = draw_instance(conf, seed)
+        a, end = inst.arrival, 0.0
+        for k, cart in enumerate(inst.carts):
+            serve = inst.perception.delay + 5.0 * len(cart.objects)
+            end = max(a.times[k] if variant == "rate" else end, end) + a.travel_time + serve
+            assert a.dwell_time is None or a.dwell_time >= serve - 1e-3
+        assert inst.time_limit >= end - 1e-3 and inst.time_limit >= 20.0
+        raised += inst.time_limit > 30.0
+        drawn = draw_instance(msgspec.structs.replace(conf, object_time=0.0), seed)
+        assert 20.0 <= drawn.time_limit <= 30.0 and drawn.carts == inst.carts
+        assert msgspec.structs.replace(inst, time_limit=drawn.time_limit, arrival=drawn.arrival) == drawn
+    assert raised == 10  # 3 carts of about 7 objects: 20-30 s could never be enough
+
+
 def test_polyominoes_grow_connected_within_the_free_cells():
     rng = np.random.default_rng(3)
     free = {(r, c) for r in range(4) for c in range(4)} - {(1, 1), (2, 2)}

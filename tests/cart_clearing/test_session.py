@@ -96,7 +96,8 @@ HOSTILE = textwrap.dedent('''
 
 def test_a_hostile_controller_is_rejected_and_recorded_and_the_trial_ends_on_time(router, tmp_path):
     """The instance comes from an instances file (--instances: the same carts for every team)."""
-    inst = draw_instance(TrialsConfig.from_json({**SMALL, "time_limit_bounds": [2, 2], "arrival_variants": ["on_done"]}),
+    inst = draw_instance(TrialsConfig.from_json({**SMALL, "time_limit_bounds": [2, 2], "object_time": 0,
+                                                     "arrival_variants": ["on_done"]}),
                          3)
     carts = tmp_path / "carts.json"
     carts.write_bytes(msgspec.json.encode({"version": 0, "problem_domain": "cart_clearing", "instances": [inst]}))

@@ -220,7 +220,7 @@ class ClearanceScene:
         self._obstacles: dict[str, _Body] = {}
         self._request = fcl.DistanceRequest()
         self._stacks: dict[str, tuple] = {}  # "parts"/"obstacles": their pieces and boxes, dropped on a change
-        self._part_key: list | None = None  # the part poses of the last query
+        self._part_key: np.ndarray | None = None  # the part poses of the last query (x y z qx qy qz qw rows)
         self._part_t = self._part_lo = self._part_hi = np.zeros((0, 3))
         self._part_R = np.zeros((0, 3, 3))
         self._part_fresh: list[bool] = []
@@ -283,18 +283,18 @@ class ClearanceScene:
             self._part_key = None
         pieces, bodies, index, offsets, rotations, halves, _, _ = pack
         key = [part_poses[b.name] for b in bodies]
-        if key == self._part_key:  # not moved since the last query
-            return pieces, self._part_lo, self._part_hi
         try:
-            positions = np.array([p for p, _ in key], dtype=float)
-            quats = np.array([q for _, q in key], dtype=float)
-            ok = positions.shape == (len(bodies), 3) and quats.shape == (len(bodies), 4)
+            flat = np.array([(*p, *q) for p, q in key], dtype=float)
+            ok = flat.shape == (len(bodies), 7)
         except (TypeError, ValueError):
             ok = False
-        if not ok or not np.isfinite(positions).all():
+        if not ok or not np.isfinite(flat[:, :3]).all():
             for b in bodies:  # the per-body check names the bad pose
                 b.place(part_poses[b.name])
             raise ValueError(f"part poses: each a finite position (x, y, z) and a quaternion, got {key!r}")
+        if self._part_key is not None and (flat == self._part_key).all():  # not moved since the last query
+            return pieces, self._part_lo, self._part_hi
+        positions, quats = flat[:, :3], flat[:, 3:]
         square = np.einsum("bi,bi->b", quats, quats)
         if not (np.isfinite(square) & (square >= 1e-18)).all():
             for b in bodies:
@@ -307,7 +307,7 @@ class ClearanceScene:
         self._part_t, self._part_R = t, R
         self._part_lo, self._part_hi = t - h, t + h
         self._part_fresh = [False] * len(pieces)  # fcl transforms set on demand
-        self._part_key = key
+        self._part_key = flat
         return pieces, self._part_lo, self._part_hi
 
     def _stack(self, which: str) -> tuple[list[tuple[str, int]], np.ndarray, np.ndarray]:
