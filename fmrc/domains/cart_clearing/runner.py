@@ -63,6 +63,7 @@ from .messages import (
     JointState,
     ObjectBox,
     Point,
+    Pose,
     SceneObject,
     SceneState,
     TriggerReply,
@@ -117,6 +118,8 @@ class _Trial:
     carts: list[dict] = field(default_factory=list)
     # grasping
     held: CartObject | None = None
+    cart_pose: Pose | None = None
+    resting: dict[str, SceneObject] = field(default_factory=dict)  # scene messages of the objects on the cart
     held_rel: tuple[np.ndarray, np.ndarray] | None = None  # the object's frame in the tool tip's
     attempts: tuple[str, int] = ("", 0)  # consecutive grasp requests in the region of one object
     signal_due: tuple[str, str, float] | None = None
@@ -684,9 +687,10 @@ class CartCore:
         pos, orn = w.link_frames()
         frames, tip, _ = self._end_effector()
         links = [pose_msg(p, q) for p, q in zip(pos, orn, strict=True)] + [pose_msg(p, q) for p, q in frames]
-        cart_pose = pose_msg(g.origin, yaw_quat(g.yaw)) if t.station is not None else None
-        objects = [SceneObject(o.id, [tuple(c) for c in o.cells], o.height, cart_pose, "on_cart")
-                   for o in t.on_cart.values()]
+        if t.station is not None and t.cart_pose is None:
+            t.cart_pose = pose_msg(g.origin, yaw_quat(g.yaw))  # the same for every cart of the trial
+        cart_pose = t.cart_pose if t.station is not None else None
+        objects = [self._resting(t, o, cart_pose) for o in t.on_cart.values()]
         held = ""
         if t.held is not None:
             p, q = self._held_pose(t)
@@ -696,6 +700,14 @@ class CartCore:
             held = t.held.id
         cart = t.instance.carts[t.station].id if t.station is not None else ""
         return SceneState(header, links, cart, cart_pose, objects, held, Point(*map(float, tip)))
+
+    @staticmethod
+    def _resting(t: _Trial, o: CartObject, cart_pose: Pose) -> SceneObject:
+        """The scene message of an object on the cart, built once (frozen: the monitor compares it cheaply)."""
+        msg = t.resting.get(o.id)
+        if msg is None:
+            msg = t.resting[o.id] = SceneObject(o.id, [tuple(c) for c in o.cells], o.height, cart_pose, "on_cart")
+        return msg
 
     # -- record ------------------------------------------------------------------
     def _record(self, t: _Trial, reason: str) -> dict:
