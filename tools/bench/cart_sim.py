@@ -139,7 +139,7 @@ def session(n_objects: int, seconds: float) -> dict:
             "rows_bounds": [5, 5], "cols_bounds": [4, 4], "fill_bounds": [n_objects / 20, n_objects / 20],
             "object_cells_bounds": [1, 1], "time_limit_bounds": [seconds, seconds], "arrival_variants": ["on_done"],
             "travel_time_bounds": [0.0, 0.0], "perception_delay_bounds": [0.0, 0.0],
-            "bin_signal_delay_bounds": [0.1, 0.1]}
+            "bin_signal_delay_bounds": [0.1, 0.1], "object_time": 0}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "conf.json"
         path.write_text(json.dumps(conf))

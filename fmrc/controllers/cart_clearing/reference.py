@@ -12,13 +12,17 @@ together to 90 % of its velocity limit) is sampled every `SAMPLE_RAD` rad and ac
 `PLAN_MARGIN` beyond the clearance; before each step the commanded state itself is checked with
 `STEP_MARGIN`, and the arm holds still instead when it fails (a partner that reached in).
 
-Motions: a travel height above the partner's columns and every object; vertical descents and
-lifts through IK waypoints every `DESCENT_STEP` m; a parking pose beside the cart's near edge.
+Motions: a travel height above every object (and the partner's columns when there is a partner),
+lower near the base where the arm pointing down does not reach it; vertical descents and lifts
+through IK waypoints every `DESCENT_STEP` m, a lift as high as the arm reaches (then in toward the
+base when no move to the bin is clear); a parking pose beside the cart's near edge.  The grasp
+point: high in the grasp region, where the tool is farthest from the neighbouring objects.
 
 Policy: the lowest priority level first; among its objects the nearest whose cells are not lit
-and whose approach is clear; when none is, it waits at the parking pose (the partner's fairness
-bounds the wait).  It grasps until the grasp succeeds (at most K attempts), lifts, waits for the
-bin signal, carries the object above its bin and releases it.  `done` when the cart is empty;
+and whose approach is clear (one just found blocked, after the others); when none is, it waits
+at the parking pose (the partner's fairness bounds the wait).  It grasps until the grasp
+succeeds (at most K attempts), lifts, waits for the bin signal, carries the object above its bin
+and releases it.  `done` when the cart is empty;
 `ready` whenever the on_ready variant has no cart at or coming to the station.
 
 It uses nothing but the public protocol; one command per joint_states message (lockstep-safe).
