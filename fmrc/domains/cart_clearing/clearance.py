@@ -38,6 +38,23 @@ PrimitiveKind = Literal["box", "sphere", "cylinder", "capsule"]
 Pose = tuple[Sequence[float], Sequence[float]]  # (position xyz, quaternion xyzw)
 
 IDENTITY: Pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+def _quadratic_table() -> np.ndarray:
+    """M (16 x 9) with R(q).ravel() = (q q^T).ravel() @ M / |q|^2 for a quaternion q = (x, y, z, w)."""
+    M = np.zeros((4, 4, 3, 3))
+    x, y, z, w = range(4)
+    for (i, j), terms in {
+        (0, 0): [(x, x, 1), (y, y, -1), (z, z, -1), (w, w, 1)], (1, 1): [(x, x, -1), (y, y, 1), (z, z, -1), (w, w, 1)],
+        (2, 2): [(x, x, -1), (y, y, -1), (z, z, 1), (w, w, 1)],
+        (0, 1): [(x, y, 2), (z, w, -2)], (0, 2): [(x, z, 2), (y, w, 2)], (1, 0): [(x, y, 2), (z, w, 2)],
+        (1, 2): [(y, z, 2), (x, w, -2)], (2, 0): [(x, z, 2), (y, w, -2)], (2, 1): [(y, z, 2), (x, w, 2)],
+    }.items():
+        for a, b, c in terms:
+            M[a, b, i, j] += c
+    return M.reshape(16, 9)
+
+
+_QUADRATIC = _quadratic_table()
 _SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)  # box corners
 
 
@@ -128,7 +145,10 @@ def compose(pose: Pose, local: Pose) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Body:
-    """fcl objects of one body's primitives and their world AABBs at its current pose."""
+    """fcl objects of one body's primitives and their world frames and AABBs at its current pose.
+
+    The frames and boxes are computed for all primitives at once (numpy); an fcl object's
+    transform is set only when a distance query needs it (most pairs are pruned by their boxes)."""
 
     def __init__(self, name: str, primitives: Sequence[Primitive]) -> None:
         if not primitives:
@@ -136,30 +156,47 @@ class _Body:
         self.name = name
         self.primitives = tuple(primitives)
         self.objects = [fcl.CollisionObject(p.geometry(), fcl.Transform()) for p in self.primitives]
+        self.offsets = np.array([p._offset for p in self.primitives])
+        self.rotations = np.array([p._rotation for p in self.primitives])
+        self.halves = np.array([p._half for p in self.primitives])
+        self.t = np.zeros((len(self.primitives), 3))
+        self.R = np.tile(np.eye(3), (len(self.primitives), 1, 1))
         self.lo = np.zeros((len(self.primitives), 3))
         self.hi = np.zeros((len(self.primitives), 3))
-        self.frames: list[tuple[np.ndarray, np.ndarray]] = [(np.zeros(3), np.eye(3))] * len(self.primitives)
+        self._stale = [True] * len(self.primitives)  # fcl transform behind the frame
         self.pose: Pose | None = None
         self._key: tuple | None = None
 
-    def place(self, pose: Pose) -> None:
+    def place(self, pose: Pose) -> bool:
+        """Move the body to `pose`; False when it was there already."""
         key = (tuple(pose[0]), tuple(pose[1]))
         if key == self._key:
-            return  # not moved: fcl transforms and boxes are still right
+            return False  # not moved: frames and boxes are still right
         position = np.array(key[0], dtype=float)
         if position.shape != (3,) or not np.all(np.isfinite(position)):
             raise ValueError(f"pose of {self.name!r}: a position is 3 finite numbers, got {pose[0]!r}")
         q = _unit_quaternion(key[1])
         self.pose = (position, q)
-        R = quat_to_matrix(q)
-        for k, (p, obj) in enumerate(zip(self.primitives, self.objects, strict=True)):
-            t = position + R @ p._offset
-            Rk = R @ p._rotation
-            obj.setTransform(fcl.Transform(Rk, t))
-            self.frames[k] = (t, Rk)
-            h = np.abs(Rk) @ p._half
-            self.lo[k], self.hi[k] = t - h, t + h
+        self._set_frames(position, quat_to_matrix(q))
         self._key = key
+        return True
+
+    def _set_frames(self, position: np.ndarray, R: np.ndarray) -> None:
+        self.t = position + self.offsets @ R.T
+        self.R = R @ self.rotations
+        h = np.einsum("kij,kj->ki", np.abs(self.R), self.halves)
+        self.lo, self.hi = self.t - h, self.t + h
+        self._stale = [True] * len(self.primitives)
+
+    def frame(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.t[k], self.R[k]
+
+    def fcl_object(self, k: int) -> fcl.CollisionObject:
+        obj = self.objects[k]
+        if self._stale[k]:
+            obj.setTransform(fcl.Transform(self.R[k], self.t[k]))
+            self._stale[k] = False
+        return obj
 
 
 @dataclass
@@ -182,28 +219,107 @@ class ClearanceScene:
         self._parts: dict[str, _Body] = {}
         self._obstacles: dict[str, _Body] = {}
         self._request = fcl.DistanceRequest()
+        self._stacks: dict[str, tuple] = {}  # "parts"/"obstacles": their pieces and boxes, dropped on a change
+        self._part_key: np.ndarray | None = None  # the part poses of the last query (x y z qx qy qz qw rows)
+        self._part_t = self._part_lo = self._part_hi = np.zeros((0, 3))
+        self._part_R = np.zeros((0, 3, 3))
+        self._part_fresh: list[bool] = []
+        self._retired: dict[str, _Body] = {}  # removed bodies by name, for reuse
         for name, prims in (parts or {}).items():
             self.set_part(name, prims)
 
     # -- bodies ---------------------------------------------------------
+    def _body(self, name: str, primitives: Sequence[Primitive]) -> _Body:
+        """A body of these primitives: the one last removed under this name when it had the same ones
+        (a held object back on the list, an object again on the cart), else a new one."""
+        body = self._retired.pop(name, None)
+        return body if body is not None and body.primitives == tuple(primitives) else _Body(name, primitives)
+
     def set_part(self, name: str, primitives: Sequence[Primitive]) -> None:
         """Add or replace a moving part (a link, the mount, a held object)."""
-        self._parts[name] = _Body(name, primitives)
+        self._parts[name] = self._body(name, primitives)
+        self._stacks.pop("parts", None)
+        self._part_key = None
 
     def remove_part(self, name: str) -> None:
-        self._parts.pop(name, None)
+        body = self._parts.pop(name, None)
+        if body is not None:
+            self._retired[name] = body
+            self._stacks.pop("parts", None)
+            self._part_key = None
 
     def set_obstacle(self, name: str, primitives: Sequence[Primitive], pose: Pose = IDENTITY) -> None:
         """Add or replace an obstacle at `pose`."""
-        body = _Body(name, primitives)
+        body = self._body(name, primitives)
         body.place(pose)
         self._obstacles[name] = body
+        self._stacks.pop("obstacles", None)
 
     def move_obstacle(self, name: str, pose: Pose) -> None:
-        self._obstacles[name].place(pose)
+        if self._obstacles[name].place(pose):
+            self._stacks.pop("obstacles", None)
 
     def remove_obstacle(self, name: str) -> None:
-        self._obstacles.pop(name, None)
+        body = self._obstacles.pop(name, None)
+        if body is not None:
+            self._retired[name] = body
+            self._stacks.pop("obstacles", None)
+
+    def _place_parts(self, part_poses: Mapping[str, Pose]) -> tuple[list[tuple[str, int]], np.ndarray, np.ndarray]:
+        """Move every part to its pose, all primitives at once (a handful of numpy operations for the
+        whole arm, not a handful per primitive); their pieces and boxes, stacked."""
+        pack = self._stacks.get("parts")
+        if pack is None:
+            bodies = list(self._parts.values())
+            sizes = [len(b.primitives) for b in bodies]
+            empty = not bodies
+            pack = self._stacks["parts"] = (
+                [(b.name, k) for b in bodies for k in range(len(b.objects))], bodies,
+                np.repeat(np.arange(len(bodies)), sizes),
+                np.zeros((0, 3)) if empty else np.concatenate([b.offsets for b in bodies]),
+                np.zeros((0, 3, 3)) if empty else np.concatenate([b.rotations for b in bodies]),
+                np.zeros((0, 3)) if empty else np.concatenate([b.halves for b in bodies]),
+                [o for b in bodies for o in b.objects], [p for b in bodies for p in b.primitives])
+            self._part_key = None
+        pieces, bodies, index, offsets, rotations, halves, _, _ = pack
+        key = [part_poses[b.name] for b in bodies]
+        try:
+            flat = np.array([(*p, *q) for p, q in key], dtype=float)
+            ok = flat.shape == (len(bodies), 7)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok or not np.isfinite(flat[:, :3]).all():
+            for b in bodies:  # the per-body check names the bad pose
+                b.place(part_poses[b.name])
+            raise ValueError(f"part poses: each a finite position (x, y, z) and a quaternion, got {key!r}")
+        if self._part_key is not None and (flat == self._part_key).all():  # not moved since the last query
+            return pieces, self._part_lo, self._part_hi
+        positions, quats = flat[:, :3], flat[:, 3:]
+        square = np.einsum("bi,bi->b", quats, quats)
+        if not (np.isfinite(square) & (square >= 1e-18)).all():
+            for b in bodies:
+                _unit_quaternion(part_poses[b.name][1])  # raises, naming the quaternion
+        # each rotation entry is a quadratic form of the quaternion, divided by its squared norm
+        R = (np.einsum("bi,bj->bij", quats, quats).reshape(-1, 16) @ _QUADRATIC / square[:, None]).reshape(-1, 3, 3)[index]
+        t = positions[index] + np.einsum("kij,kj->ki", R, offsets)
+        R = R @ rotations
+        h = np.einsum("kij,kj->ki", np.abs(R), halves)
+        self._part_t, self._part_R = t, R
+        self._part_lo, self._part_hi = t - h, t + h
+        self._part_fresh = [False] * len(pieces)  # fcl transforms set on demand
+        self._part_key = flat
+        return pieces, self._part_lo, self._part_hi
+
+    def _stack(self, which: str) -> tuple[list[tuple[str, int]], np.ndarray, np.ndarray]:
+        """Every piece (body, primitive) of the parts or the obstacles and their boxes, stacked."""
+        cached = self._stacks.get(which)
+        if cached is None:
+            bodies = (self._parts if which == "parts" else self._obstacles).values()
+            pieces = [(b.name, k) for b in bodies for k in range(len(b.objects))]
+            lo = np.concatenate([b.lo for b in bodies]) if pieces else np.zeros((0, 3))
+            hi = np.concatenate([b.hi for b in bodies]) if pieces else np.zeros((0, 3))
+            cached = self._stacks[which] = (pieces, lo, hi)
+        return cached
 
     @property
     def parts(self) -> list[str]:
@@ -226,18 +342,12 @@ class ClearanceScene:
         missing = set(self._parts) - set(part_poses)
         if missing:
             raise ValueError(f"no pose for the parts {sorted(missing)}")
-        for name, body in self._parts.items():
-            body.place(part_poses[name])
+        pieces_a, lo_a, hi_a = self._place_parts(part_poses)
         skip = set(exempt)
-        pieces_a = [(b.name, k) for b in self._parts.values() for k in range(len(b.objects))]
-        pieces_b = [(b.name, k) for b in self._obstacles.values() for k in range(len(b.objects))]
+        pieces_b, lo_b, hi_b = self._stack("obstacles")
         best = Clearance(math.inf, None, None)
         if not pieces_a or not pieces_b:
             return best
-        lo_a = np.vstack([b.lo for b in self._parts.values()])
-        hi_a = np.vstack([b.hi for b in self._parts.values()])
-        lo_b = np.vstack([b.lo for b in self._obstacles.values()])
-        hi_b = np.vstack([b.hi for b in self._obstacles.values()])
         gap = np.maximum(0.0, np.maximum(lo_b[None] - hi_a[:, None], lo_a[:, None] - hi_b[None]))
         bound = np.sqrt((gap * gap).sum(axis=2)).ravel()
         order = np.argsort(bound, kind="stable")
@@ -246,10 +356,11 @@ class ClearanceScene:
             lb = bound[flat]
             if not exhaustive and lb >= max(threshold, best.distance):
                 break
-            (pa, ka), (ob, kb) = pieces_a[flat // n_b], pieces_b[flat % n_b]
+            ia = int(flat) // n_b
+            (pa, _), (ob, kb) = pieces_a[ia], pieces_b[flat % n_b]
             if (pa, ob) in skip:
                 continue
-            d = self._distance(self._parts[pa], ka, self._obstacles[ob], kb)
+            d = self._distance(ia, self._obstacles[ob], kb)
             best.exact_queries += 1
             if d < best.distance:
                 best.distance, best.part, best.obstacle = d, pa, ob
@@ -257,15 +368,21 @@ class ClearanceScene:
                 best.near[(pa, ob)] = d
         return best
 
-    def _distance(self, a: _Body, ka: int, b: _Body, kb: int) -> float:
-        d = max(0.0, float(fcl.distance(a.objects[ka], b.objects[kb], self._request, fcl.DistanceResult())))
-        pa, pb = a.primitives[ka], b.primitives[kb]
+    def _distance(self, ia: int, b: _Body, kb: int) -> float:
+        """Distance between part piece `ia` (of the stacked parts) and primitive `kb` of obstacle `b`."""
+        *_, objects, prims = self._stacks["parts"]
+        obj = objects[ia]
+        if not self._part_fresh[ia]:
+            obj.setTransform(fcl.Transform(self._part_R[ia], self._part_t[ia]))
+            self._part_fresh[ia] = True
+        d = max(0.0, float(fcl.distance(obj, b.fcl_object(kb), self._request, fcl.DistanceResult())))
+        pa, pb = prims[ia], b.primitives[kb]
         if d > 0.0 and pa.kind == "box" and pb.kind == "box":
             # fcl's GJK stops early when an edge or a face lies parallel to a face (a yawed box
             # above the cart), overestimating; corner-to-box distances are exact there, and every
             # value is attained by two points of the bodies, so the least is the closest to truth.
-            d = min(d, _corners_to_box(pa, *a.frames[ka], pb, *b.frames[kb]),
-                    _corners_to_box(pb, *b.frames[kb], pa, *a.frames[ka]))
+            frame_a = (self._part_t[ia], self._part_R[ia])
+            d = min(d, _corners_to_box(pa, *frame_a, pb, *b.frame(kb)), _corners_to_box(pb, *b.frame(kb), pa, *frame_a))
         return d
 
 
@@ -273,4 +390,4 @@ def _corners_to_box(a: Primitive, ta: np.ndarray, Ra: np.ndarray, b: Primitive, 
     """Least distance from a corner of box `a` to box `b` (exact point-box distance in b's frame)."""
     local = (a._corners @ Ra.T + (ta - tb)) @ Rb
     gap = np.maximum(np.abs(local) - b._half, 0.0)
-    return float(np.sqrt(np.min((gap * gap).sum(axis=1))))
+    return float(np.sqrt((gap * gap).sum(axis=1).min()))
