@@ -72,6 +72,49 @@ def tally(entries: list[dict], counts: Counter, kind: str, entry: dict, payload:
     return counts[kind]
 
 
+class RejectingTrial(Protocol):
+    rejected: list[dict]
+    rejected_counts: Counter
+
+
+def record_rejection(trial: RejectingTrial | None, text: str, reason: str, entry: dict,
+                     payload: bytes | None = None, kind: str | None = None) -> list[Event]:
+    """Count a rejected input (``entry``, its record) in ``trial`` (None: between trials, when no
+    trial is left to record it in) and return the warning that says so (``text``), rate-limited
+    by ``kind`` (default ``rejected:<reason>``)."""
+    kind = f"rejected:{reason}" if kind is None else kind
+    if trial is None:
+        return [Log("warning", text + " [no trial left to record it in]", kind=kind)]
+    tally(trial.rejected, trial.rejected_counts, reason, entry, payload)
+    return [Log("warning", text, kind=kind)]
+
+
+class TrialEnding(Protocol):
+    """A runner core whose organiser may RESTART and RESET its trials."""
+
+    phase: Phase
+    trial: Any
+
+    def _end_trial(self, now_ns: int, reason: str) -> list[Event]: ...
+
+    def _new_trial(self, now_ns: int) -> list[Event]: ...
+
+
+def restart_or_reset(core: TrialEnding, asked: Mode, now_ns: int) -> tuple[bool, list[Event]]:
+    """The organiser's RESTART and RESET, alike in every domain: RESTART ends the trial in play as
+    ``restart`` (its instance is offered again); RESET draws a new instance, ending the trial in
+    play as ``reset`` (before START: the instance on offer is replaced)."""
+    p = core.phase
+    if asked is Mode.RESTART:
+        return (True, core._end_trial(now_ns, "restart")) if p is Phase.RUNNING else (False, [])
+    if p is Phase.FINISHED or core.trial is None:
+        return False, []
+    if p is Phase.READY:
+        core.trial = None
+        return True, [Log("info", "reset: a new instance was drawn")] + core._new_trial(now_ns)
+    return True, core._end_trial(now_ns, "reset")
+
+
 class TrialLike(Protocol):
     controller: str | None  # the sender of the START that began the trial (None: anonymous)
 

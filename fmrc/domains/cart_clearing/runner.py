@@ -48,7 +48,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from ...events import Event, Log, Phase, Publish, TrialDone, tally, timing_stats
+from ...events import Event, Log, Phase, Publish, TrialDone, record_rejection, restart_or_reset, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .generator import draw_instance, trial_seed
@@ -262,26 +262,15 @@ class CartCore:
             t.rows.append(*Time.from_ns(t.start_ns).as_pair(), t.q)
             return True, [Log("info", f"trial {t.number} started by {sender or 'an anonymous controller'}")
                           ] + self._state_events(t)
-        if mode is Mode.RESTART:
-            return (True, self._end_trial(now_ns, "restart")) if p is Phase.RUNNING else (False, [])
-        if p is Phase.FINISHED or t is None:
-            return False, []
-        if p is Phase.READY:
-            return True, [Log("info", "reset: a new instance was drawn")] + self._new_trial(now_ns)
-        return True, self._end_trial(now_ns, "reset")
+        return restart_or_reset(self, mode, now_ns)
 
     # -- inputs ------------------------------------------------------------------
     def reject(self, source: str, now_ns: int, reason: str, detail: str, payload: bytes | None = None,
                sender: str | None = None) -> list[Event]:
         """Record a rejected input of `source` (commands, partner, a service) in the trial."""
-        t = self.trial
-        text = f"{source} input rejected ({reason}): {detail}"
-        if t is None:
-            return [Log("warning", text + " [no trial left to record it in]", kind=f"rejected:{reason}")]
-        tally(t.rejected, t.rejected_counts, reason, {
+        return record_rejection(self.trial, f"{source} input rejected ({reason}): {detail}", reason, {
             "time": Time.from_ns(self._sim_now(now_ns)).as_pair(), "wall_time": Time.from_ns(now_ns).as_pair(),
             "source": source, "reason": reason, "detail": detail, "sender": sender}, payload)
-        return [Log("warning", text, kind=f"rejected:{reason}")]
 
     def _not_playing(self, source: str, now_ns: int, sender: str | None, received_ns: int | None) -> list[Event] | None:
         """The rejection of an input that arrived outside a trial in progress (None: in play)."""

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from ...events import Event, Log, Phase, Publish, TrialDone, tally, timing_stats
+from ...events import Event, Log, Phase, Publish, TrialDone, record_rejection, restart_or_reset, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import step
@@ -282,29 +282,15 @@ class MaestroCore:
             return True, [Log("info", f"trial {t.number} started {(now_ns - t.available_ns) / 1e9:.3f} s "
                                       f"after its instance by {sender or 'an anonymous controller'}")
                           ] + self._state_events(start_ns)
-        if asked is Mode.RESTART:
-            if p is not Phase.RUNNING:
-                return False, []
-            return True, self._end_trial(now_ns, "restart")
-        if p is Phase.FINISHED or t is None:  # RESET
-            return False, []
-        if p is Phase.READY:
-            self.trial = None
-            return True, [Log("info", "reset: a new instance was drawn")] + self._new_trial(now_ns)
-        return True, self._end_trial(now_ns, "reset")
+        return restart_or_reset(self, asked, now_ns)
 
     # -- commands ----------------------------------------------------------------
     def reject(self, car: str, now_ns: int, reason: str, detail: str, payload: bytes | None = None,
                sender: str | None = None) -> list[Event]:
         """Record a rejected command in the trial it arrived in (the next one between trials)."""
-        t = self.trial
-        text = f"command of {car} rejected ({reason}): {detail}"
-        if t is None:
-            return [Log("warning", text + " [no trial left to record it in]", kind=f"rejected:{reason}")]
-        tally(t.rejected, t.rejected_counts, reason, {
+        return record_rejection(self.trial, f"command of {car} rejected ({reason}): {detail}", reason, {
             "time": Time.from_ns(self._sim_now(now_ns)).as_pair(), "wall_time": Time.from_ns(now_ns).as_pair(),
             "car": car, "reason": reason, "detail": detail, "sender": sender}, payload)
-        return [Log("warning", text, kind=f"rejected:{reason}")]
 
     def handle_velocity(self, car: str, cmd: Twist, now_ns: int, sender: str | None = None,
                         received_ns: int | None = None) -> list[Event]:

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ...events import IN_TRIAL, Event, Log, Phase, Publish, TrialDone, tally, timing_stats
+from ...events import IN_TRIAL, Event, Log, Phase, Publish, TrialDone, record_rejection, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, LabelStamped, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import Chain
@@ -301,13 +301,9 @@ class DynamaestroCore:
     # -- inputs ------------------------------------------------------------
     def reject(self, now_ns: int, reason: str, detail: str, payload: bytes | None = None) -> list[Event]:
         """Record a rejected input in the trial it belongs to (the next one between trials)."""
-        t = self.trial
-        text = f"input rejected ({reason}): {detail}"
-        if t is None:
-            return [Log("warning", text + " [no trial left to record it in]", kind=reason)]
-        tally(t.rejected, t.rejected_counts, reason,
-              {"time": Time.from_ns(now_ns).as_pair(), "reason": reason, "detail": detail}, payload)
-        return [Log("warning", text, kind=reason)]
+        return record_rejection(self.trial, f"input rejected ({reason}): {detail}", reason,
+                                {"time": Time.from_ns(now_ns).as_pair(), "reason": reason, "detail": detail},
+                                payload, kind=reason)
 
     def handle_input(self, msg: VectorStamped, now_ns: int, sender: str | None = None) -> list[Event]:
         p = self.phase
