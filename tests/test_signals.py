@@ -32,6 +32,10 @@ EXIT_BOUND_S = 2.0
 ROUNDS = int(os.environ.get("FMRC_SIGNAL_ROUNDS", "6"))  # per node kind: half SIGTERM, half SIGINT
 LIFE_S = 3.0  # signals land uniformly within this many seconds of the start
 FMRC = [sys.executable, "-m", "fmrc"]
+# what CPython's site module prints when an exception (here a KeyboardInterrupt turned RuntimeError
+# by __set_name__) aborts a .pth line; SWALLOWED lists the lives whose first signal was lost so
+SITE_SWALLOWED = "Remainder of file ignored"
+SWALLOWED: list[str] = []
 
 
 def _node_kinds(hub: str, tmp: Path) -> dict:
@@ -80,6 +84,19 @@ def _signal_rounds(kind: str, argv_of, tmp: Path, seed: int) -> tuple[int, list[
             proc.wait(timeout=EXIT_BOUND_S - (time.monotonic() - signalled))
         except (subprocess.TimeoutExpired, ValueError):
             pass
+        if proc.poll() is None and sig == signal.SIGINT and SITE_SWALLOWED in log.read_text():
+            # CPython 3.11: a Ctrl-C that lands while `site` runs a .pth line (the editable install's
+            # finder importing pathlib) inside a class's __set_name__ comes out as a RuntimeError, which
+            # `site` prints and ignores: the signal is lost before any fmrc code runs.  A user presses
+            # Ctrl-C again (stop_process goes on to SIGTERM); so does the test, and the bound runs anew.
+            SWALLOWED.append(f"{kind} #{k}")
+            os.kill(proc.pid, sig)
+            sent += 1
+            signalled = time.monotonic()
+            try:
+                proc.wait(timeout=EXIT_BOUND_S)
+            except subprocess.TimeoutExpired:
+                pass
         took = time.monotonic() - signalled
         if proc.poll() is None or took > EXIT_BOUND_S:
             failures.append(f"{kind} #{k} still alive {took:.2f} s after {sig.name}: {log.read_text()[-800:]}")
@@ -114,7 +131,7 @@ def test_every_node_kind_exits_within_2_s_of_sigterm_or_sigint(background, tmp_p
     sent = sum(n for n, _ in outcomes)
     failures = [f for _, fs in outcomes for f in fs]
     print(f"\n{sent} signals (SIGTERM and SIGINT) to {len(kinds)} node kinds x {ROUNDS} lives; "
-          f"{len(failures)} failures")
+          f"{len(failures)} failures; first SIGINT lost in Python's start-up (site): {SWALLOWED or 'none'}")
     assert not failures, "\n\n".join(failures)
     assert sent >= len(kinds) * ROUNDS
 
