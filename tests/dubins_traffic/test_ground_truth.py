@@ -45,9 +45,10 @@ def _play_trial(runner, instance_pub, states_pub, stamp_s: int, steps: int = 3) 
     instance_pub.put(ProblemInstanceJSON(Time(stamp_s + 1, (steps - 1) * 50_000_000), ""))
 
 
-def test_the_monitor_records_a_controller_subscribed_to_an_e_agents_odometry(bus_factory):
-    monitor_bus = bus_factory("dubins_traffic_monitor")
-    MonitorNode(monitor_bus)
+def _monitor_and_runner(bus_factory):
+    """A monitor node, a fake runner's instance and state publishers, and the reports the monitor sends
+    (with the condition notified on each)."""
+    MonitorNode(bus_factory("dubins_traffic_monitor"))
     runner = bus_factory("dubins_traffic_maestro")
     instance_pub = runner.publisher(protocol.INSTANCE, latched=True)
     states_pub = runner.publisher(protocol.MODEL_STATES, latched=True)
@@ -59,8 +60,12 @@ def test_the_monitor_records_a_controller_subscribed_to_an_e_agents_odometry(bus
             reports.append(r)
             got.notify_all()
 
-    organiser = bus_factory("fmrc_test_organiser")
-    organiser.subscribe(protocol.REPORT, MonitorReport, on_report)
+    bus_factory("fmrc_test_organiser").subscribe(protocol.REPORT, MonitorReport, on_report)
+    return runner, instance_pub, states_pub, reports, got
+
+
+def test_the_monitor_records_a_controller_subscribed_to_an_e_agents_odometry(bus_factory):
+    runner, instance_pub, states_pub, reports, got = _monitor_and_runner(bus_factory)
     time.sleep(0.3)
 
     def wait_reports(n: int) -> None:
@@ -88,21 +93,7 @@ def test_the_monitor_records_a_controller_subscribed_to_an_e_agents_odometry(bus
 def test_a_monitor_two_trials_behind_reports_each_trial_with_all_its_states(bus_factory):
     """In fast lockstep the monitor lags: trials can end (their empty instances arrive) before their
     states have been handled; each is still reported, with every state."""
-    monitor_bus = bus_factory("dubins_traffic_monitor")
-    MonitorNode(monitor_bus)
-    runner = bus_factory("dubins_traffic_maestro")
-    instance_pub = runner.publisher(protocol.INSTANCE, latched=True)
-    states_pub = runner.publisher(protocol.MODEL_STATES, latched=True)
-    reports: list[MonitorReport] = []
-    got = threading.Condition()
-
-    def on_report(r: MonitorReport) -> None:
-        with got:
-            reports.append(r)
-            got.notify_all()
-
-    organiser = bus_factory("fmrc_test_organiser")
-    organiser.subscribe(protocol.REPORT, MonitorReport, on_report)
+    runner, instance_pub, states_pub, reports, got = _monitor_and_runner(bus_factory)
     time.sleep(0.5)
     steps = {100: 3, 200: 4}
     for stamp_s, n in steps.items():  # both trials announced and ended before any of their states
