@@ -12,7 +12,10 @@ Run as a process: ``python tests/cart_clearing/scripted.py --connect EP [--trial
 
 from __future__ import annotations
 
+import json
+import queue
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -22,9 +25,12 @@ if __package__ in (None, ""):  # run as a script: the repository's fmrc
 
 from fmrc.domains.cart_clearing.instance import ProblemInstance  # noqa: E402
 from fmrc.domains.cart_clearing.messages import (  # noqa: E402
+    BinSignal,
     CartObjects,
     CartStatus,
-    CellOccupancy,
+    Empty,
+    Float64MultiArray,
+    JointState,
     TriggerReply,
 )
 from fmrc.domains.cart_clearing.world import World  # noqa: E402
@@ -52,8 +58,6 @@ class Picker:
         self.objects: CartObjects | None = None
         self.status: CartStatus | None = None
         self.signals: dict[str, str] = {}
-        self.occupancy: CellOccupancy | None = None  # not looked at: this controller ignores the partner
-        self.plan = None  # it never acts twice on one state
         self.finished: set[str] = set()  # objects dealt with
         self.goal: np.ndarray | None = None
         self.stage = "idle"
@@ -63,9 +67,6 @@ class Picker:
 
     def close(self) -> None:
         self.world.close()
-
-    def perceive(self, objects: CartObjects) -> None:
-        self.objects = objects
 
     def _grasp_point(self, box) -> np.ndarray:
         """The centre of a cell inside the (noisy) polygon, in the world frame."""
@@ -146,9 +147,61 @@ class Picker:
 
 def play(bus, trials: int | None) -> int:
     """Play trials on the bus: one command per joint_states message (lockstep-safe)."""
-    from fmrc.domains.cart_clearing.client import play as play_with
+    from fmrc.domains.cart_clearing import protocol as P
+    from fmrc.msgs import Mode, ModeReply, ModeRequest, ProblemInstanceJSON
 
-    return play_with(bus, trials, Picker)
+    inbox: queue.Queue = queue.Queue()
+    lock = threading.Lock()
+    latest: dict[str, object] = {}
+
+    def keep(name):
+        def on(msg):
+            with lock:
+                latest[name] = msg
+        return on
+
+    bus.subscribe(P.INSTANCE, ProblemInstanceJSON, lambda m: inbox.put(("instance", m)))
+    bus.subscribe(P.JOINT_STATES, JointState, lambda m: inbox.put(("state", m)))
+    bus.subscribe(P.OBJECTS, CartObjects, keep("objects"))
+    bus.subscribe(P.STATUS, CartStatus, keep("status"))
+    bus.subscribe(P.BIN_SIGNAL, BinSignal, keep("signal"))
+    commands = bus.publisher(P.COMMANDS)
+    services = {"grasp": P.GRASP, "release": P.RELEASE, "ready": P.READY, "done": P.DONE}
+    latched = bus.get_latched(P.INSTANCE, ProblemInstanceJSON, timeout=2.0)
+    if latched is not None:
+        inbox.put(("instance", latched))
+    played, picker, stamp = 0, None, None
+    while trials is None or played < trials:
+        kind, msg = inbox.get()
+        if kind == "instance":
+            if not msg.problemjson:
+                if picker is not None:
+                    picker.close()
+                    picker, played = None, played + 1
+                continue
+            if msg.stamp == stamp:
+                continue
+            stamp = msg.stamp
+            with lock:
+                latest.clear()
+            picker = Picker(ProblemInstance.from_json(json.loads(msg.problemjson)))
+            bus.call(P.MODE, ModeRequest(Mode.START), ModeReply, timeout=5.0)
+            continue
+        if picker is None:
+            continue
+        with lock:
+            picker.objects = latest.get("objects", picker.objects)
+            picker.status = latest.get("status", picker.status)
+            sig = latest.get("signal")
+        if sig is not None:
+            picker.signals[sig.object] = sig.bin
+        q = np.array(msg.position)
+        target, service = picker.act(q)
+        if service is not None:
+            reply = bus.call(services[service], Empty(), TriggerReply, timeout=5.0)
+            picker.replied(service, reply, q)
+        commands.put(Float64MultiArray(target.tolist()))
+    return played
 
 
 def main() -> int:

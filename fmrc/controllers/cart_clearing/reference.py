@@ -30,9 +30,12 @@ It uses nothing but the public protocol; one command per joint_states message (l
 
 from __future__ import annotations
 
+import json
 import logging
 import math
+import queue
 import sys
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,9 +44,13 @@ from fmrc.domains.cart_clearing.clearance import compose
 from fmrc.domains.cart_clearing.geometry import cart_to_world, matrix_to_quat, quat_to_matrix, yaw_quat
 from fmrc.domains.cart_clearing.instance import ProblemInstance
 from fmrc.domains.cart_clearing.messages import (
+    BinSignal,
     CartObjects,
     CartStatus,
     CellOccupancy,
+    Empty,
+    Float64MultiArray,
+    JointState,
     Point,
     Pose,
     Quaternion,
@@ -458,10 +465,75 @@ class Planner:
 
 
 def play(bus, trials: int | None) -> int:
-    """Play trials on the bus with this module's planner (the loop is the domain's SDK)."""
-    from fmrc.domains.cart_clearing.client import play as play_with
+    """Play trials on the bus."""
+    from fmrc.domains.cart_clearing import protocol as P
+    from fmrc.msgs import Mode, ModeReply, ModeRequest, ProblemInstanceJSON
 
-    return play_with(bus, trials, Planner)
+    inbox: queue.Queue = queue.Queue()
+    lock = threading.Lock()
+    latest: dict[str, object] = {}
+
+    def keep(name):
+        def on(msg):
+            with lock:
+                latest[name] = msg
+        return on
+
+    signals: list[BinSignal] = []
+    bus.subscribe(P.INSTANCE, ProblemInstanceJSON, lambda m: inbox.put(("instance", m)))
+    bus.subscribe(P.JOINT_STATES, JointState, lambda m: inbox.put(("state", m)))
+    bus.subscribe(P.OBJECTS, CartObjects, keep("objects"))
+    bus.subscribe(P.STATUS, CartStatus, keep("status"))
+    bus.subscribe(P.CELLS, CellOccupancy, keep("cells"))
+    bus.subscribe(P.BIN_SIGNAL, BinSignal, lambda m: (lock.acquire(), signals.append(m), lock.release()))
+    commands = bus.publisher(P.COMMANDS)
+    services = {"grasp": P.GRASP, "release": P.RELEASE, "ready": P.READY, "done": P.DONE}
+    latched = bus.get_latched(P.INSTANCE, ProblemInstanceJSON, timeout=2.0)
+    if latched is not None:
+        inbox.put(("instance", latched))
+    played, planner, stamp = 0, None, None
+    seen_objects = None
+    while trials is None or played < trials:
+        kind, msg = inbox.get()
+        if kind == "instance":
+            if not msg.problemjson:
+                if planner is not None:
+                    planner.close()
+                    planner, played = None, played + 1
+                continue
+            if msg.stamp == stamp:
+                continue
+            stamp = msg.stamp
+            with lock:
+                latest.clear()
+                signals.clear()
+            planner = Planner(ProblemInstance.from_json(json.loads(msg.problemjson)))
+            seen_objects = None
+            bus.call(P.MODE, ModeRequest(Mode.START), ModeReply, timeout=5.0)
+            continue
+        if planner is None:
+            continue
+        with lock:
+            objects = latest.get("objects")
+            planner.status = latest.get("status", planner.status)
+            planner.occupancy = latest.get("cells", planner.occupancy)
+            for s in signals:
+                planner.signals[s.object] = s.bin
+            signals.clear()
+        if objects is not None and objects is not seen_objects:
+            seen_objects = objects
+            planner.perceive(objects)
+        q = np.array(msg.position)
+        target, service = planner.act(q)
+        if service is not None:
+            try:
+                reply = bus.call(services[service], Empty(), TriggerReply, timeout=5.0)
+            except Exception as exc:  # noqa: BLE001 - a refused call is a failed one
+                reply = TriggerReply(False, str(exc))
+            planner.replied(service, reply, q)
+            target, _ = planner.act(q) if planner.plan else (target, None)
+        commands.put(Float64MultiArray([float(v) for v in target]))
+    return played
 
 
 def main(argv: list[str] | None = None) -> int:

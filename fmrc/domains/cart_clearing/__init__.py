@@ -9,7 +9,6 @@ Module map (the same roles carry the same names in every domain; see docs/archit
 - runner: ``runner`` (pure core: carts, perception, grasps, bin signals, limits), ``node`` (on
   ``fmrc.runner_shell``)
 - other nodes: ``partner`` + ``partner_node``, ``monitor`` + ``monitor_node`` (clearance, fcl)
-- controllers' SDK: ``client`` (the bus loop that plays trials for any planner)
 - views: ``plot`` (the instance's cart grid, footprints, priorities, bins)
 - command line: ``app``; the domain's contract: ``domain``
 """
