@@ -8,10 +8,9 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, Generic, TypeVar
+from typing import Generic, TypeVar
 
 from .bus import BusError
-from .msgs import Mode, ModeReply, ModeRequest
 
 log = logging.getLogger("fmrc.controller")
 
@@ -102,25 +101,3 @@ def wait_trial_over(over: threading.Event, ping: Callable[[], object], give_up_a
                 log.info("runner gone mid-trial (%s); stopping", exc)
                 return False
     return True
-
-
-class RunnerClient:
-    """What both SDKs' clients share: the runner's mode service on ``mode_key``, asked READY and
-    START with bounded waits (``give_up_after`` s of silence: the runner is gone), and the event a
-    subclass sets when its trial is over."""
-
-    def __init__(self, bus: Any, mode_key: str, give_up_after: float) -> None:
-        self.bus, self._mode_key, self.give_up_after = bus, mode_key, give_up_after
-        self.trials_done = 0
-        self._instance: Any = None  # the newest instance on offer (a ProblemInstanceJSON)
-        self._got_instance = threading.Event()
-        self._trial_over = threading.Event()
-
-    def _mode(self, mode: Mode) -> bool:
-        return self.bus.call(self._mode_key, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
-
-    def _wait_ready(self) -> bool:
-        return wait_ready(lambda: self._mode(Mode.READY), self.give_up_after)
-
-    def _wait_trial_over(self) -> bool:
-        return wait_trial_over(self._trial_over, lambda: self._mode(Mode.READY), self.give_up_after)
