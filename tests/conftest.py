@@ -33,6 +33,20 @@ def start(argv: list[str], log: Path | None = None) -> subprocess.Popen:
                             start_new_session=True)
 
 
+def wait_subscribed(bus: Bus, name: str, timeout: float = 15.0) -> None:
+    """Wait until ``bus`` knows of a subscriber matching ``name`` (Zenoh's matching status), so that
+    what it puts next is not dropped for want of a known subscriber; a fixed sleep is not enough on
+    a loaded machine."""
+    import time
+
+    watch = bus.watch_subscribers(name, lambda matching: None)
+    deadline = time.monotonic() + timeout
+    while not watch.matching:
+        assert time.monotonic() < deadline, f"no subscriber of {name} reached {bus.node} within {timeout} s"
+        time.sleep(0.01)
+    watch.close()
+
+
 @pytest.fixture
 def endpoint() -> str:
     return free_tcp_endpoint()

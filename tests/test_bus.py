@@ -16,7 +16,7 @@ from fmrc.bus.names import NameError_
 from fmrc.domains.integrator_chains.messages import Vector, VectorStamped
 from fmrc.msgs import Header, ModeReply, ModeRequest, Time
 
-from .conftest import REPO
+from .conftest import REPO, wait_subscribed
 
 
 def wait_until(pred, timeout=5.0):
@@ -99,7 +99,7 @@ def test_publish_subscribe_typed_and_bad_messages_reported(bus_factory):
     a, b = bus_factory("a"), bus_factory("b")
     got, bad = [], []
     b.subscribe("/state", VectorStamped, got.append, on_error=bad.append)
-    time.sleep(0.3)
+    wait_subscribed(a, "/state")
     pub = a.publisher("/state")
     for i in range(50):
         pub.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
@@ -125,7 +125,8 @@ def test_messages_on_several_keys_are_handled_in_the_order_they_were_sent(bus_fa
 
     b.subscribe_in_order([("/state", VectorStamped, slow_state),
                           ("/mode_of", ModeRequest, lambda m: got.append(("mode", m.mode)))])
-    time.sleep(0.3)
+    wait_subscribed(a, "/state")
+    wait_subscribed(a, "/mode_of")
     state, mode = a.publisher("/state"), a.publisher("/mode_of")
     sent = []
     for i in range(400):
@@ -155,7 +156,8 @@ def test_arrival_stamps_keep_the_senders_order_however_late_the_handler_runs(bus
 
     b.subscribe("/cmd", VectorStamped, slow, arrival_clock=time.monotonic_ns)
     b.serve("/mode_of", ModeRequest, lambda req: (served.append(time.monotonic_ns()), ModeReply(True))[1])
-    time.sleep(0.3)
+    wait_subscribed(a, "/cmd")
+    time.sleep(0.3)  # the queryable: Zenoh gives no matching status to wait for
     pub = a.publisher("/cmd")
     for i in range(6):
         pub.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
@@ -170,7 +172,7 @@ def test_namespaces_keep_trials_apart(bus_factory):
     sub1 = bus_factory("c", "team1")
     got = []
     sub1.subscribe("/state", VectorStamped, got.append)
-    time.sleep(0.3)
+    wait_subscribed(pub1, "/state")
     pub2.publisher("/state").put(VectorStamped(Header(Time(2, 0)), Vector([2.0])))
     pub1.publisher("/state").put(VectorStamped(Header(Time(1, 0)), Vector([1.0])))
     assert wait_until(lambda: got)
@@ -262,7 +264,8 @@ def test_messages_and_requests_carry_their_senders_identity(bus_factory):
     b.subscribe("/x", ModeRequest, lambda m, s: (got.append(("topic", m.mode, s)), seen.set()), with_sender=True)
     b.serve("/svc", ModeRequest, lambda r, s: (got.append(("service", r.mode, s)), ModeReply(True))[1],
             with_sender=True)
-    time.sleep(0.3)
+    wait_subscribed(a, "/x")
+    time.sleep(0.3)  # the queryable: Zenoh gives no matching status to wait for
     a.publisher("/x").put(ModeRequest(3))
     assert seen.wait(3)
     assert a.call("/svc", ModeRequest(1), ModeReply).result
@@ -327,7 +330,8 @@ def test_oversized_deep_and_duplicate_payloads_reach_on_error_and_services_reply
     b.subscribe("/state", VectorStamped, got.append, on_error=bad.append)
     bad_requests = []
     b.serve("/svc", ModeRequest, lambda r: ModeReply(True), on_error=bad_requests.append)
-    time.sleep(0.3)
+    wait_subscribed(a, "/state")
+    time.sleep(0.3)  # the queryable: Zenoh gives no matching status to wait for
     raw = a.publisher("/state")
     raw.put_bytes(b'{"pad": "' + b"x" * (9 << 20) + b'"}')
     raw.put_bytes(b'{"header": ' + b"[" * 1000 + b"]" * 1000 + b"}")

@@ -29,6 +29,9 @@ from .conftest import start
 pytestmark = pytest.mark.long  # started first under xdist (tests/conftest.py)
 
 EXIT_BOUND_S = 2.0
+# the launcher's death reaches its nodes as SIGTERM (PR_SET_PDEATHSIG) all at once: several
+# interpreters then shut down together, on a loaded machine more slowly than one signalled node
+ORPHANS_EXIT_BOUND_S = 5.0
 ROUNDS = int(os.environ.get("FMRC_SIGNAL_ROUNDS", "6"))  # per node kind: half SIGTERM, half SIGINT
 LIFE_S = 3.0  # signals land uniformly within this many seconds of the start
 FMRC = [sys.executable, "-m", "fmrc"]
@@ -158,14 +161,14 @@ def test_fmrc_run_killed_with_sigkill_leaves_nothing_behind(tmp_path):
         kills += 1
         killed = time.monotonic()
         proc.wait(timeout=10)
-        _, alive = psutil.wait_procs(children, timeout=EXIT_BOUND_S)
+        _, alive = psutil.wait_procs(children, timeout=ORPHANS_EXIT_BOUND_S)
         left = [f"{p.pid} {p.name()}" for p in alive if p.is_running()]
         for p in alive:
             p.kill()
         assert not left, f"alive {time.monotonic() - killed:.2f} s after the launcher's SIGKILL: {left}"
-        while nodes_at(hub) is not None and time.monotonic() - killed < EXIT_BOUND_S:
+        while nodes_at(hub) is not None and time.monotonic() - killed < ORPHANS_EXIT_BOUND_S:
             time.sleep(0.05)
-        assert nodes_at(hub) is None, f"{hub} still served {EXIT_BOUND_S} s after the launcher's SIGKILL"
+        assert nodes_at(hub) is None, f"{hub} still served {ORPHANS_EXIT_BOUND_S} s after the launcher's SIGKILL"
     print(f"\n{kills} SIGKILLs of `fmrc run` at random instants ({with_children} with nodes running); "
           "nothing left behind")
     assert with_children >= 2
