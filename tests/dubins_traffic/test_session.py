@@ -5,16 +5,20 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 
+import msgspec
 import numpy as np
 
 from fmrc.bus import free_tcp_endpoint
 from fmrc.domains.dubins_traffic.eagents import EAgent, agent_seed
 from fmrc.domains.dubins_traffic.instance import ProblemInstance
-from fmrc.domains.dubins_traffic.messages import pose_msgs
+from fmrc.domains.dubins_traffic.messages import Odometry, TrackedPoses, pose_msgs
 from fmrc.domains.dubins_traffic.monitor import monitor_record
+from fmrc.domains.dubins_traffic.protocol import EGO_ODOM, LABELS, TRACKED
 from fmrc.domains.dubins_traffic.record import trajectory_poses
 from fmrc.domains.dubins_traffic.score import score_results
+from fmrc.msgs import LabelStamped
 from fmrc.results import load
 
 from ..conftest import REPO
@@ -64,8 +68,8 @@ def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_
         assert set(counts) <= {"stale"} and counts.get("stale", 0) <= len(t["cars"]), counts
         assert t["violation_counts"] == {} and t["time_base"] == "simulated"
         assert t["controller"].startswith("dubins_reference_controller/")
-        # both e-agents hosted in one node (the default), each on its own key, as the in-process core
-        assert all(t["e_agent_senders"][a].startswith("dubins_eagents/") for a in ("agent0", "agent1"))
+        # both e-agents played by the maestro itself (the default), each car owned by it
+        assert all(t["e_agent_senders"][a].startswith("dubins_traffic_maestro/") for a in ("agent0", "agent1"))
         # exactly reproducible: an e-agent never answers a trial's last state (`last`), so a late
         # answer to it cannot be taken for an answer to the next trial's first state
         assert hosted_mismatches(t) <= t["step_budget_expired"]
@@ -89,3 +93,69 @@ def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_
                           capture_output=True, text=True, timeout=60, cwd=REPO)
     assert plot.returncode == 0, plot.stderr
     assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
+
+
+def _relative(messages: list, start_ns: int) -> list:
+    """What a controller saw, its stamps made relative to the trial's first state (simulated time
+    begins at the START's wall time, which differs between sessions)."""
+    out = []
+    for m in messages:
+        b = msgspec.to_builtins(m)
+        b["header"]["stamp"] = m.header.stamp.to_ns() - start_ns
+        out.append(b)
+    return out
+
+
+def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path, router, bus_factory):
+    """The same seeded lockstep session, e-agents and tracker in the maestro's process (the
+    default) and in processes of their own (`--eagents hosted --tracker separate`): the same
+    trajectory (every e-agent's commands included), the same monitor labels, and the same messages
+    on every key the ego's controller reads (its odometry, the tracker's poses, the labels)."""
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [3, 3]},
+        "e-agents": [{"type": "fmrc/wander", "name": "agent0"}, {"type": "fmrc/follower", "name": "agent1"},
+                     {"type": "fmrc/blocker", "name": "agent2", "params": {"stop_bounds": [1, 2]}}],
+        "number_trials": 1, "duration_bounds": [6, 6], "number_goals_bounds": [2, 2]}))
+    seen: dict[str, list] = {EGO_ODOM: [], TRACKED: [], LABELS: []}
+    lock = threading.Lock()
+
+    def record(key: str, msg) -> None:
+        with lock:
+            seen[key].append(msg)
+
+    probe = bus_factory("test_controller_view")  # the ego controller's keys only, none organiser-only
+    for key, type_ in ((EGO_ODOM, Odometry), (TRACKED, TrackedPoses), (LABELS, LabelStamped)):
+        probe.subscribe(key, type_, lambda msg, key=key: record(key, msg))
+    runs = {}
+    for way, options in (("maestro", []), ("own processes", ["--eagents", "hosted", "--tracker", "separate"])):
+        results = tmp_path / f"{way}.json"
+        out = subprocess.run([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--connect", router,
+                              "--trialconf", str(conf), "--seed", "5", "--clock", "lockstep", "--step-budget", "5",
+                              "--controller", "idle", "--results", str(results), *options],
+                             capture_output=True, text=True, timeout=120, cwd=REPO)
+        assert out.returncode == 0, out.stderr + out.stdout
+        t = load(results)["trials"][0]
+        assert t["end_reason"] == "duration" and t["steps"] == 120 and t["step_budget_expired"] == 0
+        assert t["rejected_input_counts"] == {} and t["violation_counts"] == {}
+        assert hosted_mismatches(t) == 0  # every e-agent answered every state, by its policy
+        with lock:
+            view = {k: list(v) for k, v in seen.items()}
+            for v in seen.values():
+                v.clear()
+        start_ns = t["start_time"][0] * 1_000_000_000 + t["start_time"][1]
+        runs[way] = t, {k: _relative(v, start_ns) for k, v in view.items()}
+    (a, seen_a), (b, seen_b) = runs["maestro"], runs["own processes"]
+    assert a["e_agent_senders"]["agent0"].startswith("dubins_traffic_maestro/")
+    assert b["e_agent_senders"]["agent0"].startswith("dubins_eagents/")
+    assert a["problem_instance"] == b["problem_instance"]
+    rows_a, rows_b = np.array(a["trajectory"], dtype=float), np.array(b["trajectory"], dtype=float)
+    moved = np.abs(rows_a[-1, 2:] - rows_a[0, 2:]).max()
+    assert moved > 0.5  # the e-agents drove
+    assert np.array_equal(rows_a[:, 2:], rows_b[:, 2:])  # every car's (u, omega, x, y, theta) at every step
+    assert [r[2] for r in a["monitor"]["labels"]] == [r[2] for r in b["monitor"]["labels"]]
+    assert a["monitor"]["summary"] == b["monitor"]["summary"]
+    assert len(seen_a[EGO_ODOM]) == 121 and len(seen_a[TRACKED]) >= 100 and len(seen_a[LABELS]) == 121
+    for key in seen_a:
+        assert seen_a[key] == seen_b[key], key

@@ -2,12 +2,17 @@
 
 In-process part: the maestro core steps every car (closed-form unicycle) and
 builds every message; the monitor core labels every car, checks lanes and
-collisions.  The budget of the target (50 e-agents at 20 Hz in real time
+collisions; the e-agents' policies answer.  The budget of the target (50 e-agents at 20 Hz in real time
 using under half a core) is 25 ms of CPU per second, i.e. 25 ms per 20 steps:
-1.25 ms per step for both cores, plus what the bus costs.  Bus part: a short
-`fmrc run dubins-traffic` in lockstep; its results give lockstep steps/s.
+1.25 ms per step for both cores, plus what the bus costs.  Bus part: short
+`fmrc run dubins-traffic` sessions in lockstep on a 4x4 grid with wander e-agents; their results give
+lockstep steps/s (target: >= 1000 with 10 e-agents), psutil every node's CPU.  Each is run the new way
+(`--eagents maestro --tracker maestro`, the defaults: e-agents and tracker in the maestro's process)
+and the old way (`--eagents hosted --tracker separate`: both in processes of their own), with the
+reference controller as ego and with the idle controller (answers (0, 0) at once: the framework's
+own cost), in the same invocation; the ratios new / old are printed.
 
-    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session [--session-seconds 10]]
+    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session [--session-seconds 10] [--agents 10]]
 """
 
 from __future__ import annotations
@@ -25,9 +30,11 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 from fmrc.bus import codec  # noqa: E402
+from fmrc.domains.dubins_traffic.eagents_node import EAgentHost  # noqa: E402
 from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
 from fmrc.domains.dubins_traffic.monitor import MonitorCore  # noqa: E402
+from fmrc.domains.dubins_traffic.protocol import MODEL_STATES  # noqa: E402
 from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, Publish  # noqa: E402
 from fmrc.results import load  # noqa: E402
 
@@ -67,8 +74,28 @@ def step_cost(n_agents: int, steps: int) -> dict:
             "total_ms": total, "core_share_at_20Hz": total * 20 / 1000, "bytes_per_step": sum(map(len, payloads))}
 
 
+def policy_cost(n_agents: int, steps: int) -> float:
+    """CPU ms per step of the e-agents' policies (``EAgentHost``, as the maestro plays them), every
+    e-agent driving by its policy (ego standing)."""
+    core = MaestroCore(conf(n_agents), seed=1, clock="lockstep")
+    host = EAgentHost(next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Publish)))
+    _, events = core.handle_mode(Mode.START, 1)
+    spent = 0.0
+    for _ in range(steps):
+        state = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
+        c0 = time.process_time()
+        names, commands = host.commands(state)
+        spent += time.process_time() - c0
+        for car, cmd in zip(names, commands, strict=True):
+            core.handle_velocity(car, cmd, 0)
+        core.handle_velocity("ego", twist(0.0, 0.0), 0)
+        events = core.step(wall_ns=0)
+    return 1e3 * spent / steps
+
+
 NODES = ("dubins-maestro", "dubins-eagents", "dubins-eagent", "dubins-monitor", "dubins-tracker", "controllers",
          "router")
+WAYS = {"new": ("maestro", "maestro"), "old": ("hosted", "separate")}  # (--eagents, --tracker)
 
 
 def _node_name(cmdline: list[str]) -> str:
@@ -76,7 +103,8 @@ def _node_name(cmdline: list[str]) -> str:
     return "controller" if "controllers" in word else word
 
 
-def session(n_agents: int, seconds: int, eagents: str = "hosted") -> dict:
+def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str = "maestro",
+            controller: str = "reference") -> dict:
     """One lockstep session; its steps/s and every node's CPU seconds (polled until it ends; the
     e-agents' processes summed)."""
     import psutil
@@ -93,7 +121,7 @@ def session(n_agents: int, seconds: int, eagents: str = "hosted") -> dict:
 
         proc = subprocess.Popen([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
                                  "--trialconf", str(cfg), "--seed", "1", "--clock", "lockstep", "--results",
-                                 str(results), "--eagents", eagents],
+                                 str(results), "--eagents", eagents, "--tracker", tracker, "--controller", controller],
                                 cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         cpu: dict[int, tuple[str, float]] = {}
         root = psutil.Process(proc.pid)
@@ -109,7 +137,7 @@ def session(n_agents: int, seconds: int, eagents: str = "hosted") -> dict:
         nodes: dict[str, float] = {}
         for name, c in cpu.values():
             nodes[name] = nodes.get(name, 0.0) + c
-        return {"e_agents": n_agents, "eagents": eagents, "steps": trial.get("steps", 0),
+        return {"e_agents": n_agents, "eagents": eagents, "tracker": tracker, "steps": trial.get("steps", 0),
                 "lockstep_steps_per_s": trial.get("lockstep_steps_per_s"),
                 "budget_expired": trial.get("step_budget_expired"), "cpu_s": nodes}
 
@@ -126,31 +154,32 @@ def main() -> int:
     p.add_argument("--session", action="store_true", help="also run short lockstep sessions over the bus")
     p.add_argument("--session-seconds", type=int, default=10,
                    help="simulated seconds of the short session (the long one: 3x)")
+    p.add_argument("--agents", type=int, default=10, help="e-agents of the sessions")
     args = p.parse_args()
     print("in-process step cost (CPU ms per step; share of one core at 20 Hz):")
     for n in (1, 10, 50):
         r = step_cost(n, args.steps)
         print(f"  {n:2d} e-agents: sim {r['sim_ms']:.3f} + encode {r['encode_ms']:.3f} + monitor {r['monitor_ms']:.3f}"
               f" = {r['total_ms']:.3f} ms/step -> {100 * r['core_share_at_20Hz']:.1f} % of a core; "
-              f"{r['bytes_per_step']} bytes/step")
+              f"{r['bytes_per_step']} bytes/step; e-agents' policies {policy_cost(n, args.steps):.3f} ms/step")
     if args.session:
-        print(f"lockstep sessions over the bus ({args.session_seconds} s and {3 * args.session_seconds} s "
-              f"simulated each): e-agents a process each (separate) and hosted in one, answering each state "
-              f"with one message (hosted); CPU ms per step is the long session's minus the short one's:")
+        print(f"lockstep sessions over the bus ({args.session_seconds} s and {3 * args.session_seconds} s simulated "
+              f"each, {args.agents} e-agents); new: --eagents maestro --tracker maestro, old: --eagents hosted "
+              f"--tracker separate; CPU ms per step is the long session's minus the short one's:")
         rates = {}
-        for n in (1, 10):
-            for eagents in ("separate", "hosted"):
-                short = session(n, args.session_seconds, eagents)
-                long = session(n, 3 * args.session_seconds, eagents)
-                rates[n, eagents] = long["lockstep_steps_per_s"] or 0.0
+        for controller in ("reference", "idle"):
+            for way, (eagents, tracker) in WAYS.items():
+                short = session(args.agents, args.session_seconds, eagents, tracker, controller)
+                long = session(args.agents, 3 * args.session_seconds, eagents, tracker, controller)
+                rates[controller, way] = long["lockstep_steps_per_s"] or 0.0
                 cpu = marginal_cpu_ms(short, long)
-                print(f"  {n:2d} e-agents {eagents:8s}: {rates[n, eagents]:6.0f} steps/s ({long['steps']} steps, "
+                print(f"  ego {controller:9s} {way}: {rates[controller, way]:6.0f} steps/s ({long['steps']} steps, "
                       f"{long['budget_expired']} budgets expired); CPU ms/step "
                       + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
-                      + f"; total {sum(cpu.values()):.2f}", flush=True)
-        for n in (1, 10):
-            print(f"  {n} e-agents: hosted / separate = {rates[n, 'hosted'] / max(rates[n, 'separate'], 1e-9):.2f}"
-                  f" (target with 10: >= 1000 steps/s hosted)")
+                      + f"; total {sum(cpu.values()):.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
+        for controller in ("reference", "idle"):
+            print(f"  ego {controller}: new / old = {rates[controller, 'new'] / max(rates[controller, 'old'], 1e-9):.2f}"
+                  f" (target with 10 e-agents: >= 1000 steps/s)")
         print(f"  load average during the sessions: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     return 0
 

@@ -1,8 +1,10 @@
 """Command-line entry points of Dubins traffic: every node, a whole session, plotting and scoring.
 
 `fmrc run dubins-traffic` starts a router, the maestro, the monitor, the pose
-tracker, the e-agents (all in one process, ``--eagents hosted``, the default; or one process
-per e-agent, ``--eagents separate``) and the controller, shows a progress bar, and prints the per-trial score table.
+tracker (in the maestro's process, ``--tracker maestro``, the default, or its own), the e-agents
+(in the maestro's process, ``--eagents maestro``, the default; all in one process of their own,
+``--eagents hosted``; or one process per e-agent, ``--eagents separate``) and the controller,
+shows a progress bar, and prints the per-trial score table.
 `fmrc node dubins-maestro|dubins-monitor|dubins-tracker|dubins-eagents|dubins-eagent NAME|
 dubins-controller NAME` runs one of them (for multi-machine set-ups).
 """
@@ -40,12 +42,15 @@ from .protocol import INSTANCE, SUMMARY
 
 if TYPE_CHECKING:  # the session (and zenoh) is imported by the commands that join the bus, not by `fmrc score`
     from ...bus import Bus
+    from .tracker import TrackerConfig
 
 log = logging.getLogger("fmrc.dubins_traffic")
 
-EAGENT_HOSTING = ("hosted", "separate")
+EAGENT_HOSTING = ("maestro", "hosted", "separate")
+TRACKER_HOSTING = ("maestro", "separate")
 EAGENTS_NODE = "dubins_eagents"  # the node hosting every e-agent
-CONTROLLERS = {"reference": "fmrc.controllers.dubins_traffic.reference"}
+CONTROLLERS = {"reference": "fmrc.controllers.dubins_traffic.reference",
+               "idle": "fmrc.controllers.dubins_traffic.idle"}  # idle: answers (0, 0) at once
 DEFAULT_CONTROLLER = "reference"
 
 DEFAULT_TRIALCONF: dict[str, Any] = {
@@ -97,9 +102,13 @@ def add_trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-timeout", type=float, default=600.0,
                    help="seconds a trial on offer waits for START before the session ends (0: for ever)")
     p.add_argument("--results", help="results file (default results/dubins_traffic-<date>.json)")
-    p.add_argument("--eagents", choices=EAGENT_HOSTING, default="hosted",
-                   help="hosted: every e-agent in one node (dubins-eagents); separate: a node per e-agent "
-                        "(the maestro lets only that node drive its car)")
+    p.add_argument("--eagents", choices=EAGENT_HOSTING, default="maestro",
+                   help="maestro: every e-agent played by the maestro itself (the fastest); hosted: every "
+                        "e-agent in one node of its own (dubins-eagents); separate: a node per e-agent (the "
+                        "maestro lets only that node drive its car)")
+    p.add_argument("--tracker", choices=TRACKER_HOSTING, default="maestro",
+                   help="maestro: the pose tracker runs in the maestro's process; separate: its own node "
+                        "(dubins-tracker)")
 
 
 def add_tracker_args(p: argparse.ArgumentParser) -> None:
@@ -109,6 +118,16 @@ def add_tracker_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--tracker-noise-theta", type=float, default=0.0, help="heading noise (rad, std dev)")
     g.add_argument("--tracker-latency", type=float, default=0.0, help="simulated seconds before a measurement arrives")
     g.add_argument("--tracker-dropout", type=float, default=0.0, help="probability that a measurement is lost")
+
+
+def tracker_config(args: argparse.Namespace) -> TrackerConfig:
+    from .tracker import TrackerConfig
+
+    try:
+        return TrackerConfig(args.tracker_rate, args.tracker_noise_xy, args.tracker_noise_theta,
+                             args.tracker_latency, args.tracker_dropout)
+    except ValueError as exc:
+        raise ConfigError(f"--tracker-*: {exc}") from None
 
 
 def default_results_path() -> str:
@@ -157,7 +176,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
         if not getattr(args, opt) >= 0:
             raise ConfigError(f"--{opt.replace('_', '-')} must be >= 0, got {getattr(args, opt)}")
     header = {"problem_domain": PROBLEM_DOMAIN, "trialconf": conf.to_dict(), "seed": seed, "clock": args.clock,
-              "eagents": args.eagents,
+              "eagents": args.eagents, "tracker": args.tracker,
               "period": args.period, "command_timeout": args.command_timeout, "start_timeout": args.start_timeout,
               "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
@@ -169,13 +188,16 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     cars = [EGO] + names
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
-        # an e-agent car is driven only by the node of that e-agent (see serve_eagent)
-        owners = {name: bus.key(eagent_node(name, args.eagents)) + "/" for name in names}
+        # an e-agent car is driven only by the node of that e-agent (see serve_eagent), or the maestro
+        owners = {name: bus.sender_id if args.eagents == "maestro" else bus.key(eagent_node(name, args.eagents)) + "/"
+                  for name in names}
         core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout, owners,
                            instances=listed)
         writer = ResultsWriter(args.results or default_results_path(), header)
         node = MaestroNode(bus, core, writer, cars, args.step_budget, monitor_wait=args.monitor_wait,
-                           lost_after=args.lost_after, start_timeout=args.start_timeout)
+                           lost_after=args.lost_after, start_timeout=args.start_timeout,
+                           eagents_here=args.eagents == "maestro",
+                           tracker=tracker_config(args) if args.tracker == "maestro" else None)
     except Exception:
         bus.close()
         raise
@@ -200,11 +222,9 @@ def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 def serve_tracker(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from ...bus import Bus
-    from .tracker import TrackerConfig
     from .tracker_node import TrackerNode
 
-    config = TrackerConfig(args.tracker_rate, args.tracker_noise_xy, args.tracker_noise_theta,
-                           args.tracker_latency, args.tracker_dropout)
+    config = tracker_config(args)
     bus = Bus(bus_config, "dubins_traffic_tracker")
     node = TrackerNode(bus, config)
     _catch_up(bus, node._on_instance)
@@ -252,7 +272,7 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     maestro_argv = ["dubins-maestro", "--clock", args.clock, "--period", str(args.period),
                     "--step-budget", str(args.step_budget), "--command-timeout", str(args.command_timeout),
                     "--lost-after", str(args.lost_after), "--start-timeout", str(args.start_timeout),
-                    "--eagents", args.eagents]
+                    "--eagents", args.eagents, "--tracker", args.tracker, *tracker_argv]
     seed = args.seed if args.seed is not None or not teams or args.instances else secrets.randbits(32)  # teams: the same trials
     names = e_agent_names(conf, args)
     for opt, value in (("trialconf", args.trialconf), ("trials", args.trials), ("seed", seed),
@@ -266,14 +286,16 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         for team in files:
             ns, suffix = (team or None), (f"-{team}" if team else "")
             session.node(f"monitor{suffix}", ["dubins-monitor"], namespace=ns)
-            session.node(f"tracker{suffix}", ["dubins-tracker", *tracker_argv], namespace=ns)
+            if args.tracker == "separate":
+                session.node(f"tracker{suffix}", ["dubins-tracker", *tracker_argv], namespace=ns)
             if args.eagents == "hosted":
                 session.node(f"eagents{suffix}", ["dubins-eagents"], namespace=ns)
-            else:
+            elif args.eagents == "separate":
                 for name in names:
                     session.node(f"eagent-{name}{suffix}", ["dubins-eagent", name], namespace=ns)
-        helpers = ["dubins_traffic_monitor", "dubins_traffic_tracker"] + (
-            [EAGENTS_NODE] if args.eagents == "hosted" else [eagent_node(n) for n in names])
+        helpers = ["dubins_traffic_monitor"] + (["dubins_traffic_tracker"] if args.tracker == "separate" else []) + (
+            [EAGENTS_NODE] if args.eagents == "hosted" else [eagent_node(n) for n in names] if args.eagents == "separate"
+            else [])
         expected = [f"{team}/{n}" if team else session.watcher.key(n) for team in files for n in helpers]
         # the maestro starts the first trial's clock: every other node must be listening first
         if not _wait_alive(session.watcher, expected, timeout=60, stopping=session.stopping):
@@ -346,6 +368,7 @@ def register_cli(commands: dict, bus_args) -> None:
 
     node = commands["node"].add_parser("dubins-maestro", help="the Dubins-traffic simulator and trial runner")
     add_trial_args(node)
+    add_tracker_args(node)  # for --tracker maestro
     node.add_argument("--monitor-wait", type=float, default=10.0,
                       help="seconds to wait for the monitor's report of a trial before writing it "
                            "(while the monitor is on the bus)")

@@ -23,11 +23,45 @@ from ...msgs import ProblemInstanceJSON
 from .eagents import EAgent, agent_seed
 from .instance import ProblemInstance
 from .lanes import LaneGeometry
-from .messages import EAgentCommands, ModelStates, twist
+from .messages import EAgentCommands, ModelStates, Twist, twist
 from .protocol import EAGENT_COMMANDS, follow_trials, velocity_key
 from .right_of_way import AllWayStop
 
 log = logging.getLogger("fmrc.dubins_traffic.eagent")
+
+
+class EAgentHost:
+    """The e-agents of one trial (every e-agent of its instance, or only `name`), pure: built from
+    the instance's JSON as published, each state answered with every hosted e-agent's command.
+    The e-agents' node and the maestro (``--eagents maestro``) both play them through this."""
+
+    def __init__(self, problemjson: str, name: str | None = None) -> None:
+        inst = ProblemInstance.from_dict(json.loads(problemjson))
+        # one geometry and one all-way-stop core for all: they see the same states
+        geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
+        stops = AllWayStop(geometry, inst.vehicle.length) if inst.all_way_stop else None
+        self.agents: list[EAgent] = []
+        for spec in inst.e_agents:
+            if name is not None and spec.name != name:
+                continue
+            try:
+                self.agents.append(EAgent(spec.name, inst, spec.strategy, spec.params,
+                                          agent_seed(spec.name, problemjson), geometry, stops))
+            except ValueError as exc:
+                log.error("%s cannot play this trial: %s", spec.name, exc)
+
+    def commands(self, msg: ModelStates) -> tuple[list[str], list[Twist]]:
+        """The hosted e-agents in `msg` and their commands answering it (none for a trial's last
+        state: an answer could only reach the next trial, where it would be taken for the answer
+        to its first state, and every answer would then lag one state behind; the replayed policy
+        does not see it either)."""
+        agents = [a for a in self.agents if a.name in msg.name] if not msg.last else []
+        if not agents:
+            return [], []
+        poses = np.array([p.xytheta() for p in msg.pose])
+        speeds = np.array([tw.linear.x for tw in msg.twist])
+        t = msg.header.stamp.to_seconds()
+        return [a.name for a in agents], [twist(*a.act(t, msg.name, poses, speeds)) for a in agents]
 
 
 class EAgentNode:
@@ -37,7 +71,7 @@ class EAgentNode:
     def __init__(self, bus: Bus, name: str | None) -> None:
         self.bus, self.name = bus, name
         self._lock = threading.Lock()
-        self._agents: list[EAgent] = []
+        self._host: EAgentHost | None = None
         self._instance_key: tuple[int, int, bool] | None = None
         self._newest_ns = -1  # stamp of the newest non-empty instance played
         # one e-agent: its car's velocity key; hosted: every command of a state in one message
@@ -56,40 +90,22 @@ class EAgentNode:
                 log.warning("ignored an instance older than the trial being played")
                 return
             self._instance_key = key
-            self._agents = []
+            self._host = None
             if not msg.problemjson:
                 return
             self._newest_ns = stamp_ns
-            inst = ProblemInstance.from_dict(json.loads(msg.problemjson))
-            # one geometry and one all-way-stop core for all: they see the same states
-            geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
-            stops = AllWayStop(geometry, inst.vehicle.length) if inst.all_way_stop else None
-            for spec in inst.e_agents:
-                if self.name is not None and spec.name != self.name:
-                    continue
-                try:
-                    self._agents.append(EAgent(spec.name, inst, spec.strategy, spec.params,
-                                               agent_seed(spec.name, msg.problemjson), geometry, stops))
-                except ValueError as exc:
-                    log.error("%s cannot play this trial: %s", spec.name, exc)
-            if self._agents:
+            self._host = EAgentHost(msg.problemjson, self.name)
+            if self._host.agents:
                 self.trials += 1
 
     def _on_states(self, msg: ModelStates) -> None:
-        if msg.last:
-            # the trial ends with this state: an answer could only reach the next trial, where
-            # it would be taken for the answer to its first state (and every answer would then
-            # lag one state behind); the replayed policy does not see it either
-            return
         with self._lock:
-            agents = [a for a in self._agents if a.name in msg.name]
-            if not agents:
+            if self._host is None:
                 return
-            poses = np.array([p.xytheta() for p in msg.pose])
-            speeds = np.array([tw.linear.x for tw in msg.twist])
-            t = msg.header.stamp.to_seconds()
-            commands = [twist(*a.act(t, msg.name, poses, speeds)) for a in agents]
+            names, commands = self._host.commands(msg)
+        if not names:
+            return
         if self.name is not None:
             self._pub.put(commands[0])
         else:
-            self._pub.put(EAgentCommands(msg.header, [a.name for a in agents], commands))
+            self._pub.put(EAgentCommands(msg.header, names, commands))

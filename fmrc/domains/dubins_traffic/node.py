@@ -4,6 +4,14 @@ node by the core's ``owners``), the hosted e-agents' commands (one message a sta
 handled exactly as if it had come on its car's key), and the monitor's report, which completes each record: when a
 trial ends the node waits (bounded, on the main thread) for the monitor's report of it, so that
 the record holds the labels and infractions (``monitor_missing`` says why when it is not there).
+
+Optionally it plays the e-agents and the pose tracker itself (``--eagents maestro``,
+``--tracker maestro``, the defaults of ``fmrc run``), on the very messages it publishes: the
+tracker's measurements of a state go out just before the state (on the tracker's key, as the
+tracker node would send them), and every e-agent's command answering a state is computed as soon
+as the state is out (while the ego's controller thinks) and handled as if it had come on its car's
+key from the maestro itself.  Nothing a controller sees changes; what goes is a process, a
+decoded reception and a wake-up per state each, which is what bounded lockstep with many cars.
 """
 
 from __future__ import annotations
@@ -13,12 +21,13 @@ import logging
 import msgspec
 
 from ...bus import BadMessage, Bus
-from ...events import Publish
+from ...events import Event, Publish
 from ...monitor_reports import MonitorReports
 from ...msgs import Time
 from ...results import ResultsWriter
 from ...runner_shell import RunnerShell
-from .messages import EAgentCommands, MonitorReport, Twist
+from .eagents_node import EAgentHost
+from .messages import EAgentCommands, ModelStates, MonitorReport, Twist
 from .protocol import (
     CLOCK,
     EAGENT_COMMANDS,
@@ -28,10 +37,12 @@ from .protocol import (
     ORGANISER_MODE,
     REPORT,
     SUMMARY,
+    TRACKED,
     odom_key,
     velocity_key,
 )
 from .runner import MaestroCore
+from .tracker import TrackerConfig, TrackerCore
 
 log = logging.getLogger("fmrc.dubins_traffic.maestro")
 
@@ -41,7 +52,10 @@ MONITOR_NODE = "dubins_traffic_monitor"
 class MaestroNode(RunnerShell):
     def __init__(self, bus: Bus, core: MaestroCore, writer: ResultsWriter, cars: list[str],
                  step_budget: float = 0.2, monitor_wait: float = 10.0, lost_after: float = 10.0,
-                 start_timeout: float = 600.0) -> None:
+                 start_timeout: float = 600.0, eagents_here: bool = False,
+                 tracker: TrackerConfig | None = None) -> None:
+        """``eagents_here``: play every e-agent of each trial in this process (their cars' owners
+        must then be this node's ``bus.sender_id``); ``tracker``: run the pose tracker here."""
         super().__init__(bus, core, writer, log, latched=[INSTANCE, MODEL_STATES, *map(odom_key, cars)],
                          keys=dict(mode=MODE, organiser_mode=ORGANISER_MODE, clock=CLOCK, summary=SUMMARY),
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
@@ -58,6 +72,39 @@ class MaestroNode(RunnerShell):
                       arrival_clock=self.clock.now_ns)
         bus.subscribe(REPORT, MonitorReport, self.reports.on_report)
         bus.watch_nodes(self.reports.on_node)
+        self._eagents_here, self._tracker_config = eagents_here, tracker
+        self._eagents: EAgentHost | None = None
+        self._tracker: TrackerCore | None = None
+        if tracker is not None:
+            self._pubs[TRACKED] = bus.publisher(TRACKED)
+
+    def dispatch(self, events: list[Event]) -> None:
+        if not self._eagents_here and self._tracker_config is None:
+            super().dispatch(events)
+            return
+        out: list[Event] = []
+        for ev in events:  # the tracker first: its measurements of a state leave just before the state
+            if isinstance(ev, Publish) and ev.name == INSTANCE and self._tracker_config is not None:
+                problemjson = ev.msg.problemjson
+                self._tracker = TrackerCore.for_trial(problemjson, self._tracker_config) if problemjson else None
+            elif isinstance(ev, Publish) and ev.name == MODEL_STATES and self._tracker is not None:
+                out += [Publish(TRACKED, m) for m in self._tracker.observe_states(ev.msg)]
+            out.append(ev)
+        super().dispatch(out)
+        if self._eagents_here:  # then the e-agents, once the state is out
+            for ev in events:
+                if isinstance(ev, Publish) and ev.name == INSTANCE:
+                    self._eagents = EAgentHost(ev.msg.problemjson) if ev.msg.problemjson else None
+                elif isinstance(ev, Publish) and ev.name == MODEL_STATES and self._eagents is not None:
+                    self._answer_for_eagents(ev.msg)
+
+    def _answer_for_eagents(self, msg: ModelStates) -> None:
+        """The hosted e-agents' commands answering `msg`, handled as if they had come on their cars'
+        keys from this node (called under the shell's lock, right after `msg` went out)."""
+        names, commands = self._eagents.commands(msg) if self._eagents is not None else ([], [])
+        sender, now = self.bus.sender_id, self.clock.now_ns()
+        for car, cmd in zip(names, commands, strict=True):
+            super().dispatch(self.core.handle_velocity(car, cmd, now, sender, now))
 
     def state_stamp(self, ev: Publish) -> Time | None:
         return ev.msg.header.stamp if ev.name == MODEL_STATES else None

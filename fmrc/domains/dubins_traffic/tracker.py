@@ -11,6 +11,8 @@ same under both clocks, and it is seeded, so a trial replays identically.
 
 from __future__ import annotations
 
+import json
+import zlib
 from collections import deque
 from dataclasses import dataclass
 
@@ -18,7 +20,7 @@ import numpy as np
 
 from ...msgs import Header, Time
 from .instance import EGO
-from .messages import TrackedPoses, pose_msgs
+from .messages import ModelStates, TrackedPoses, pose_msgs
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,12 @@ class TrackerConfig:
 
 
 class TrackerCore:
+    @classmethod
+    def for_trial(cls, problemjson: str, config: TrackerConfig) -> TrackerCore:
+        """The tracker of the trial whose instance was published as `problemjson` (seeded by it)."""
+        radius = json.loads(problemjson).get("sensing_radius", 3.0)
+        return cls(float(radius), config, zlib.crc32(problemjson.encode()))
+
     def __init__(self, sensing_radius: float, config: TrackerConfig, seed: int) -> None:
         self.radius, self.config = sensing_radius, config
         self.rng = np.random.default_rng(seed)
@@ -65,3 +73,7 @@ class TrackerCore:
         while self._queue and self._queue[0][0] <= stamp_ns:
             out.append(self._queue.popleft()[1])
         return out
+
+    def observe_states(self, msg: ModelStates) -> list[TrackedPoses]:
+        """`observe` of a state as published (the poses as its receivers decode them)."""
+        return self.observe(msg.header.stamp.to_ns(), list(msg.name), np.array([p.xytheta() for p in msg.pose]))

@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
-import zlib
-
-import numpy as np
 
 from ...bus import Bus
 from ...msgs import ProblemInstanceJSON
@@ -32,13 +28,11 @@ class TrackerNode:
         with self._lock:
             self._core = None
             if msg.problemjson:
-                radius = json.loads(msg.problemjson).get("sensing_radius", 3.0)
-                self._core = TrackerCore(float(radius), self.config, zlib.crc32(msg.problemjson.encode()))
+                self._core = TrackerCore.for_trial(msg.problemjson, self.config)
 
     def _on_states(self, msg: ModelStates) -> None:
         with self._lock:
             if self._core is None:
                 return
-            poses = np.array([p.xytheta() for p in msg.pose])
-            for out in self._core.observe(msg.header.stamp.to_ns(), list(msg.name), poses):
+            for out in self._core.observe_states(msg):
                 self._pub.put(out)
