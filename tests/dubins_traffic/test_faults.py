@@ -148,12 +148,14 @@ def test_commands_sent_between_trials_are_never_applied_to_the_next_trial(router
         nodes.stop()
 
 
-def test_an_intruder_drives_no_car_and_every_foreign_command_is_recorded(router, tmp_path):
+@pytest.mark.parametrize("eagents", ["separate", "maestro"])
+def test_an_intruder_drives_no_car_and_every_foreign_command_is_recorded(router, tmp_path, eagents):
     nodes = Nodes(router, tmp_path)
     try:
-        maestro, log, results = nodes.maestro(2, 1, "--step-budget", "0.3", "--eagents", "separate")
-        nodes.node("eagent", ["dubins-eagent", "a0"])
-        assert wait_until(lambda: "e-agent a0 ready" in (tmp_path / "eagent.log").read_text(), timeout=30)
+        maestro, log, results = nodes.maestro(2, 1, "--step-budget", "0.3", "--eagents", eagents)
+        if eagents == "separate":
+            nodes.node("eagent", ["dubins-eagent", "a0"])
+            assert wait_until(lambda: "e-agent a0 ready" in (tmp_path / "eagent.log").read_text(), timeout=30)
         intruder, iout = nodes.controller("intruder", "--intrude", "ego", "a0", "--u", "0.3", "--omega", "1.234567",
                                           "--malformed", "2000")
         assert wait_until(lambda: "rejected (before_start)" in log.read_text(), timeout=30), log.read_text()
@@ -166,7 +168,8 @@ def test_an_intruder_drives_no_car_and_every_foreign_command_is_recorded(router,
         foreign, malformed = 0, 0
         for t in data["trials"]:
             assert t["end_reason"] == "duration" and t["controller"] == honest["sender"]
-            assert t["e_agent_senders"]["a0"].startswith("dubins_eagent_a0/")
+            assert t["e_agent_senders"]["a0"].startswith("dubins_eagent_a0/" if eagents == "separate"
+                                                          else "dubins_traffic_maestro/")
             assert set(ego_inputs(t)[:, 0].tolist()) <= {0.0, 0.05}
             cols = t["trajectory_columns"]
             omegas = np.asarray(t["trajectory"], dtype=float)[:, [cols.index("ego.omega"), cols.index("a0.omega")]]
