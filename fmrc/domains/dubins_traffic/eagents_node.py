@@ -1,13 +1,15 @@
 """The e-agents' node: `EAgent` policies (``eagents``) on the bus, one trial at a time.
 
 One node hosts either one named e-agent (``fmrc node dubins-eagent NAME``, a process per e-agent)
-or every e-agent of each trial (``fmrc node dubins-eagents``, the default of ``fmrc run``): it
+or every e-agent of each trial (``fmrc node dubins-eagents``, ``--eagents hosted`` of ``fmrc run``): it
 decodes each state once and answers it with one message carrying every hosted e-agent's command
 (``dubins_traffic_eagents/commands``, organiser-only), which the maestro takes command by command
 as if each had come on its car's velocity key (same rejections, records and owners); a node of
 one e-agent answers on that car's velocity key.  The ego's controller sees neither.  Hosting them
 all and batching their answers is what makes lockstep with many cars fast (every process decoding
 every state, and a message, a wake-up and a lock per car, were the cost, not the policies).
+``EAgentHost`` is the pure part (an instance's e-agents, a state in, their commands out), which the
+maestro also plays itself (``--eagents maestro``, the default: no process, no message at all).
 """
 
 from __future__ import annotations
