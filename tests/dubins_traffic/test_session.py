@@ -22,6 +22,7 @@ from fmrc.msgs import LabelStamped
 from fmrc.results import load
 
 from ..conftest import REPO
+from ..test_bus import wait_until
 
 
 def hosted_mismatches(record: dict) -> int:
@@ -140,6 +141,10 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
         assert t["end_reason"] == "duration" and t["steps"] == 120 and t["step_budget_expired"] == 0
         assert t["rejected_input_counts"] == {} and t["violation_counts"] == {}
         assert hosted_mismatches(t) == 0  # every e-agent answered every state, by its policy
+        # a helper's last messages may still be on their way when the session has ended
+        tracked = len(runs["maestro"][1][TRACKED]) if runs else 0
+        wait_until(lambda: len(seen[EGO_ODOM]) >= 121 and len(seen[LABELS]) >= 121 and len(seen[TRACKED]) >= tracked,
+                   timeout=10)
         with lock:
             view = {k: list(v) for k, v in seen.items()}
             for v in seen.values():
