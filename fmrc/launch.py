@@ -116,8 +116,8 @@ class Launcher:
         self.children.append(child)
         return child
 
-    def python(self, name: str, module: str, args: list[str]) -> Child:
-        return self.start(name, [sys.executable, "-m", module, *args])
+    def python(self, name: str, module: str, args: list[str], executable: str | None = None) -> Child:
+        return self.start(name, [executable or sys.executable, "-m", module, *args])
 
     def stop_all(self, grace: float = 5.0) -> None:
         for child in reversed(self.children):
@@ -327,9 +327,19 @@ class Session:
         namespace = self.bus_config.namespace if namespace is None else namespace
         return ["--namespace", namespace] if namespace else []
 
-    def node(self, name: str, argv: list[str], namespace: str | None = None) -> Child:
-        """``fmrc node ARGV...`` on this session's bus (in ``namespace``, default the session's)."""
-        return self.launcher.python(name, "fmrc", ["node", *argv, *self.bus_argv, *self._namespace_argv(namespace)])
+    def node(self, name: str, argv: list[str], namespace: str | None = None, ros2: bool = False) -> Child:
+        """``fmrc node ARGV...`` on this session's bus (in ``namespace``, default the session's).
+        ``ros2``: a runner that hosts the ROS 2 bridge (``--ros2``), run by the ROS 2 environment's Python."""
+        if not ros2:
+            return self.launcher.python(name, "fmrc", ["node", *argv, *self.bus_argv, *self._namespace_argv(namespace)])
+        import os
+
+        python = ros2_python()
+        self.console.print(f"waiting for a ROS 2 controller on ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} "
+                           f"(the bridge hosted by the {name} runner, {python}; namespace "
+                           f"'{namespace or self.bus_config.namespace}')")
+        return self.launcher.python(name, "fmrc", ["node", *argv, "--ros2", *self.bus_argv,
+                                                   *self._namespace_argv(namespace)], executable=python)
 
     def controller(self, module: str | None, namespace: str | None = None, name: str = "controller") -> Child | None:
         """A bundled controller; with a secure set-up, a team's plays with the team's own configuration
@@ -510,22 +520,41 @@ def run_bundled_controller(module: str, bus_config) -> int:
     return 0
 
 
-def serve_runner_node(bus, node, log, what: str) -> None:
-    """Run a trial runner's node until it has finished or a signal arrives, then close its bus."""
+def serve_runner_node(bus, node, log, what: str, ros2_domain: str | None = None) -> None:
+    """Run a trial runner's node until it has finished or a signal arrives, then close its bus.
+    ``ros2_domain``: host the ROS 2 bridge of that domain on the runner's session (``--ros2``)."""
     import gc
 
+    hosted = None
     try:
         # the node's main loop reads stop_event.is_set() at least every step period
         # or 0.1 s; a StopFlag gives it that without a lock in the signal handler
         node.stop_event = StopFlag().install(exit_within=NODE_EXIT_BOUND_S)
+        if ros2_domain is not None:
+            hosted = host_ros2_bridge(bus, ros2_domain)
         # what exists now lives for the whole run: keep the collector's full passes from walking it
         gc.collect()
         gc.freeze()
         node.run()
         time.sleep(0.2)  # let the last messages reach subscribers before the session goes
     finally:
+        if hosted is not None:
+            hosted.close()
         bus.close()
     log.info("%s done: %d trials recorded in %s", what, node.writer.count, node.writer.path)
+
+
+def host_ros2_bridge(bus, domain: str):
+    """The ROS 2 bridge of ``domain`` on ``bus`` (the runner's session), spinning on its own thread;
+    a clear error when this Python has no rclpy."""
+    from .bus import BusError
+
+    try:
+        from .bridge_ros.hosted import HostedBridge
+    except ImportError as exc:
+        raise BusError(f"--ros2 hosts the ROS 2 bridge in the runner, which then runs in the ROS 2 environment "
+                       f"(`make ros2`, then .venv-ros2/bin/fmrc node ... --ros2): {exc}") from None
+    return HostedBridge(bus, domain)
 
 
 def controller_main(node: str, play, *, description: str, argv: list[str] | None = None, add_args=None) -> int:

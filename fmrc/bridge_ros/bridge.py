@@ -37,7 +37,7 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..bus import Bus, BusConfig, BusError, Publisher, encode
+from ..bus import Bus, BusConfig, BusError, Publisher, Speaker, encode
 from ..domains.spec import Domain, ProtocolEntry
 from ..events import LogLimiter
 from .types import Crossing, crossing, from_ros, to_ros
@@ -101,14 +101,19 @@ def links(domain: Domain, namespace: str = "", cars: tuple[str, ...] = ("ego",))
 
 
 class Bridge:
+    """The bridge of one domain.  Without ``bus`` it opens a Zenoh session of its own (`fmrc bridge
+    ros2`, a process beside the runner, possibly on another machine); with ``bus`` it is hosted on
+    that session, the runner's (`fmrc node <runner> --ros2`): the runner's puts reach the bridge and
+    the bridge's reach the runner inside the process, so a step costs the two DDS hops only."""
+
     def __init__(self, domain: Domain, bus_config: BusConfig, cars: tuple[str, ...] = ("ego",),
-                 node_name: str = "ros2_bridge", executor: str = "events") -> None:
+                 node_name: str = "ros2_bridge", executor: str = "events", bus: Bus | None = None) -> None:
         self.domain, self.bus_config, self.node_name = domain, bus_config, node_name
         self.executor = make_executor(executor)  # made first: a bad choice fails before any session opens
         self.links = links(domain, bus_config.namespace, cars)
         self.counts = {"to_ros": 0, "to_zenoh": 0, "bad_from_zenoh": 0, "service_calls": 0, "service_failures": 0}
-        self._lock = threading.Lock()  # the controller session: opened, used and closed by several threads
-        self._controller_bus: Bus | None = None
+        self._lock = threading.Lock()  # the controller's identity: opened, used and closed by several threads
+        self._controller_speaker: Speaker | None = None
         self._controller_pubs: dict[str, Publisher] = {}
         self._generation = 0
         self._publishers: dict[str, Any] = {}
@@ -116,7 +121,11 @@ class Bridge:
         self._limiter = LogLimiter()
         ns = bus_config.namespace.strip("/")
         self.node = rclpy.create_node(node_name, namespace="/" + ns if ns else "/")
-        self.bus = Bus(bus_config, node_name)
+        self.hosted = bus is not None
+        self.bus = bus if bus is not None else Bus(bus_config, node_name)
+        # hosted, the bridge's own liveliness token (`fmrc nodes`) is a second identity on the runner's session
+        self.identity: Speaker | None = self.bus.speaker(node_name) if self.hosted else None
+        self.sender_id = self.identity.sender_id if self.identity is not None else self.bus.sender_id
         for link in self.links:
             entry = link.entry
             if entry.service and CONTROLLER in entry.senders:
@@ -130,11 +139,12 @@ class Bridge:
             else:
                 self._publishers[link.key] = self.node.create_publisher(
                     link.crossing.ros_cls, link.ros_name, LATCHED_QOS if entry.latched else STREAM_QOS)
-                self.bus.subscribe_raw(link.key, lambda data, lk=link: self._to_ros(lk, data))
+                self.bus.subscribe_raw(link.key, lambda data, lk=link: self._to_ros(lk, data), direct=True)
         self._replay_latched()
         self.node.create_timer(GRAPH_POLL_S, self._watch_graph)
-        log.info("%s: %d keys of %s bridged (Zenoh namespace '%s'); identity %s", node_name, len(self.links),
-                 domain.name, bus_config.namespace, self.bus.sender_id)
+        log.info("%s: %d keys of %s bridged (Zenoh namespace '%s'%s); identity %s", node_name, len(self.links),
+                 domain.name, bus_config.namespace, ", hosted on the runner's session" if self.hosted else "",
+                 self.sender_id)
 
     # -- Zenoh -> ROS ----------------------------------------------------------------
     def _to_ros(self, link: Link, data: bytes) -> None:
@@ -197,26 +207,30 @@ class Bridge:
         return response
 
     # -- the controller's identity ---------------------------------------------------------
-    def _controller(self, link: Link) -> Bus:
-        """The Zenoh session that speaks for the ROS controller, opened when it first speaks."""
+    def _controller(self, link: Link) -> Speaker:
+        """The identity that speaks for the ROS controller on the bus, declared when it first speaks."""
         with self._lock:
-            if self._controller_bus is None:
+            if self._controller_speaker is None:
                 self._generation += 1
                 who = self._ros_sender(link) or "ros_controller"
                 suffix = f"_{self._generation}" if self._generation > 1 else ""
-                self._controller_bus = Bus(self.bus_config, f"{self.node_name}/{who}{suffix}")
+                self._controller_speaker = self.bus.speaker(f"{self.node_name}/{who}{suffix}")
                 self._controller_pubs = {}
                 self._absent_since = None
-                log.info("ROS controller %s plays as %s", who, self._controller_bus.sender_id)
-                time.sleep(0.1)  # the runner sees the new liveliness token before the first request
-            return self._controller_bus
+                log.info("ROS controller %s plays as %s", who, self._controller_speaker.sender_id)
+                if not self.hosted:  # a runner elsewhere sees the new liveliness token before the first request
+                    time.sleep(0.1)
+            return self._controller_speaker
 
     def _controller_publisher(self, link: Link) -> Publisher:
-        bus = self._controller(link)
+        pub = self._controller_pubs.get(link.key)  # the common case, without the lock
+        if pub is not None:
+            return pub
+        speaker = self._controller(link)
         with self._lock:
             pub = self._controller_pubs.get(link.key)
             if pub is None:
-                pub = self._controller_pubs[link.key] = bus.publisher(link.key)
+                pub = self._controller_pubs[link.key] = speaker.publisher(link.key)
             return pub
 
     def _ros_sender(self, link: Link, attempts: int = 10) -> str | None:
@@ -256,7 +270,7 @@ class Bridge:
 
     def _watch_graph(self) -> None:
         """A ROS controller that left the graph takes its Zenoh identity with it."""
-        if self._controller_bus is None:
+        if self._controller_speaker is None:
             return
         if self._controller_present():
             self._absent_since = None
@@ -265,10 +279,8 @@ class Bridge:
         if self._absent_since is None:
             self._absent_since = now
         elif now - self._absent_since >= LEFT_AFTER_S:
-            with self._lock:
-                bus, self._controller_bus = self._controller_bus, None
-            log.warning("the ROS controller left the ROS graph: withdrawing its identity %s", bus.sender_id)
-            bus.close()
+            log.warning("the ROS controller left the ROS graph: withdrawing its identity %s",
+                        self._withdraw_controller())
 
     # -- lifetime -----------------------------------------------------------------------
     def spin(self, stop: Callable[[], bool] = lambda: False) -> None:
@@ -281,12 +293,23 @@ class Bridge:
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
 
-    def close(self) -> None:
+    def _withdraw_controller(self) -> str | None:
+        """Undeclare the ROS controller's identity (the runner sees it leave); its id, or None."""
         with self._lock:
-            bus, self._controller_bus = self._controller_bus, None
-        if bus is not None:
-            bus.close()
-        self.bus.close()
+            speaker, self._controller_speaker = self._controller_speaker, None
+            self._controller_pubs = {}
+        if speaker is None:
+            return None
+        speaker.close()
+        return speaker.sender_id
+
+    def close(self) -> None:
+        """Withdraw every identity of the bridge; close its session unless it is the runner's."""
+        self._withdraw_controller()
+        if self.identity is not None:
+            self.identity.close()
+        if not self.hosted:
+            self.bus.close()
         self.executor.shutdown()
         self.node.destroy_node()
         log.info("bridge closed: %s", self.counts)

@@ -13,12 +13,12 @@ from .config import DEFAULT_ENDPOINT, BusConfig, BusError, free_tcp_endpoint, wa
 from .names import key_to_ros, ros_to_key
 
 if TYPE_CHECKING:
-    from .session import BadMessage, Bus, Publisher, SubscriberWatch
+    from .session import BadMessage, Bus, Publisher, Speaker, SubscriberWatch
 
-_SESSION_NAMES = ("BadMessage", "Bus", "Publisher", "SubscriberWatch")
+_SESSION_NAMES = ("BadMessage", "Bus", "Publisher", "Speaker", "SubscriberWatch")
 
 __all__ = [
-    "DEFAULT_ENDPOINT", "BadMessage", "Bus", "BusConfig", "BusError", "DecodeError", "Publisher", "SubscriberWatch",
+    "DEFAULT_ENDPOINT", "BadMessage", "Bus", "BusConfig", "BusError", "DecodeError", "Publisher", "Speaker", "SubscriberWatch",
     "decode", "encode", "free_tcp_endpoint", "key_to_ros", "ros_to_key", "schema", "wait_for_endpoint",
 ]
 

@@ -108,9 +108,9 @@ def sender_of(attachment: zenoh.ZBytes | None) -> str | None:
 
 
 class Publisher(Generic[T]):
-    def __init__(self, bus: Bus, key: str, latched: bool):
+    def __init__(self, bus: Bus, key: str, latched: bool, sender: str | None = None):
         self.key = key
-        self._sender = bus.sender_id.encode()
+        self._sender = (sender or bus.sender_id).encode()
         self._pub = bus._session.declare_publisher(
             key,
             encoding=_JSON,
@@ -210,6 +210,7 @@ class Bus:
         on_error: Callable[[BadMessage], None] | None = None,
         with_sender: bool = False,
         arrival_clock: Callable[[], int] | None = None,
+        direct: bool = False,
     ) -> None:
         """Call ``on_message`` with each decoded message; undecodable ones go to ``on_error``.
 
@@ -218,10 +219,12 @@ class Bus:
         ``arrival_clock`` it is ``on_message(msg, sender, arrival)`` (or ``(msg, arrival)``),
         ``arrival`` being ``arrival_clock()`` read on Zenoh's network thread when the sample came
         off the link, in the order of that link: a message sent before a request of the same
-        sender arrived before it, however late this subscription's thread handles it."""
+        sender arrived before it, however late this subscription's thread handles it.  ``direct``
+        (without ``arrival_clock``): see ``subscribe_raw``."""
         handler = self._handler(name, type_, on_message, on_error, with_sender)
         if arrival_clock is None:
-            self._keep(self._session.declare_subscriber(self.key(name), handler))
+            self._keep(self._session.declare_subscriber(
+                self.key(name), zenoh.handlers.Callback(handler, indirect=False) if direct else handler))
             return
         queue: SimpleQueue[tuple[zenoh.Sample, int]] = SimpleQueue()
 
@@ -288,9 +291,16 @@ class Bus:
 
         return callback
 
-    def subscribe_raw(self, name: str, on_bytes: Callable[[bytes], None]) -> None:
-        """Subscribe without decoding (tools that print or relay payloads)."""
-        self._keep(self._session.declare_subscriber(self.key(name), lambda s: _guard(on_bytes, s.payload.to_bytes())))
+    def subscribe_raw(self, name: str, on_bytes: Callable[[bytes], None], direct: bool = False) -> None:
+        """Subscribe without decoding (tools that print or relay payloads).  ``direct``: ``on_bytes``
+        runs on the thread that delivers the sample, no handoff to a thread of the subscriber's:
+        the putting thread for a put of this session, Zenoh's network thread for another's; it must
+        be quick and never wait (a relay that hands the payload on)."""
+        def callback(sample: zenoh.Sample) -> None:
+            _guard(on_bytes, sample.payload.to_bytes())
+
+        handler = zenoh.handlers.Callback(callback, indirect=False) if direct else callback
+        self._keep(self._session.declare_subscriber(self.key(name), handler))
 
     def get_latched(self, name: str, type_: type[T], timeout: float = 2.0) -> T | None:
         """The last message of a latched topic, or None if nobody holds one."""
@@ -339,12 +349,13 @@ class Bus:
 
         self._keep(self._session.declare_queryable(key, callback))
 
-    def call(self, name: str, request: Any, reply_type: type[R], timeout: float = 2.0) -> R:
+    def call(self, name: str, request: Any, reply_type: type[R], timeout: float = 2.0,
+             sender: str | None = None) -> R:
         """Call a service; raise BusError when nobody answers or the answer is an error."""
         key = self.key(name)
         errors = []
         for reply in self._session.get(key, payload=codec.encode(request), timeout=timeout,
-                                       attachment=self.sender_id.encode()):
+                                       attachment=(sender or self.sender_id).encode()):
             if reply.ok is not None:
                 return codec.decode(reply.ok.payload.to_bytes(), reply_type)
             if reply.err is not None:
@@ -385,6 +396,12 @@ class Bus:
         prefix = ros_to_key(node, self.namespace) + "/"
         return any(n.startswith(prefix) for n in self.alive_nodes(timeout))
 
+    def speaker(self, node: str) -> Speaker:
+        """A second identity on this session (see Speaker); ``close()`` it to withdraw it."""
+        speaker = Speaker(self, node)
+        self._keep(speaker)
+        return speaker
+
     # -- lifetime ----------------------------------------------------------
     def _keep(self, entity: Any) -> None:
         with self._lock:
@@ -399,7 +416,7 @@ class Bus:
             entities, self._entities = self._entities, []
         for entity in reversed(entities):
             try:
-                (entity.close if isinstance(entity, (Publisher, SubscriberWatch)) else entity.undeclare)()
+                (entity.close if isinstance(entity, (Publisher, SubscriberWatch, Speaker)) else entity.undeclare)()
             except Exception:
                 pass
         try:
@@ -415,6 +432,41 @@ class Bus:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class Speaker:
+    """Another node's identity on a session of this process: its own liveliness token and sender
+    attachment, no session of its own.  The ROS 2 bridge speaks for a ROS controller this way, on
+    its own session or on the runner's when it is hosted there (a session delivers its own puts
+    and queries to its own subscribers and queryables in the process, with no network hop).  The
+    token goes when the speaker is closed, or with the session."""
+
+    def __init__(self, bus: Bus, node: str):
+        self.bus = bus
+        self.sender_id = identity(ros_to_key(node, bus.namespace))
+        self._lock = threading.Lock()
+        self._publishers: list[Publisher] = []
+        self._token: Any = bus._session.liveliness().declare_token(f"{NODES_PREFIX}/{self.sender_id}")
+
+    def publisher(self, name: str) -> Publisher:
+        pub: Publisher[Any] = Publisher(self.bus, self.bus.key(name), False, sender=self.sender_id)
+        with self._lock:
+            self._publishers.append(pub)
+        return pub
+
+    def call(self, name: str, request: Any, reply_type: type[R], timeout: float = 2.0) -> R:
+        return self.bus.call(name, request, reply_type, timeout, sender=self.sender_id)
+
+    def close(self) -> None:
+        with self._lock:
+            token, self._token = self._token, None
+            publishers, self._publishers = self._publishers, []
+        for entity in (*publishers, token):
+            try:
+                if entity is not None:
+                    (entity.close if isinstance(entity, Publisher) else entity.undeclare)()
+            except Exception:  # the session may be closing already
+                pass
 
 
 def _guard(fn: Callable[..., None], *args: Any) -> None:

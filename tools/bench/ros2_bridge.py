@@ -3,8 +3,11 @@ rclpy controller, divided by the same controller over raw Zenoh (fmrc's bus) in 
 lockstep steps per second of a whole session with the example rclpy controller behind the bridge,
 beside the same session with the Zenoh example controller.
 
-Also, as the floor, an rclpy node pinging the same echo node directly (the bridge's two DDS hops
-without the bridge), and every round trip with both executors (EventsExecutor, SingleThreadedExecutor).
+Both modes of the bridge in the same run against the same Zenoh baseline: `fmrc bridge ros2` as a
+process between the runner and the ROS node, and the bridge hosted on the runner's own session
+(`fmrc node dynamaestro --ros2`, what `fmrc run ... --controller ros2` starts).  Also, as the floor,
+an rclpy node pinging the same echo node directly (two DDS hops, no bridge), and the hosted bridge
+with the SingleThreadedExecutor beside the EventsExecutor.
 Targets: round-trip ratio of medians <= 2.0 at n·m = 3 (reported up to n·m = 1000); lockstep
 >= 1000 steps/s through the bridge at n·m = 3.  Needs `make ros2` (.venv-ros2, or $FMRC_ROS2_PYTHON).
 
@@ -27,14 +30,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import REPO, chain_instance  # noqa: E402
-from roundtrip import fmrc_roundtrip  # noqa: E402
-
 from fmrc.bus import Bus, BusConfig, free_tcp_endpoint, wait_for_endpoint  # noqa: E402
 from fmrc.domains.integrator_chains.messages import Vector, VectorStamped  # noqa: E402
 from fmrc.launch import stop_process  # noqa: E402
 from fmrc.msgs import Header, Time  # noqa: E402
 
+REPO = Path(__file__).resolve().parents[2]  # common.REPO, without common's imports (the ROS 2 Python runs this file too)
 ROS_PYTHON = Path(os.environ.get("FMRC_ROS2_PYTHON") or REPO / ".venv-ros2" / "bin" / "python")
 
 # the round trip's controller as a ROS 2 node (the same work as roundtrip.py's Zenoh one), spun by
@@ -129,36 +130,69 @@ def start_bridge(ep: str, listen: list[str], executor: str) -> subprocess.Popen:
                              *(f"--listen={ep}" for ep in listen)], cwd=REPO, stderr=subprocess.DEVNULL)
 
 
+def time_round_trips(bus: Bus, n: int, m: int, count: int, warmup: int) -> list[float]:
+    """State out on ``bus``, the controller's input back on it: ``count`` round trips (s) after
+    ``warmup``, once the ROS controller answers at all."""
+    got = threading.Event()
+    bus.subscribe("input", VectorStamped, lambda msg: got.set())  # as the runner does
+    pub = bus.publisher("state", latched=True)
+    x = np.random.default_rng(0).normal(size=n * m)
+    deadline = time.monotonic() + 30  # until the bridge and the node have found each other
+    while not got.is_set() and time.monotonic() < deadline:
+        pub.put(VectorStamped(Header(Time.now()), Vector(x.tolist())))
+        got.wait(0.2)
+    rtts: list[float] = []
+    for i in range(warmup + count):
+        got.clear()
+        t0 = time.perf_counter()
+        pub.put(VectorStamped(Header(Time.now()), Vector(x.tolist())))
+        if not got.wait(5.0):
+            raise RuntimeError("the ROS controller did not answer through the bridge")
+        if i >= warmup:
+            rtts.append(time.perf_counter() - t0)
+    return rtts
+
+
 def bridge_roundtrip(ep: str, n: int, m: int, count: int, listen: list[str], executor: str,
                      warmup: int = 200) -> list[float]:
-    """Zenoh state -> bridge -> rclpy echo -> bridge -> Zenoh input, the bridge and the echo node
-    both spun by `executor`."""
+    """Zenoh state -> bridge process -> rclpy echo -> bridge -> Zenoh input, the bridge and the echo
+    node both spun by `executor`."""
     bridge = start_bridge(ep, listen, executor)
     ctl = ros_echo(n, executor)
     bus = Bus(BusConfig(connect=[ep], listen=listen), "bench_runner")
-    got = threading.Event()
-    bus.subscribe("input", VectorStamped, lambda msg: got.set())
-    pub = bus.publisher("state", latched=True)
-    x = np.random.default_rng(0).normal(size=n * m)
-    rtts: list[float] = []
     try:
-        deadline = time.monotonic() + 30  # until the bridge and the node have found each other
-        while not got.is_set() and time.monotonic() < deadline:
-            pub.put(VectorStamped(Header(Time.now()), Vector(x.tolist())))
-            got.wait(0.2)
-        for i in range(warmup + count):
-            got.clear()
-            t0 = time.perf_counter()
-            pub.put(VectorStamped(Header(Time.now()), Vector(x.tolist())))
-            if not got.wait(5.0):
-                raise RuntimeError("the ROS controller did not answer through the bridge")
-            if i >= warmup:
-                rtts.append(time.perf_counter() - t0)
+        return time_round_trips(bus, n, m, count, warmup)
     finally:
         bus.close()
         stop_process(ctl, grace=5)
         stop_process(bridge, grace=5)
-    return rtts
+
+
+def hosted_roundtrip(ep: str, n: int, m: int, count: int, listen: list[str], executor: str,
+                     warmup: int = 200) -> list[float]:
+    """The bridge hosted on the measuring session (as `fmrc node dynamaestro --ros2` hosts it on the
+    runner's): state -> DDS -> rclpy echo -> DDS -> input, measured in a ROS 2 Python (this file's
+    --hosted-child)."""
+    ctl = ros_echo(n, executor)
+    try:
+        out = subprocess.run([str(ROS_PYTHON), __file__, "--hosted-child", ep, str(n), str(m), str(count), str(warmup),
+                              executor, *listen], capture_output=True, text=True, cwd=REPO, timeout=600)
+    finally:
+        stop_process(ctl, grace=5)
+    if out.returncode != 0:
+        raise RuntimeError(f"the hosted bridge's round trips failed: {out.stderr[-1500:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def hosted_child(ep: str, n: str, m: str, count: str, warmup: str, executor: str, *listen: str) -> None:
+    from fmrc.bridge_ros.hosted import HostedBridge
+
+    bus = Bus(BusConfig(connect=[ep], listen=list(listen)), "bench_runner")
+    hosted = HostedBridge(bus, "integrator_chains", executor=executor)
+    rtts = time_round_trips(bus, int(n), int(m), int(count), int(warmup))
+    print(json.dumps(rtts), flush=True)
+    hosted.close()
+    bus.close()
 
 
 def rclpy_roundtrip(n: int, m: int, count: int, executor: str, warmup: int = 200) -> list[float]:
@@ -174,7 +208,9 @@ def rclpy_roundtrip(n: int, m: int, count: int, executor: str, warmup: int = 200
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def lockstep_session(tmp: Path, controller: str, n: int, m: int, duration: int) -> dict:
+def lockstep_session(tmp: Path, controller: str, n: int, m: int, duration: int, bridge: str = "hosted") -> dict:
+    from common import chain_instance
+
     tmp.mkdir(parents=True, exist_ok=True)
     inst, conf, results = tmp / "instances.json", tmp / "conf.json", tmp / "results.json"
     inst.write_text(json.dumps([chain_instance(n, m, 0.01)]))
@@ -182,6 +218,8 @@ def lockstep_session(tmp: Path, controller: str, n: int, m: int, duration: int) 
     argv = [sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", free_tcp_endpoint(),
             "--instances", str(inst), "--trialconf", str(conf), "--clock", "lockstep", "--controller", controller,
             "--results", str(results), "--seed", "1"]
+    if controller == "ros2":
+        argv += ["--ros2-bridge", bridge]
     env = {**os.environ, "FMRC_ROS2_PYTHON": str(ROS_PYTHON)}
     session = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     node = None
@@ -199,6 +237,10 @@ def load() -> str:
 
 
 def main() -> None:
+    if sys.argv[1:2] == ["--hosted-child"]:  # this file run by the ROS 2 Python: the hosted bridge's side
+        return hosted_child(*sys.argv[2:])
+    from roundtrip import fmrc_roundtrip
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--count", type=int, default=2000)
     p.add_argument("--duration", type=int, default=10, help="lockstep trial, simulated seconds of 0.01 s steps")
@@ -217,27 +259,32 @@ def main() -> None:
         listen = ["tcp/127.0.0.1:0"]  # every node a peer of the others, as `fmrc run` makes them
         router = subprocess.Popen([sys.executable, "-m", "fmrc", "router", "--listen", ep], stderr=subprocess.DEVNULL)
         assert wait_for_endpoint(ep, 15)
-        print("median round trips (us); ratios against raw Zenoh of the same row; 'events' = rclpy's EventsExecutor in "
-              "the bridge and the echo node, 'single' = SingleThreadedExecutor in both; floor = rclpy ping-pong, no bridge")
-        print(f"{'n*m':>6} {'zenoh':>7} {'events':>7} {'ratio':>6} {'p99':>7} {'single':>7} {'ratio':>6} "
-              f"{'floor ev':>8} {'floor st':>8}  load")
+        print("median round trips (us); ratios against raw Zenoh of the same row. process = `fmrc bridge ros2` "
+              "between the runner and the ROS node, hosted = the bridge on the runner's session (--ros2); "
+              "ev = rclpy's EventsExecutor in the bridge and the echo node, st = SingleThreadedExecutor in both; "
+              "floor = rclpy ping-pong between two processes, no bridge")
+        print(f"{'n*m':>6} {'zenoh':>7} {'process':>7} {'ratio':>6} {'hosted':>7} {'ratio':>6} {'p99':>7} "
+              f"{'host st':>7} {'ratio':>6} {'floor ev':>8}  load")
         try:
             for n, m in () if args.lockstep_only else sizes:
                 raw = np.median(fmrc_roundtrip(ep, n, m, args.count, listen)) * 1e6
-                events = np.array(bridge_roundtrip(ep, n, m, args.count, listen, "events")) * 1e6
-                single = np.median(bridge_roundtrip(ep, n, m, args.count, listen, "single")) * 1e6
+                process = np.median(bridge_roundtrip(ep, n, m, args.count, listen, "events")) * 1e6
+                hosted = np.array(hosted_roundtrip(ep, n, m, args.count, listen, "events")) * 1e6
+                single = np.median(hosted_roundtrip(ep, n, m, args.count, listen, "single")) * 1e6
                 floor_ev = np.median(rclpy_roundtrip(n, m, args.count, "events")) * 1e6
-                floor_st = np.median(rclpy_roundtrip(n, m, args.count, "single")) * 1e6
-                ev = np.median(events)
-                print(f"{n * m:>6} {raw:>7.0f} {ev:>7.0f} {ev / raw:>6.2f} {np.percentile(events, 99):>7.0f} "
-                      f"{single:>7.0f} {single / raw:>6.2f} {floor_ev:>8.0f} {floor_st:>8.0f}  {load()}", flush=True)
+                host = np.median(hosted)
+                print(f"{n * m:>6} {raw:>7.0f} {process:>7.0f} {process / raw:>6.2f} {host:>7.0f} {host / raw:>6.2f} "
+                      f"{np.percentile(hosted, 99):>7.0f} {single:>7.0f} {single / raw:>6.2f} {floor_ev:>8.0f}  "
+                      f"{load()}", flush=True)
         finally:
             stop_process(router, grace=5)
-        print(f"\n{'n*m':>6} {'controller':>22} {'steps':>7} {'steps/s':>8} {'budget expired':>14}  load")
-        for controller, label in (("ros2", "rclpy through bridge"), ("example", "zenoh example")):
-            t = lockstep_session(Path(tmp) / controller, controller, 3, 1, args.duration)
-            print(f"{3:>6} {label:>22} {t['steps']:>7} {t['lockstep_steps_per_s']:>8.0f} {t['step_budget_expired']:>14}"
-                  f"  {load()}", flush=True)
+        print(f"\n{'n*m':>6} {'controller':>30} {'steps':>7} {'steps/s':>8} {'budget expired':>14}  load")
+        for controller, bridge, label in (("ros2", "hosted", "rclpy, bridge hosted"),
+                                          ("ros2", "process", "rclpy, bridge process"),
+                                          ("example", "", "zenoh example")):
+            t = lockstep_session(Path(tmp) / f"{controller}-{bridge}", controller, 3, 1, args.duration, bridge)
+            print(f"{3:>6} {label:>30} {t['steps']:>7} {t['lockstep_steps_per_s']:>8.0f} "
+                  f"{t['step_budget_expired']:>14}  {load()}", flush=True)
 
 
 if __name__ == "__main__":

@@ -135,7 +135,7 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
         bus.close()
         raise
     log.info("dynamaestro ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
-    serve_runner_node(bus, node, log, "dynamaestro")
+    serve_runner_node(bus, node, log, "dynamaestro", ros2_domain=NAME if args.ros2 else None)
     return node.exit_code  # EXIT_NO_START (3) when no START came within --start-timeout
 
 
@@ -175,9 +175,13 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         for team, path in files.items():
             suffix = f"-{team}" if team else ""
             ns = team if team else None
-            runners.append(session.node(f"dynamaestro{suffix}", [*runner_argv, "--results", path], namespace=ns))
-            controllers.append(session.ros2_bridge(NAME, namespace=ns) if args.controller == "ros2"
-                               else session.controller(module, namespace=ns, name=f"controller{suffix}"))
+            hosted = args.controller == "ros2" and args.ros2_bridge == "hosted"
+            runners.append(session.node(f"dynamaestro{suffix}", [*runner_argv, "--results", path], namespace=ns,
+                                        ros2=hosted))
+            if args.controller == "ros2":
+                controllers.append(None if hosted else session.ros2_bridge(NAME, namespace=ns))
+            else:
+                controllers.append(session.controller(module, namespace=ns, name=f"controller{suffix}"))
         code = session.play(runners, controllers)
     for team, path in files.items():
         if Path(path).exists():
@@ -198,12 +202,18 @@ def register_cli(commands: dict, bus_args) -> None:
     run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none", "ros2"],
                      help="controller to start (one per team); 'none' waits for external ones, 'ros2' starts "
                           "the ROS 2 bridge for a ROS 2 controller")
+    run.add_argument("--ros2-bridge", choices=("hosted", "process"), default="hosted",
+                     help="--controller ros2: the bridge hosted in the runner's process, on its Zenoh session "
+                          "(default; the runner then runs in the ROS 2 environment), or a process of its own")
     add_team_args(run)
     bus_args(run)
     run.set_defaults(func=run_session)
 
     node = commands["node"].add_parser("dynamaestro", help="the integrator-chains trial runner")
     add_trial_args(node)
+    node.add_argument("--ros2", action="store_true",
+                      help="host the ROS 2 bridge on the runner's own session (needs the ROS 2 environment: "
+                           "`make ros2`, .venv-ros2/bin/fmrc): a ROS 2 controller plays with no bridge process")
     bus_args(node)
     node.set_defaults(func=serve_runner)
 
