@@ -62,6 +62,9 @@ class HostedBridge:
     def close(self) -> None:
         self._stopping.set()
         self.thread.join(JOIN_S)
-        self.bridge.close()
+        try:
+            self.bridge.close()
+        except Exception:  # ROS already gone from the process (its context shut down): the identities went first
+            log.exception("closing the hosted ROS 2 bridge")
         if rclpy.ok():
             rclpy.shutdown()

@@ -47,15 +47,21 @@ def test_lockstep_trials_through_the_bridge_under_a_namespace_are_exact_and_name
             procs.log("bridge")
     assert runner.wait(timeout=60) == 0, procs.log("runner") + procs.log("bridge") + procs.log("controller")
     assert ctl.wait(timeout=20) == 0, procs.log("controller")
+    data = load(results)
+    assert len(data["trials"]) == 2
+    assert_exact_lockstep(data["trials"], sent, "team1/ros2_bridge/ic_controller/")
+
+
+def assert_exact_lockstep(trials: list[dict], sent, controller: str) -> None:
+    """Every trial played by the ROS node ``controller`` (an identity prefix) to its duration, every
+    input the one the node sent (its --sent-log) for the state before, every state its exact ZOH successor."""
     answers = {}
     for line in sent.read_text().splitlines():
         sec, nanosec, u = json.loads(line)
         answers[(sec, nanosec)] = u
-    data = load(results)
-    assert len(data["trials"]) == 2
-    for t in data["trials"]:
+    for t in trials:
         # the runner tells a controller behind the bridge, and which ROS node it is
-        assert t["controller"].startswith("team1/ros2_bridge/ic_controller/"), t["controller"]
+        assert t["controller"].startswith(controller), t["controller"]
         assert t["end_reason"] == "duration" and t["realizable"] is True
         # every lockstep answer (the state's header copied through ROS) accepted as over Zenoh
         assert t["rejected_input_counts"] == {} and t["step_budget_expired"] == 0, (t["rejected_inputs"],

@@ -1,0 +1,98 @@
+"""The ROS 2 bridge hosted in the runner's process (`fmrc node dynamaestro --ros2`): rclpy controllers
+in their own processes play through it, and its ROS side going away is recorded as a lost controller."""
+
+from __future__ import annotations
+
+import json
+
+from fmrc.bus import Bus, BusConfig, wait_for_endpoint
+from fmrc.results import load
+
+from ..test_bus import wait_until
+from .test_bridge import assert_exact_lockstep
+
+
+def ic_conf(tmp_path, duration: float):
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({"version": 0, "problem_domain": "integrator_chains", "duration_bounds": [duration] * 2,
+                                "output_dim_bounds": [1, 1], "number_integrators_bounds": [3, 3],
+                                "period_bounds": [0.02, 0.02]}))
+    return conf
+
+
+def hosted_runner_argv(endpoint: str, conf, results, trials: int, *extra: str) -> list[str]:
+    return ["-m", "fmrc", "node", "dynamaestro", "--ros2", "--listen", endpoint, "--trials", str(trials), "--seed", "5",
+            "--trialconf", str(conf), "--results", str(results), "--clock", "lockstep", *extra]
+
+
+def test_lockstep_trials_through_the_hosted_bridge_are_exact_and_name_the_ros_controller(ros_env, procs, tmp_path,
+                                                                                         endpoint):
+    sent = tmp_path / "sent.jsonl"
+    # the ROS node first: it waits for the mode service, which comes up with the runner
+    ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--trials", "2",
+                                   "--sent-log", str(sent)])
+    results = tmp_path / "results.json"
+    # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time
+    runner = procs.ros("runner", hosted_runner_argv(endpoint, ic_conf(tmp_path, 2), results, 2, "--step-budget", "5"))
+    assert wait_for_endpoint(endpoint, timeout=30), procs.log("runner")
+    with Bus(BusConfig(connect=[endpoint]), "test_watcher") as bus:  # what `fmrc nodes` lists
+        # the bridge's own identity, a second token on the runner's session (the runner's pid)
+        assert wait_until(lambda: f"ros2_bridge/{runner.pid}@" in " ".join(bus.alive_nodes()), timeout=30), \
+            procs.log("runner")
+    assert runner.wait(timeout=90) == 0, procs.log("runner") + procs.log("controller")
+    assert ctl.wait(timeout=20) == 0, procs.log("controller")
+    trials = load(results)["trials"]
+    assert len(trials) == 2
+    # behind the hosted bridge: the ROS node's name, in the runner's process
+    assert_exact_lockstep(trials, sent, "ros2_bridge/ic_controller/")
+    assert all(t["controller"].endswith(f"/{runner.pid}@" + t["controller"].rsplit("@", 1)[1]) for t in trials)
+    assert "hosted on the runner's session" in procs.log("runner")
+
+
+# the runner of `fmrc node dynamaestro --ros2`, in this process; once the ROS node of the second trial has
+# answered 20 states (its --sent-log), ROS is shut down in the runner's process: the bridge's thread ends
+RUNNER_LOSING_ROS = """
+import sys, threading, time
+from pathlib import Path
+import rclpy
+from fmrc.cli import main
+
+sent = Path(sys.argv[1])
+
+def shut_ros_down():
+    while not (sent.exists() and len(sent.read_text().splitlines()) > 20):
+        time.sleep(0.05)
+    print("shutting ROS down in the runner's process", file=sys.stderr, flush=True)
+    rclpy.shutdown()
+
+threading.Thread(target=shut_ros_down, daemon=True).start()
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def test_a_ros_node_that_leaves_and_then_ros_gone_from_the_hosting_runner_are_lost_controllers(
+        ros_env, procs, tmp_path, endpoint):
+    results = tmp_path / "results.json"
+    sent0, sent1 = tmp_path / "sent0.jsonl", tmp_path / "sent1.jsonl"
+    (tmp_path / "runner.py").write_text(RUNNER_LOSING_ROS)
+    # --lost-after 0: unanswered states never end a trial, only the controller's identity going away does
+    runner = procs.ros("runner", [str(tmp_path / "runner.py"), str(sent1),
+                                  *hosted_runner_argv(endpoint, ic_conf(tmp_path, 60), results, 2, "--step-budget", "5",
+                                                      "--lost-after", "0")[2:]])
+    for trial, sent in enumerate((sent0, sent1)):
+        ctl = procs.ros(f"controller{trial}", ["-m", "fmrc.controllers.ros2.integrator_chains", "--sent-log", str(sent)])
+        assert wait_until(lambda: sent.exists() and len(sent.read_text().splitlines()) > 20, timeout=40), \
+            procs.log(f"controller{trial}") + procs.log("runner")
+        if trial == 0:  # the ROS node stops (SIGTERM): it leaves the ROS graph, the bridge withdraws its identity
+            ctl.terminate()
+            ctl.wait(timeout=10)
+            assert wait_until(lambda: len(load(results)["trials"]) == 1 if results.exists() else False, timeout=20), \
+                procs.log("runner")
+    assert runner.wait(timeout=30) == 0, procs.log("runner")
+    first, second = load(results)["trials"]
+    assert first["end_reason"] == second["end_reason"] == "controller_lost", (first["end_reason"], second["end_reason"])
+    assert first["controller"].startswith("ros2_bridge/ic_controller/")
+    assert second["controller"].startswith("ros2_bridge/ic_controller_2/")  # a new identity for a new controller
+    log = procs.log("runner")
+    assert "left the ROS graph" in log and "the hosted ROS 2 bridge stopped: withdrew ros2_bridge/ic_controller_2/" in log
+    assert log.count("went away") >= 2  # both ended by the identity's liveliness token, not by silence
