@@ -292,6 +292,36 @@ def test_watch_nodes_sees_a_node_come_and_go(bus_factory, router):
     assert (watcher.sender_id, True) in changes and (sender, True) in changes and (sender, False) in changes
 
 
+
+def test_a_speaker_is_a_second_identity_on_one_session_seen_in_the_session_and_beyond(bus_factory):
+    """What the ROS 2 bridge hosted in a runner relies on: a speaker's puts and calls carry its own
+    identity, reach the session's own subscribers and services in the process, and its token comes
+    and goes for this session's watchers and another's."""
+    import threading
+
+    from fmrc.msgs import ModeReply, ModeRequest
+
+    runner, other = bus_factory("runner"), bus_factory("other")
+    got, seen = [], threading.Event()
+    runner.subscribe("/x", ModeRequest, lambda m, s: (got.append(("topic", m.mode, s)), seen.set()), with_sender=True)
+    runner.serve("/svc", ModeRequest, lambda r, s: (got.append(("service", r.mode, s)), ModeReply(True))[1],
+                 with_sender=True)
+    changes: dict[str, list] = {"runner": [], "other": []}
+    for name, bus in (("runner", runner), ("other", other)):
+        bus.watch_nodes(lambda node, alive, name=name: changes[name].append((node, alive)))
+    speaker = runner.speaker("ros2_bridge/ic_controller")
+    who = speaker.sender_id
+    assert who.startswith("ros2_bridge/ic_controller/") and who != runner.sender_id
+    speaker.publisher("/x").put(ModeRequest(3))
+    assert seen.wait(3)
+    assert speaker.call("/svc", ModeRequest(1), ModeReply).result
+    assert got == [("topic", 3, who), ("service", 1, who)]
+    assert wait_until(lambda: who in other.alive_nodes())
+    speaker.close()
+    assert wait_until(lambda: all((who, False) in seen_by for seen_by in changes.values())), changes
+    assert all((who, True) in seen_by for seen_by in changes.values())
+    assert runner.sender_id in other.alive_nodes() and who not in other.alive_nodes()  # the session itself stays
+
 # -- limits (docs/protocol.md, "Limits") -----------------------------------------------
 STATE = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "map"}, "v": {"point": [1.0]}}'
 
