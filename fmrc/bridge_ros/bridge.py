@@ -117,6 +117,8 @@ class Bridge:
         self._controller_pubs: dict[str, Publisher] = {}
         self._generation = 0
         self._publishers: dict[str, Any] = {}
+        self._latched_lock = threading.Lock()
+        self._unheard: dict[str, tuple[Link, bytes]] = {}  # latched messages no ROS node subscribed to yet
         self._absent_since: float | None = None
         self._limiter = LogLimiter()
         ns = bus_config.namespace.strip("/")
@@ -148,6 +150,29 @@ class Bridge:
 
     # -- Zenoh -> ROS ----------------------------------------------------------------
     def _to_ros(self, link: Link, data: bytes) -> None:
+        """Nothing is converted for a topic nobody subscribes in ROS (per step, /clock is the common
+        case): a volatile message would reach nobody; a latched one is kept, and the graph watch hands
+        the latest on once a subscriber comes (within GRAPH_POLL_S; transient local does the rest)."""
+        publisher = self._publishers[link.key]
+        if not link.entry.latched:
+            if publisher.get_subscription_count():
+                self._publish(link, data)
+            return
+        with self._latched_lock:  # a message and the graph watch's late hand-on keep their order
+            if publisher.get_subscription_count():
+                self._unheard.pop(link.key, None)
+                self._publish(link, data)
+            else:
+                self._unheard[link.key] = (link, data)
+
+    def _hand_on_unheard(self) -> None:
+        with self._latched_lock:
+            for key, (link, data) in list(self._unheard.items()):
+                if self._publishers[key].get_subscription_count():
+                    del self._unheard[key]
+                    self._publish(link, data)
+
+    def _publish(self, link: Link, data: bytes) -> None:
         try:
             msg = link.crossing.to_ros(data)
         except Exception as exc:  # a bad payload from a Zenoh node: dropped here, never crashes the bridge
@@ -269,7 +294,9 @@ class Bridge:
         return False
 
     def _watch_graph(self) -> None:
-        """A ROS controller that left the graph takes its Zenoh identity with it."""
+        """A ROS controller that left the graph takes its Zenoh identity with it; a latched topic's
+        first subscriber gets the latest message."""
+        self._hand_on_unheard()
         if self._controller_speaker is None:
             return
         if self._controller_present():
