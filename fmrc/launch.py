@@ -544,9 +544,9 @@ def serve_runner_node(bus, node, log, what: str, ros2_domain: str | None = None)
     log.info("%s done: %d trials recorded in %s", what, node.writer.count, node.writer.path)
 
 
-def host_ros2_bridge(bus, domain: str):
-    """The ROS 2 bridge of ``domain`` on ``bus`` (the runner's session), spinning on its own thread;
-    a clear error when this Python has no rclpy."""
+def hosted_ros2_bridge_class():
+    """The hosted bridge's class (``fmrc.bridge_ros.hosted.HostedBridge``), or a clear error when this
+    Python has no rclpy: a runner checks it before it opens its session or its results file."""
     from .bus import BusError
 
     try:
@@ -554,7 +554,12 @@ def host_ros2_bridge(bus, domain: str):
     except ImportError as exc:
         raise BusError(f"--ros2 hosts the ROS 2 bridge in the runner, which then runs in the ROS 2 environment "
                        f"(`make ros2`, then .venv-ros2/bin/fmrc node ... --ros2): {exc}") from None
-    return HostedBridge(bus, domain)
+    return HostedBridge
+
+
+def host_ros2_bridge(bus, domain: str):
+    """The ROS 2 bridge of ``domain`` on ``bus`` (the runner's session), spinning on its own thread."""
+    return hosted_ros2_bridge_class()(bus, domain)
 
 
 def controller_main(node: str, play, *, description: str, argv: list[str] | None = None, add_args=None) -> int:

@@ -210,7 +210,6 @@ class Bus:
         on_error: Callable[[BadMessage], None] | None = None,
         with_sender: bool = False,
         arrival_clock: Callable[[], int] | None = None,
-        direct: bool = False,
     ) -> None:
         """Call ``on_message`` with each decoded message; undecodable ones go to ``on_error``.
 
@@ -219,12 +218,10 @@ class Bus:
         ``arrival_clock`` it is ``on_message(msg, sender, arrival)`` (or ``(msg, arrival)``),
         ``arrival`` being ``arrival_clock()`` read on Zenoh's network thread when the sample came
         off the link, in the order of that link: a message sent before a request of the same
-        sender arrived before it, however late this subscription's thread handles it.  ``direct``
-        (without ``arrival_clock``): see ``subscribe_raw``."""
+        sender arrived before it, however late this subscription's thread handles it."""
         handler = self._handler(name, type_, on_message, on_error, with_sender)
         if arrival_clock is None:
-            self._keep(self._session.declare_subscriber(
-                self.key(name), zenoh.handlers.Callback(handler, indirect=False) if direct else handler))
+            self._keep(self._session.declare_subscriber(self.key(name), handler))
             return
         queue: SimpleQueue[tuple[zenoh.Sample, int]] = SimpleQueue()
 

@@ -96,3 +96,23 @@ def test_a_ros_node_that_leaves_and_then_ros_gone_from_the_hosting_runner_are_lo
     log = procs.log("runner")
     assert "left the ROS graph" in log and "the hosted ROS 2 bridge stopped: withdrew ros2_bridge/ic_controller_2/" in log
     assert log.count("went away") >= 2  # both ended by the identity's liveliness token, not by silence
+
+
+def test_a_runner_without_rclpy_refuses_ros2_in_one_line_before_it_opens_anything(tmp_path):
+    import importlib.util
+    import subprocess
+    import sys
+
+    import pytest
+
+    from ..conftest import REPO
+
+    if importlib.util.find_spec("rclpy") is not None:
+        pytest.skip("this Python has rclpy: the runner would host the bridge")
+    results = tmp_path / "results.json"
+    out = subprocess.run([sys.executable, "-m", "fmrc", "node", "dynamaestro", "--ros2", "--listen", "tcp/127.0.0.1:0",
+                          "--clock", "lockstep", "--results", str(results)], capture_output=True, text=True, timeout=60,
+                         cwd=REPO)
+    assert out.returncode == 2, out.stderr
+    assert "--ros2 hosts the ROS 2 bridge in the runner" in out.stderr and "make ros2" in out.stderr
+    assert not results.exists()  # refused before the results file (or the session) was opened

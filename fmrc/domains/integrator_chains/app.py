@@ -17,6 +17,7 @@ from ...config import ConfigError
 from ...launch import (
     Session,
     add_team_args,
+    hosted_ros2_bridge_class,
     parse_teams,
     print_leaderboard,
     results_per_team,
@@ -103,6 +104,8 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from ...bus import Bus  # the session (and zenoh) only for the commands that join the bus
     from .node import DynamaestroNode
 
+    if args.ros2:
+        hosted_ros2_bridge_class()  # no rclpy here: said before anything is opened
     conf = TrialsConfig.load(args.trialconf) if args.trialconf else TrialsConfig()
     if args.trials is not None:
         if args.trials < 0:
