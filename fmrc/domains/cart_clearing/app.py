@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 from ... import __version__
 from ...bus import BusConfig
 from ...config import ConfigError
-from ...launch import Session, StopFlag, serve_runner_node
+from ...launch import Session, StopFlag, hosted_ros2_bridge_class, serve_runner_node
 from ...results import ResultsWriter, load
 from .instance import PROBLEM_DOMAIN, InstancesFile, ProblemInstance, TrialsConfig
 from .protocol import SUMMARY
@@ -78,6 +78,8 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from .node import RUNNER_NODE, CartNode
     from .runner import CartCore
 
+    if args.ros2:
+        hosted_ros2_bridge_class()  # no rclpy here: said before anything is opened
     conf = trialconf_from(args)
     instances = instances_from(args)
     seed = args.seed if args.seed is not None else secrets.randbits(32)
@@ -101,7 +103,7 @@ def serve_runner(args: argparse.Namespace, bus_config: BusConfig) -> int:
         bus.close()
         raise
     log.info("cart-clearing runner ready: seed %d, %s clock, results in %s", seed, args.clock, writer.path)
-    serve_runner_node(bus, node, log, "cart-clearing runner")
+    serve_runner_node(bus, node, log, "cart-clearing runner", ros2_domain=PROBLEM_DOMAIN if args.ros2 else None)
     core.world.close()
     return node.exit_code
 
@@ -136,9 +138,10 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
         # the runner starts the first trial's clock: every helper must be listening first
         if not _wait_alive(session.watcher, helpers, timeout=60, stopping=session.stopping):
             session.console.print(f"[yellow]not every helper node came up; see {session.log_dir}/")
-        runner = session.node("runner", runner_argv)
+        hosted = args.controller == "ros2" and args.ros2_bridge == "hosted"
+        runner = session.node("runner", runner_argv, ros2=hosted)
         if args.controller == "ros2":  # the bridge plays; a ROS 2 node behind it is the controller
-            controller = session.ros2_bridge(PROBLEM_DOMAIN)
+            controller = None if hosted else session.ros2_bridge(PROBLEM_DOMAIN)
         else:
             controller = session.controller(None if args.controller == "none"
                                             else CONTROLLERS.get(args.controller, args.controller))
@@ -166,6 +169,9 @@ def register_cli(commands: dict, bus_args) -> None:
     run.add_argument("--controller", default=DEFAULT_CONTROLLER, metavar="NAME|MODULE|none|ros2",
                      help=f"controller to start: {', '.join(CONTROLLERS)}, a Python module run as a process, "
                           "'none' to wait for an external one, or 'ros2' to start the ROS 2 bridge for a ROS 2 controller")
+    run.add_argument("--ros2-bridge", choices=("hosted", "process"), default="hosted",
+                     help="--controller ros2: the bridge hosted in the runner's process, on its Zenoh session "
+                          "(default; the runner then runs in the ROS 2 environment), or a process of its own")
     bus_args(run)
     run.set_defaults(func=run_session)
 
@@ -174,6 +180,9 @@ def register_cli(commands: dict, bus_args) -> None:
     node.add_argument("--monitor-wait", type=float, default=10.0,
                       help="seconds to wait for the monitor's report of a trial before writing it "
                            "(while the monitor is on the bus)")
+    node.add_argument("--ros2", action="store_true",
+                      help="host the ROS 2 bridge on the runner's own session (needs the ROS 2 environment: "
+                           "`make ros2`, .venv-ros2/bin/fmrc): a ROS 2 controller plays with no bridge process")
     bus_args(node)
     node.set_defaults(func=serve_runner)
 
