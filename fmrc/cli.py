@@ -35,14 +35,29 @@ def _setup_logging(verbose: bool = False) -> None:
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
 
 
-def _register_domains(commands: dict) -> list[str]:
+def _register_domains(commands: dict, wanted: tuple[str, str] | None = None) -> list[str]:
     """Let every domain add its subcommands (run, node, ...); a domain whose optional dependency
-    is missing keeps its commands, which then say what to install.  Returns one line per
-    domain that cannot run, for the help text."""
+    is missing keeps its commands, which then say what to install.  `wanted`: the (command, name)
+    about to run, e.g. ("node", "dubins-monitor"); when a built-in domain provides it, the
+    third-party domains are not looked for (it saves a node's start-up the entry-point scan).
+    Returns one line per domain that cannot run, for the help text."""
     from .domains import registry
 
-    lines = [f"{b.name}: broken: {b.reason}" for b in registry.broken()]
-    for domain in registry.domains():
+    registered: set[str] = set()
+    lines = _register(registry.domains(builtin_only=True), commands, registered)
+    if wanted is not None and wanted[1] in commands[wanted[0]].choices:
+        return lines
+    lines = [f"{b.name}: broken: {b.reason}" for b in registry.broken()] + lines
+    return lines + _register(registry.domains(), commands, registered)
+
+
+def _register(domains: tuple, commands: dict, registered: set[str]) -> list[str]:
+    """Register each domain not yet in `registered`; the lines of those that cannot run."""
+    lines = []
+    for domain in domains:
+        if domain.name in registered:
+            continue
+        registered.add(domain.name)
         before = {command: set(action.choices) for command, action in commands.items()}
         domain.register_cli(commands, _bus_args)
         reason = domain.unavailable_reason()
@@ -64,7 +79,16 @@ def _unavailable(command: str, domain: str, reason: str):
     return refuse
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _wanted(argv: list[str] | None) -> tuple[str, str] | None:
+    """("run"|"node", NAME) when `argv` asks for a domain's command, else None (every domain is needed)."""
+    if argv is None or len(argv) < 2 or argv[0] not in ("run", "node") or argv[1].startswith("-"):
+        return None
+    return argv[0], argv[1]
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The whole command line; given the `argv` it will parse, only what that command needs is loaded
+    (a node starts in less time), and the help of every command still lists every domain."""
     from .domains import registry
 
     parser = argparse.ArgumentParser(prog="fmrc", description="Formal Methods for Robotics Challenge framework",
@@ -78,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
         "run": run.add_subparsers(dest="domain", required=True),
         "node": node.add_subparsers(dest="node", required=True),
     }
-    unavailable = _register_domains(commands)
+    unavailable = _register_domains(commands, _wanted(argv))
     if unavailable:
         parser.epilog = "unavailable domains (see `fmrc domains`):\n" + "\n".join(f"  {line}" for line in unavailable)
 
@@ -128,17 +152,21 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("-o", "--output", required=True, metavar="OUT.png")
     plot.add_argument("-t", "--trial", type=int, default=0, help="trial of a results file (default 0)")
 
-    stats = [d for d in registry.domains() if d.stat is not None]
+    # a stat command's options import its implementation: added only when `fmrc stat` is what runs
+    stat_options = argv is None or argv[:1] == ["stat"]
+    stats = [d for d in registry.domains() if d.stat is not None] if stat_options or not _wanted(argv) else []
     if len(stats) == 1:
         stat = sub.add_parser("stat", help=stats[0].stat.help)
-        stats[0].stat.add_arguments(stat)
+        if stat_options:
+            stats[0].stat.add_arguments(stat)
         stat.set_defaults(stat=stats[0].stat.run)
     elif stats:  # one `fmrc stat DOMAIN ...` per domain that has one
         by_domain = sub.add_parser("stat", help="inspect a results file").add_subparsers(dest="stat_domain",
                                                                                          required=True)
         for domain in stats:
             stat = by_domain.add_parser(domain.name, help=domain.stat.help)
-            domain.stat.add_arguments(stat)
+            if stat_options:
+                domain.stat.add_arguments(stat)
             stat.set_defaults(stat=domain.stat.run)
 
     sub.add_parser("domains", help="list the problem domains and whether each can run here")
@@ -153,7 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return args.func(args) if args.command == "report" else _dispatch(args)

@@ -179,3 +179,29 @@ def test_a_domain_whose_optional_dependency_is_missing_says_which_extra_to_insta
     # without the hook (the test environment has every extra) the same domain is available
     assert statuses(fmrc(["domains"]).stdout)[domain.name] == "available"
     assert "unavailable domains" not in fmrc(["--help"]).stdout
+
+
+def test_a_builtin_domains_command_loads_neither_the_entry_points_nor_other_commands_options(tmp_path):
+    """`fmrc node NAME` of a built-in domain (what `fmrc run` starts many times) skips the
+    installed-metadata scan and the stat options; a third-party name still finds its domain."""
+    (tmp_path / "toy_domain.py").write_text(TOY_DOMAIN)
+    dist = tmp_path / "toy_domain-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: toy-domain\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[fmrc.domains]\ntoy = toy_domain:DOMAIN\n")
+    probe = ("import sys\nfrom fmrc.cli import build_parser\n"
+             "args = build_parser(sys.argv[1:]).parse_args(sys.argv[1:])\n"
+             "print(args.func.__name__, 'importlib.metadata' in sys.modules,"
+             " 'fmrc.domains.integrator_chains.stat' in sys.modules)")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), *filter(None, [env.get("PYTHONPATH")])])
+
+    def run(*argv: str) -> list[str]:
+        done = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True, cwd=REPO,
+                              env=env, timeout=120)
+        assert done.returncode == 0, done.stderr
+        return done.stdout.split()
+
+    assert run("node", "dubins-monitor") == ["serve_monitor", "False", "False"]
+    assert run("run", "toy")[1:] == ["True", "False"]
+    assert "toy" in fmrc(["run", "--help"], tmp_path).stdout

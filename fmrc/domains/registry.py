@@ -10,12 +10,15 @@ built-in domains are registered the same way; a source checkout whose installed 
 predates a domain still finds it, because every sub-package of `fmrc.domains` that has a
 ``domain`` module is a built-in domain.  A domain that cannot even be imported is listed as
 broken with the reason (`fmrc domains`), never a traceback for the other commands.
+
+``discover(builtin_only=True)`` finds the built-in domains alone, without reading the metadata of
+every installed distribution (a tenth of a node's start-up): `fmrc run|node NAME` uses it when a
+built-in domain provides NAME, so only a third-party NAME pays for the entry-point scan.
 """
 
 from __future__ import annotations
 
 import importlib
-import importlib.metadata
 import importlib.util
 import pkgutil
 from dataclasses import dataclass
@@ -56,11 +59,15 @@ def _load(value: str) -> Any:
 
 
 @cache
-def discover() -> tuple[tuple[Domain, ...], tuple[Broken, ...]]:
-    """The loadable domains (sorted by name) and the broken ones."""
+def discover(builtin_only: bool = False) -> tuple[tuple[Domain, ...], tuple[Broken, ...]]:
+    """The loadable domains (sorted by name) and the broken ones; `builtin_only`: those shipped
+    inside fmrc, the installed entry points left unread."""
     candidates: dict[str, list[str]] = {}
-    for ep in importlib.metadata.entry_points(group=GROUP):
-        candidates.setdefault(ep.name, []).append(ep.value)
+    if not builtin_only:
+        import importlib.metadata  # slow to import and to scan: only when third-party domains are wanted
+
+        for ep in importlib.metadata.entry_points(group=GROUP):
+            candidates.setdefault(ep.name, []).append(ep.value)
     for name, value in builtin_entry_points().items():
         candidates.setdefault(name, []).append(value)
     loaded: list[Domain] = []
@@ -83,12 +90,12 @@ def discover() -> tuple[tuple[Domain, ...], tuple[Broken, ...]]:
     return tuple(loaded), tuple(broken)
 
 
-def domains() -> tuple[Domain, ...]:
-    return discover()[0]
+def domains(builtin_only: bool = False) -> tuple[Domain, ...]:
+    return discover(builtin_only)[0]
 
 
-def broken() -> tuple[Broken, ...]:
-    return discover()[1]
+def broken(builtin_only: bool = False) -> tuple[Broken, ...]:
+    return discover(builtin_only)[1]
 
 
 def find(name: str | None) -> Domain | None:
