@@ -38,15 +38,19 @@ def _setup_logging(verbose: bool = False) -> None:
 def _register_domains(commands: dict, wanted: tuple[str, str] | None = None) -> list[str]:
     """Let every domain add its subcommands (run, node, ...); a domain whose optional dependency
     is missing keeps its commands, which then say what to install.  `wanted`: the (command, name)
-    about to run, e.g. ("node", "dubins-monitor"); when a built-in domain provides it, the
-    third-party domains are not looked for (it saves a node's start-up the entry-point scan).
+    about to run, e.g. ("node", "dubins-monitor"); when a built-in domain provides it, neither the
+    built-in domains after it nor the third-party ones are imported (a node starts sooner).
     Returns one line per domain that cannot run, for the help text."""
     from .domains import registry
 
     registered: set[str] = set()
-    lines = _register(registry.domains(builtin_only=True), commands, registered)
-    if wanted is not None and wanted[1] in commands[wanted[0]].choices:
-        return lines
+    lines: list[str] = []
+    if wanted is not None:
+        for domain in registry.builtin_domains():
+            if isinstance(domain, registry.Domain):
+                lines += _register((domain,), commands, registered)
+            if wanted[1] in commands[wanted[0]].choices:
+                return lines
     lines = [f"{b.name}: broken: {b.reason}" for b in registry.broken()] + lines
     return lines + _register(registry.domains(), commands, registered)
 
@@ -79,6 +83,10 @@ def _unavailable(command: str, domain: str, reason: str):
     return refuse
 
 
+# commands that concern no domain: their start (a session's router) does not look for any
+_DOMAINLESS = ("router", "secure", "nodes", "echo", "mend")
+
+
 def _wanted(argv: list[str] | None) -> tuple[str, str] | None:
     """("run"|"node", NAME) when `argv` asks for a domain's command, else None (every domain is needed)."""
     if argv is None or len(argv) < 2 or argv[0] not in ("run", "node") or argv[1].startswith("-"):
@@ -89,8 +97,6 @@ def _wanted(argv: list[str] | None) -> tuple[str, str] | None:
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The whole command line; given the `argv` it will parse, only what that command needs is loaded
     (a node starts in less time), and the help of every command still lists every domain."""
-    from .domains import registry
-
     parser = argparse.ArgumentParser(prog="fmrc", description="Formal Methods for Robotics Challenge framework",
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"fmrc {__version__}")
@@ -102,7 +108,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         "run": run.add_subparsers(dest="domain", required=True),
         "node": node.add_subparsers(dest="node", required=True),
     }
-    unavailable = _register_domains(commands, _wanted(argv))
+    domainless = bool(argv) and argv[0] in _DOMAINLESS
+    unavailable = [] if domainless else _register_domains(commands, _wanted(argv))
     if unavailable:
         parser.epilog = "unavailable domains (see `fmrc domains`):\n" + "\n".join(f"  {line}" for line in unavailable)
 
@@ -154,7 +161,11 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
     # a stat command's options import its implementation: added only when `fmrc stat` is what runs
     stat_options = argv is None or argv[:1] == ["stat"]
-    stats = [d for d in registry.domains() if d.stat is not None] if stat_options or not _wanted(argv) else []
+    stats = []
+    if not domainless and (stat_options or not _wanted(argv)):
+        from .domains import registry
+
+        stats = [d for d in registry.domains() if d.stat is not None]
     if len(stats) == 1:
         stat = sub.add_parser("stat", help=stats[0].stat.help)
         if stat_options:

@@ -181,9 +181,10 @@ def test_a_domain_whose_optional_dependency_is_missing_says_which_extra_to_insta
     assert "unavailable domains" not in fmrc(["--help"]).stdout
 
 
-def test_a_builtin_domains_command_loads_neither_the_entry_points_nor_other_commands_options(tmp_path):
+def test_a_builtin_domains_command_loads_neither_the_entry_points_nor_the_domains_after_it(tmp_path):
     """`fmrc node NAME` of a built-in domain (what `fmrc run` starts many times) skips the
-    installed-metadata scan and the stat options; a third-party name still finds its domain."""
+    installed-metadata scan, the domains after NAME's and the stat options; a third-party name still
+    finds its domain, and a router needs no domain at all."""
     (tmp_path / "toy_domain.py").write_text(TOY_DOMAIN)
     dist = tmp_path / "toy_domain-1.0.dist-info"
     dist.mkdir()
@@ -191,8 +192,10 @@ def test_a_builtin_domains_command_loads_neither_the_entry_points_nor_other_comm
     (dist / "entry_points.txt").write_text("[fmrc.domains]\ntoy = toy_domain:DOMAIN\n")
     probe = ("import sys\nfrom fmrc.cli import build_parser\n"
              "args = build_parser(sys.argv[1:]).parse_args(sys.argv[1:])\n"
-             "print(args.func.__name__, 'importlib.metadata' in sys.modules,"
-             " 'fmrc.domains.integrator_chains.stat' in sys.modules)")
+             "print(getattr(args, 'func', print).__name__, 'importlib.metadata' in sys.modules,"
+             " 'fmrc.domains.integrator_chains.stat' in sys.modules,"
+             " 'fmrc.domains.integrator_chains.domain' in sys.modules,"
+             " 'fmrc.domains.dubins_traffic.domain' in sys.modules)")
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), *filter(None, [env.get("PYTHONPATH")])])
 
@@ -202,6 +205,8 @@ def test_a_builtin_domains_command_loads_neither_the_entry_points_nor_other_comm
         assert done.returncode == 0, done.stderr
         return done.stdout.split()
 
-    assert run("node", "dubins-monitor") == ["serve_monitor", "False", "False"]
-    assert run("run", "toy")[1:] == ["True", "False"]
+    assert run("node", "dubins-monitor") == ["serve_monitor", "False", "False", "False", "True"]
+    assert run("node", "dynamaestro") == ["serve_runner", "False", "False", "True", "True"]
+    assert run("router", "--listen", "tcp/127.0.0.1:0") == ["print", "False", "False", "False", "False"]
+    assert run("run", "toy")[1:] == ["True", "False", "True", "True"]
     assert "toy" in fmrc(["run", "--help"], tmp_path).stdout

@@ -11,9 +11,10 @@ predates a domain still finds it, because every sub-package of `fmrc.domains` th
 ``domain`` module is a built-in domain.  A domain that cannot even be imported is listed as
 broken with the reason (`fmrc domains`), never a traceback for the other commands.
 
-``discover(builtin_only=True)`` finds the built-in domains alone, without reading the metadata of
-every installed distribution (a tenth of a node's start-up): `fmrc run|node NAME` uses it when a
-built-in domain provides NAME, so only a third-party NAME pays for the entry-point scan.
+`builtin_domains()` yields the built-in domains one at a time, without reading the metadata of
+every installed distribution: `fmrc run|node NAME` (what a session starts for each node) stops at
+the built-in domain that provides NAME, so it imports neither the entry points nor the domains
+after it; only a third-party NAME pays for the whole `discover()`.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import pkgutil
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
 from typing import Any
@@ -38,6 +40,7 @@ class Broken:
     reason: str
 
 
+@cache
 def builtin_entry_points() -> dict[str, str]:
     """name -> "module:DOMAIN" of every domain shipped inside the fmrc package."""
     from .. import domains as package
@@ -58,44 +61,53 @@ def _load(value: str) -> Any:
     return obj
 
 
-@cache
-def discover(builtin_only: bool = False) -> tuple[tuple[Domain, ...], tuple[Broken, ...]]:
-    """The loadable domains (sorted by name) and the broken ones; `builtin_only`: those shipped
-    inside fmrc, the installed entry points left unread."""
-    candidates: dict[str, list[str]] = {}
-    if not builtin_only:
-        import importlib.metadata  # slow to import and to scan: only when third-party domains are wanted
+def _load_domain(name: str, values: list[str]) -> Domain | Broken:
+    """The first of `values` ("module:attr") that loads as the Domain `name`, or why none does."""
+    errors = []
+    for value in dict.fromkeys(values):
+        try:
+            domain = _load(value)
+        except Exception as exc:  # a third-party domain's bug must not take `fmrc` down
+            errors.append(f"{value}: {type(exc).__name__}: {exc}")
+            continue
+        if not isinstance(domain, Domain) or domain.name != name:
+            errors.append(f"{value} is not the Domain named {name!r}")
+            continue
+        return domain
+    return Broken(name, "; ".join(errors))
 
-        for ep in importlib.metadata.entry_points(group=GROUP):
-            candidates.setdefault(ep.name, []).append(ep.value)
+
+@cache
+def _builtin(name: str) -> Domain | Broken:
+    return _load_domain(name, [builtin_entry_points()[name]])
+
+
+def builtin_domains() -> Iterator[Domain | Broken]:
+    """The built-in domains by name, each imported only when the caller gets to it."""
+    for name in sorted(builtin_entry_points()):
+        yield _builtin(name)
+
+
+@cache
+def discover() -> tuple[tuple[Domain, ...], tuple[Broken, ...]]:
+    """The loadable domains (sorted by name) and the broken ones."""
+    import importlib.metadata  # slow to import and to scan: only when every domain is wanted
+
+    candidates: dict[str, list[str]] = {}
+    for ep in importlib.metadata.entry_points(group=GROUP):
+        candidates.setdefault(ep.name, []).append(ep.value)
     for name, value in builtin_entry_points().items():
         candidates.setdefault(name, []).append(value)
-    loaded: list[Domain] = []
-    broken: list[Broken] = []
-    for name, values in sorted(candidates.items()):
-        errors = []
-        for value in dict.fromkeys(values):
-            try:
-                domain = _load(value)
-            except Exception as exc:  # a third-party domain's bug must not take `fmrc` down
-                errors.append(f"{value}: {type(exc).__name__}: {exc}")
-                continue
-            if not isinstance(domain, Domain) or domain.name != name:
-                errors.append(f"{value} is not the Domain named {name!r}")
-                continue
-            loaded.append(domain)
-            break
-        else:
-            broken.append(Broken(name, "; ".join(errors)))
-    return tuple(loaded), tuple(broken)
+    found = [_load_domain(name, values) for name, values in sorted(candidates.items())]
+    return tuple(d for d in found if isinstance(d, Domain)), tuple(d for d in found if isinstance(d, Broken))
 
 
-def domains(builtin_only: bool = False) -> tuple[Domain, ...]:
-    return discover(builtin_only)[0]
+def domains() -> tuple[Domain, ...]:
+    return discover()[0]
 
 
-def broken(builtin_only: bool = False) -> tuple[Broken, ...]:
-    return discover(builtin_only)[1]
+def broken() -> tuple[Broken, ...]:
+    return discover()[1]
 
 
 def find(name: str | None) -> Domain | None:

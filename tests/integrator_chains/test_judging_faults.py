@@ -10,7 +10,9 @@ subprocesses, on it and on tampered copies of it.
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import io
 import json
 import subprocess
 import sys
@@ -467,22 +469,28 @@ def test_more_trials_than_configured_are_invalid(tmp_path):
 
 # -- the whole judged pipeline, end to end ---------------------------------------------------------------
 def fmrc(*args) -> str:
-    out = subprocess.run([sys.executable, "-m", "fmrc", *map(str, args)], capture_output=True, text=True,
-                         cwd=REPO, timeout=300)
-    assert out.returncode == 0, out.stderr
-    return out.stdout
+    """What `fmrc ARGS` prints, the command line's own code run in this process (a score or stat call
+    would spend most of its time starting Python and importing the checker again)."""
+    from fmrc.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main([*map(str, args)])
+    assert status == 0, err.getvalue()
+    return out.getvalue()
 
 
 @pytest.mark.long
 def test_a_session_results_file_is_judged_and_tampering_with_it_is_caught(tmp_path):
     from fmrc.bus import free_tcp_endpoint
 
-    # real time: trials end by their (short) durations whatever the load, so the session ends
+    # lockstep: the short trials take no longer than the controller needs (not their 3-4 s of real time);
+    # a generous step budget, so that a loaded machine does not make the controller miss steps
     results, conf = tmp_path / "results.json", tmp_path / "conf.json"
     conf.write_text(json.dumps({"version": 0, "duration_bounds": [3, 4]}))
     run = subprocess.run([sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", free_tcp_endpoint(),
                           "--results", str(results), "--trials", "3", "--seed", "1", "--trialconf", str(conf),
-                          "--controller", "honest"],
+                          "--controller", "honest", "--clock", "lockstep", "--step-budget", "5"],
                          capture_output=True, text=True, timeout=300, cwd=REPO)
     assert run.returncode == 0, run.stderr + run.stdout
     data = load(results)

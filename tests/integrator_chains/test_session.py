@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -29,10 +30,22 @@ def fmrc_run(tmp_path, *extra, timeout=180):
     return out, results
 
 
-@pytest.mark.parametrize("controller", ["honest", "example"])
-def test_lockstep_session_with_a_controller_completes_and_prints_the_table(tmp_path, controller):
-    out, results = fmrc_run(tmp_path, "--trials", "3", "--seed", "1", "--clock", "lockstep",
-                            "--controller", controller)
+CONTROLLERS = ("honest", "example")
+
+
+@pytest.fixture(scope="module")
+def lockstep_sessions(tmp_path_factory) -> dict[str, tuple[subprocess.CompletedProcess, Path]]:
+    """One lockstep session per controller, same trials and seed: each controller's test checks its
+    own, and the two of them show that the same seed gives the same instances (whatever plays)."""
+    return {controller: fmrc_run(tmp_path_factory.mktemp(controller), "--trials", "3", "--seed", "1", "--clock",
+                                 "lockstep", "--controller", controller) for controller in CONTROLLERS}
+
+
+# both tests of the module-scoped sessions on one xdist worker (--dist loadgroup): they run once
+@pytest.mark.xdist_group("ic_lockstep_sessions")
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_lockstep_session_with_a_controller_completes_and_prints_the_table(lockstep_sessions, controller):
+    out, results = lockstep_sessions[controller]
     assert out.returncode == 0, out.stderr + out.stdout
     data = load(results)
     assert len(data["trials"]) == 3 and data["seed"] == 1 and data["clock"] == "lockstep"
@@ -45,9 +58,9 @@ def test_lockstep_session_with_a_controller_completes_and_prints_the_table(tmp_p
         assert t["step_budget_expired"] <= 2, t["step_budget_expired"]
         assert sum(t["rejected_input_counts"].values()) == 0, t["rejected_inputs"][:3]
     assert "integrator chains" in out.stdout and "reached" in out.stdout
-    # the same seed gives the same instances
-    out2, results2 = fmrc_run(tmp_path / "again", "--trials", "3", "--seed", "1", "--clock", "lockstep",
-                              "--controller", controller)
+    # the same seed gives the same instances: the other session's (another run, another controller)
+    other, results2 = next(lockstep_sessions[c] for c in CONTROLLERS if c != controller)
+    assert other.returncode == 0, other.stderr + other.stdout
     assert [t["problem_instance"] for t in load(results2)["trials"]] == [t["problem_instance"] for t in data["trials"]]
 
 
