@@ -30,12 +30,14 @@ COMMANDS = (["node", "dubins-monitor", "--help"], ["node", "dynamaestro", "--hel
 
 
 def _env(tree: Path) -> dict[str, str]:
+    # with cwd=tree too: `python -m` puts the working directory before PYTHONPATH
     return dict(os.environ, PYTHONPATH=str(tree))
 
 
 def cpu_seconds(tree: Path, args: list[str]) -> float:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    subprocess.run([sys.executable, "-m", "fmrc", *args], env=_env(tree), stdout=subprocess.DEVNULL, check=True)
+    subprocess.run([sys.executable, "-m", "fmrc", *args], env=_env(tree), cwd=tree, stdout=subprocess.DEVNULL,
+                   check=True)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
 
@@ -43,7 +45,7 @@ def cpu_seconds(tree: Path, args: list[str]) -> float:
 def seconds_to_liveliness(tree: Path, endpoint: str, bus: Bus) -> float:
     started = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "fmrc", "node", "dubins-monitor", "--connect", endpoint],
-                            env=_env(tree), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            env=_env(tree), cwd=tree, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         own = f"dubins_traffic_monitor/{proc.pid}@"
         while not any(n.startswith(own) for n in bus.alive_nodes(timeout=0.2)):
