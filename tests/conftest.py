@@ -27,6 +27,22 @@ def fixture_path(name: str) -> Path:
     return path
 
 
+def fmrc_in_process(*args: object) -> str:
+    """What `fmrc ARGS` prints, the command line's own code run in this process: for the commands that
+    read files (score, stat --checksat), whose runs would otherwise spend most of their time starting
+    Python and importing the checker.  Asserts the exit status 0."""
+    import contextlib
+    import io
+
+    from fmrc.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main([str(a) for a in args])
+    assert status == 0, err.getvalue()
+    return out.getvalue()
+
+
 def start(argv: list[str], log: Path | None = None) -> subprocess.Popen:
     out = open(log, "ab") if log else subprocess.DEVNULL
     return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out, cwd=REPO,

@@ -19,7 +19,7 @@ import pytest
 from fmrc.bus import free_tcp_endpoint, wait_for_endpoint
 from fmrc.launch import stop_process
 
-from .conftest import REPO, fixture_path, start
+from .conftest import REPO, fixture_path, fmrc_in_process, start
 
 pytestmark = pytest.mark.long  # started first under xdist (tests/conftest.py)
 
@@ -170,7 +170,7 @@ def crawl(index: Path, read=lambda p: p.read_text()) -> dict[Path, Page]:
 
 def check_leaderboards(index: Page, results: dict[str, Path]) -> None:
     """The index's leaderboard rows are `fmrc score --json`'s."""
-    ic = json.loads(fmrc("score", "--json", *specs(results)[:3]).stdout)
+    ic = json.loads(fmrc_in_process("score", "--json", *specs(results)[:3]))
     assert ic["domain"] == "integrator_chains" and ic["primary"] == "organisers_2016"
     # the 2016 rule is the primary one: its board is fmrc score's list of teams
     rows = index.body("integrator_chains-organisers_2016")
@@ -188,7 +188,7 @@ def check_leaderboards(index: Page, results: dict[str, Path]) -> None:
         [(c["team"], c["controller"], c["trials"]) for c in ic["controllers"]]
     assert len(ic["teams"]) == 2 and len(ic["controllers"]) == 3  # alpha's two controllers, one row on the board
     # Dubins traffic: every controller's totals are fmrc score's of its file
-    dubins = json.loads(fmrc("score", "--json", results["dubins"]).stdout)["totals"]
+    dubins = json.loads(fmrc_in_process("score", "--json", results["dubins"]))["totals"]
     for board, key in (("dubins_traffic-score_2016", "score_2016"), ("dubins_traffic-score_weighted", "score_weighted")):
         rows = index.body(board)
         assert sorted(r[1] for r in rows) == ["drivers", "others"]

@@ -10,9 +10,7 @@ subprocesses, on it and on tampered copies of it.
 
 from __future__ import annotations
 
-import contextlib
 import copy
-import io
 import json
 import subprocess
 import sys
@@ -30,7 +28,7 @@ from fmrc.domains.integrator_chains.score import VIOLATION_GROUPS, load_rules, s
 from fmrc.domains.integrator_chains.spec import Spec, with_spec
 from fmrc.msgs import Header, Time
 from fmrc.results import ResultsWriter, load
-from tests.conftest import REPO
+from tests.conftest import REPO, fmrc_in_process
 from tests.integrator_chains.test_checker import START, box, instance, make_trial
 
 S = 1_000_000_000
@@ -468,18 +466,6 @@ def test_more_trials_than_configured_are_invalid(tmp_path):
 
 
 # -- the whole judged pipeline, end to end ---------------------------------------------------------------
-def fmrc(*args) -> str:
-    """What `fmrc ARGS` prints, the command line's own code run in this process (a score or stat call
-    would spend most of its time starting Python and importing the checker again)."""
-    from fmrc.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        status = main([*map(str, args)])
-    assert status == 0, err.getvalue()
-    return out.getvalue()
-
-
 @pytest.mark.long
 def test_a_session_results_file_is_judged_and_tampering_with_it_is_caught(tmp_path):
     from fmrc.bus import free_tcp_endpoint
@@ -498,11 +484,11 @@ def test_a_session_results_file_is_judged_and_tampering_with_it_is_caught(tmp_pa
     assert played, "the honest controller flew no trial"
     k = played[0]
 
-    report = json.loads(fmrc("score", f"ctl/honest={results}", "--json"))
+    report = json.loads(fmrc_in_process("score", f"ctl/honest={results}", "--json"))
     assert len(report["trials"]) == 3
     assert all(t["category"] not in ("invalid", "cut_short") for t in report["trials"]), report["trials"]
     assert report["trials"][k]["max_state_mismatch"] < 1e-9
-    sat = json.loads(fmrc("stat", results, "-t", k, "--checksat"))
+    sat = json.loads(fmrc_in_process("stat", results, "-t", k, "--checksat"))
     assert sat["valid"] is True and sat["max_state_mismatch"] < 1e-9
 
     # tampered copies: a state moved off its dynamics, a stamp sent back in time
@@ -514,13 +500,13 @@ def test_a_session_results_file_is_judged_and_tampering_with_it_is_caught(tmp_pa
     for name, doc, kind in (("teleport", teleport, ck.NOT_SUCCESSOR), ("backwards", backwards, ck.TIME_ORDER)):
         path = tmp_path / f"{name}.json"
         path.write_text(json.dumps(doc))
-        report = json.loads(fmrc("score", f"ctl/{name}={path}", "--json"))
+        report = json.loads(fmrc_in_process("score", f"ctl/{name}={path}", "--json"))
         trial = report["trials"][k]
         assert trial["category"] == "invalid" and kind in trial["reasons"] and trial["score_2016"] == -1.0
-        sat = json.loads(fmrc("stat", path, "-t", k, "--checksat"))
+        sat = json.loads(fmrc_in_process("stat", path, "-t", k, "--checksat"))
         assert sat["valid"] is False and sat["satisfied"] is False
         assert kind in {v["kind"] for v in sat["violations"]}
         if name == "teleport":
             assert sat["max_state_mismatch"] == pytest.approx(0.5, rel=1e-6)
-        table = fmrc("score", f"ctl/{name}={path}", "--trials")
+        table = fmrc_in_process("score", f"ctl/{name}={path}", "--trials")
         assert "invalid" in table
