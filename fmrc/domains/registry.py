@@ -10,14 +10,19 @@ built-in domains are registered the same way; a source checkout whose installed 
 predates a domain still finds it, because every sub-package of `fmrc.domains` that has a
 ``domain`` module is a built-in domain.  A domain that cannot even be imported is listed as
 broken with the reason (`fmrc domains`), never a traceback for the other commands.
+
+`builtin_domains()` yields the built-in domains one at a time, without reading the metadata of
+every installed distribution: `fmrc run|node NAME` (what a session starts for each node) stops at
+the built-in domain that provides NAME, so it imports neither the entry points nor the domains
+after it; only a third-party NAME pays for the whole `discover()`.
 """
 
 from __future__ import annotations
 
 import importlib
-import importlib.metadata
 import importlib.util
 import pkgutil
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
 from typing import Any
@@ -35,6 +40,7 @@ class Broken:
     reason: str
 
 
+@cache
 def builtin_entry_points() -> dict[str, str]:
     """name -> "module:DOMAIN" of every domain shipped inside the fmrc package."""
     from .. import domains as package
@@ -55,32 +61,45 @@ def _load(value: str) -> Any:
     return obj
 
 
+def _load_domain(name: str, values: list[str]) -> Domain | Broken:
+    """The first of `values` ("module:attr") that loads as the Domain `name`, or why none does."""
+    errors = []
+    for value in dict.fromkeys(values):
+        try:
+            domain = _load(value)
+        except Exception as exc:  # a third-party domain's bug must not take `fmrc` down
+            errors.append(f"{value}: {type(exc).__name__}: {exc}")
+            continue
+        if not isinstance(domain, Domain) or domain.name != name:
+            errors.append(f"{value} is not the Domain named {name!r}")
+            continue
+        return domain
+    return Broken(name, "; ".join(errors))
+
+
+@cache
+def _builtin(name: str) -> Domain | Broken:
+    return _load_domain(name, [builtin_entry_points()[name]])
+
+
+def builtin_domains() -> Iterator[Domain | Broken]:
+    """The built-in domains by name, each imported only when the caller gets to it."""
+    for name in sorted(builtin_entry_points()):
+        yield _builtin(name)
+
+
 @cache
 def discover() -> tuple[tuple[Domain, ...], tuple[Broken, ...]]:
     """The loadable domains (sorted by name) and the broken ones."""
+    import importlib.metadata  # slow to import and to scan: only when every domain is wanted
+
     candidates: dict[str, list[str]] = {}
     for ep in importlib.metadata.entry_points(group=GROUP):
         candidates.setdefault(ep.name, []).append(ep.value)
     for name, value in builtin_entry_points().items():
         candidates.setdefault(name, []).append(value)
-    loaded: list[Domain] = []
-    broken: list[Broken] = []
-    for name, values in sorted(candidates.items()):
-        errors = []
-        for value in dict.fromkeys(values):
-            try:
-                domain = _load(value)
-            except Exception as exc:  # a third-party domain's bug must not take `fmrc` down
-                errors.append(f"{value}: {type(exc).__name__}: {exc}")
-                continue
-            if not isinstance(domain, Domain) or domain.name != name:
-                errors.append(f"{value} is not the Domain named {name!r}")
-                continue
-            loaded.append(domain)
-            break
-        else:
-            broken.append(Broken(name, "; ".join(errors)))
-    return tuple(loaded), tuple(broken)
+    found = [_load_domain(name, values) for name, values in sorted(candidates.items())]
+    return tuple(d for d in found if isinstance(d, Domain)), tuple(d for d in found if isinstance(d, Broken))
 
 
 def domains() -> tuple[Domain, ...]:
