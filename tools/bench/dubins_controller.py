@@ -16,7 +16,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -40,7 +42,8 @@ def trialconf(seconds: int) -> TrialsConfig:
         "number_e_agents_bounds": [1, 6], "duration_bounds": [seconds, seconds], "number_goals_bounds": [1, 4]})
 
 
-def play(core: MaestroCore) -> dict:
+def play(core: MaestroCore, watch: Callable[[float, Any, dict[str, EAgent], DrivingPolicy], None] | None = None) -> dict:
+    """Play the core's next trial; ``watch(now, trial, agents, ego)`` (optional) sees every state."""
     core.handle_mode(Mode.START, 1)
     inst = core.trial.instance
     agents = {a.name: EAgent(a.name, inst, a.strategy, a.params, seed=k) for k, a in enumerate(inst.e_agents)}
@@ -51,6 +54,8 @@ def play(core: MaestroCore) -> dict:
         near = {c: t.poses[i].copy() for i, c in enumerate(t.cars)
                 if i and np.hypot(*(t.poses[i, :2] - t.poses[0, :2])) <= inst.sensing_radius}
         speeds = t.u.copy()
+        if watch is not None:
+            watch(now, t, agents, ego)
         commands = [("ego", ego.act(now, t.poses[0].copy(), near))]
         commands += [(n, a.act(now, t.cars, t.poses.copy(), speeds)) for n, a in agents.items()]
         for name, (u, w) in commands:
