@@ -35,7 +35,7 @@ import numpy as np
 
 from fmrc.domains.dubins_traffic.instance import EGO, ProblemInstance
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry
-from fmrc.domains.dubins_traffic.paths import LaneDriver, free_distance, graph_distances, project
+from fmrc.domains.dubins_traffic.paths import BoxRule, LaneDriver, free_distance, graph_distances, project
 from fmrc.domains.dubins_traffic.right_of_way import AllWayStop
 
 log = logging.getLogger("fmrc.controller.dubins_reference")
@@ -62,6 +62,8 @@ class DrivingPolicy:
         # (lane arc id, arc length past which we return, the blocker's arc length, its name)
         self._overtaking: tuple[int, float, float, str] | None = None
         self.stops = AllWayStop(self.geometry, self.body.length) if instance.all_way_stop else None
+        self.box = BoxRule(self.geometry, self.body.length, self.body.width + 0.15, 0.3,
+                           self.stops.stops if self.stops is not None else frozenset())
 
     def _order_goals(self, at) -> None:
         """Visit the goals in the order of the shortest walk (in hops) from where we start."""
@@ -94,8 +96,10 @@ class DrivingPolicy:
         clearance = self.body.width + 0.15
         free, _ = free_distance(self.driver.ahead(self.body.length + 1.5), xy, clearance)
         u_wanted = max(0.0, 2.0 * (free - (clearance + 0.3 - self.body.width / 2)))
+        sensed = np.array([others[n] for n in names], dtype=float).reshape(-1, 3)
+        u_wanted = min(u_wanted, self.box.speed_limit(t, self.driver, EGO, pose, names, sensed))
         if self.stops is not None:  # all-way stops: on what it senses, as the monitor on the truth
-            self.stops.observe(t, [EGO, *names], np.vstack([pose[None, :3], np.array([others[n] for n in names]).reshape(-1, 3)]))
+            self.stops.observe(t, [EGO, *names], np.vstack([pose[None, :3], sensed]))
             if self.driver.on_lane and self.driver.offset == 0.0:
                 u_wanted = min(u_wanted, self.stops.speed_limit(EGO, pose))
         return self.driver.steer(pose, u_wanted)

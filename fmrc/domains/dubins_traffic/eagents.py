@@ -38,7 +38,7 @@ import numpy as np
 
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .paths import LaneDriver, free_distance, graph_distances
+from .paths import BoxRule, LaneDriver, free_distance, graph_distances
 from .right_of_way import AllWayStop
 
 STRATEGIES = ("wander", "blocker", "follower")
@@ -80,6 +80,8 @@ class EAgent:
         self.stops = None
         if instance.all_way_stop:
             self.stops = stops if stops is not None else AllWayStop(self.geometry, self.body.length)
+        self.box = BoxRule(self.geometry, self.body.length, self.body.width + 0.1, self.gap,
+                           self.stops.stops if self.stops is not None else frozenset())
 
     # -- route choice ----------------------------------------------------------
     def _choose(self, prev: Any, at: Any) -> Any:
@@ -125,6 +127,8 @@ class EAgent:
         else:
             self._waiting_since = None
         u_wanted = min(u_wanted, self._blocker_speed(t))
+        u_wanted = min(u_wanted, self.box.speed_limit(t, self.driver, self.name, pose, names[:me] + names[me + 1:],
+                                                      np.concatenate((poses[:me], poses[me + 1:]))))
         if self.stops is not None:
             self.stops.observe(t, names, poses)
             if self.driver.on_lane and self.driver.offset == 0.0:

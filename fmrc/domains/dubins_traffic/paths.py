@@ -20,7 +20,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -195,3 +195,111 @@ def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> t
     if not any_hit[first]:
         return math.inf, -1
     return float(points[first, 2]), int(np.argmax(hit[first]))
+
+
+BOX_DECIDE = 0.35  # m: a car whose front is this close to an intersection square decides whether to enter
+BOX_AIM = 0.02  # m before the square's edge where a car told to wait stops
+BOX_RANK = 0.1  # m: fronts within the same band of distances to the square arrived together
+BOX_PATIENCE = 1.5  # s: a car standing this long in the square no longer keeps the others out
+
+
+class BoxRule:
+    """"Don't block the box": when a car may drive into the square of the intersection ahead.
+
+    Two cars whose centres are in one square at once (typically both turning left, or one
+    turning across the other's lane) can each stand in the other's path with no way out; so a
+    car whose front is within `BOX_DECIDE` of the square it is about to cross enters only when
+
+    1. **the square is free**: no other car's centre is in it, except a car that has stood still
+       (moved less than 2 cm) for `BOX_PATIENCE` seconds: it waits for something, possibly for
+       this very car (a rule breaker coming back from the wrong lane into its path), and the
+       car's own look-ahead still keeps it from driving into it;
+    2. **the exit has room**: its route from here across the square and `body length / 2 + gap`
+       metres into the lane it leaves on comes within `clearance` of no car's centre (it never
+       stands half inside the square behind a car that does not move on);
+    3. **it has the precedence** among the cars about to enter: every other car heading toward
+       the square with its front within `BOX_DECIDE` of it (or already past its edge) precedes it
+       when its front is in a nearer band of `BOX_RANK` metres (front distance = Chebyshev
+       distance of the centre to the intersection in the network's frame, minus half the road
+       width and half the body length); **tie-break** inside one band: alphabetical order of the
+       car names (the ego is ``ego``).  Every car computes these from the same poses, so two cars
+       never both take precedence.  At the stops of an ``all_way_stop`` instance the stop's
+       turn (``right_of_way``) orders the cars instead, and 3. is skipped.
+
+    A car told to wait stops `BOX_AIM` before the square's edge; once its front is past the edge it
+    has entered and drives on (stopping there would block the box).  Used by every e-agent on every
+    car's pose and by the reference controller on the cars it senses."""
+
+    def __init__(self, geometry: LaneGeometry, body_length: float, clearance: float, gap: float,
+                 stops: frozenset[Vertex] | set[Vertex] = frozenset()) -> None:
+        self.geometry = geometry
+        self.half_length = body_length / 2
+        self.clearance, self.gap = clearance, gap
+        self.stops = stops
+        self._vertex_of: dict[int, tuple[Arc, Vertex]] = {}  # id(turn arc) -> (arc, the square's vertex)
+        self._still: dict[str, tuple[float, np.ndarray]] = {}  # car -> (time it last moved, where it was)
+
+    def front_distances(self, vertex: Vertex, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per pose (N, 3): the front's distance to the square of `vertex`, whether the centre is in
+        the square, whether the car heads toward the vertex."""
+        net = self.geometry.network
+        local = (net.to_grid(poses[:, :2]) - np.asarray(vertex, dtype=float)) * net.length
+        cheb = np.max(np.abs(local), axis=1)
+        half = self.geometry.half_width
+        to_vertex = net.to_world(np.asarray(vertex, dtype=float)) - poses[:, :2]
+        heading_toward = np.cos(np.arctan2(to_vertex[:, 1], to_vertex[:, 0]) - poses[:, 2]) > 0.5
+        return cheb - half - self.half_length, cheb <= half, heading_toward
+
+    def _vertex(self, turn: Arc) -> Vertex:
+        got = self._vertex_of.get(id(turn))
+        if got is None or got[0] is not turn:
+            if len(self._vertex_of) > 64:
+                self._vertex_of.clear()
+            got = self._vertex_of[id(turn)] = (turn, self.geometry.intersection_at(turn.pose_at(turn.length / 2)[:2]))
+        return got[1]
+
+    def _standing(self, t: float, names: Sequence[str], xy: np.ndarray) -> np.ndarray:
+        """Per car: whether it has stood still for `BOX_PATIENCE` seconds (tracked call by call)."""
+        out = np.zeros(len(names), dtype=bool)
+        for i, car in enumerate(names):
+            last = self._still.get(car)
+            if last is None or math.hypot(xy[i, 0] - last[1][0], xy[i, 1] - last[1][1]) > 0.02:
+                self._still[car] = (t, xy[i].copy())
+            else:
+                out[i] = t - last[0] >= BOX_PATIENCE
+        return out
+
+    def speed_limit(self, t: float, driver: LaneDriver, name: str, pose: Any, names: Sequence[str],
+                    poses: np.ndarray) -> float:
+        """The speed that stops the car ``name`` (own pose ``pose``, following ``driver``) before the
+        square ahead unless it may enter it; ``names``/``poses`` (N, 3): the other cars it knows of
+        at time ``t`` (s; call it at every state, it tracks who stands still)."""
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        standing = self._standing(t, names, poses[:, :2])
+        if not driver.on_lane or len(driver.arcs) < 3:
+            return math.inf
+        lane, turn = driver.arcs[0][0], driver.arcs[1][0]
+        vertex = self._vertex(turn)
+        if vertex is None:
+            return math.inf
+        mine, _, _ = self.front_distances(vertex, np.asarray(pose, dtype=float).reshape(1, 3)[:, :3])
+        front = float(mine[0])
+        if front > BOX_DECIDE or front < 0.0:
+            return math.inf  # not there yet, or already entering: drive on
+        if len(poses):
+            fronts, inside, toward = self.front_distances(vertex, poses)
+            if (inside & ~standing).any():
+                return self._stop(front)
+            if vertex not in self.stops:
+                rank = math.floor(front / BOX_RANK)
+                for other, f, t in zip(names, fronts, toward, strict=True):
+                    if t and f <= BOX_DECIDE and (math.floor(f / BOX_RANK), other) < (rank, name):
+                        return self._stop(front)
+        across = lane.length - driver.s + turn.length
+        need = across + self.half_length + self.gap
+        free, _ = free_distance(driver.ahead(need + 0.1, offset=0.0), poses[:, :2], self.clearance)
+        return math.inf if free >= need else self._stop(front)
+
+    @staticmethod
+    def _stop(front: float) -> float:
+        return max(0.0, 2.0 * (front - BOX_AIM))
