@@ -18,7 +18,9 @@ from fmrc.controllers.dubins_traffic.driving import DrivingPolicy
 from fmrc.domains.dubins_traffic.dynamics import step
 from fmrc.domains.dubins_traffic.eagents import EAgent
 from fmrc.domains.dubins_traffic.instance import ProblemInstance
-from fmrc.domains.dubins_traffic.paths import BOX_PATIENCE
+from fmrc.domains.dubins_traffic.paths import BOX_AIM, BOX_DECIDE, BOX_PATIENCE, BOX_RANK
+
+from ..conftest import REPO
 
 EAST = (3.9, 3.3, math.pi)  # westbound, 0.9 m east of the vertex; its left turn goes south
 WEST = (2.1, 2.7, 0.0)  # eastbound, 0.9 m west of the vertex; its left turn goes north
@@ -139,3 +141,11 @@ def test_a_car_does_not_enter_the_square_when_its_exit_lane_has_no_room():
     assert act(a, 0.05, east, {"z": standing}) < 0.2
     further = tuple(float(v) for v in exit_lane.pose_at(1.2))
     assert act(a, 0.1, east, {"z": further}) == math.inf
+
+
+def test_the_documented_numbers_are_the_codes():
+    doc = (REPO / "docs" / "dubins_traffic.md").read_text().split("## Driving at intersections")[1].split("\n## ")[0]
+    text = " ".join(doc.split())
+    assert f"front** is within {BOX_DECIDE:g} m of the square" in text
+    assert f"for {BOX_PATIENCE:g} s (`BOX_PATIENCE`)" in text
+    assert f"nearer {100 * BOX_RANK:g} cm band" in text and f"stops {100 * BOX_AIM:g} cm before" in text

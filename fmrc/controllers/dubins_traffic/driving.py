@@ -12,7 +12,9 @@ goal, a U-turn costing two extra hops, so it reverses only at dead ends or when
 that is really shorter.  Motion: the right lane of each segment and arcs across
 intersections (`fmrc.domains.dubins_traffic.paths.LaneDriver`).  Safety: it
 slows and stops for any sensed car on its path ahead (pose tracker, within the
-sensing radius).  Overtaking: only when a car stands still in its own lane
+sensing radius); it enters an intersection square only when the square is free, its exit
+lane has room and it has the precedence among the sensed cars about to enter ("don't block
+the box", `fmrc.domains.dubins_traffic.paths.BoxRule`).  Overtaking: only when a car stands still in its own lane
 ahead for `WAIT_BEFORE_OVERTAKE` seconds, the overtake can end before the
 lane does and within the sensing radius, and nobody is sensed in the other
 lane from here to the end of the lane; it moves into the other lane, passes,

@@ -3,7 +3,10 @@
 Every e-agent drives like a car of the rules: same body, same unicycle, same
 bounds, following the right lane of a segment and turning along arcs across
 intersections (`paths.LaneDriver`), and it slows and stops for any car on its
-path ahead (it never rams a car in front of it).  Two cars that wait for
+path ahead (it never rams a car in front of it).  It enters an intersection
+square only when the square is free, its exit lane has room and it has the
+precedence among the cars about to enter ("don't block the box",
+`paths.BoxRule`, documented in docs/dubins_traffic.md).  Two cars that wait for
 each other (typically two arcs crossing an intersection square close by)
 would wait for ever; so an e-agent that has waited for `PATIENCE` seconds
 (drawn per agent, so that two do not give in at once) keeps only the
