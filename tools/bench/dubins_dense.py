@@ -98,11 +98,11 @@ class KnotWatcher:
             others = np.delete(xy, i, axis=0)
             names = [c for c in trial.cars if c != car]
             if i == 0:
-                driver, clearance, look = ego.driver, ego.body.width + 0.15, ego.body.length + 1.5
+                driver, clearance, look = ego.driver, ego.clearance, ego.body.length + 1.5
                 what = "ego"
             else:
                 a = agents[car]
-                driver, clearance, look = a.driver, a.body.width + 0.1, a.body.length + a.gap + 1.0
+                driver, clearance, look = a.driver, a.clearance, a.body.length + a.gap + 1.0
                 what = a.strategy + (" (rule breaker)" if a.rule_breaking else "")
             free, k = free_distance(driver.ahead(look), others, clearance)
             square = geo.intersection_at(xy[i])

@@ -64,7 +64,9 @@ class DrivingPolicy:
         # (lane arc id, arc length past which we return, the blocker's arc length, its name)
         self._overtaking: tuple[int, float, float, str] | None = None
         self.stops = AllWayStop(self.geometry, self.body.length) if instance.all_way_stop else None
-        self.box = BoxRule(self.geometry, self.body.length, self.body.width + 0.15, 0.3,
+        self.clearance = self.body.width + 0.15  # a sensed car's centre this close to our path is in the way
+        self.keep = self.clearance + 0.3 - self.body.width / 2  # we stop this far before such a point
+        self.box = BoxRule(self.geometry, self.body.length, self.clearance, self.keep,
                            self.stops.stops if self.stops is not None else frozenset())
 
     def _order_goals(self, at) -> None:
@@ -95,9 +97,8 @@ class DrivingPolicy:
         xy = np.array([others[n][:2] for n in names]).reshape(-1, 2)
         self._track_standing(t, others)
         self._maybe_overtake(t, names, xy)
-        clearance = self.body.width + 0.15
-        free, _ = free_distance(self.driver.ahead(self.body.length + 1.5), xy, clearance)
-        u_wanted = max(0.0, 2.0 * (free - (clearance + 0.3 - self.body.width / 2)))
+        free, _ = free_distance(self.driver.ahead(self.body.length + 1.5), xy, self.clearance)
+        u_wanted = max(0.0, 2.0 * (free - self.keep))
         sensed = np.array([others[n] for n in names], dtype=float).reshape(-1, 3)
         u_wanted = min(u_wanted, self.box.speed_limit(t, self.driver, EGO, pose, names, sensed))
         if self.stops is not None:  # all-way stops: on what it senses, as the monitor on the truth

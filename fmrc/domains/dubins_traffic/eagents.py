@@ -18,7 +18,8 @@ e-agent in the trials configuration (`strategy`, `params`):
 - ``blocker``: wanders, and on entering a lane stops in its middle with
   probability ``stop_probability`` (default 0.5) for a time drawn from
   ``stop_bounds`` (default [3, 8] s), forcing the ego car to wait or overtake.
-  It never stops within ``intersection_radius`` of a goal and always drives on
+  It stops only in its own lane (a rule breaker in the wrong lane drives on),
+  never within ``intersection_radius`` of a goal, and always drives on
   again, so the fairness assumption []<> free(goal_i) of rule 7.2 holds.
 - ``follower``: at each intersection takes the way toward the ego car.
 
@@ -41,7 +42,7 @@ import numpy as np
 
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .paths import BoxRule, LaneDriver, free_distance, graph_distances
+from .paths import BoxRule, LaneDriver, free_distance, graph_distances, project
 from .right_of_way import AllWayStop
 
 STRATEGIES = ("wander", "blocker", "follower")
@@ -83,7 +84,9 @@ class EAgent:
         self.stops = None
         if instance.all_way_stop:
             self.stops = stops if stops is not None else AllWayStop(self.geometry, self.body.length)
-        self.box = BoxRule(self.geometry, self.body.length, self.body.width + 0.1, self.gap,
+        self.clearance = self.body.width + 0.1  # another car's centre this close to our path is in the way
+        self.keep = self.clearance + self.gap - self.body.width / 2  # we stop this far before such a point
+        self.box = BoxRule(self.geometry, self.body.length, self.clearance, self.keep,
                            self.stops.stops if self.stops is not None else frozenset())
 
     # -- route choice ----------------------------------------------------------
@@ -112,12 +115,10 @@ class EAgent:
         others = np.concatenate((xy[:me], xy[me + 1:]))  # np.delete's overhead was a third of this call
         self._on_new_lane(t)
         self._choose_lane(others)
-        clearance = self.body.width + 0.1
         look = self.body.length + self.gap + 1.0
         ahead = self.driver.ahead(look)
-        free, _ = free_distance(ahead, others, clearance)
-        margin = clearance + self.gap - self.body.width / 2
-        u_wanted = max(0.0, 2.0 * (free - margin))
+        free, _ = free_distance(ahead, others, self.clearance)
+        u_wanted = max(0.0, 2.0 * (free - self.keep))
         if u_wanted < STANDING:
             if self._waiting_since is None:
                 self._waiting_since = t
@@ -129,7 +130,7 @@ class EAgent:
                 u_wanted = max(0.0, 2.0 * (free - (tight + 0.05 - self.body.width / 2)))
         else:
             self._waiting_since = None
-        u_wanted = min(u_wanted, self._blocker_speed(t))
+        u_wanted = min(u_wanted, self._blocker_speed(t, pose))
         u_wanted = min(u_wanted, self.box.speed_limit(t, self.driver, self.name, pose, names[:me] + names[me + 1:],
                                                       np.concatenate((poses[:me], poses[me + 1:]))))
         if self.stops is not None:
@@ -161,7 +162,7 @@ class EAgent:
         clear, _ = free_distance(self.driver.ahead(3.0, offset=wrong), others, self.body.width + 0.15)
         self.driver.offset = wrong if math.isinf(clear) else 0.0
 
-    def _blocker_speed(self, t: float) -> float:
+    def _blocker_speed(self, t: float, pose: np.ndarray) -> float:
         if self._stopped_until is not None:
             if t < self._stopped_until:
                 return 0.0
@@ -169,12 +170,20 @@ class EAgent:
             self._stop_at = None
         if self._stop_at is not None and self.driver.on_lane:
             remaining = self._stop_at - self.driver.s
+            if remaining <= 0.02 and not self._in_own_lane(pose):
+                self._stop_at = None  # a rule breaker in the wrong lane does not stop there too
+                return math.inf
             if remaining <= 0.02:
                 self._stopped_until = t + float(self.rng.uniform(*self.stop_bounds))
                 self._stop_at = None
                 return 0.0
             return 2.0 * remaining
         return math.inf
+
+
+    def _in_own_lane(self, pose: np.ndarray) -> bool:
+        """Within 10 cm of the centre of its right lane (not driving in, or coming back from, the other)."""
+        return self.driver.offset == 0.0 and abs(project(self.driver.arcs[0][0], pose)[1]) <= 0.1
 
 
 def agent_seed(name: str, problemjson: str) -> int:

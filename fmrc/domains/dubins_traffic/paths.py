@@ -213,13 +213,16 @@ class BoxRule:
     1. **the square is free**: no other car's centre is in it, except a car that has stood still
        (moved less than 2 cm) for `BOX_PATIENCE` seconds: it waits for something, possibly for
        this very car (a rule breaker coming back from the wrong lane into its path), and the
-       car's own look-ahead still keeps it from driving into it;
-    2. **the exit has room**: its route from here across the square and `body length / 2 + gap`
-       metres into the lane it leaves on comes within `clearance` of no car's centre (it never
-       stands half inside the square behind a car that does not move on);
+       car's own look-ahead still keeps it from driving into it (such a car does not count in 2.
+       either);
+    2. **the exit has room**: its route from here across the square and `body length / 2 + keep`
+       metres into the lane it leaves on comes within `clearance` of no car's centre, `keep` being
+       how far the driver stays behind the first point of its path that comes within `clearance`
+       of a car (so it never stands half inside the square behind a car that does not move on);
     3. **it has the precedence** among the cars about to enter: every other car heading toward
-       the square with its front within `BOX_DECIDE` of it (or already past its edge) precedes it
-       when its front is in a nearer band of `BOX_RANK` metres (front distance = Chebyshev
+       the square, its centre not yet in it, with its front within `BOX_DECIDE` of it (or
+       already past its edge) precedes it when its front is in a nearer band of `BOX_RANK`
+       metres (front distance = Chebyshev
        distance of the centre to the intersection in the network's frame, minus half the road
        width and half the body length); **tie-break** inside one band: alphabetical order of the
        car names (the ego is ``ego``).  Every car computes these from the same poses, so two cars
@@ -230,11 +233,11 @@ class BoxRule:
     has entered and drives on (stopping there would block the box).  Used by every e-agent on every
     car's pose and by the reference controller on the cars it senses."""
 
-    def __init__(self, geometry: LaneGeometry, body_length: float, clearance: float, gap: float,
+    def __init__(self, geometry: LaneGeometry, body_length: float, clearance: float, keep: float,
                  stops: frozenset[Vertex] | set[Vertex] = frozenset()) -> None:
         self.geometry = geometry
         self.half_length = body_length / 2
-        self.clearance, self.gap = clearance, gap
+        self.clearance, self.keep = clearance, keep
         self.stops = stops
         self._vertex_of: dict[int, tuple[Arc, Vertex]] = {}  # id(turn arc) -> (arc, the square's vertex)
         self._still: dict[str, tuple[float, np.ndarray]] = {}  # car -> (time it last moved, where it was)
@@ -286,18 +289,22 @@ class BoxRule:
         front = float(mine[0])
         if front > BOX_DECIDE or front < 0.0:
             return math.inf  # not there yet, or already entering: drive on
+        waiting_inside = np.zeros(len(poses), dtype=bool)
         if len(poses):
             fronts, inside, toward = self.front_distances(vertex, poses)
             if (inside & ~standing).any():
                 return self._stop(front)
+            waiting_inside = inside & standing
             if vertex not in self.stops:
                 rank = math.floor(front / BOX_RANK)
-                for other, f, t in zip(names, fronts, toward, strict=True):
-                    if t and f <= BOX_DECIDE and (math.floor(f / BOX_RANK), other) < (rank, name):
+                for other, f, heading_in, in_square in zip(names, fronts, toward, inside, strict=True):
+                    # (a car already in the square is 1.'s business, not a contender)
+                    if heading_in and not in_square and f <= BOX_DECIDE and (math.floor(f / BOX_RANK), other) < (rank, name):
                         return self._stop(front)
+        # room beyond the square; a car standing inside is left to the driver's own look-ahead
         across = lane.length - driver.s + turn.length
-        need = across + self.half_length + self.gap
-        free, _ = free_distance(driver.ahead(need + 0.1, offset=0.0), poses[:, :2], self.clearance)
+        need = across + self.half_length + self.keep + BOX_AIM
+        free, _ = free_distance(driver.ahead(need + 0.1, offset=0.0), poses[~waiting_inside, :2], self.clearance)
         return math.inf if free >= need else self._stop(front)
 
     @staticmethod
