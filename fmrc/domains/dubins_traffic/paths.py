@@ -240,7 +240,12 @@ class BoxRule:
         self.clearance, self.keep = clearance, keep
         self.stops = stops
         self._vertex_of: dict[int, tuple[Arc, Vertex]] = {}  # id(turn arc) -> (arc, the square's vertex)
-        self._still: dict[str, tuple[float, np.ndarray]] = {}  # car -> (time it last moved, where it was)
+        # the cars of the previous call, the time each last moved and where it was then
+        self._still_names: tuple[str, ...] = ()
+        self._still_since = np.zeros(0)
+        self._still_xy = np.zeros((0, 2))
+        rotation = geometry.network.rotation
+        self._cos_sin = (float(rotation[0, 0]), float(rotation[1, 0]))
 
     def front_distances(self, vertex: Vertex, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per pose (N, 3): the front's distance to the square of `vertex`, whether the centre is in
@@ -262,15 +267,28 @@ class BoxRule:
         return got[1]
 
     def _standing(self, t: float, names: Sequence[str], xy: np.ndarray) -> np.ndarray:
-        """Per car: whether it has stood still for `BOX_PATIENCE` seconds (tracked call by call)."""
-        out = np.zeros(len(names), dtype=bool)
-        for i, car in enumerate(names):
-            last = self._still.get(car)
-            if last is None or math.hypot(xy[i, 0] - last[1][0], xy[i, 1] - last[1][1]) > 0.02:
-                self._still[car] = (t, xy[i].copy())
-            else:
-                out[i] = t - last[0] >= BOX_PATIENCE
-        return out
+        """Per car: whether it has stood still for `BOX_PATIENCE` seconds (tracked call by call; a
+        car it did not know of in the previous call starts afresh)."""
+        key = tuple(names)
+        if key != self._still_names:  # other cars than last time: carry over the ones still here
+            known = {c: k for k, c in enumerate(self._still_names)}
+            since = np.array([self._still_since[known[c]] if c in known else t for c in key], dtype=float)
+            where = np.array([self._still_xy[known[c]] if c in known else xy[i] for i, c in enumerate(key)],
+                             dtype=float).reshape(-1, 2)
+            self._still_names, self._still_since, self._still_xy = key, since, where
+        moved = np.hypot(xy[:, 0] - self._still_xy[:, 0], xy[:, 1] - self._still_xy[:, 1]) > 0.02
+        self._still_since[moved] = t
+        self._still_xy[moved] = xy[moved]
+        return t - self._still_since >= BOX_PATIENCE
+
+    def _front(self, vertex: Vertex, x: float, y: float) -> float:
+        """`front_distances` of one car's centre (x, y), in plain floats (every car, every state)."""
+        net = self.geometry.network
+        c, s = self._cos_sin
+        px, py = x - net.transform[0], y - net.transform[1]
+        lx = px * c + py * s - vertex[0] * net.length
+        ly = py * c - px * s - vertex[1] * net.length
+        return max(abs(lx), abs(ly)) - self.geometry.half_width - self.half_length
 
     def speed_limit(self, t: float, driver: LaneDriver, name: str, pose: Any, names: Sequence[str],
                     poses: np.ndarray) -> float:
@@ -285,8 +303,7 @@ class BoxRule:
         vertex = self._vertex(turn)
         if vertex is None:
             return math.inf
-        mine, _, _ = self.front_distances(vertex, np.asarray(pose, dtype=float).reshape(1, 3)[:, :3])
-        front = float(mine[0])
+        front = self._front(vertex, float(pose[0]), float(pose[1]))
         if front > BOX_DECIDE or front < 0.0:
             return math.inf  # not there yet, or already entering: drive on
         waiting_inside = np.zeros(len(poses), dtype=bool)
