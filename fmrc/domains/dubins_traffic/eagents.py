@@ -28,8 +28,8 @@ it stops at the stop line and enters only with the turn (a rule breaker driving 
 traffic does not).  Common params: ``speed`` (cruise speed, default 0.5 m/s, capped by umax),
 ``gap`` (distance kept to the car ahead, default 0.25 m between bodies), and
 ``rule_breaking`` (default 0): the probability that a lane is driven in the
-wrong lane instead, while nobody comes the other way (rules 7.2 allow
-violations by other cars).
+wrong lane instead, while nobody comes the other way and up to `BACK_IN_LANE`
+(1 m) before the lane's end (rules 7.2 allow violations by other cars).
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ from .right_of_way import AllWayStop
 STRATEGIES = ("wander", "blocker", "follower")
 STANDING = 0.02  # m/s: slower than this, an e-agent is waiting
 PATIENCE = (2.0, 4.0)  # s of waiting (drawn per agent) before it squeezes past a standing car
+BACK_IN_LANE = 1.0  # m before a lane's end by which a rule breaker is heading back to its own lane
 
 
 class EAgent:
@@ -154,8 +155,11 @@ class EAgent:
                 self._stop_at = arc.length / 2
 
     def _choose_lane(self, others: np.ndarray) -> None:
-        """Rule breakers drive against the traffic only while nobody comes the other way."""
-        if not self._breaking or not self.driver.on_lane:
+        """Rule breakers drive against the traffic only while nobody comes the other way, and are
+        back in their own lane `BACK_IN_LANE` metres before the square at the lane's end (so they
+        never wait at a square's edge in the other lane, in the way of the cars leaving it)."""
+        arc = self.driver.arcs[0][0]
+        if not self._breaking or not self.driver.on_lane or self.driver.s > arc.length - BACK_IN_LANE:
             self.driver.offset = 0.0
             return
         wrong = self.geometry.lane_width
