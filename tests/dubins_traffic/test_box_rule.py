@@ -149,3 +149,17 @@ def test_the_documented_numbers_are_the_codes():
     assert f"front** is within {BOX_DECIDE:g} m of the square" in text
     assert f"for {BOX_PATIENCE:g} s (`BOX_PATIENCE`)" in text
     assert f"nearer {100 * BOX_RANK:g} cm band" in text and f"stops {100 * BOX_AIM:g} cm before" in text
+
+
+def test_a_rule_breaker_is_back_in_its_own_lane_before_it_reaches_a_square():
+    long_roads = plus_instance([], {}).to_dict()
+    long_roads["rnd"]["length"] = 10  # lanes of 8.8 m; the intersection at (10, 10)
+    inst = ProblemInstance.from_dict({**long_roads, "spawn": {"rb": [19.0, 10.3, math.pi]}, "e-agents": [
+        {"name": "rb", "type": "fmrc/wander", "strategy": "wander", "params": {"rule_breaking": 1.0}}]})
+    _, track, _ = play(inst, 22.0)
+    x, y = track[:, 0, 0], track[:, 0, 1]
+    westbound = (x > 10.6) & (np.abs(track[:, 0, 2]) > 2.5) & (np.arange(len(x)) < np.argmin(x))
+    assert (y[westbound] < 10.0).any()  # it drove in the wrong lane (below the centreline: the eastbound one)
+    at_edge = westbound & (x - 10.6 - 0.15 <= 0.05)  # its front within 5 cm of the square's edge
+    lane_half_width = inst.vehicle.width
+    assert at_edge.any() and np.abs(y[at_edge] - 10.3).max() < lane_half_width  # its centre back in its own lane

@@ -155,9 +155,10 @@ class EAgent:
                 self._stop_at = arc.length / 2
 
     def _choose_lane(self, others: np.ndarray) -> None:
-        """Rule breakers drive against the traffic only while nobody comes the other way, and are
-        back in their own lane `BACK_IN_LANE` metres before the square at the lane's end (so they
-        never wait at a square's edge in the other lane, in the way of the cars leaving it)."""
+        """Rule breakers drive against the traffic only while nobody comes the other way, and head
+        back to their own lane `BACK_IN_LANE` metres before the square at the lane's end (their
+        centre is back in it at the square's edge, so they never wait there in the other lane, in
+        the way of the cars leaving the square)."""
         arc = self.driver.arcs[0][0]
         if not self._breaking or not self.driver.on_lane or self.driver.s > arc.length - BACK_IN_LANE:
             self.driver.offset = 0.0
