@@ -12,7 +12,9 @@ goal, a U-turn costing two extra hops, so it reverses only at dead ends or when
 that is really shorter.  Motion: the right lane of each segment and arcs across
 intersections (`fmrc.domains.dubins_traffic.paths.LaneDriver`).  Safety: it
 slows and stops for any sensed car on its path ahead (pose tracker, within the
-sensing radius).  Overtaking: only when a car stands still in its own lane
+sensing radius); it enters an intersection square only when the square is free, its exit
+lane has room and it has the precedence among the sensed cars about to enter ("don't block
+the box", `fmrc.domains.dubins_traffic.paths.BoxRule`).  Overtaking: only when a car stands still in its own lane
 ahead for `WAIT_BEFORE_OVERTAKE` seconds, the overtake can end before the
 lane does and within the sensing radius, and nobody is sensed in the other
 lane from here to the end of the lane; it moves into the other lane, passes,
@@ -35,7 +37,7 @@ import numpy as np
 
 from fmrc.domains.dubins_traffic.instance import EGO, ProblemInstance
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry
-from fmrc.domains.dubins_traffic.paths import LaneDriver, free_distance, graph_distances, project
+from fmrc.domains.dubins_traffic.paths import BoxRule, LaneDriver, free_distance, graph_distances, project
 from fmrc.domains.dubins_traffic.right_of_way import AllWayStop
 
 log = logging.getLogger("fmrc.controller.dubins_reference")
@@ -62,6 +64,10 @@ class DrivingPolicy:
         # (lane arc id, arc length past which we return, the blocker's arc length, its name)
         self._overtaking: tuple[int, float, float, str] | None = None
         self.stops = AllWayStop(self.geometry, self.body.length) if instance.all_way_stop else None
+        self.clearance = self.body.width + 0.15  # a sensed car's centre this close to our path is in the way
+        self.keep = self.clearance + 0.3 - self.body.width / 2  # we stop this far before such a point
+        self.box = BoxRule(self.geometry, self.body.length, self.clearance, self.keep,
+                           self.stops.stops if self.stops is not None else frozenset())
 
     def _order_goals(self, at) -> None:
         """Visit the goals in the order of the shortest walk (in hops) from where we start."""
@@ -91,11 +97,12 @@ class DrivingPolicy:
         xy = np.array([others[n][:2] for n in names]).reshape(-1, 2)
         self._track_standing(t, others)
         self._maybe_overtake(t, names, xy)
-        clearance = self.body.width + 0.15
-        free, _ = free_distance(self.driver.ahead(self.body.length + 1.5), xy, clearance)
-        u_wanted = max(0.0, 2.0 * (free - (clearance + 0.3 - self.body.width / 2)))
+        free, _ = free_distance(self.driver.ahead(self.body.length + 1.5), xy, self.clearance)
+        u_wanted = max(0.0, 2.0 * (free - self.keep))
+        sensed = np.array([others[n] for n in names], dtype=float).reshape(-1, 3)
+        u_wanted = min(u_wanted, self.box.speed_limit(t, self.driver, EGO, pose, names, sensed))
         if self.stops is not None:  # all-way stops: on what it senses, as the monitor on the truth
-            self.stops.observe(t, [EGO, *names], np.vstack([pose[None, :3], np.array([others[n] for n in names]).reshape(-1, 3)]))
+            self.stops.observe(t, [EGO, *names], np.vstack([pose[None, :3], sensed]))
             if self.driver.on_lane and self.driver.offset == 0.0:
                 u_wanted = min(u_wanted, self.stops.speed_limit(EGO, pose))
         return self.driver.steer(pose, u_wanted)

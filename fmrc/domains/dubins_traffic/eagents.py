@@ -3,7 +3,10 @@
 Every e-agent drives like a car of the rules: same body, same unicycle, same
 bounds, following the right lane of a segment and turning along arcs across
 intersections (`paths.LaneDriver`), and it slows and stops for any car on its
-path ahead (it never rams a car in front of it).  Two cars that wait for
+path ahead (it never rams a car in front of it).  It enters an intersection
+square only when the square is free, its exit lane has room and it has the
+precedence among the cars about to enter ("don't block the box",
+`paths.BoxRule`, documented in docs/dubins_traffic.md).  Two cars that wait for
 each other (typically two arcs crossing an intersection square close by)
 would wait for ever; so an e-agent that has waited for `PATIENCE` seconds
 (drawn per agent, so that two do not give in at once) keeps only the
@@ -15,7 +18,8 @@ e-agent in the trials configuration (`strategy`, `params`):
 - ``blocker``: wanders, and on entering a lane stops in its middle with
   probability ``stop_probability`` (default 0.5) for a time drawn from
   ``stop_bounds`` (default [3, 8] s), forcing the ego car to wait or overtake.
-  It never stops within ``intersection_radius`` of a goal and always drives on
+  It stops only in its own lane (a rule breaker in the wrong lane drives on),
+  never within ``intersection_radius`` of a goal, and always drives on
   again, so the fairness assumption []<> free(goal_i) of rule 7.2 holds.
 - ``follower``: at each intersection takes the way toward the ego car.
 
@@ -24,8 +28,8 @@ it stops at the stop line and enters only with the turn (a rule breaker driving 
 traffic does not).  Common params: ``speed`` (cruise speed, default 0.5 m/s, capped by umax),
 ``gap`` (distance kept to the car ahead, default 0.25 m between bodies), and
 ``rule_breaking`` (default 0): the probability that a lane is driven in the
-wrong lane instead, while nobody comes the other way (rules 7.2 allow
-violations by other cars).
+wrong lane instead, while nobody comes the other way and up to `BACK_IN_LANE`
+(1 m) before the lane's end (rules 7.2 allow violations by other cars).
 """
 
 from __future__ import annotations
@@ -38,12 +42,13 @@ import numpy as np
 
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .paths import LaneDriver, free_distance, graph_distances
+from .paths import BoxRule, LaneDriver, free_distance, graph_distances, project
 from .right_of_way import AllWayStop
 
 STRATEGIES = ("wander", "blocker", "follower")
 STANDING = 0.02  # m/s: slower than this, an e-agent is waiting
 PATIENCE = (2.0, 4.0)  # s of waiting (drawn per agent) before it squeezes past a standing car
+BACK_IN_LANE = 1.0  # m before a lane's end by which a rule breaker is heading back to its own lane
 
 
 class EAgent:
@@ -80,6 +85,10 @@ class EAgent:
         self.stops = None
         if instance.all_way_stop:
             self.stops = stops if stops is not None else AllWayStop(self.geometry, self.body.length)
+        self.clearance = self.body.width + 0.1  # another car's centre this close to our path is in the way
+        self.keep = self.clearance + self.gap - self.body.width / 2  # we stop this far before such a point
+        self.box = BoxRule(self.geometry, self.body.length, self.clearance, self.keep,
+                           self.stops.stops if self.stops is not None else frozenset())
 
     # -- route choice ----------------------------------------------------------
     def _choose(self, prev: Any, at: Any) -> Any:
@@ -107,12 +116,10 @@ class EAgent:
         others = np.concatenate((xy[:me], xy[me + 1:]))  # np.delete's overhead was a third of this call
         self._on_new_lane(t)
         self._choose_lane(others)
-        clearance = self.body.width + 0.1
         look = self.body.length + self.gap + 1.0
         ahead = self.driver.ahead(look)
-        free, _ = free_distance(ahead, others, clearance)
-        margin = clearance + self.gap - self.body.width / 2
-        u_wanted = max(0.0, 2.0 * (free - margin))
+        free, _ = free_distance(ahead, others, self.clearance)
+        u_wanted = max(0.0, 2.0 * (free - self.keep))
         if u_wanted < STANDING:
             if self._waiting_since is None:
                 self._waiting_since = t
@@ -124,7 +131,9 @@ class EAgent:
                 u_wanted = max(0.0, 2.0 * (free - (tight + 0.05 - self.body.width / 2)))
         else:
             self._waiting_since = None
-        u_wanted = min(u_wanted, self._blocker_speed(t))
+        u_wanted = min(u_wanted, self._blocker_speed(t, pose))
+        u_wanted = min(u_wanted, self.box.speed_limit(t, self.driver, self.name, pose, names[:me] + names[me + 1:],
+                                                      np.concatenate((poses[:me], poses[me + 1:]))))
         if self.stops is not None:
             self.stops.observe(t, names, poses)
             if self.driver.on_lane and self.driver.offset == 0.0:
@@ -146,15 +155,19 @@ class EAgent:
                 self._stop_at = arc.length / 2
 
     def _choose_lane(self, others: np.ndarray) -> None:
-        """Rule breakers drive against the traffic only while nobody comes the other way."""
-        if not self._breaking or not self.driver.on_lane:
+        """Rule breakers drive against the traffic only while nobody comes the other way, and head
+        back to their own lane `BACK_IN_LANE` metres before the square at the lane's end (their
+        centre is back in it at the square's edge, so they never wait there in the other lane, in
+        the way of the cars leaving the square)."""
+        arc = self.driver.arcs[0][0]
+        if not self._breaking or not self.driver.on_lane or self.driver.s > arc.length - BACK_IN_LANE:
             self.driver.offset = 0.0
             return
         wrong = self.geometry.lane_width
         clear, _ = free_distance(self.driver.ahead(3.0, offset=wrong), others, self.body.width + 0.15)
         self.driver.offset = wrong if math.isinf(clear) else 0.0
 
-    def _blocker_speed(self, t: float) -> float:
+    def _blocker_speed(self, t: float, pose: np.ndarray) -> float:
         if self._stopped_until is not None:
             if t < self._stopped_until:
                 return 0.0
@@ -162,12 +175,20 @@ class EAgent:
             self._stop_at = None
         if self._stop_at is not None and self.driver.on_lane:
             remaining = self._stop_at - self.driver.s
+            if remaining <= 0.02 and not self._in_own_lane(pose):
+                self._stop_at = None  # a rule breaker in the wrong lane does not stop there too
+                return math.inf
             if remaining <= 0.02:
                 self._stopped_until = t + float(self.rng.uniform(*self.stop_bounds))
                 self._stop_at = None
                 return 0.0
             return 2.0 * remaining
         return math.inf
+
+
+    def _in_own_lane(self, pose: np.ndarray) -> bool:
+        """Within 10 cm of the centre of its right lane (not driving in, or coming back from, the other)."""
+        return self.driver.offset == 0.0 and abs(project(self.driver.arcs[0][0], pose)[1]) <= 0.1
 
 
 def agent_seed(name: str, problemjson: str) -> int:
