@@ -24,7 +24,7 @@ import sys
 import threading
 import time
 
-from fmrc.bus import Bus, BusConfig, BusError
+from fmrc.bus import Bus, BusConfig, BusError, Publisher
 from fmrc.domains.dubins_traffic.messages import Odometry, twist
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, odom_key, velocity_key
 from fmrc.domains.dubins_traffic.runner import Mode
@@ -43,6 +43,8 @@ def main() -> int:
     p.add_argument("--organiser-attempts", action="store_true")
     p.add_argument("--intrude", nargs="*", default=None)
     p.add_argument("--malformed", type=int, default=0)
+    p.add_argument("--forge-sender", metavar="PREFIX",
+                   help="--intrude: attach the identity of the live node whose id starts with PREFIX")
     p.add_argument("--give-up-after", type=float, default=2.0)
     p.add_argument("--stats", required=True, help="JSON file written at the end")
     args = p.parse_args()
@@ -133,7 +135,12 @@ def play(bus: Bus, args, stats: dict) -> None:
 
 
 def intrude(bus: Bus, args, stats: dict) -> None:
-    pubs = {car: bus.publisher(velocity_key(car)) for car in args.intrude}
+    if args.forge_sender:  # an attachment is only a claim: take another node's, as seen in its liveliness token
+        forged = next(n for n in bus.alive_nodes(2.0) if n.startswith(args.forge_sender))
+        stats["forged"] = forged
+        pubs = {car: Publisher(bus, bus.key(velocity_key(car)), False, sender=forged) for car in args.intrude}
+    else:
+        pubs = {car: bus.publisher(velocity_key(car)) for car in args.intrude}
     ego = bus.publisher(velocity_key("ego"))
     time.sleep(0.5)  # let the bus learn of the maestro's subscriptions: no put may be dropped
     for _ in range(args.malformed):

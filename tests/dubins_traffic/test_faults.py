@@ -185,6 +185,29 @@ def test_an_intruder_drives_no_car_and_every_foreign_command_is_recorded(router,
         nodes.stop()
 
 
+def test_an_intruder_forging_the_maestros_identity_drives_no_e_agent_car_it_plays(router, tmp_path):
+    """With --eagents maestro no command on the bus may drive an e-agent car: the maestro plays them
+    in its process, so one that carries the maestro's own identity (an attachment is only a claim,
+    and the maestro's liveliness token names it) is foreign too."""
+    nodes = Nodes(router, tmp_path)
+    try:
+        maestro, log, results = nodes.maestro(1, 1, "--step-budget", "0.3", "--eagents", "maestro")
+        intruder, iout = nodes.controller("forger", "--intrude", "a0", "--forge-sender", "dubins_traffic_maestro/",
+                                          "--u", "0.3", "--omega", "1.234567")
+        ctl, out = nodes.controller("honest", "--skip", "2", "--u", "0.05")
+        assert ended(maestro, 90), log.read_text()
+        assert maestro.returncode == 0, log.read_text()
+        bad = stats_of(intruder, iout)
+        (t,) = load(results)["trials"]
+        assert t["end_reason"] == "duration" and t["e_agent_senders"]["a0"] == bad["forged"]
+        cols = t["trajectory_columns"]
+        assert 1.234567 not in np.asarray(t["trajectory"], dtype=float)[:, cols.index("a0.omega")].tolist()
+        forged = [r for r in t["rejected_inputs"] if r["reason"] == "foreign"]
+        assert forged and all(r["car"] == "a0" and r["sender"] == bad["forged"] for r in forged)
+    finally:
+        nodes.stop()
+
+
 def test_restart_and_reset_are_refused_to_the_controller_and_an_organiser_restart_is_scored_once(
         router, tmp_path, bus_factory):
     nodes = Nodes(router, tmp_path)

@@ -168,7 +168,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     """`fmrc node dubins-maestro`: serve trials until the last is recorded or a signal arrives."""
     from ...bus import Bus
     from .node import MaestroNode
-    from .runner import MaestroCore
+    from .runner import IN_PROCESS, MaestroCore
 
     conf = trialconf_from(args)
     seed = args.seed if args.seed is not None else secrets.randbits(32)
@@ -189,7 +189,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
         # an e-agent car is driven only by the node of that e-agent (see serve_eagent), or the maestro
-        owners = {name: bus.sender_id if args.eagents == "maestro" else bus.key(eagent_node(name, args.eagents)) + "/"
+        owners = {name: IN_PROCESS if args.eagents == "maestro" else bus.key(eagent_node(name, args.eagents)) + "/"
                   for name in names}
         core = MaestroCore(conf, seed, conf.number_trials, args.clock, args.period, args.command_timeout, owners,
                            instances=listed)

@@ -55,7 +55,8 @@ class MaestroNode(RunnerShell):
                  start_timeout: float = 600.0, eagents_here: bool = False,
                  tracker: TrackerConfig | None = None) -> None:
         """``eagents_here``: play every e-agent of each trial in this process (their cars' owners
-        must then be this node's ``bus.sender_id``); ``tracker``: run the pose tracker here."""
+        must then be ``runner.IN_PROCESS``: no command off the bus drives them); ``tracker``: run
+        the pose tracker here."""
         super().__init__(bus, core, writer, log, latched=[INSTANCE, MODEL_STATES, *map(odom_key, cars)],
                          keys=dict(mode=MODE, organiser_mode=ORGANISER_MODE, clock=CLOCK, summary=SUMMARY),
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
@@ -104,7 +105,7 @@ class MaestroNode(RunnerShell):
         names, commands = self._eagents.commands(msg) if self._eagents is not None else ([], [])
         sender, now = self.bus.sender_id, self.clock.now_ns()
         for car, cmd in zip(names, commands, strict=True):
-            super().dispatch(self.core.handle_velocity(car, cmd, now, sender, now))
+            super().dispatch(self.core.handle_velocity(car, cmd, now, sender, now, in_process=True))
 
     def state_stamp(self, ev: Publish) -> Time | None:
         return ev.msg.header.stamp if ev.name == MODEL_STATES else None

@@ -61,6 +61,9 @@ from .record import trajectory_columns
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
 # commands arriving within max(4 periods, this) after a trial ended answer its last state: recorded as stale
 STALE_WINDOW_NS = 500_000_000
+# the owner of an e-agent car the runner's own process plays (``owners``); set by the runner's
+# configuration, never taken from a message
+IN_PROCESS = "<played in the maestro's process>"
 TIME_BASE = "simulated"  # of every `time` in rejected_inputs and violations (wall time in real time)
 
 
@@ -126,7 +129,8 @@ class MaestroCore:
         instances: Sequence[ListedTrial] | None = None,
     ) -> None:
         """``owners``: e-agent car -> the sender-id prefix of the node allowed to drive it
-        (None: the first sender that commands the car in a trial).  ``instances``: play these
+        (None: the first sender that commands the car in a trial; ``IN_PROCESS``: only commands
+        handled with ``in_process=True``, the e-agents the runner's own process plays).  ``instances``: play these
         trials in order (``--instances``: the same trials for every team) instead of drawing them;
         a duration or spawn poses they lack are drawn from the configuration and the seed."""
         if clock not in ("realtime", "lockstep"):
@@ -293,9 +297,10 @@ class MaestroCore:
             "car": car, "reason": reason, "detail": detail, "sender": sender}, payload)
 
     def handle_velocity(self, car: str, cmd: Twist, now_ns: int, sender: str | None = None,
-                        received_ns: int | None = None) -> list[Event]:
+                        received_ns: int | None = None, in_process: bool = False) -> list[Event]:
         """A command of `car` from `sender`, handled at wall time `now_ns` (received at
-        `received_ns`, before it waited for the node's lock)."""
+        `received_ns`, before it waited for the node's lock); `in_process`: computed in this
+        process (not off the bus), by an e-agent the runner plays itself."""
         p = self.phase
         if p is Phase.FINISHED:
             return [Log("debug", f"command of {car} ignored: the run has finished")]
@@ -314,7 +319,7 @@ class MaestroCore:
         if received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns:
             return self.reject(car, now_ns, "stale", "received before this trial's START was handled",
                                sender=sender)
-        foreign = self._foreign(t, car, sender)
+        foreign = self._foreign(t, car, sender, in_process)
         if foreign:
             return self.reject(car, now_ns, "foreign", foreign, sender=sender)
         values = [cmd.linear.x, cmd.linear.y, cmd.linear.z, cmd.angular.x, cmd.angular.y, cmd.angular.z]
@@ -335,8 +340,12 @@ class MaestroCore:
         t.answered.add(car)
         return []
 
-    def _foreign(self, t: _Trial, car: str, sender: str | None) -> str:
+    def _foreign(self, t: _Trial, car: str, sender: str | None, in_process: bool = False) -> str:
         """Why `sender` may not drive `car` in this trial ("" when it may); binds an e-agent car."""
+        if self.owners.get(car) == IN_PROCESS and not in_process:
+            # an attachment is only a claim (the maestro's own identity is in its liveliness token):
+            # a car played in this process takes no command off the bus, whoever it says it is from
+            return f"{car} is played by the maestro's own process: no command on the bus drives it"
         if car == EGO:
             if sender == t.controller:
                 return ""
@@ -347,7 +356,7 @@ class MaestroCore:
             owner = t.owners[car]
             return "" if sender == owner else f"{car} is driven by {owner or 'an anonymous sender'} in this trial"
         prefix = self.owners.get(car)
-        if prefix is not None and not (sender or "").startswith(prefix):
+        if prefix is not None and prefix != IN_PROCESS and not (sender or "").startswith(prefix):
             return f"{car} is driven only by its e-agent node ({prefix}...), not {sender or 'an anonymous sender'}"
         t.owners[car] = sender
         return ""
