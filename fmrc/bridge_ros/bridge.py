@@ -307,7 +307,7 @@ class Bridge:
             self._absent_since = now
         elif now - self._absent_since >= LEFT_AFTER_S:
             log.warning("the ROS controller left the ROS graph: withdrawing its identity %s",
-                        self._withdraw_controller())
+                        self.withdraw_controller())
 
     # -- lifetime -----------------------------------------------------------------------
     def spin(self, stop: Callable[[], bool] = lambda: False) -> None:
@@ -320,7 +320,7 @@ class Bridge:
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
 
-    def _withdraw_controller(self) -> str | None:
+    def withdraw_controller(self) -> str | None:
         """Undeclare the ROS controller's identity (the runner sees it leave); its id, or None."""
         with self._lock:
             speaker, self._controller_speaker = self._controller_speaker, None
@@ -332,7 +332,7 @@ class Bridge:
 
     def close(self) -> None:
         """Withdraw every identity of the bridge; close its session unless it is the runner's."""
-        self._withdraw_controller()
+        self.withdraw_controller()
         if self.identity is not None:
             self.identity.close()
         if not self.hosted:

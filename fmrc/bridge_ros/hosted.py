@@ -52,7 +52,7 @@ class HostedBridge:
             log.exception("the hosted ROS 2 bridge failed")
         finally:
             if not self._stopping.is_set():  # ROS is gone from this process: so is the controller behind it
-                who = self.bridge._withdraw_controller()
+                who = self.bridge.withdraw_controller()
                 log.error("the hosted ROS 2 bridge stopped%s", f": withdrew {who}" if who else "")
 
     @property
