@@ -164,3 +164,59 @@ def test_a_controller_whose_runner_dies_mid_trial_stops_within_a_bound(router, b
     finally:
         stop_process(runner, grace=1)
         stop_process(controller, grace=1)
+
+
+def test_the_next_trials_decision_never_runs_beside_an_act_on_the_last_trials_state(bus_factory):
+    """ChainsClient: a policy still acting on a trial's last state (a slow recovery) when that trial
+    ends must finish before the next trial's decide() begins; once, a recovery replaced the plan the
+    next decide() had just made, and the client then crashed on the new instance's initial state."""
+    import threading
+
+    import numpy as np
+
+    from fmrc.domains.integrator_chains.client import ChainsClient
+    from fmrc.domains.integrator_chains.generator import generate_instance, trial_rng
+    from fmrc.domains.integrator_chains.instance import TrialsConfig
+
+    conf = TrialsConfig(output_dim_bounds=(1, 1), number_integrators_bounds=(1, 1))
+    runner, controller = bus_factory("fake_runner"), bus_factory("controller")
+    instance_pub, state_pub = runner.publisher(INSTANCE), runner.publisher(STATE)
+    events: list[str] = []
+    started = []
+
+    def on_mode(req: ModeRequest) -> ModeReply:
+        if req.mode == Mode.START:
+            inst = generate_instance(conf, trial_rng(5, len(started)))
+            started.append(inst)
+            threading.Timer(0.05, instance_pub.put, (ProblemInstanceJSON(Time(len(started), 0), inst.dumps()),)).start()
+        return ModeReply(req.mode in (Mode.READY, Mode.START))
+
+    runner.serve(MODE, ModeRequest, on_mode)
+
+    class SlowOnLastState:
+        def decide(self, instance):
+            events.append("decide")
+            return True
+
+        def act(self, x):
+            if len(events) == 2 and events[-1] == "act":  # the first trial's state after its initial one
+                events.append("acting")
+                time.sleep(1.0)
+                events.append("acted")
+            else:
+                events.append("act")
+            return np.zeros(1)
+
+    client = ChainsClient(controller, SlowOnLastState(), give_up_after=2.0)
+    played = threading.Thread(target=client.run, args=(2,), daemon=True)
+    played.start()
+    assert wait_until(lambda: events[:2] == ["decide", "act"], timeout=15), events
+    state_pub.put(vec([0.5], Time(1, 1)))  # acted on slowly ...
+    assert wait_until(lambda: "acting" in events, timeout=10), events
+    state_pub.put(vec([], Time(1, 2)))  # ... while the trial ends
+    assert wait_until(lambda: events.count("decide") == 2, timeout=15), events
+    # the second decide() came after the slow act had ended (the old client decided beside it)
+    assert "acted" in events and events.index("acted") < len(events) - 1 - events[::-1].index("decide"), events
+    state_pub.put(vec([], Time(2, 1)))
+    played.join(15)
+    assert not played.is_alive() and client.trials_done == 2

@@ -61,10 +61,12 @@ class ChainsClient:
 
     def _on_state(self, msg: VectorStamped) -> None:
         if not msg.v.point:  # the trial is over (possibly before we decided)
-            self._trial_over.set()
             self._states.clear()
-            with self._lock:
+            with self._lock:  # waits for an act on this trial's last state to end
                 self._deciding = True
+            # only then: the next trial's decide() must never run beside an act of this one
+            # (a slow act's recovery could replace the plan decide() just made)
+            self._trial_over.set()
             return
         self._states.put(msg)
 
