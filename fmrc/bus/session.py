@@ -421,7 +421,10 @@ class Bus:
                 self._token.undeclare()
         except Exception:
             pass
-        self._session.close()
+        try:
+            self._session.close()
+        except zenoh.ZError as exc:  # e.g. a link to a frozen peer that cannot flush: closing must not fail
+            log.warning("%s: Zenoh's session close did not complete (%s); going on", self.node, exc)
         forget_at_exit(self)
 
     def __enter__(self) -> Bus:
