@@ -258,9 +258,10 @@ class Bridge:
                 pub = self._controller_pubs[link.key] = speaker.publisher(link.key)
             return pub
 
-    def _ros_sender(self, link: Link, attempts: int = 10) -> str | None:
+    def _ros_sender(self, link: Link, attempts: int = 40) -> str | None:
         """The ROS node behind a link: the publisher of a topic, the client of a service (DDS
-        discovery may lag the first message a little: a few looks)."""
+        discovery may lag the first message, by over 0.5 s on a loaded machine: looks for up to
+        2 s, once per controller identity)."""
         for _ in range(attempts):
             name = self._ros_sender_now(link)
             if name is not None:
