@@ -195,6 +195,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
     args = parser.parse_args(argv)
+    if args.command not in ("run", "node", "router"):
+        # these take signals over themselves (StopFlag; a bundled controller's KeyboardInterrupt);
+        # every other command is a plain program from here: Ctrl-C raises KeyboardInterrupt
+        from .launch import end_startup_guard
+
+        end_startup_guard()
     try:
         return args.func(args) if args.command == "report" else _dispatch(args)
     except (ConfigError, BusError, OSError, ResultsError) as exc:

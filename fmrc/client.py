@@ -87,17 +87,34 @@ def wait_ready(ready: Callable[[], bool], give_up_after: float) -> bool:
         time.sleep(0.02)
 
 
+# the runner has said READY (a new trial on offer) this long without the trial's end arriving:
+# the end was lost; anything published before the first such answer has long arrived by then, so
+# a late end cannot come after the next START and end that trial instead
+READY_WITHOUT_END_S = 1.0
+
+
 def wait_trial_over(over: threading.Event, ping: Callable[[], object], give_up_after: float) -> bool:
     """Wait for ``over`` (the trial's end); False if ``ping()`` (READY during a trial: side-effect
     free, the runner answers false and records nothing) raised BusError for ``give_up_after``
-    seconds in a row first: the runner died mid-trial."""
+    seconds in a row first: the runner died mid-trial.  A runner that answers true (ready for
+    the next trial) for READY_WITHOUT_END_S ends the wait too: the trial's end message was lost,
+    and a controller waiting for it for ever would stall the session."""
     silent_since = time.monotonic()
+    ready_since: float | None = None
     while not over.wait(0.5):
         try:
-            ping()
+            ready = ping()
             silent_since = time.monotonic()
         except BusError as exc:
             if time.monotonic() - silent_since > give_up_after:
                 log.info("runner gone mid-trial (%s); stopping", exc)
                 return False
+            continue
+        if ready is not True:
+            ready_since = None
+        elif ready_since is None:
+            ready_since = time.monotonic()
+        elif time.monotonic() - ready_since >= READY_WITHOUT_END_S:
+            log.warning("the trial's end never arrived, but the runner offers the next trial: going on")
+            return True
     return True

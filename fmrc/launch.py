@@ -37,13 +37,15 @@ class StopFlag:
 
     def install(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM),
                 exit_within: float | None = None) -> StopFlag:
-        """Make ``signals`` raise this flag (call from the main thread).
+        """Make ``signals`` raise this flag (call from the main thread); it ends the start-up
+        guard (``guard_startup``).
 
         With ``exit_within`` the process ends by itself at most that many seconds after the first
         signal, even if its main thread is stuck in a call that never returns (a node must never
         outlive a killed launcher): Python runs a signal's handler only between bytecodes of the
         main thread, but its C-level handler writes to the wake-up fd at once, and a watchdog
         thread waiting on that fd ends the process when the bound has passed."""
+        end_startup_guard()
         for sig in signals:
             signal.signal(sig, self._on_signal)
         if exit_within is not None:
@@ -77,6 +79,33 @@ class StopFlag:
 
 # a node asked to stop by a signal (Ctrl-C, `stop_process`, its launcher's death) is gone within this
 NODE_EXIT_BOUND_S = 10.0
+_guarded = False  # guard_startup's: on until the command takes signals over
+
+
+def guard_startup() -> None:
+    """From the first line of `fmrc` until its command takes signals over (``StopFlag.install``,
+    ``end_startup_guard``), SIGINT and SIGTERM have the kernel's default action: they end the
+    process at once, whatever it is doing; it has nothing to save yet.
+
+    Why not Python's KeyboardInterrupt: CPython prints and *ignores* an exception raised in a
+    weakref callback or in a class's ``__set_name__``, and imports run both (importlib's module
+    locks), so a Ctrl-C during start-up could be lost and the process live on; and a Python
+    handler runs only between bytecodes, never while the main thread is in a long C call (a Zenoh
+    session opening).  Call from the main thread of a process of our own, never on a library's
+    import (it replaces the handlers)."""
+    global _guarded
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _guarded = True
+
+
+def end_startup_guard() -> None:
+    """The command handles signals from now on: SIGINT raises KeyboardInterrupt again (a command
+    that cleans up catches it), as in any Python program.  No-op when no guard is on."""
+    global _guarded
+    if _guarded:
+        _guarded = False
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _exit_after_signal(wakeup_r: int, within: float) -> None:
@@ -589,6 +618,7 @@ def controller_main(node: str, play, *, description: str, argv: list[str] | None
     except BusError as exc:
         print(f"{node}: {exc}", file=sys.stderr)
         return 2
+    end_startup_guard()  # from here a Ctrl-C closes the bus (KeyboardInterrupt below)
     try:
         played = play(bus, args)
         logging.getLogger(f"fmrc.{node}").info("played %d trials", played)

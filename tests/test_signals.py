@@ -202,3 +202,27 @@ def test_a_node_stuck_in_a_call_still_exits_within_its_bound_after_a_signal(with
             assert "still running 1 s after signal 15: exiting" in proc.stderr.read()
     finally:
         stop_process(proc, grace=1)
+
+
+def test_a_ctrl_c_inside_an_imports_weakref_callback_still_ends_a_starting_process(tmp_path):
+    """CPython prints and ignores an exception raised in a weakref callback (importlib's module
+    locks run one), so a Ctrl-C landing there during start-up was lost: a `fmrc run` lived on
+    after it (fresh-clone CI).  Under fmrc's start-up guard (the kernel's default action) that signal ends the process at once."""
+    script = (
+        "import os, signal, sys, time, weakref\n"
+        "if sys.argv[1] == 'guarded':\n"
+        "    from fmrc.launch import guard_startup\n"
+        "    guard_startup()\n"
+        "class A: pass\n"
+        "a = A()\n"
+        "def callback(_):\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    time.sleep(0.2)  # the Python handler runs here, inside the callback\n"
+        "ref = weakref.ref(a, callback)\n"
+        "del a\n"
+        "print('survived', flush=True)\n"
+    )
+    unguarded = subprocess.run([sys.executable, "-c", script, "plain"], capture_output=True, text=True, timeout=30)
+    assert "survived" in unguarded.stdout and "KeyboardInterrupt" in unguarded.stderr  # the loss itself
+    guarded = subprocess.run([sys.executable, "-c", script, "guarded"], capture_output=True, text=True, timeout=30)
+    assert "survived" not in guarded.stdout and guarded.returncode == -signal.SIGINT, guarded

@@ -72,7 +72,9 @@ class Controller:
             if not msg["v"]["point"]:
                 self.active = False
                 self.trial_over.set()
-            elif self.active:
+            elif self.active and msg["header"]["stamp"] != self.instance["stamp"]:
+                # (the initial state has the instance's stamp: the decision answered it already,
+                # and it may arrive after the instance; a second answer would be rejected as late)
                 self.send(msg["header"]["stamp"], self.act(msg["v"]["point"]))
 
     def send(self, stamp, point):
@@ -125,9 +127,30 @@ class Controller:
             with self.lock:  # the first input is the decision: non-empty means "realizable"
                 self.active = True
                 self.send(self.instance["stamp"], self.act(problem["Xinit"]))
-            self.trial_over.wait()
+            if not self.wait_trial_over():
+                return played
             played += 1
         return played
+
+    def wait_trial_over(self):
+        """Until the trial's end (an empty state): False when the runner is gone (no answer for
+        5 s); True, too, when the end was lost (the runner has offered the next trial for 1 s)."""
+        silent_since, ready_since = time.monotonic(), None
+        while not self.trial_over.wait(0.5):
+            ready = self.mode(READY)  # during a trial: false, and nothing is recorded
+            now = time.monotonic()
+            if ready is None:
+                if now - silent_since > 5.0:
+                    return False
+                continue
+            silent_since = now
+            if not ready:
+                ready_since = None
+            elif ready_since is None:
+                ready_since = now
+            elif now - ready_since >= 1.0:
+                return True
+        return True
 
 
 def zenoh_config(args):

@@ -183,13 +183,16 @@ def test_the_next_trials_decision_never_runs_beside_an_act_on_the_last_trials_st
     instance_pub, state_pub = runner.publisher(INSTANCE), runner.publisher(STATE)
     events: list[str] = []
     started = []
+    running = [False]  # an honest runner: READY is false while a trial runs
 
     def on_mode(req: ModeRequest) -> ModeReply:
         if req.mode == Mode.START:
             inst = generate_instance(conf, trial_rng(5, len(started)))
             started.append(inst)
+            running[0] = True
             threading.Timer(0.05, instance_pub.put, (ProblemInstanceJSON(Time(len(started), 0), inst.dumps()),)).start()
-        return ModeReply(req.mode in (Mode.READY, Mode.START))
+            return ModeReply(True)
+        return ModeReply(req.mode == Mode.READY and not running[0])
 
     runner.serve(MODE, ModeRequest, on_mode)
 
@@ -213,10 +216,66 @@ def test_the_next_trials_decision_never_runs_beside_an_act_on_the_last_trials_st
     assert wait_until(lambda: events[:2] == ["decide", "act"], timeout=15), events
     state_pub.put(vec([0.5], Time(1, 1)))  # acted on slowly ...
     assert wait_until(lambda: "acting" in events, timeout=10), events
+    running[0] = False
     state_pub.put(vec([], Time(1, 2)))  # ... while the trial ends
     assert wait_until(lambda: events.count("decide") == 2, timeout=15), events
     # the second decide() came after the slow act had ended (the old client decided beside it)
     assert "acted" in events and events.index("acted") < len(events) - 1 - events[::-1].index("decide"), events
+    running[0] = False
     state_pub.put(vec([], Time(2, 1)))
     played.join(15)
     assert not played.is_alive() and client.trials_done == 2
+
+
+def test_a_lost_start_reply_and_a_lost_trial_end_neither_kill_nor_stall_the_controller(bus_factory):
+    """ChainsClient on a loaded bus: START's reply comes after the call's timeout (the trial began
+    all the same), and the first trial's end never arrives (the runner is READY again).  Once,
+    the first killed the bundled controller and the second would have left it waiting for ever:
+    either way the runner then waited for a START that never came (exit 3 after a minute)."""
+    import threading
+
+    import numpy as np
+
+    from fmrc.domains.integrator_chains.client import ChainsClient
+    from fmrc.domains.integrator_chains.generator import generate_instance, trial_rng
+    from fmrc.domains.integrator_chains.instance import TrialsConfig
+
+    conf = TrialsConfig(output_dim_bounds=(1, 1), number_integrators_bounds=(1, 1))
+    runner, controller = bus_factory("fake_runner"), bus_factory("controller")
+    instance_pub, state_pub = runner.publisher(INSTANCE), runner.publisher(STATE)
+    decisions: list[VectorStamped] = []
+    runner.subscribe(INPUT, VectorStamped, decisions.append)
+    running, starts = [False], []
+
+    def on_mode(req: ModeRequest) -> ModeReply:
+        if req.mode != Mode.START:
+            return ModeReply(req.mode == Mode.READY and not running[0])
+        starts.append(time.monotonic())
+        running[0] = True
+        inst = generate_instance(conf, trial_rng(7, len(starts)))
+        instance_pub.put(ProblemInstanceJSON(Time(len(starts), 0), inst.dumps()))
+        if len(starts) == 1:
+            time.sleep(2.5)  # the reply comes after the controller's 2 s timeout
+        return ModeReply(True)
+
+    runner.serve(MODE, ModeRequest, on_mode)
+
+    class Attempt:
+        def decide(self, instance):
+            return True
+
+        def act(self, x):
+            return np.zeros(1)
+
+    client = ChainsClient(controller, Attempt(), give_up_after=2.0)
+    played = threading.Thread(target=client.run, args=(2,), daemon=True)
+    played.start()
+    assert wait_until(lambda: any(d.header.stamp == Time(1, 0) for d in decisions), timeout=15), decisions
+    running[0] = False  # trial 1 ends, and its end (an empty state) is lost
+    assert wait_until(lambda: len(starts) == 2, timeout=15), "the controller never started the next trial"
+    assert wait_until(lambda: any(d.header.stamp == Time(2, 0) for d in decisions), timeout=15), decisions
+    running[0] = False
+    state_pub.put(vec([], Time(2, 1)))
+    played.join(15)
+    assert not played.is_alive() and client.trials_done == 2
+    assert [d.header.stamp for d in decisions] == [Time(1, 0), Time(2, 0)]  # nothing answered twice

@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ...bus import Bus
+from ...bus import Bus, BusError
 from ...client import Newest, act_on_newest, wait_ready, wait_trial_over
 from ...msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON
 from .instance import ProblemInstance
@@ -87,7 +87,15 @@ class ChainsClient:
                 break
             self._got_instance.clear()
             self._trial_over.clear()
-            if not self._mode(Mode.START):
+            try:
+                started = self._mode(Mode.START)
+            except BusError as exc:
+                # START's reply was lost or late (a loaded machine): whether the trial began, its
+                # instance tells; either way the loop goes on (a controller must not die of it)
+                started = self._got_instance.wait(5.0)
+                log.warning("START got no answer (%s); the trial %s", exc,
+                            "began all the same" if started else "did not begin: asking again")
+            if not started:
                 continue
             if not self._got_instance.wait(5.0):
                 latched = self.bus.get_latched(INSTANCE, ProblemInstanceJSON)
