@@ -103,3 +103,52 @@ def test_a_slow_driver_acts_on_the_newest_pose_and_the_client_returns_when_the_m
         assert client.commands_sent == driver.calls
     finally:
         stop_process(maestro, grace=1)
+
+
+
+class StillDriver:
+    def act(self, t, pose, others):
+        return 0.0, 0.0
+
+
+def test_a_start_whose_reply_comes_too_late_is_played_all_the_same(bus_factory, tmp_path):
+    """START's reply after the client's 2 s timeout (a loaded bus): the trial began all the same, so
+    the driver already in place answers its states and the trial is played to its end (once, the
+    client took the lost reply for a refused START and let the trial run without it)."""
+    from fmrc.domains.dubins_traffic.messages import Pose, PoseWithCovariance, Twist, TwistWithCovariance, Vector3
+    from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, velocity_key
+    from fmrc.domains.dubins_traffic.runner import Mode
+    from fmrc.msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON, Time
+
+    maestro = bus_factory("fake_maestro")
+    instance_pub, odom_pub = maestro.publisher(INSTANCE, latched=True), maestro.publisher(EGO_ODOM)
+    commands: list[Twist] = []
+    maestro.subscribe(velocity_key("ego"), Twist, commands.append)
+    running = [False]
+
+    def odom(stamp: Time) -> Odometry:
+        return Odometry(Header(stamp, "odom"), "ego/base_footprint", PoseWithCovariance(Pose.planar(0, 0, 0)),
+                        TwistWithCovariance(Twist(Vector3(), Vector3())))
+
+    def on_mode(req: ModeRequest) -> ModeReply:
+        if req.mode != Mode.START:
+            return ModeReply(req.mode == Mode.READY and not running[0])
+        running[0] = True
+        threading.Timer(0.1, odom_pub.put, (odom(Time(10, 0)),)).start()  # the trial's first state
+        time.sleep(2.5)  # the reply comes after the client's 2 s timeout
+        return ModeReply(True)
+
+    maestro.serve(MODE, ModeRequest, on_mode)
+    drawn = draw_trial(TrialsConfig.from_dict(json.loads(Path(_conf(tmp_path, 5, 1)).read_text())), 1)
+    instance_pub.put(ProblemInstanceJSON(Time(9, 0), json.dumps(drawn.instance.to_dict())))
+    client = DubinsClient(bus_factory("sdk_controller"), lambda inst: StillDriver(), give_up_after=2.0)
+    played: list[int] = []
+    runner = threading.Thread(target=lambda: played.append(client.run(1)), daemon=True)
+    runner.start()
+    assert wait_until(lambda: len(commands) >= 1, timeout=20), "the driver never answered the trial's first state"
+    odom_pub.put(odom(Time(10, 50_000_000)))
+    assert wait_until(lambda: len(commands) >= 2, timeout=10)
+    running[0] = False
+    instance_pub.put(ProblemInstanceJSON(Time(10, 100_000_000), ""))  # the trial's end
+    runner.join(15)
+    assert played == [1]

@@ -55,6 +55,7 @@ class DubinsClient:
         self._instance: ProblemInstanceJSON | None = None
         self._got_instance = threading.Event()
         self._trial_over = threading.Event()
+        self._fresh_pose = threading.Event()  # an odometry message newer than the last ended trial
         self._pub = bus.publisher(velocity_key(EGO))
         self._poses: Newest[Odometry] = Newest()  # the newest pose not yet acted on
         act_on_newest(self._poses, self._act_on_pose, "driver")
@@ -80,6 +81,8 @@ class DubinsClient:
             self._others = others
 
     def _on_odom(self, msg: Odometry) -> None:
+        if msg.header.stamp.to_ns() > self._ended_ns:
+            self._fresh_pose.set()
         self._poses.put(msg)
 
     def _act_on_pose(self, msg: Odometry) -> None:
@@ -113,10 +116,15 @@ class DubinsClient:
             self._got_instance.clear()  # before START: a short trial's successor may come before its reply
             with self._lock:  # before START: the initial state may overtake START's reply
                 self._driver, self._others = driver, {}
+            self._fresh_pose.clear()
             try:
                 started = self._mode(Mode.START)
-            except BusError:
-                started = False
+            except BusError as exc:
+                # START's reply was lost or late (a loaded machine): the trial began if its first
+                # state comes; then the driver, already in place, plays it
+                started = self._fresh_pose.wait(5.0)
+                log.warning("START got no answer (%s); the trial %s", exc,
+                            "began all the same" if started else "did not begin: asking again")
             if not started:
                 with self._lock:
                     self._driver = None
