@@ -342,6 +342,21 @@ def test_commands_before_start_and_after_the_trial_are_rejected(world):
     assert core.trial.rejected_counts == {"stale": 1}
 
 
+def test_in_lockstep_the_controllers_late_answer_to_the_last_state_is_stale_however_late(world):
+    core = CartCore(TrialsConfig(number_trials=2), 3, clock="lockstep", instances=[instance(time_limit=0.1)],
+                    world=world)
+    core.begin(T0)
+    core.handle_mode(Mode.START, T0 + 10**9, CTL)
+    for _ in range(2):
+        core.handle_command(Float64MultiArray(list(core.trial.q)), T0 + 2 * 10**9, CTL)
+        core.step(wall_ns=T0 + 2 * 10**9)
+    late = T0 + 5 * 10**9  # 3 s after the end (a loaded machine)
+    core.handle_command(Float64MultiArray([0.0] * 7), late, "other/2@h")  # not the trial's controller
+    core.handle_command(Float64MultiArray([0.0] * 7), late, CTL)  # its answer to the last state
+    core.handle_command(Float64MultiArray([0.0] * 7), late, CTL)  # one more: early for the next trial
+    assert [r["reason"] for r in core.trial.rejected] == ["before_start", "stale", "before_start"]
+
+
 def test_the_partner_occupancy_blocks_grasps_and_lets_the_helpful_partner_take(world):
     inst = instance(partner=Partner(strategy="helpful"))
     p = Play(world, inst)

@@ -87,8 +87,10 @@ HOSTILE = textwrap.dedent('''
         if len(states) > seen:
             seen = len(states)
             cmd.put(Float64MultiArray(list(states[-1].position)))
-        elif bus.get_latched(P.INSTANCE, object, timeout=0.2) is None:
-            break
+        else:  # the trial's end: the latched instance is empty (None: no answer in time, ask again)
+            latest = bus.get_latched(P.INSTANCE, object, timeout=2.0)
+            if latest is not None and not latest["problemjson"]:
+                break
         time.sleep(0.002)
     print("answered", seen)
 ''')

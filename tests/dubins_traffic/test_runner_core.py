@@ -207,6 +207,19 @@ def test_commands_between_trials_or_overtaken_by_start_are_stale_and_never_appli
     assert core.trial.u[0] == 0.1
 
 
+def test_in_lockstep_the_controllers_late_answer_to_the_last_state_is_stale_however_late():
+    """Exactly one state is outstanding when a lockstep trial ends: the first command of its
+    controller after the end answers it, even 2 s later (a loaded machine); anything more is early."""
+    core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
+    core.begin(10 * S)
+    assert core.handle_mode(Mode.START, 10 * S, sender="ctl/1@h")[0]
+    _finish(core)
+    core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="other/2@h")  # not the trial's controller
+    core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")  # its answer, late
+    core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")  # one more: early for the next
+    assert _rejected(core) == ["before_start", "stale", "before_start"]
+
+
 def test_the_controller_key_refuses_reset_and_restart_and_times_have_one_base():
     core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
     core.begin(10 * S)

@@ -192,6 +192,11 @@ def organiser_pause_then_die(p: Player, trials: int) -> None:
         time.sleep(0.01)
 
 
+# malformed inputs the overflow behaviour floods its trial with: all must be counted within the
+# trial's 5 s, on a loaded machine too (10 000 once took longer than that to reach the runner)
+FLOOD = 3_000
+
+
 def overflow(p: Player, trials: int) -> None:
     """Inputs that would overflow the state, a lasso too large to keep, an absurd minimum execution
     time, and a flood of malformed inputs."""
@@ -209,7 +214,7 @@ def overflow(p: Player, trials: int) -> None:
         width = 1 + len(json.loads(inst.problemjson)["Xinit"]) + n
         lasso_pub.put(LassoStamped(Header(inst.stamp), Lasso(prefix=[[0.0] * width] * 100_001, loop=[[0.0] * width],
                                                             tolerance=0.1)))
-        for _ in range(10_000):
+        for _ in range(FLOOD):
             p.input.put_bytes(b"{not json")
         say(flood_done=time.time_ns())
         p.trial_over.wait(60)

@@ -25,6 +25,7 @@ from fmrc.results import load
 
 from ..conftest import start
 from ..test_bus import wait_until
+from .misbehaving import FLOOD
 
 END_REASONS = {"duration", "unrealizable", "no_decision", "reset", "restart", "controller_lost", "stopped"}
 
@@ -252,7 +253,7 @@ def test_overflowing_and_oversize_inputs_are_rejected_and_no_state_is_ever_non_f
     assert t["end_reason"] == "duration" and t["duration"] == 5  # the declared 1e300 s, capped
     # every input would overflow (those that came in time were held; a late one leaves zero)
     assert 1 <= counts["state_overflow"] <= t["steps"] and counts["lasso_too_large"] == 1, counts
-    assert counts["malformed"] == 10_000 and "lasso" not in t
+    assert counts["malformed"] == FLOOD and "lasso" not in t
     assert all(u == [0.0] * len(u) for u in inputs(t))  # zero held instead of every overflow
     assert not bad and states and all(all(math.isfinite(v) for v in p) for p in states)
     # one log line per kind per second at most

@@ -156,6 +156,8 @@ class CartCore:
         self.phase = Phase.READY
         self.trial: _Trial | None = None
         self._last_end_wall_ns: int | None = None
+        # lockstep: the ended trial's controller owes an answer to its last state (see _not_playing)
+        self._owed_answer: str | None = None
         self._sim_floor_ns = 0
         self.partner_prefix = partner_prefix
         self.lower = self.upper = self.vmax = np.zeros(0)
@@ -214,6 +216,7 @@ class CartCore:
         if reason != "restart":
             self.completed += 1
         self._last_end_wall_ns = wall
+        self._owed_answer = t.controller if self.clock == "lockstep" and t.start_ns is not None else None
         if self.number_trials is not None and self.completed >= self.number_trials:
             self.phase, self.trial = Phase.FINISHED, None
             return events
@@ -279,6 +282,12 @@ class CartCore:
             return [Log("debug", f"{source} input ignored: the run has finished")]
         received = now_ns if received_ns is None else received_ns
         if p is not Phase.RUNNING:
+            if source == "command" and sender is not None and sender == self._owed_answer:
+                # in lockstep exactly one state was outstanding when the trial ended: the first
+                # command of its controller since then answers it, however late (a loaded machine)
+                self._owed_answer = None
+                return self.reject(source, now_ns, "stale", "the answer to the last state of its trial",
+                                   sender=sender)
             if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < STALE_WINDOW_NS:
                 return self.reject(source, now_ns, "stale", "arrived after its trial ended", sender=sender)
             return self.reject(source, now_ns, "before_start", "arrived before START", sender=sender)

@@ -153,6 +153,8 @@ class MaestroCore:
         self.geometry: LaneGeometry | None = None
         self.owners = dict(owners or {})
         self._last_end_wall_ns: int | None = None
+        # lockstep: the ended trial's controller owes an answer to its last state (see handle_velocity)
+        self._owed_answer: str | None = None
         self._sim_floor_ns = 0  # simulated time never runs backwards, across trials too
 
     def _current(self) -> _Trial:
@@ -228,6 +230,7 @@ class MaestroCore:
         if reason != "restart":
             self.completed += 1
         self._last_end_wall_ns = wall
+        self._owed_answer = t.controller if self.clock == "lockstep" and t.start_ns is not None else None
         if self.number_trials is not None and self.completed >= self.number_trials:
             self.phase, self.trial = Phase.FINISHED, None
             return events
@@ -311,6 +314,12 @@ class MaestroCore:
                                sender=sender)
         received = now_ns if received_ns is None else received_ns
         if p is Phase.READY:
+            if car == EGO and sender is not None and sender == self._owed_answer:
+                # in lockstep exactly one state was outstanding when the trial ended: the first
+                # command of its controller since then answers it, however late (a loaded machine)
+                self._owed_answer = None
+                return self.reject(car, now_ns, "stale", "the answer to the last state of its trial",
+                                   sender=sender)
             window = max(4 * self.period_ns, STALE_WINDOW_NS)
             if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < window:
                 return self.reject(car, now_ns, "stale", "a command arriving after its trial ended (an answer "
