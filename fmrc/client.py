@@ -87,6 +87,20 @@ def wait_ready(ready: Callable[[], bool], give_up_after: float) -> bool:
         time.sleep(0.02)
 
 
+def ask_start(start: Callable[[], bool], began: threading.Event, wait_s: float = 5.0) -> bool:
+    """Whether the trial began after ``start()`` (START on the mode service).  When its reply is lost
+    or late (BusError: a loaded machine), the trial may have begun all the same: ``began`` (set by
+    the trial's first message, cleared before START) tells within ``wait_s``; a controller must
+    neither die of a lost reply nor leave a trial that began to run without it."""
+    try:
+        return start()
+    except BusError as exc:
+        started = began.wait(wait_s)
+        log.warning("START got no answer (%s); the trial %s", exc,
+                    "began all the same" if started else "did not begin: asking again")
+        return started
+
+
 # the runner has said READY (a new trial on offer) this long without the trial's end arriving:
 # the end was lost; anything published before the first such answer has long arrived by then, so
 # a late end cannot come after the next START and end that trial instead

@@ -25,8 +25,8 @@ from typing import Protocol
 
 import numpy as np
 
-from ...bus import Bus, BusError
-from ...client import Newest, act_on_newest, wait_ready, wait_trial_over
+from ...bus import Bus
+from ...client import Newest, act_on_newest, ask_start, wait_ready, wait_trial_over
 from ...msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 from .instance import EGO, ProblemInstance
 from .messages import Odometry, TrackedPoses, twist
@@ -117,15 +117,8 @@ class DubinsClient:
             with self._lock:  # before START: the initial state may overtake START's reply
                 self._driver, self._others = driver, {}
             self._fresh_pose.clear()
-            try:
-                started = self._mode(Mode.START)
-            except BusError as exc:
-                # START's reply was lost or late (a loaded machine): the trial began if its first
-                # state comes; then the driver, already in place, plays it
-                started = self._fresh_pose.wait(5.0)
-                log.warning("START got no answer (%s); the trial %s", exc,
-                            "began all the same" if started else "did not begin: asking again")
-            if not started:
+            # a lost reply: the trial began if its first state comes (the driver in place plays it)
+            if not ask_start(lambda: self._mode(Mode.START), self._fresh_pose):
                 with self._lock:
                     self._driver = None
                 continue

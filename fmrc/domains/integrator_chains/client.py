@@ -19,8 +19,8 @@ from typing import Protocol
 
 import numpy as np
 
-from ...bus import Bus, BusError
-from ...client import Newest, act_on_newest, wait_ready, wait_trial_over
+from ...bus import Bus
+from ...client import Newest, act_on_newest, ask_start, wait_ready, wait_trial_over
 from ...msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON
 from .instance import ProblemInstance
 from .messages import Vector, VectorStamped
@@ -87,15 +87,7 @@ class ChainsClient:
                 break
             self._got_instance.clear()
             self._trial_over.clear()
-            try:
-                started = self._mode(Mode.START)
-            except BusError as exc:
-                # START's reply was lost or late (a loaded machine): whether the trial began, its
-                # instance tells; either way the loop goes on (a controller must not die of it)
-                started = self._got_instance.wait(5.0)
-                log.warning("START got no answer (%s); the trial %s", exc,
-                            "began all the same" if started else "did not begin: asking again")
-            if not started:
+            if not ask_start(lambda: self._mode(Mode.START), self._got_instance):  # the instance: it began
                 continue
             if not self._got_instance.wait(5.0):
                 latched = self.bus.get_latched(INSTANCE, ProblemInstanceJSON)
