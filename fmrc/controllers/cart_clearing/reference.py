@@ -466,6 +466,7 @@ class Planner:
 
 def play(bus, trials: int | None) -> int:
     """Play trials on the bus."""
+    from fmrc.bus import BusError
     from fmrc.domains.cart_clearing import protocol as P
     from fmrc.msgs import Mode, ModeReply, ModeRequest, ProblemInstanceJSON
 
@@ -491,10 +492,25 @@ def play(bus, trials: int | None) -> int:
     latched = bus.get_latched(P.INSTANCE, ProblemInstanceJSON, timeout=2.0)
     if latched is not None:
         inbox.put(("instance", latched))
-    played, planner, stamp = 0, None, None
+    played, planner, stamp, began = 0, None, None, False
     seen_objects = None
+
+    def ask_start() -> None:
+        try:
+            bus.call(P.MODE, ModeRequest(Mode.START), ModeReply, timeout=5.0)
+        except BusError as exc:
+            # the reply was lost or late (a loaded machine): the trial began if states come; if
+            # none has come 5 s from now, START is asked again (see "check_start" below)
+            log.warning("START got no answer (%s); waiting for the trial's first state", exc)
+            threading.Timer(5.0, inbox.put, (("check_start", stamp),)).start()
+
     while trials is None or played < trials:
         kind, msg = inbox.get()
+        if kind == "check_start":
+            if planner is not None and msg == stamp and not began:
+                log.warning("no state came: asking START again")
+                ask_start()
+            continue
         if kind == "instance":
             if not msg.problemjson:
                 if planner is not None:
@@ -508,11 +524,12 @@ def play(bus, trials: int | None) -> int:
                 latest.clear()
                 signals.clear()
             planner = Planner(ProblemInstance.from_json(json.loads(msg.problemjson)))
-            seen_objects = None
-            bus.call(P.MODE, ModeRequest(Mode.START), ModeReply, timeout=5.0)
+            seen_objects, began = None, False
+            ask_start()
             continue
         if planner is None:
             continue
+        began = began or msg.header.stamp.to_ns() >= stamp.to_ns()  # a state of this trial, not the last
         with lock:
             objects = latest.get("objects")
             planner.status = latest.get("status", planner.status)
