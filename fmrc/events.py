@@ -100,6 +100,14 @@ class TrialEnding(Protocol):
     def _new_trial(self, now_ns: int) -> list[Event]: ...
 
 
+def owed_answers(controller: str | None, unanswered: int) -> tuple[str | None, int]:
+    """Lockstep, at a trial's end: its controller and how many of the trial's states (published
+    minus the controller's commands) it has yet to answer.  That many of its next commands are
+    answers to the ended trial, recorded ``stale`` however late they come (a controller that fell a
+    state behind on a loaded machine answers two after the end), never ``before_start``."""
+    return (controller, max(0, unanswered)) if controller is not None else (None, 0)
+
+
 def restart_or_reset(core: TrialEnding, asked: Mode, now_ns: int) -> tuple[bool, list[Event]]:
     """The organiser's RESTART and RESET, alike in every domain: RESTART ends the trial in play as
     ``restart`` (its instance is offered again); RESET draws a new instance, ending the trial in

@@ -207,17 +207,25 @@ def test_commands_between_trials_or_overtaken_by_start_are_stale_and_never_appli
     assert core.trial.u[0] == 0.1
 
 
-def test_in_lockstep_the_controllers_late_answer_to_the_last_state_is_stale_however_late():
-    """Exactly one state is outstanding when a lockstep trial ends: the first command of its
-    controller after the end answers it, even 2 s later (a loaded machine); anything more is early."""
-    core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
-    core.begin(10 * S)
-    assert core.handle_mode(Mode.START, 10 * S, sender="ctl/1@h")[0]
-    _finish(core)
-    core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="other/2@h")  # not the trial's controller
-    core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")  # its answer, late
-    core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")  # one more: early for the next
-    assert _rejected(core) == ["before_start", "stale", "before_start"]
+def test_in_lockstep_the_controllers_late_answers_to_its_ended_trial_are_stale_however_late():
+    """When a lockstep trial ends, its controller owes an answer to each state it has not answered
+    (published minus its commands): that many of its commands after the end are stale even 2 s
+    later (a loaded machine); anything more is early for the next trial."""
+    for skipped, expected in ((0, ["before_start", "stale", "before_start"]),
+                              (1, ["before_start", "stale", "stale"])):  # it fell one state behind
+        core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
+        core.begin(10 * S)
+        assert core.handle_mode(Mode.START, 10 * S, sender="ctl/1@h")[0]
+        k, ended = 0, False
+        while not ended:
+            if k != 5 or not skipped:
+                core.handle_velocity("ego", twist(0.1, 0), 0, sender="ctl/1@h")
+            ended = any(isinstance(ev, TrialDone) for ev in core.step(wall_ns=0))
+            k += 1
+        core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="other/2@h")  # not the trial's controller
+        core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")  # its answer to the last state, late
+        core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")
+        assert _rejected(core) == expected, skipped
 
 
 def test_the_controller_key_refuses_reset_and_restart_and_times_have_one_base():

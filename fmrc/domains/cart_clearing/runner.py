@@ -48,7 +48,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from ...events import Event, Log, Phase, Publish, TrialDone, record_rejection, restart_or_reset, tally, timing_stats
+from ...events import Event, Log, Phase, Publish, TrialDone, owed_answers, record_rejection, restart_or_reset, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .generator import draw_instance, trial_seed
@@ -96,6 +96,7 @@ class _Trial:
     target: np.ndarray = field(default_factory=lambda: np.zeros(0))
     answered: bool = False
     partner_answered: bool = False
+    commands: int = 0  # the controller's commands in play (lockstep: against the states published)
     rows: Trajectory = field(default_factory=Trajectory)
     rejected: list[dict] = field(default_factory=list)
     rejected_counts: Counter = field(default_factory=Counter)
@@ -156,8 +157,8 @@ class CartCore:
         self.phase = Phase.READY
         self.trial: _Trial | None = None
         self._last_end_wall_ns: int | None = None
-        # lockstep: the ended trial's controller owes an answer to its last state (see _not_playing)
-        self._owed_answer: str | None = None
+        # lockstep: (the ended trial's controller, how many of its states it has not answered yet)
+        self._owed: tuple[str | None, int] = (None, 0)
         self._sim_floor_ns = 0
         self.partner_prefix = partner_prefix
         self.lower = self.upper = self.vmax = np.zeros(0)
@@ -216,7 +217,8 @@ class CartCore:
         if reason != "restart":
             self.completed += 1
         self._last_end_wall_ns = wall
-        self._owed_answer = t.controller if self.clock == "lockstep" and t.start_ns is not None else None
+        self._owed = owed_answers(t.controller, t.steps + 1 - t.commands) if self.clock == "lockstep" and \
+            t.start_ns is not None else (None, 0)
         if self.number_trials is not None and self.completed >= self.number_trials:
             self.phase, self.trial = Phase.FINISHED, None
             return events
@@ -282,11 +284,10 @@ class CartCore:
             return [Log("debug", f"{source} input ignored: the run has finished")]
         received = now_ns if received_ns is None else received_ns
         if p is not Phase.RUNNING:
-            if source == "command" and sender is not None and sender == self._owed_answer:
-                # in lockstep exactly one state was outstanding when the trial ended: the first
-                # command of its controller since then answers it, however late (a loaded machine)
-                self._owed_answer = None
-                return self.reject(source, now_ns, "stale", "the answer to the last state of its trial",
+            if source == "command" and sender is not None and sender == self._owed[0] and self._owed[1] > 0:
+                # lockstep: a state of the ended trial its controller had not answered yet (see owed_answers)
+                self._owed = (sender, self._owed[1] - 1)
+                return self.reject(source, now_ns, "stale", "an answer to a state of its ended trial",
                                    sender=sender)
             if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < STALE_WINDOW_NS:
                 return self.reject(source, now_ns, "stale", "arrived after its trial ended", sender=sender)
@@ -308,6 +309,7 @@ class CartCore:
         if bad is not None:
             return bad
         t = self.trial
+        t.commands += 1
         n = len(t.q)
         if len(cmd.data) != n:
             return self.reject("command", now_ns, "wrong_length", f"{len(cmd.data)} positions, the arm has {n} "

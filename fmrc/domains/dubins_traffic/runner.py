@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from ...events import Event, Log, Phase, Publish, TrialDone, record_rejection, restart_or_reset, tally, timing_stats
+from ...events import Event, Log, Phase, Publish, TrialDone, owed_answers, record_rejection, restart_or_reset, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import step
@@ -93,6 +93,7 @@ class _Trial:
     omega: np.ndarray = field(default_factory=lambda: np.zeros(0))
     last_cmd_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     answered: set[str] = field(default_factory=set)
+    ego_commands: int = 0  # the controller's commands in play (lockstep: against the states published)
     rows: Trajectory = field(default_factory=Trajectory)
     rejected: list[dict] = field(default_factory=list)
     rejected_counts: Counter = field(default_factory=Counter)
@@ -153,8 +154,8 @@ class MaestroCore:
         self.geometry: LaneGeometry | None = None
         self.owners = dict(owners or {})
         self._last_end_wall_ns: int | None = None
-        # lockstep: the ended trial's controller owes an answer to its last state (see handle_velocity)
-        self._owed_answer: str | None = None
+        # lockstep: (the ended trial's controller, how many of its states it has not answered yet)
+        self._owed: tuple[str | None, int] = (None, 0)
         self._sim_floor_ns = 0  # simulated time never runs backwards, across trials too
 
     def _current(self) -> _Trial:
@@ -230,7 +231,8 @@ class MaestroCore:
         if reason != "restart":
             self.completed += 1
         self._last_end_wall_ns = wall
-        self._owed_answer = t.controller if self.clock == "lockstep" and t.start_ns is not None else None
+        self._owed = owed_answers(t.controller, t.steps + 1 - t.ego_commands) if self.clock == "lockstep" and \
+            t.start_ns is not None else (None, 0)
         if self.number_trials is not None and self.completed >= self.number_trials:
             self.phase, self.trial = Phase.FINISHED, None
             return events
@@ -314,11 +316,10 @@ class MaestroCore:
                                sender=sender)
         received = now_ns if received_ns is None else received_ns
         if p is Phase.READY:
-            if car == EGO and sender is not None and sender == self._owed_answer:
-                # in lockstep exactly one state was outstanding when the trial ended: the first
-                # command of its controller since then answers it, however late (a loaded machine)
-                self._owed_answer = None
-                return self.reject(car, now_ns, "stale", "the answer to the last state of its trial",
+            if car == EGO and sender is not None and sender == self._owed[0] and self._owed[1] > 0:
+                # lockstep: a state of the ended trial its controller had not answered yet (see owed_answers)
+                self._owed = (sender, self._owed[1] - 1)
+                return self.reject(car, now_ns, "stale", "an answer to a state of its ended trial",
                                    sender=sender)
             window = max(4 * self.period_ns, STALE_WINDOW_NS)
             if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < window:
@@ -331,6 +332,8 @@ class MaestroCore:
         foreign = self._foreign(t, car, sender, in_process)
         if foreign:
             return self.reject(car, now_ns, "foreign", foreign, sender=sender)
+        if car == EGO:
+            t.ego_commands += 1
         values = [cmd.linear.x, cmd.linear.y, cmd.linear.z, cmd.angular.x, cmd.angular.y, cmd.angular.z]
         if not all(map(math.isfinite, values)):
             return self.reject(car, now_ns, "not_finite", f"command {values} holds NaN or infinity", sender=sender)
