@@ -1,0 +1,93 @@
+"""The hosted e-agents' commands are exactly those of the recorded policies: seeded dense trials
+(mixed strategies, rule breakers, with and without all-way stops) played in-process through
+``EAgentHost`` as the maestro plays them, every command of every step compared with a recording
+made with the per-car code before the policies were batched across cars
+(``tests/samples/dubins_traffic-eagents-commands.json``; re-record only for a deliberate change of
+behaviour: ``python -m tests.dubins_traffic.test_eagents_commands``).  The per-car path
+(``EAgent.act``, one policy at a time with its own trackers) is kept as the reference and compared too."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import struct
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmrc.domains.dubins_traffic.eagents import EAgent, agent_seed
+from fmrc.domains.dubins_traffic.eagents_node import EAgentHost
+from fmrc.domains.dubins_traffic.instance import TrialsConfig
+from fmrc.domains.dubins_traffic.messages import ModelStates, twist
+from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODEL_STATES
+from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, Publish
+
+RECORDING = Path(__file__).resolve().parents[1] / "samples" / "dubins_traffic-eagents-commands.json"
+STEPS = 300
+STRATEGIES = ("wander", "blocker", "follower")
+
+
+def dense_conf(all_way_stop: bool) -> TrialsConfig:
+    """Ten e-agents of every strategy on a 4x4 grid, some breaking the rules."""
+    return TrialsConfig.from_dict({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0.5, -1, 0.4], "shape": [4, 4]},
+        "e-agents": [{"type": f"fmrc/{STRATEGIES[i % 3]}", "name": f"a{i}",
+                      "params": {"rule_breaking": 0.5} if i % 4 == 1 else {}} for i in range(10)],
+        "duration_bounds": [1000, 1000], "number_trials": 1, "all_way_stop": all_way_stop})
+
+
+def play(all_way_stop: bool, per_car: bool) -> list[str]:
+    """Per step, the digest of every e-agent's command (exact bits); the ego circles slowly.
+    ``per_car``: each e-agent's own ``EAgent.act`` instead of the host."""
+    core = MaestroCore(dense_conf(all_way_stop), seed=3, clock="lockstep")
+    problemjson = next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Publish) and e.name == INSTANCE)
+    host = EAgentHost(problemjson)
+    inst = core.trial.instance
+    agents = [EAgent(a.name, inst, a.strategy, a.params, agent_seed(a.name, problemjson)) for a in inst.e_agents]
+    _, events = core.handle_mode(Mode.START, 1)
+    digests = []
+    for _ in range(STEPS):
+        state: ModelStates = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
+        if per_car:
+            poses = np.array([p.xytheta() for p in state.pose])
+            speeds = np.array([tw.linear.x for tw in state.twist])
+            t = state.header.stamp.to_seconds()
+            names, commands = [a.name for a in agents], [twist(*a.act(t, state.name, poses, speeds)) for a in agents]
+        else:
+            names, commands = host.commands(state)
+        values = [v for c in commands for v in (c.linear.x, c.angular.z)]
+        digests.append(hashlib.sha256(",".join(names).encode() + struct.pack(f"<{len(values)}d", *values))
+                       .hexdigest()[:16])
+        for car, cmd in zip(names, commands, strict=True):
+            core.handle_velocity(car, cmd, 0)
+        core.handle_velocity("ego", twist(0.2, 0.3), 0)
+        events = core.step(wall_ns=0)
+    return digests
+
+
+def recorded() -> dict[str, list[str]]:
+    return json.loads(RECORDING.read_text())["digests"]
+
+
+def first_difference(got: list[str], want: list[str]) -> int | None:
+    return next((k for k, (a, b) in enumerate(zip(got, want, strict=True)) if a != b), None)
+
+
+@pytest.mark.parametrize("all_way_stop", [False, True])
+def test_hosted_eagents_command_exactly_what_the_per_car_code_recorded(all_way_stop):
+    want = recorded()[str(all_way_stop).lower()]
+    assert len(want) == STEPS
+    got = play(all_way_stop, per_car=False)
+    assert first_difference(got, want) is None, f"first differing step: {first_difference(got, want)}"
+    reference = play(all_way_stop, per_car=True)
+    assert first_difference(reference, want) is None, f"per car: first differing step {first_difference(reference, want)}"
+
+
+if __name__ == "__main__":
+    RECORDING.write_text(json.dumps({
+        "what": "per step, sha256[:16] of the e-agents' names and commands (tests/dubins_traffic/test_eagents_commands.py)",
+        "steps": STEPS, "digests": {str(s).lower(): play(s, per_car=False) for s in (False, True)}}, indent=0) + "\n")
+    sys.exit(0)
