@@ -36,13 +36,14 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .paths import BoxRule, LaneDriver, free_distance, graph_distances, project
+from .paths import BoxRule, LaneDriver, StandingTracker, free_distance, free_distances, graph_distances, project
 from .right_of_way import AllWayStop
 
 STRATEGIES = ("wander", "blocker", "follower")
@@ -104,6 +105,17 @@ class EAgent:
 
     # -- control -----------------------------------------------------------------
     def act(self, t: float, names: list[str], poses: np.ndarray, speeds: np.ndarray) -> tuple[float, float]:
+        """One state's command, computed for this e-agent alone (`act_all` plays many at once, to
+        the same bits)."""
+        me, pose, ahead = self._prepare(t, names, poses)
+        others = np.concatenate((poses[:me, :2], poses[me + 1:, :2]))  # np.delete's overhead was a third of act
+        free, _ = free_distance(ahead, others, self.clearance)
+        return self._decide(t, names, poses, me, pose, ahead, free, lambda: self.box.speed_limit(
+            t, self.driver, self.name, pose, names[:me] + names[me + 1:], np.concatenate((poses[:me], poses[me + 1:]))))
+
+    def _prepare(self, t: float, names: list[str], poses: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+        """Follow the route to this state's pose, pick the lane; (own row, own pose, the path's
+        points ahead to look for cars on)."""
         me = names.index(self.name)
         pose = poses[me]
         if EGO in names:
@@ -112,13 +124,17 @@ class EAgent:
             self.driver.reset(pose)
             self._started = True
         self.driver.advance(pose)
-        xy = poses[:, :2]
-        others = np.concatenate((xy[:me], xy[me + 1:]))  # np.delete's overhead was a third of this call
         self._on_new_lane(t)
-        self._choose_lane(others)
-        look = self.body.length + self.gap + 1.0
-        ahead = self.driver.ahead(look)
-        free, _ = free_distance(ahead, others, self.clearance)
+        if self._breaking:
+            self._choose_lane(np.concatenate((poses[:me, :2], poses[me + 1:, :2])))
+        else:
+            self.driver.offset = 0.0
+        return me, pose, self.driver.ahead(self.body.length + self.gap + 1.0)
+
+    def _decide(self, t: float, names: list[str], poses: np.ndarray, me: int, pose: np.ndarray, ahead: np.ndarray,
+                free: float, box_limit: Callable[[], float]) -> tuple[float, float]:
+        """The command, given the free distance along `ahead` and the "don't block the box" limit
+        (called once, after the blocker's own limit, as the rule's trackers expect)."""
         u_wanted = max(0.0, 2.0 * (free - self.keep))
         if u_wanted < STANDING:
             if self._waiting_since is None:
@@ -127,18 +143,25 @@ class EAgent:
                 # standing for long behind a car that does not move either: squeeze past it
                 # as closely as the bodies allow (breaks mutual waits at intersections)
                 tight = self.body.width + 0.02
-                free, _ = free_distance(ahead, others, tight)
+                free, _ = free_distance(ahead, np.concatenate((poses[:me, :2], poses[me + 1:, :2])), tight)
                 u_wanted = max(0.0, 2.0 * (free - (tight + 0.05 - self.body.width / 2)))
         else:
             self._waiting_since = None
         u_wanted = min(u_wanted, self._blocker_speed(t, pose))
-        u_wanted = min(u_wanted, self.box.speed_limit(t, self.driver, self.name, pose, names[:me] + names[me + 1:],
-                                                      np.concatenate((poses[:me], poses[me + 1:]))))
+        u_wanted = min(u_wanted, box_limit())
         if self.stops is not None:
             self.stops.observe(t, names, poses)
             if self.driver.on_lane and self.driver.offset == 0.0:
                 u_wanted = min(u_wanted, self.stops.speed_limit(self.name, pose))
         return self.driver.steer(pose, u_wanted)
+
+    def _box_limit(self, me: int, pose: np.ndarray, names: list[str], poses: np.ndarray, standing: np.ndarray) -> float:
+        approach = self.box.approach(self.driver, pose)
+        if approach is None:
+            return math.inf
+        rest = np.concatenate((poses[:me], poses[me + 1:]))
+        return self.box.limit(approach, self.driver, self.name, names[:me] + names[me + 1:], rest,
+                              np.concatenate((standing[:me], standing[me + 1:])))
 
     def _on_new_lane(self, t: float) -> None:
         arc, lane = self.driver.arcs[0]
@@ -160,7 +183,7 @@ class EAgent:
         centre is back in it at the square's edge, so they never wait there in the other lane, in
         the way of the cars leaving the square)."""
         arc = self.driver.arcs[0][0]
-        if not self._breaking or not self.driver.on_lane or self.driver.s > arc.length - BACK_IN_LANE:
+        if not self.driver.on_lane or self.driver.s > arc.length - BACK_IN_LANE:
             self.driver.offset = 0.0
             return
         wrong = self.geometry.lane_width
@@ -189,6 +212,28 @@ class EAgent:
     def _in_own_lane(self, pose: np.ndarray) -> bool:
         """Within 10 cm of the centre of its right lane (not driving in, or coming back from, the other)."""
         return self.driver.offset == 0.0 and abs(project(self.driver.arcs[0][0], pose)[1]) <= 0.1
+
+
+def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndarray,
+            standing: StandingTracker) -> list[tuple[float, float]]:
+    """Every e-agent's `EAgent.act` on one state, the same commands to the bit, at a fraction of the
+    cost: one distance matrix for all their paths ahead (`free_distances`), one standing-still
+    tracker for every car instead of one each, and the other cars' poses built only for the cars
+    about to enter a square.  `standing`: the agents' one tracker (they must all see every state
+    from their first on, as one node's do)."""
+    if not agents:
+        return []
+    prepared = [a._prepare(t, names, poses) for a in agents]
+    free = free_distances([ahead for _, _, ahead in prepared], poses[:, :2], [me for me, _, _ in prepared],
+                          agents[0].clearance) if len({a.clearance for a in agents}) == 1 else \
+        [free_distance(ahead, np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)[0]
+         for a, (me, _, ahead) in zip(agents, prepared, strict=True)]
+    still = standing.update(t, names, poses[:, :2])
+    out = []
+    for a, (me, pose, ahead), f in zip(agents, prepared, free, strict=True):
+        out.append(a._decide(t, names, poses, me, pose, ahead, f,
+                             lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still)))
+    return out
 
 
 def agent_seed(name: str, problemjson: str) -> int:

@@ -22,10 +22,11 @@ import numpy as np
 
 from ...bus import Bus, Publisher
 from ...msgs import ProblemInstanceJSON
-from .eagents import EAgent, agent_seed
+from .eagents import EAgent, act_all, agent_seed
 from .instance import ProblemInstance
 from .lanes import LaneGeometry
 from .messages import EAgentCommands, ModelStates, Twist, twist
+from .paths import StandingTracker
 from .protocol import EAGENT_COMMANDS, follow_trials, velocity_key
 from .right_of_way import AllWayStop
 
@@ -43,6 +44,7 @@ class EAgentHost:
         geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
         stops = AllWayStop(geometry, inst.vehicle.length) if inst.all_way_stop else None
         self.agents: list[EAgent] = []
+        self._standing = StandingTracker()  # one for all: who stands still depends on the states only
         for spec in inst.e_agents:
             if name is not None and spec.name != name:
                 continue
@@ -61,9 +63,8 @@ class EAgentHost:
         if not agents:
             return [], []
         poses = np.array([p.xytheta() for p in msg.pose])
-        speeds = np.array([tw.linear.x for tw in msg.twist])
         t = msg.header.stamp.to_seconds()
-        return [a.name for a in agents], [twist(*a.act(t, msg.name, poses, speeds)) for a in agents]
+        return [a.name for a in agents], [twist(*c) for c in act_all(agents, t, msg.name, poses, self._standing)]
 
 
 class EAgentNode:

@@ -197,10 +197,63 @@ def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> t
     return float(points[first, 2]), int(np.argmax(hit[first]))
 
 
+def free_distances(points: Sequence[np.ndarray], xy: np.ndarray, own: Sequence[int], clearance: float) -> list[float]:
+    """`free_distance` of many cars at once (the e-agents one process plays, every state): the
+    points (M_i, 3) of car i's path, every car's centre `xy` (N, 2), `own[i]` the row of car i in
+    `xy` (never an obstacle to itself).  One distance matrix for all: the same numbers, bit for
+    bit, as one call per car, at the cost of one."""
+    out = [math.inf] * len(points)
+    if not points or len(xy) < 2:
+        return out
+    sizes = [len(p) for p in points]
+    every = np.concatenate(points)
+    if len(every) == 0:
+        return out
+    d = np.hypot(every[:, None, 0] - xy[None, :, 0], every[:, None, 1] - xy[None, :, 1])
+    hit = d < clearance
+    ends = np.cumsum(sizes)
+    rows = np.repeat(np.arange(len(points)), sizes)
+    hit[np.arange(len(every)), np.asarray(own)[rows]] = False
+    hits = np.flatnonzero(hit.any(axis=1))
+    if len(hits) == 0:
+        return out
+    at = np.searchsorted(hits, ends - np.asarray(sizes))  # the first hit row of each car's block
+    for i, k in enumerate(at.tolist()):
+        if k < len(hits) and hits[k] < ends[i]:
+            out[i] = float(every[hits[k], 2])
+    return out
+
+
 BOX_DECIDE = 0.35  # m: a car whose front is this close to an intersection square decides whether to enter
 BOX_AIM = 0.02  # m before the square's edge where a car told to wait stops
 BOX_RANK = 0.1  # m: fronts within the same band of distances to the square arrived together
 BOX_PATIENCE = 1.5  # s: a car standing this long in the square no longer keeps the others out
+
+
+class StandingTracker:
+    """Which cars have stood still (moved less than 2 cm) for `BOX_PATIENCE` seconds, tracked state
+    by state (a car not in the previous call starts afresh).  Per car it depends only on that car's
+    poses, so the e-agents one process plays share one over every car instead of one each."""
+
+    def __init__(self) -> None:
+        # the cars of the previous call, the time each last moved and where it was then
+        self._names: tuple[str, ...] = ()
+        self._since = np.zeros(0)
+        self._xy = np.zeros((0, 2))
+
+    def update(self, t: float, names: Sequence[str], xy: np.ndarray) -> np.ndarray:
+        """Per car of `names` (centres `xy`, (N, 2)) at time `t` (s): whether it has stood still long."""
+        key = tuple(names)
+        if key != self._names:  # other cars than last time: carry over the ones still here
+            known = {c: k for k, c in enumerate(self._names)}
+            since = np.array([self._since[known[c]] if c in known else t for c in key], dtype=float)
+            where = np.array([self._xy[known[c]] if c in known else xy[i] for i, c in enumerate(key)],
+                             dtype=float).reshape(-1, 2)
+            self._names, self._since, self._xy = key, since, where
+        moved = np.hypot(xy[:, 0] - self._xy[:, 0], xy[:, 1] - self._xy[:, 1]) > 0.02
+        self._since[moved] = t
+        self._xy[moved] = xy[moved]
+        return t - self._since >= BOX_PATIENCE
 
 
 class BoxRule:
@@ -240,10 +293,7 @@ class BoxRule:
         self.clearance, self.keep = clearance, keep
         self.stops = stops
         self._vertex_of: dict[int, tuple[Arc, Vertex]] = {}  # id(turn arc) -> (arc, the square's vertex)
-        # the cars of the previous call, the time each last moved and where it was then
-        self._still_names: tuple[str, ...] = ()
-        self._still_since = np.zeros(0)
-        self._still_xy = np.zeros((0, 2))
+        self._still = StandingTracker()
         rotation = geometry.network.rotation
         self._cos_sin = (float(rotation[0, 0]), float(rotation[1, 0]))
 
@@ -266,21 +316,6 @@ class BoxRule:
             got = self._vertex_of[id(turn)] = (turn, self.geometry.intersection_at(turn.pose_at(turn.length / 2)[:2]))
         return got[1]
 
-    def _standing(self, t: float, names: Sequence[str], xy: np.ndarray) -> np.ndarray:
-        """Per car: whether it has stood still for `BOX_PATIENCE` seconds (tracked call by call; a
-        car it did not know of in the previous call starts afresh)."""
-        key = tuple(names)
-        if key != self._still_names:  # other cars than last time: carry over the ones still here
-            known = {c: k for k, c in enumerate(self._still_names)}
-            since = np.array([self._still_since[known[c]] if c in known else t for c in key], dtype=float)
-            where = np.array([self._still_xy[known[c]] if c in known else xy[i] for i, c in enumerate(key)],
-                             dtype=float).reshape(-1, 2)
-            self._still_names, self._still_since, self._still_xy = key, since, where
-        moved = np.hypot(xy[:, 0] - self._still_xy[:, 0], xy[:, 1] - self._still_xy[:, 1]) > 0.02
-        self._still_since[moved] = t
-        self._still_xy[moved] = xy[moved]
-        return t - self._still_since >= BOX_PATIENCE
-
     def _front(self, vertex: Vertex, x: float, y: float) -> float:
         """`front_distances` of one car's centre (x, y), in plain floats (every car, every state)."""
         net = self.geometry.network
@@ -296,16 +331,29 @@ class BoxRule:
         square ahead unless it may enter it; ``names``/``poses`` (N, 3): the other cars it knows of
         at time ``t`` (s; call it at every state, it tracks who stands still)."""
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
-        standing = self._standing(t, names, poses[:, :2])
+        standing = self._still.update(t, names, poses[:, :2])
+        approach = self.approach(driver, pose)
+        return math.inf if approach is None else self.limit(approach, driver, name, names, poses, standing)
+
+    def approach(self, driver: LaneDriver, pose: Any) -> tuple[float, Vertex, Arc, Arc] | None:
+        """(front distance, vertex, lane, turn) of a car deciding whether to enter the square ahead;
+        None when it is not about to (not there yet, or already entering: it drives on)."""
         if not driver.on_lane or len(driver.arcs) < 3:
-            return math.inf
+            return None
         lane, turn = driver.arcs[0][0], driver.arcs[1][0]
         vertex = self._vertex(turn)
         if vertex is None:
-            return math.inf
+            return None
         front = self._front(vertex, float(pose[0]), float(pose[1]))
         if front > BOX_DECIDE or front < 0.0:
-            return math.inf  # not there yet, or already entering: drive on
+            return None
+        return front, vertex, lane, turn
+
+    def limit(self, approach: tuple[float, Vertex, Arc, Arc], driver: LaneDriver, name: str, names: Sequence[str],
+              poses: np.ndarray, standing: np.ndarray) -> float:
+        """`speed_limit` of a car about to decide (`approach`), the others' poses (N, 3) and whether
+        each has stood still long (`StandingTracker`, updated with this state)."""
+        front, vertex, lane, turn = approach
         waiting_inside = np.zeros(len(poses), dtype=bool)
         if len(poses):
             fronts, inside, toward = self.front_distances(vertex, poses)
