@@ -86,6 +86,7 @@ class LaneDriver:
         self.s = 0.0
         self.offset = 0.0
         self._sampled: dict[tuple[int, float], tuple[Arc, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._settled: tuple[float, float, float, Arc, float, float, float] | None = None  # the last projection
 
     def reset(self, pose: Any) -> None:
         """Start on the lane the pose is in, heading to the end it faces."""
@@ -114,21 +115,31 @@ class LaneDriver:
 
     def advance(self, pose: Any) -> tuple[float, float]:
         """Move along the route to the arc the pose is on; return (lateral error, heading error)."""
-        for _ in range(8):
-            arc, _lane = self.arcs[0]
-            s, lat, heading = project(arc, pose)
-            if s < arc.length or len(self.arcs) == 1:
-                break
-            self.arcs.popleft()
-            self._extend()
-        self.s = s
-        if abs(lat) > 3 * self.geometry.lane_width:  # thrown off the route: start again where we are
-            self.reset(pose)
-            arc, _ = self.arcs[0]
-            s, lat, heading = project(arc, pose)
+        x, y, theta = float(pose[0]), float(pose[1]), float(pose[2])
+        done = self._settled
+        if done is not None and done[0] == x and done[1] == y and done[2] == theta and done[3] is self.arcs[0][0]:
+            # the same pose on the same arc again (steer after advance): the same projection, no move
+            s, lat, heading = done[4], done[5], done[6]
+        else:
+            for _ in range(8):
+                arc, _lane = self.arcs[0]
+                s, lat, heading = project(arc, pose)
+                if s < arc.length or len(self.arcs) == 1:
+                    break
+                self.arcs.popleft()
+                self._extend()
             self.s = s
+            if abs(lat) > 3 * self.geometry.lane_width:  # thrown off the route: start again where we are
+                self.reset(pose)
+                arc, _ = self.arcs[0]
+                s, lat, heading = project(arc, pose)
+            arc = self.arcs[0][0]
+            # settled: a second call with this pose would neither move along the route nor reset it
+            settled = s < arc.length and abs(lat) <= 3 * self.geometry.lane_width
+            self._settled = (x, y, theta, arc, s, lat, heading) if settled else None
+        self.s = s
         offset = self.offset if self.on_lane else 0.0
-        return lat - offset, wrap(float(pose[2]) - heading)
+        return lat - offset, wrap(theta - heading)
 
     def steer(self, pose: Any, u_wanted: float) -> tuple[float, float]:
         """(u, omega) within the bounds for the wanted speed along the route."""
