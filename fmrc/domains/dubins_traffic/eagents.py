@@ -43,7 +43,7 @@ import numpy as np
 
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .paths import BoxRule, LaneDriver, StandingTracker, free_distance, free_distances, graph_distances, project
+from .paths import BoxRule, LaneDriver, StandingTracker, ahead_of_all, free_distance, free_distances, graph_distances, project
 from .right_of_way import AllWayStop
 
 STRATEGIES = ("wander", "blocker", "follower")
@@ -86,6 +86,7 @@ class EAgent:
         self.stops = None
         if instance.all_way_stop:
             self.stops = stops if stops is not None else AllWayStop(self.geometry, self.body.length)
+        self.look = self.body.length + self.gap + 1.0  # m of route ahead where cars are looked for
         self.clearance = self.body.width + 0.1  # another car's centre this close to our path is in the way
         self.keep = self.clearance + self.gap - self.body.width / 2  # we stop this far before such a point
         self.box = BoxRule(self.geometry, self.body.length, self.clearance, self.keep,
@@ -107,15 +108,16 @@ class EAgent:
     def act(self, t: float, names: list[str], poses: np.ndarray, speeds: np.ndarray) -> tuple[float, float]:
         """One state's command, computed for this e-agent alone (`act_all` plays many at once, to
         the same bits)."""
-        me, pose, ahead = self._prepare(t, names, poses)
+        me, pose = self._prepare(t, names, poses)
+        ahead = self.driver.ahead(self.look)
         others = np.concatenate((poses[:me, :2], poses[me + 1:, :2]))  # np.delete's overhead was a third of act
         free, _ = free_distance(ahead, others, self.clearance)
         return self._decide(t, names, poses, me, pose, ahead, free, lambda: self.box.speed_limit(
             t, self.driver, self.name, pose, names[:me] + names[me + 1:], np.concatenate((poses[:me], poses[me + 1:]))))
 
-    def _prepare(self, t: float, names: list[str], poses: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
-        """Follow the route to this state's pose, pick the lane; (own row, own pose, the path's
-        points ahead to look for cars on)."""
+    def _prepare(self, t: float, names: list[str], poses: np.ndarray) -> tuple[int, np.ndarray]:
+        """Follow the route to this state's pose, pick the lane; (own row, own pose).  Then look
+        `look` metres ahead along the route for cars."""
         me = names.index(self.name)
         pose = poses[me]
         if EGO in names:
@@ -129,7 +131,7 @@ class EAgent:
             self._choose_lane(np.concatenate((poses[:me, :2], poses[me + 1:, :2])))
         else:
             self.driver.offset = 0.0
-        return me, pose, self.driver.ahead(self.body.length + self.gap + 1.0)
+        return me, pose
 
     def _decide(self, t: float, names: list[str], poses: np.ndarray, me: int, pose: np.ndarray, ahead: np.ndarray,
                 free: float, box_limit: Callable[[], float]) -> tuple[float, float]:
@@ -224,14 +226,17 @@ def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndar
     if not agents:
         return []
     prepared = [a._prepare(t, names, poses) for a in agents]
-    free = free_distances([ahead for _, _, ahead in prepared], poses[:, :2], [me for me, _, _ in prepared],
-                          agents[0].clearance) if len({a.clearance for a in agents}) == 1 else \
-        [free_distance(ahead, np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)[0]
-         for a, (me, _, ahead) in zip(agents, prepared, strict=True)]
+    every, sizes = ahead_of_all([a.driver for a in agents], [a.look for a in agents])
+    own = [me for me, _ in prepared]
+    if len({a.clearance for a in agents}) == 1:
+        free = free_distances(every, sizes, poses[:, :2], own, agents[0].clearance)
+    else:  # bodies of different sizes: one by one
+        free = [free_distance(every[e - n:e], np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)[0]
+                for a, me, n, e in zip(agents, own, sizes, np.cumsum(sizes).tolist(), strict=True)]
     still = standing.update(t, names, poses[:, :2])
     out = []
-    for a, (me, pose, ahead), f in zip(agents, prepared, free, strict=True):
-        out.append(a._decide(t, names, poses, me, pose, ahead, f,
+    for a, (me, pose), f, n, e in zip(agents, prepared, free, sizes, np.cumsum(sizes).tolist(), strict=True):
+        out.append(a._decide(t, names, poses, me, pose, every[e - n:e], f,
                              lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still)))
     return out
 

@@ -158,27 +158,37 @@ class LaneDriver:
     def ahead(self, distance: float, spacing: float = 0.1, offset: float | None = None) -> np.ndarray:
         """Points (M, 3): x, y, path distance from here, along the route for `distance` metres
         (the points of each arc every `spacing` metres from its start, sampled once per arc)."""
-        offset = self.offset if offset is None else offset
         out = []
-        travelled = 0.0
-        start = max(self.s, 0.0)
         # called for every car at every state: bisect on lists and one preallocated array per
         # arc (numpy's searchsorted/column_stack/vstack on a few points cost most of the call)
+        for xy, grid, travelled, start in self._ahead_parts(distance, spacing, offset):
+            part = np.empty((len(xy), 3))
+            part[:, :2] = xy
+            part[:, 2] = travelled + grid - start
+            out.append(part)
+        return (out[0] if len(out) == 1 else np.concatenate(out)) if out else np.zeros((0, 3))
+
+    def _ahead_parts(self, distance: float, spacing: float, offset: float | None
+                     ) -> list[tuple[np.ndarray, np.ndarray, float, float]]:
+        """`ahead` arc by arc: (points' x y, their arc lengths, path distance travelled before the
+        arc, arc length where the part starts); path distance = travelled + arc length - start."""
+        offset = self.offset if offset is None else offset
+        parts = []
+        travelled = 0.0
+        start = max(self.s, 0.0)
         for arc, lane in list(self.arcs):
             length = arc.length - start
             if length > 0:
                 grid, grid_list, xy, normal = self._samples(arc, spacing)
                 lo = bisect.bisect_left(grid_list, start)
-                hi = bisect.bisect_right(grid_list, start + distance - travelled)
-                part = np.empty((max(hi - lo, 0), 3))
-                part[:, :2] = xy[lo:hi] + normal[lo:hi] * offset if lane and offset else xy[lo:hi]
-                part[:, 2] = travelled + grid[lo:hi] - start
-                out.append(part)
+                hi = max(bisect.bisect_right(grid_list, start + distance - travelled), lo)
+                parts.append((xy[lo:hi] + normal[lo:hi] * offset if lane and offset else xy[lo:hi], grid[lo:hi],
+                              travelled, start))
                 travelled += length
             start = 0.0
             if travelled >= distance:
                 break
-        return (out[0] if len(out) == 1 else np.concatenate(out)) if out else np.zeros((0, 3))
+        return parts
 
     def _samples(self, arc: Arc, spacing: float) -> tuple[np.ndarray, list[float], np.ndarray, np.ndarray]:
         key = (id(arc), spacing)
@@ -192,6 +202,23 @@ class LaneDriver:
             got = self._sampled[key] = (arc, grid, grid.tolist(), pts[:, :2].copy(),
                                         np.column_stack([-np.sin(pts[:, 2]), np.cos(pts[:, 2])]))
         return got[1], got[2], got[3], got[4]
+
+
+def ahead_of_all(drivers: Sequence[LaneDriver], distances: Sequence[float], spacing: float = 0.1
+                 ) -> tuple[np.ndarray, list[int]]:
+    """Every driver's `ahead` (its own offset) in one array, each driver's block after the previous
+    one's, and the blocks' sizes: the same numbers as one call per driver, in a few numpy calls."""
+    per_driver = [d._ahead_parts(dist, spacing, None) for d, dist in zip(drivers, distances, strict=True)]
+    parts = [part for ps in per_driver for part in ps]
+    counts = [len(xy) for xy, _, _, _ in parts]
+    sizes = [sum(len(xy) for xy, _, _, _ in ps) for ps in per_driver]
+    every = np.empty((sum(counts), 3))
+    if parts:
+        every[:, :2] = np.concatenate([xy for xy, _, _, _ in parts])
+        travelled = np.repeat([t for _, _, t, _ in parts], counts)
+        start = np.repeat([s for _, _, _, s in parts], counts)
+        every[:, 2] = travelled + np.concatenate([g for _, g, _, _ in parts]) - start
+    return every, sizes
 
 
 def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> tuple[float, int]:
@@ -208,22 +235,19 @@ def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> t
     return float(points[first, 2]), int(np.argmax(hit[first]))
 
 
-def free_distances(points: Sequence[np.ndarray], xy: np.ndarray, own: Sequence[int], clearance: float) -> list[float]:
+def free_distances(every: np.ndarray, sizes: Sequence[int], xy: np.ndarray, own: Sequence[int],
+                   clearance: float) -> list[float]:
     """`free_distance` of many cars at once (the e-agents one process plays, every state): the
-    points (M_i, 3) of car i's path, every car's centre `xy` (N, 2), `own[i]` the row of car i in
-    `xy` (never an obstacle to itself).  One distance matrix for all: the same numbers, bit for
-    bit, as one call per car, at the cost of one."""
-    out = [math.inf] * len(points)
-    if not points or len(xy) < 2:
-        return out
-    sizes = [len(p) for p in points]
-    every = np.concatenate(points)
-    if len(every) == 0:
+    points (M_i, 3) of car i's path, stacked in `every` (blocks of `sizes`, `ahead_of_all`), every
+    car's centre `xy` (N, 2), `own[i]` the row of car i in `xy` (never an obstacle to itself).  One
+    distance matrix for all: the same numbers, bit for bit, as one call per car, at the cost of one."""
+    out = [math.inf] * len(sizes)
+    if len(every) == 0 or len(xy) < 2:
         return out
     d = np.hypot(every[:, None, 0] - xy[None, :, 0], every[:, None, 1] - xy[None, :, 1])
     hit = d < clearance
     ends = np.cumsum(sizes)
-    rows = np.repeat(np.arange(len(points)), sizes)
+    rows = np.repeat(np.arange(len(sizes)), sizes)
     hit[np.arange(len(every)), np.asarray(own)[rows]] = False
     hits = np.flatnonzero(hit.any(axis=1))
     if len(hits) == 0:
