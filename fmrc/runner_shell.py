@@ -73,6 +73,8 @@ class RunnerShell:
         self._loss: tuple[float, str, object] | None = None  # (when, node, trial) of a pending loss
         self._summary, self._clock_key = keys["summary"], keys["clock"]
         self._pubs = {name: bus.publisher(name, latched=True) for name in latched}
+        # keys published only while a subscriber matches (``Publisher.put_if_heard``; set by a domain)
+        self.unheard_kept: frozenset[str] = frozenset()
         self._pubs[self._summary] = bus.publisher(self._summary)
         if self._lockstep:
             self._pubs[self._clock_key] = bus.publisher(self._clock_key, latched=True)
@@ -177,7 +179,10 @@ class RunnerShell:
 
     def _put(self, name: str, msg) -> None:
         began = time.monotonic()
-        self._pubs[name].put(msg)
+        if name in self.unheard_kept:
+            self._pubs[name].put_if_heard(msg)
+        else:
+            self._pubs[name].put(msg)
         took = time.monotonic() - began
         if took > BLOCKED_PUT_S:
             b = self._blocked

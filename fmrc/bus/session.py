@@ -119,6 +119,7 @@ class Publisher(Generic[T]):
             express=True,  # no batching: latency matters more than throughput here
         )
         self._last: bytes | None = None
+        self._held: T | None = None  # the latest message, kept unencoded while nobody subscribes
         self._queryable = bus._session.declare_queryable(key, self._answer) if latched else None
 
     def put(self, msg: T) -> None:
@@ -126,11 +127,25 @@ class Publisher(Generic[T]):
 
     def put_bytes(self, data: bytes) -> None:
         if self._queryable is not None:
-            self._last = data
+            self._last, self._held = data, None
         self._pub.put(data, attachment=self._sender)
 
+    def put_if_heard(self, msg: T) -> bool:
+        """`put` when a subscriber matches the key (Zenoh's matching status, asked at each call: the
+        very knowledge Zenoh routes a put by, so no receiver misses anything); else only hold `msg`
+        as the latched value, encoded if a query asks for it.  What is saved is the encoding and
+        the put of a message nobody reads."""
+        if self._pub.matching_status.matching:  # type: ignore[attr-defined]  # see SubscriberWatch
+            self.put(msg)
+            return True
+        if self._queryable is not None:
+            self._held = msg
+        return False
+
     def _answer(self, query: zenoh.Query) -> None:
-        last = self._last
+        held, last = self._held, self._last
+        if held is not None:
+            last = codec.encode(held)
         if last is not None:
             query.reply(self.key, last, encoding=_JSON)
 
