@@ -1,10 +1,11 @@
-"""The hosted e-agents' commands are exactly those of the recorded policies: seeded dense trials
-(mixed strategies, rule breakers, with and without all-way stops) played in-process through
-``EAgentHost`` as the maestro plays them, every command of every step compared with a recording
-made with the per-car code before the policies were batched across cars
-(``tests/samples/dubins_traffic-eagents-commands.json``; re-record only for a deliberate change of
-behaviour: ``python -m tests.dubins_traffic.test_eagents_commands``).  The per-car path
-(``EAgent.act``, one policy at a time with its own trackers) is kept as the reference and compared too."""
+"""The hosted e-agents' commands and the monitor's labels are exactly those recorded: seeded dense
+trials (mixed strategies, rule breakers, with and without all-way stops) played in-process through
+``EAgentHost`` as the maestro plays them, every command and every state's labels and infractions
+compared with a recording made with the code before the policies were batched across cars and the
+monitor's per-state work was cut (``tests/samples/dubins_traffic-eagents-commands.json``;
+re-record only for a deliberate change of behaviour: ``python -m tests.dubins_traffic.test_eagents_commands``).
+The per-car path (``EAgent.act``, one policy at a time with its own trackers) is kept as the
+reference and compared too."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import struct
 import sys
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -21,6 +23,7 @@ from fmrc.domains.dubins_traffic.eagents import EAgent, agent_seed
 from fmrc.domains.dubins_traffic.eagents_node import EAgentHost
 from fmrc.domains.dubins_traffic.instance import TrialsConfig
 from fmrc.domains.dubins_traffic.messages import ModelStates, twist
+from fmrc.domains.dubins_traffic.monitor import MonitorCore
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODEL_STATES
 from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, Publish
 
@@ -39,18 +42,27 @@ def dense_conf(all_way_stop: bool) -> TrialsConfig:
         "duration_bounds": [1000, 1000], "number_trials": 1, "all_way_stop": all_way_stop})
 
 
-def play(all_way_stop: bool, per_car: bool) -> list[str]:
-    """Per step, the digest of every e-agent's command (exact bits); the ego circles slowly.
-    ``per_car``: each e-agent's own ``EAgent.act`` instead of the host."""
+def digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
+def play(all_way_stop: bool, per_car: bool) -> tuple[list[str], list[str]]:
+    """Per step, the digest of every e-agent's command (exact bits), and of the monitor's labels and
+    infractions of each state; the ego circles slowly.  ``per_car``: each e-agent's own
+    ``EAgent.act`` instead of the host."""
     core = MaestroCore(dense_conf(all_way_stop), seed=3, clock="lockstep")
     problemjson = next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Publish) and e.name == INSTANCE)
     host = EAgentHost(problemjson)
     inst = core.trial.instance
     agents = [EAgent(a.name, inst, a.strategy, a.params, agent_seed(a.name, problemjson)) for a in inst.e_agents]
+    monitor = MonitorCore(inst)
     _, events = core.handle_mode(Mode.START, 1)
-    digests = []
+    digests, labels = [], []
     for _ in range(STEPS):
         state: ModelStates = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
+        seen = monitor.observe(state.header.stamp.to_ns(), list(state.name),
+                               np.array([p.xytheta() for p in state.pose]), np.array([tw.linear.x for tw in state.twist]))
+        labels.append(digest(msgspec.json.encode(seen)))
         if per_car:
             poses = np.array([p.xytheta() for p in state.pose])
             speeds = np.array([tw.linear.x for tw in state.twist])
@@ -59,17 +71,16 @@ def play(all_way_stop: bool, per_car: bool) -> list[str]:
         else:
             names, commands = host.commands(state)
         values = [v for c in commands for v in (c.linear.x, c.angular.z)]
-        digests.append(hashlib.sha256(",".join(names).encode() + struct.pack(f"<{len(values)}d", *values))
-                       .hexdigest()[:16])
+        digests.append(digest(",".join(names).encode() + struct.pack(f"<{len(values)}d", *values)))
         for car, cmd in zip(names, commands, strict=True):
             core.handle_velocity(car, cmd, 0)
         core.handle_velocity("ego", twist(0.2, 0.3), 0)
         events = core.step(wall_ns=0)
-    return digests
+    return digests, labels
 
 
-def recorded() -> dict[str, list[str]]:
-    return json.loads(RECORDING.read_text())["digests"]
+def recorded() -> dict:
+    return json.loads(RECORDING.read_text())
 
 
 def first_difference(got: list[str], want: list[str]) -> int | None:
@@ -77,17 +88,23 @@ def first_difference(got: list[str], want: list[str]) -> int | None:
 
 
 @pytest.mark.parametrize("all_way_stop", [False, True])
-def test_hosted_eagents_command_exactly_what_the_per_car_code_recorded(all_way_stop):
-    want = recorded()[str(all_way_stop).lower()]
-    assert len(want) == STEPS
-    got = play(all_way_stop, per_car=False)
-    assert first_difference(got, want) is None, f"first differing step: {first_difference(got, want)}"
-    reference = play(all_way_stop, per_car=True)
+def test_hosted_eagents_and_the_monitor_give_exactly_what_the_code_before_recorded(all_way_stop):
+    key = str(all_way_stop).lower()
+    want, want_labels = recorded()["digests"][key], recorded()["labels"][key]
+    assert len(want) == len(want_labels) == STEPS
+    got, got_labels = play(all_way_stop, per_car=False)
+    assert first_difference(got, want) is None, f"first differing commands: step {first_difference(got, want)}"
+    assert first_difference(got_labels, want_labels) is None, \
+        f"first differing labels: state {first_difference(got_labels, want_labels)}"
+    reference, _ = play(all_way_stop, per_car=True)
     assert first_difference(reference, want) is None, f"per car: first differing step {first_difference(reference, want)}"
 
 
 if __name__ == "__main__":
+    played = {str(s).lower(): play(s, per_car=False) for s in (False, True)}
     RECORDING.write_text(json.dumps({
-        "what": "per step, sha256[:16] of the e-agents' names and commands (tests/dubins_traffic/test_eagents_commands.py)",
-        "steps": STEPS, "digests": {str(s).lower(): play(s, per_car=False) for s in (False, True)}}, indent=0) + "\n")
+        "what": "per step, sha256[:16] of the e-agents' names and commands, and of the monitor's labels and "
+                "infractions of each state (tests/dubins_traffic/test_eagents_commands.py)",
+        "steps": STEPS, "digests": {k: v[0] for k, v in played.items()},
+        "labels": {k: v[1] for k, v in played.items()}}, indent=0) + "\n")
     sys.exit(0)

@@ -118,6 +118,7 @@ class CollisionChecker:
         self.body = body
         self._objects = [fcl.CollisionObject(body.geometry(), fcl.Transform()) for _ in range(count)]
         self._request = fcl.CollisionRequest()
+        self._upper = np.triu(np.ones((count, count), dtype=bool), k=1)  # pairs i < j
 
     def colliding_pairs(self, poses: Any) -> list[tuple[int, int]]:
         """Index pairs (i < j) of cars whose bodies overlap or touch at `poses` (N, 3)."""
@@ -128,7 +129,7 @@ class CollisionChecker:
             raise ValueError(f"expected {len(self._objects)} poses, got {len(p)}")
         diff = p[:, None, :2] - p[None, :, :2]
         near = np.hypot(diff[..., 0], diff[..., 1]) <= 2 * self.body.bounding_radius
-        candidates = np.argwhere(np.triu(near, k=1))
+        candidates = np.argwhere(near & self._upper)
         if len(candidates) == 0:
             return []
         touched = {int(k) for k in np.unique(candidates)}

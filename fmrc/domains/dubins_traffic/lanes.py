@@ -134,6 +134,7 @@ class LaneGeometry:
         self._vertex_world = network.to_world(np.array(self._vertices, dtype=float))
         self._vertex_local = network.length * np.array(self._vertices, dtype=float)
         self._segment_index = {s: k for k, s in enumerate(network.segments)}
+        self._origin, self._rotation = np.array(network.transform[:2]), network.rotation  # of every state's queries
 
     # -- elementary queries ----------------------------------------------------
 
@@ -153,7 +154,7 @@ class LaneGeometry:
 
     def _network_frame(self, points: np.ndarray) -> np.ndarray:
         """Points in the un-rotated, un-translated network frame, in metres."""
-        return (points - np.array(self.network.transform[:2])) @ self.network.rotation
+        return (points - self._origin) @ self._rotation
 
     def distances(self, points: Any) -> np.ndarray:
         """True distances (N, M) from points (N, 2) to every segment centreline."""
@@ -215,6 +216,10 @@ class LaneGeometry:
 
     def locate_many(self, poses: Any) -> list[Location]:
         """`Location` of each pose (N, 3), vectorised over cars."""
+        return self.locate_many_local(poses)[0]
+
+    def locate_many_local(self, poses: Any) -> tuple[list[Location], np.ndarray, np.ndarray]:
+        """`locate_many` and the `local_coordinates` (s, lat) of the poses it computed on the way."""
         p = np.asarray(poses, dtype=float).reshape(-1, 3)
         xy = p[:, :2]
         s, lat = self._local(xy)
@@ -246,7 +251,7 @@ class LaneGeometry:
                     wrong_lane=in_body and right[i] != forward[i],
                 )
             )
-        return out
+        return out, s, lat
 
     def locate(self, pose: Any) -> Location:
         return self.locate_many(np.asarray(pose, dtype=float).reshape(1, 3))[0]

@@ -117,9 +117,8 @@ class MonitorCore:
         geo, inst = self.geometry, self.instance
         stamp = Time.from_ns(stamp_ns)
         new: list[Infraction] = []
-        locs = geo.locate_many(poses)
+        locs, s_all, lat_all = geo.locate_many_local(poses)
         labels = geo.labels_many(self.cars, poses, inst.intersection_radius, locs)
-        s_all, lat_all = geo.local_coordinates(poses[:, :2])
         moving = (np.abs(speeds) > MOVING).tolist()
         n_moving = sum(moving)
         xytheta = poses.tolist()
