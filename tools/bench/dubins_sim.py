@@ -12,7 +12,8 @@ and the old way (`--eagents hosted --tracker separate`: both in processes of the
 reference controller as ego and with the idle controller (answers (0, 0) at once: the framework's
 own cost), in the same invocation; the ratios new / old are printed.
 
-    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session [--session-seconds 10] [--agents 10]]
+    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session [--session-seconds 10] [--agents 10]
+                                               [--baseline DIR]]
 """
 
 from __future__ import annotations
@@ -34,8 +35,9 @@ from fmrc.domains.dubins_traffic.eagents_node import EAgentHost  # noqa: E402
 from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
 from fmrc.domains.dubins_traffic.monitor import MonitorCore  # noqa: E402
-from fmrc.domains.dubins_traffic.protocol import MODEL_STATES  # noqa: E402
-from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, Publish  # noqa: E402
+from fmrc.domains.dubins_traffic.protocol import MODEL_STATES, odom_key  # noqa: E402
+from fmrc.domains.dubins_traffic.runner import IN_PROCESS, MaestroCore, Mode, Publish  # noqa: E402
+from fmrc.domains.dubins_traffic.tracker import TrackerConfig, TrackerCore  # noqa: E402
 from fmrc.results import load  # noqa: E402
 
 
@@ -74,6 +76,31 @@ def step_cost(n_agents: int, steps: int) -> dict:
             "total_ms": total, "core_share_at_20Hz": total * 20 / 1000, "bytes_per_step": sum(map(len, payloads))}
 
 
+def maestro_cost(n_agents: int, steps: int) -> float:
+    """CPU ms per step of what the maestro's process does in lockstep with the e-agents and the
+    tracker played by it (``--eagents maestro --tracker maestro``), but the bus: step every car,
+    measure for the tracker, encode what is put (the e-agents' odometry is put only while someone
+    subscribes: nobody here), play the e-agents, handle their commands and the ego's."""
+    owners = {f"a{i}": IN_PROCESS for i in range(n_agents)}
+    core = MaestroCore(conf(n_agents), seed=1, clock="lockstep", owners=owners)
+    problemjson = next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Publish))
+    host, tracker = EAgentHost(problemjson), TrackerCore.for_trial(problemjson, TrackerConfig())
+    unread = {odom_key(car) for car in owners}
+    _, events = core.handle_mode(Mode.START, 1, sender="bench")
+    c0 = time.process_time()
+    for _ in range(steps):
+        state = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
+        out = [*tracker.observe_states(state), *(e.msg for e in events if isinstance(e, Publish)
+                                                 and e.name not in unread)]
+        for msg in out:
+            codec.encode(msg)
+        for car, cmd in zip(*host.commands(state), strict=True):
+            core.handle_velocity(car, cmd, 5, "bench", 5, in_process=True)
+        core.handle_velocity("ego", twist(0.0, 0.0), 5, "bench", 5)
+        events = core.step(wall_ns=0)
+    return 1e3 * (time.process_time() - c0) / steps
+
+
 def policy_cost(n_agents: int, steps: int) -> float:
     """CPU ms per step of the e-agents' policies (``EAgentHost``, as the maestro plays them), every
     e-agent driving by its policy (ego standing)."""
@@ -104,9 +131,9 @@ def _node_name(cmdline: list[str]) -> str:
 
 
 def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str = "maestro",
-            controller: str = "reference") -> dict:
-    """One lockstep session; its steps/s and every node's CPU seconds (polled until it ends; the
-    e-agents' processes summed)."""
+            controller: str = "reference", tree: Path = REPO) -> dict:
+    """One lockstep session of the code in `tree`; its steps/s and every node's CPU seconds (polled
+    until it ends; the e-agents' processes summed)."""
     import psutil
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -122,7 +149,8 @@ def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str 
         proc = subprocess.Popen([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
                                  "--trialconf", str(cfg), "--seed", "1", "--clock", "lockstep", "--results",
                                  str(results), "--eagents", eagents, "--tracker", tracker, "--controller", controller],
-                                cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)},
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         cpu: dict[int, tuple[str, float]] = {}
         root = psutil.Process(proc.pid)
         while proc.poll() is None:
@@ -155,13 +183,17 @@ def main() -> int:
     p.add_argument("--session-seconds", type=int, default=10,
                    help="simulated seconds of the short session (the long one: 3x)")
     p.add_argument("--agents", type=int, default=10, help="e-agents of the sessions")
+    p.add_argument("--baseline", type=Path, help="also run the new way's sessions with the code of this checkout "
+                   "(e.g. `git worktree add /tmp/base HEAD~1`), interleaved, and print this / baseline")
     args = p.parse_args()
     print("in-process step cost (CPU ms per step; share of one core at 20 Hz):")
     for n in (1, 10, 50):
         r = step_cost(n, args.steps)
         print(f"  {n:2d} e-agents: sim {r['sim_ms']:.3f} + encode {r['encode_ms']:.3f} + monitor {r['monitor_ms']:.3f}"
               f" = {r['total_ms']:.3f} ms/step -> {100 * r['core_share_at_20Hz']:.1f} % of a core; "
-              f"{r['bytes_per_step']} bytes/step; e-agents' policies {policy_cost(n, args.steps):.3f} ms/step")
+              f"{r['bytes_per_step']} bytes/step; e-agents' policies {policy_cost(n, args.steps):.3f} ms/step; "
+              f"the maestro's whole step (--eagents maestro --tracker maestro, no bus) {maestro_cost(n, args.steps):.3f}"
+              f" ms/step")
     if args.session:
         print(f"lockstep sessions over the bus ({args.session_seconds} s and {3 * args.session_seconds} s simulated "
               f"each, {args.agents} e-agents); new: --eagents maestro --tracker maestro, old: --eagents hosted "
@@ -180,6 +212,19 @@ def main() -> int:
         for controller in ("reference", "idle"):
             print(f"  ego {controller}: new / old = {rates[controller, 'new'] / max(rates[controller, 'old'], 1e-9):.2f}"
                   f" (target with 10 e-agents: >= 1000 steps/s)")
+        if args.baseline is not None:
+            print(f"the new way, this checkout against {args.baseline} (interleaved):")
+            for controller in ("reference", "idle"):
+                got = {}
+                for name, tree in (("baseline", args.baseline.resolve()), ("this", REPO)):
+                    short = session(args.agents, args.session_seconds, controller=controller, tree=tree)
+                    long = session(args.agents, 3 * args.session_seconds, controller=controller, tree=tree)
+                    got[name] = long["lockstep_steps_per_s"] or 0.0
+                    cpu = marginal_cpu_ms(short, long)
+                    print(f"  ego {controller:9s} {name:8s}: {got[name]:6.0f} steps/s; CPU ms/step "
+                          + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
+                          + f"; total {sum(cpu.values()):.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
+                print(f"  ego {controller}: this / baseline = {got['this'] / max(got['baseline'], 1e-9):.2f}")
         print(f"  load average during the sessions: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     return 0
 

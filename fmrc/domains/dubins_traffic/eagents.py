@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 import zlib
 from collections.abc import Callable, Sequence
+from itertools import accumulate
 from typing import Any
 
 import numpy as np
@@ -232,10 +233,10 @@ def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndar
         free = free_distances(every, sizes, poses[:, :2], own, agents[0].clearance)
     else:  # bodies of different sizes: one by one
         free = [free_distance(every[e - n:e], np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)[0]
-                for a, me, n, e in zip(agents, own, sizes, np.cumsum(sizes).tolist(), strict=True)]
+                for a, me, n, e in zip(agents, own, sizes, accumulate(sizes), strict=True)]
     still = standing.update(t, names, poses[:, :2])
     out = []
-    for a, (me, pose), f, n, e in zip(agents, prepared, free, sizes, np.cumsum(sizes).tolist(), strict=True):
+    for a, (me, pose), f, n, e in zip(agents, prepared, free, sizes, accumulate(sizes), strict=True):
         out.append(a._decide(t, names, poses, me, pose, every[e - n:e], f,
                              lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still)))
     return out

@@ -397,7 +397,9 @@ class BoxRule:
             waiting_inside = inside & standing
             if vertex not in self.stops:
                 rank = math.floor(front / BOX_RANK)
-                for other, f, heading_in, in_square in zip(names, fronts, toward, inside, strict=True):
+                # plain floats and bools: iterating numpy arrays element by element cost more
+                for other, f, heading_in, in_square in zip(names, fronts.tolist(), toward.tolist(), inside.tolist(),
+                                                           strict=True):
                     # (a car already in the square is 1.'s business, not a contender)
                     if heading_in and not in_square and f <= BOX_DECIDE and (math.floor(f / BOX_RANK), other) < (rank, name):
                         return self._stop(front)
