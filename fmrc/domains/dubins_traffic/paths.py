@@ -244,8 +244,12 @@ def free_distances(every: np.ndarray, sizes: Sequence[int], xy: np.ndarray, own:
     out = [math.inf] * len(sizes)
     if len(every) == 0 or len(xy) < 2:
         return out
-    d = np.hypot(every[:, None, 0] - xy[None, :, 0], every[:, None, 1] - xy[None, :, 1])
-    hit = d < clearance
+    dx, dy = every[:, None, 0] - xy[None, :, 0], every[:, None, 1] - xy[None, :, 1]
+    # hypot (the exact test of free_distance) only where the squared distance says it may hit:
+    # the margin covers the square's rounding, so the hits are free_distance's to the bit
+    rows, cols = np.nonzero(dx * dx + dy * dy < (clearance * (1 + 1e-9)) ** 2)
+    hit = np.zeros(dx.shape, dtype=bool)
+    hit[rows, cols] = np.hypot(dx[rows, cols], dy[rows, cols]) < clearance
     ends = np.cumsum(sizes)
     rows = np.repeat(np.arange(len(sizes)), sizes)
     hit[np.arange(len(every)), np.asarray(own)[rows]] = False
