@@ -86,6 +86,7 @@ class LaneDriver:
         self.s = 0.0
         self.offset = 0.0
         self._sampled: dict[tuple[int, float], tuple[Arc, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._settled: tuple[float, float, float, Arc, float, float, float] | None = None  # the last projection
 
     def reset(self, pose: Any) -> None:
         """Start on the lane the pose is in, heading to the end it faces."""
@@ -114,21 +115,31 @@ class LaneDriver:
 
     def advance(self, pose: Any) -> tuple[float, float]:
         """Move along the route to the arc the pose is on; return (lateral error, heading error)."""
-        for _ in range(8):
-            arc, _lane = self.arcs[0]
-            s, lat, heading = project(arc, pose)
-            if s < arc.length or len(self.arcs) == 1:
-                break
-            self.arcs.popleft()
-            self._extend()
-        self.s = s
-        if abs(lat) > 3 * self.geometry.lane_width:  # thrown off the route: start again where we are
-            self.reset(pose)
-            arc, _ = self.arcs[0]
-            s, lat, heading = project(arc, pose)
+        x, y, theta = float(pose[0]), float(pose[1]), float(pose[2])
+        done = self._settled
+        if done is not None and done[0] == x and done[1] == y and done[2] == theta and done[3] is self.arcs[0][0]:
+            # the same pose on the same arc again (steer after advance): the same projection, no move
+            s, lat, heading = done[4], done[5], done[6]
+        else:
+            for _ in range(8):
+                arc, _lane = self.arcs[0]
+                s, lat, heading = project(arc, pose)
+                if s < arc.length or len(self.arcs) == 1:
+                    break
+                self.arcs.popleft()
+                self._extend()
             self.s = s
+            if abs(lat) > 3 * self.geometry.lane_width:  # thrown off the route: start again where we are
+                self.reset(pose)
+                arc, _ = self.arcs[0]
+                s, lat, heading = project(arc, pose)
+            arc = self.arcs[0][0]
+            # settled: a second call with this pose would neither move along the route nor reset it
+            settled = s < arc.length and abs(lat) <= 3 * self.geometry.lane_width
+            self._settled = (x, y, theta, arc, s, lat, heading) if settled else None
+        self.s = s
         offset = self.offset if self.on_lane else 0.0
-        return lat - offset, wrap(float(pose[2]) - heading)
+        return lat - offset, wrap(theta - heading)
 
     def steer(self, pose: Any, u_wanted: float) -> tuple[float, float]:
         """(u, omega) within the bounds for the wanted speed along the route."""
@@ -147,27 +158,37 @@ class LaneDriver:
     def ahead(self, distance: float, spacing: float = 0.1, offset: float | None = None) -> np.ndarray:
         """Points (M, 3): x, y, path distance from here, along the route for `distance` metres
         (the points of each arc every `spacing` metres from its start, sampled once per arc)."""
-        offset = self.offset if offset is None else offset
         out = []
-        travelled = 0.0
-        start = max(self.s, 0.0)
         # called for every car at every state: bisect on lists and one preallocated array per
         # arc (numpy's searchsorted/column_stack/vstack on a few points cost most of the call)
+        for xy, grid, travelled, start in self._ahead_parts(distance, spacing, offset):
+            part = np.empty((len(xy), 3))
+            part[:, :2] = xy
+            part[:, 2] = travelled + grid - start
+            out.append(part)
+        return (out[0] if len(out) == 1 else np.concatenate(out)) if out else np.zeros((0, 3))
+
+    def _ahead_parts(self, distance: float, spacing: float, offset: float | None
+                     ) -> list[tuple[np.ndarray, np.ndarray, float, float]]:
+        """`ahead` arc by arc: (points' x y, their arc lengths, path distance travelled before the
+        arc, arc length where the part starts); path distance = travelled + arc length - start."""
+        offset = self.offset if offset is None else offset
+        parts = []
+        travelled = 0.0
+        start = max(self.s, 0.0)
         for arc, lane in list(self.arcs):
             length = arc.length - start
             if length > 0:
                 grid, grid_list, xy, normal = self._samples(arc, spacing)
                 lo = bisect.bisect_left(grid_list, start)
-                hi = bisect.bisect_right(grid_list, start + distance - travelled)
-                part = np.empty((max(hi - lo, 0), 3))
-                part[:, :2] = xy[lo:hi] + normal[lo:hi] * offset if lane and offset else xy[lo:hi]
-                part[:, 2] = travelled + grid[lo:hi] - start
-                out.append(part)
+                hi = max(bisect.bisect_right(grid_list, start + distance - travelled), lo)
+                parts.append((xy[lo:hi] + normal[lo:hi] * offset if lane and offset else xy[lo:hi], grid[lo:hi],
+                              travelled, start))
                 travelled += length
             start = 0.0
             if travelled >= distance:
                 break
-        return (out[0] if len(out) == 1 else np.concatenate(out)) if out else np.zeros((0, 3))
+        return parts
 
     def _samples(self, arc: Arc, spacing: float) -> tuple[np.ndarray, list[float], np.ndarray, np.ndarray]:
         key = (id(arc), spacing)
@@ -181,6 +202,23 @@ class LaneDriver:
             got = self._sampled[key] = (arc, grid, grid.tolist(), pts[:, :2].copy(),
                                         np.column_stack([-np.sin(pts[:, 2]), np.cos(pts[:, 2])]))
         return got[1], got[2], got[3], got[4]
+
+
+def ahead_of_all(drivers: Sequence[LaneDriver], distances: Sequence[float], spacing: float = 0.1
+                 ) -> tuple[np.ndarray, list[int]]:
+    """Every driver's `ahead` (its own offset) in one array, each driver's block after the previous
+    one's, and the blocks' sizes: the same numbers as one call per driver, in a few numpy calls."""
+    per_driver = [d._ahead_parts(dist, spacing, None) for d, dist in zip(drivers, distances, strict=True)]
+    parts = [part for ps in per_driver for part in ps]
+    counts = [len(xy) for xy, _, _, _ in parts]
+    sizes = [sum(len(xy) for xy, _, _, _ in ps) for ps in per_driver]
+    every = np.empty((sum(counts), 3))
+    if parts:
+        every[:, :2] = np.concatenate([xy for xy, _, _, _ in parts])
+        travelled = np.repeat([t for _, _, t, _ in parts], counts)
+        start = np.repeat([s for _, _, _, s in parts], counts)
+        every[:, 2] = travelled + np.concatenate([g for _, g, _, _ in parts]) - start
+    return every, sizes
 
 
 def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> tuple[float, int]:
@@ -197,10 +235,64 @@ def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> t
     return float(points[first, 2]), int(np.argmax(hit[first]))
 
 
+def free_distances(every: np.ndarray, sizes: Sequence[int], xy: np.ndarray, own: Sequence[int],
+                   clearance: float) -> list[float]:
+    """`free_distance` of many cars at once (the e-agents one process plays, every state): the
+    points (M_i, 3) of car i's path, stacked in `every` (blocks of `sizes`, `ahead_of_all`), every
+    car's centre `xy` (N, 2), `own[i]` the row of car i in `xy` (never an obstacle to itself).  One
+    distance matrix for all: the same numbers, bit for bit, as one call per car, at the cost of one."""
+    out = [math.inf] * len(sizes)
+    if len(every) == 0 or len(xy) < 2:
+        return out
+    dx, dy = every[:, None, 0] - xy[None, :, 0], every[:, None, 1] - xy[None, :, 1]
+    # hypot (the exact test of free_distance) only where the squared distance says it may hit:
+    # the margin covers the square's rounding, so the hits are free_distance's to the bit
+    rows, cols = np.nonzero(dx * dx + dy * dy < (clearance * (1 + 1e-9)) ** 2)
+    hit = np.zeros(dx.shape, dtype=bool)
+    hit[rows, cols] = np.hypot(dx[rows, cols], dy[rows, cols]) < clearance
+    ends = np.cumsum(sizes)
+    rows = np.repeat(np.arange(len(sizes)), sizes)
+    hit[np.arange(len(every)), np.asarray(own)[rows]] = False
+    hits = np.flatnonzero(hit.any(axis=1))
+    if len(hits) == 0:
+        return out
+    at = np.searchsorted(hits, ends - np.asarray(sizes))  # the first hit row of each car's block
+    for i, k in enumerate(at.tolist()):
+        if k < len(hits) and hits[k] < ends[i]:
+            out[i] = float(every[hits[k], 2])
+    return out
+
+
 BOX_DECIDE = 0.35  # m: a car whose front is this close to an intersection square decides whether to enter
 BOX_AIM = 0.02  # m before the square's edge where a car told to wait stops
 BOX_RANK = 0.1  # m: fronts within the same band of distances to the square arrived together
 BOX_PATIENCE = 1.5  # s: a car standing this long in the square no longer keeps the others out
+
+
+class StandingTracker:
+    """Which cars have stood still (moved less than 2 cm) for `BOX_PATIENCE` seconds, tracked state
+    by state (a car not in the previous call starts afresh).  Per car it depends only on that car's
+    poses, so the e-agents one process plays share one over every car instead of one each."""
+
+    def __init__(self) -> None:
+        # the cars of the previous call, the time each last moved and where it was then
+        self._names: tuple[str, ...] = ()
+        self._since = np.zeros(0)
+        self._xy = np.zeros((0, 2))
+
+    def update(self, t: float, names: Sequence[str], xy: np.ndarray) -> np.ndarray:
+        """Per car of `names` (centres `xy`, (N, 2)) at time `t` (s): whether it has stood still long."""
+        key = tuple(names)
+        if key != self._names:  # other cars than last time: carry over the ones still here
+            known = {c: k for k, c in enumerate(self._names)}
+            since = np.array([self._since[known[c]] if c in known else t for c in key], dtype=float)
+            where = np.array([self._xy[known[c]] if c in known else xy[i] for i, c in enumerate(key)],
+                             dtype=float).reshape(-1, 2)
+            self._names, self._since, self._xy = key, since, where
+        moved = np.hypot(xy[:, 0] - self._xy[:, 0], xy[:, 1] - self._xy[:, 1]) > 0.02
+        self._since[moved] = t
+        self._xy[moved] = xy[moved]
+        return t - self._since >= BOX_PATIENCE
 
 
 class BoxRule:
@@ -240,10 +332,7 @@ class BoxRule:
         self.clearance, self.keep = clearance, keep
         self.stops = stops
         self._vertex_of: dict[int, tuple[Arc, Vertex]] = {}  # id(turn arc) -> (arc, the square's vertex)
-        # the cars of the previous call, the time each last moved and where it was then
-        self._still_names: tuple[str, ...] = ()
-        self._still_since = np.zeros(0)
-        self._still_xy = np.zeros((0, 2))
+        self._still = StandingTracker()
         rotation = geometry.network.rotation
         self._cos_sin = (float(rotation[0, 0]), float(rotation[1, 0]))
 
@@ -266,21 +355,6 @@ class BoxRule:
             got = self._vertex_of[id(turn)] = (turn, self.geometry.intersection_at(turn.pose_at(turn.length / 2)[:2]))
         return got[1]
 
-    def _standing(self, t: float, names: Sequence[str], xy: np.ndarray) -> np.ndarray:
-        """Per car: whether it has stood still for `BOX_PATIENCE` seconds (tracked call by call; a
-        car it did not know of in the previous call starts afresh)."""
-        key = tuple(names)
-        if key != self._still_names:  # other cars than last time: carry over the ones still here
-            known = {c: k for k, c in enumerate(self._still_names)}
-            since = np.array([self._still_since[known[c]] if c in known else t for c in key], dtype=float)
-            where = np.array([self._still_xy[known[c]] if c in known else xy[i] for i, c in enumerate(key)],
-                             dtype=float).reshape(-1, 2)
-            self._still_names, self._still_since, self._still_xy = key, since, where
-        moved = np.hypot(xy[:, 0] - self._still_xy[:, 0], xy[:, 1] - self._still_xy[:, 1]) > 0.02
-        self._still_since[moved] = t
-        self._still_xy[moved] = xy[moved]
-        return t - self._still_since >= BOX_PATIENCE
-
     def _front(self, vertex: Vertex, x: float, y: float) -> float:
         """`front_distances` of one car's centre (x, y), in plain floats (every car, every state)."""
         net = self.geometry.network
@@ -296,16 +370,29 @@ class BoxRule:
         square ahead unless it may enter it; ``names``/``poses`` (N, 3): the other cars it knows of
         at time ``t`` (s; call it at every state, it tracks who stands still)."""
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
-        standing = self._standing(t, names, poses[:, :2])
+        standing = self._still.update(t, names, poses[:, :2])
+        approach = self.approach(driver, pose)
+        return math.inf if approach is None else self.limit(approach, driver, name, names, poses, standing)
+
+    def approach(self, driver: LaneDriver, pose: Any) -> tuple[float, Vertex, Arc, Arc] | None:
+        """(front distance, vertex, lane, turn) of a car deciding whether to enter the square ahead;
+        None when it is not about to (not there yet, or already entering: it drives on)."""
         if not driver.on_lane or len(driver.arcs) < 3:
-            return math.inf
+            return None
         lane, turn = driver.arcs[0][0], driver.arcs[1][0]
         vertex = self._vertex(turn)
         if vertex is None:
-            return math.inf
+            return None
         front = self._front(vertex, float(pose[0]), float(pose[1]))
         if front > BOX_DECIDE or front < 0.0:
-            return math.inf  # not there yet, or already entering: drive on
+            return None
+        return front, vertex, lane, turn
+
+    def limit(self, approach: tuple[float, Vertex, Arc, Arc], driver: LaneDriver, name: str, names: Sequence[str],
+              poses: np.ndarray, standing: np.ndarray) -> float:
+        """`speed_limit` of a car about to decide (`approach`), the others' poses (N, 3) and whether
+        each has stood still long (`StandingTracker`, updated with this state)."""
+        front, vertex, lane, turn = approach
         waiting_inside = np.zeros(len(poses), dtype=bool)
         if len(poses):
             fronts, inside, toward = self.front_distances(vertex, poses)
@@ -314,7 +401,9 @@ class BoxRule:
             waiting_inside = inside & standing
             if vertex not in self.stops:
                 rank = math.floor(front / BOX_RANK)
-                for other, f, heading_in, in_square in zip(names, fronts, toward, inside, strict=True):
+                # plain floats and bools: iterating numpy arrays element by element cost more
+                for other, f, heading_in, in_square in zip(names, fronts.tolist(), toward.tolist(), inside.tolist(),
+                                                           strict=True):
                     # (a car already in the square is 1.'s business, not a contender)
                     if heading_in and not in_square and f <= BOX_DECIDE and (math.floor(f / BOX_RANK), other) < (rank, name):
                         return self._stop(front)
