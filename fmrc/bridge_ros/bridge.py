@@ -40,6 +40,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..bus import Bus, BusConfig, BusError, Publisher, Speaker, encode
 from ..domains.spec import Domain, ProtocolEntry
 from ..events import LogLimiter
+from .cdr import CdrError
 from .types import Crossing, crossing, from_ros, to_ros
 
 log = logging.getLogger("fmrc.bridge_ros")
@@ -111,7 +112,8 @@ class Bridge:
         self.domain, self.bus_config, self.node_name = domain, bus_config, node_name
         self.executor = make_executor(executor)  # made first: a bad choice fails before any session opens
         self.links = links(domain, bus_config.namespace, cars)
-        self.counts = {"to_ros": 0, "to_zenoh": 0, "bad_from_zenoh": 0, "service_calls": 0, "service_failures": 0}
+        self.counts = {"to_ros": 0, "to_zenoh": 0, "bad_from_zenoh": 0, "bad_from_ros": 0, "service_calls": 0,
+                       "service_failures": 0}
         self._lock = threading.Lock()  # the controller's identity: opened, used and closed by several threads
         self._controller_speaker: Speaker | None = None
         self._controller_pubs: dict[str, Publisher] = {}
@@ -137,7 +139,8 @@ class Bridge:
                 self._serve_for_ros(link)
             elif CONTROLLER in entry.senders:
                 self.node.create_subscription(link.crossing.ros_cls, link.ros_name,
-                                              lambda msg, lk=link: self._to_zenoh(lk, msg), STREAM_QOS)
+                                              lambda msg, lk=link: self._to_zenoh(lk, msg), STREAM_QOS,
+                                              raw=link.crossing.raw)
             else:
                 self._publishers[link.key] = self.node.create_publisher(
                     link.crossing.ros_cls, link.ros_name, LATCHED_QOS if entry.latched else STREAM_QOS)
@@ -209,7 +212,16 @@ class Bridge:
     # -- ROS -> Zenoh ------------------------------------------------------------------
     def _to_zenoh(self, link: Link, msg: Any) -> None:
         try:
-            self._controller_publisher(link).put_bytes(link.crossing.from_ros(msg))
+            payload = link.crossing.from_ros(msg)
+        except CdrError as exc:  # serialized bytes no ROS publisher of this type writes: counted, dropped
+            self.counts["bad_from_ros"] += 1
+            text = self._limiter.admit("bad_from_ros", f"dropped a message on {link.ros_name} that does not "
+                                                       f"decode as {link.crossing.ros_name}: {exc}")
+            if text is not None:
+                log.warning("%s", text)
+            return
+        try:
+            self._controller_publisher(link).put_bytes(payload)
             self.counts["to_zenoh"] += 1
         except Exception:  # the bridge outlives anything a ROS node sends
             log.exception("could not forward a message of %s", link.ros_name)

@@ -25,6 +25,7 @@ from ..domains.dubins_traffic.messages import Odometry, Twist
 from ..domains.integrator_chains.messages import Vector, VectorStamped
 from ..domains.spec import ProtocolEntry
 from ..msgs import Clock, Header, LabelStamped, ModeReply, ModeRequest, ProblemInstanceJSON, Time
+from .cdr import Codec, codec
 
 JSON_TEXT = "std_msgs/msg/String"  # what carries a message type that has no ROS type of its own
 
@@ -164,21 +165,36 @@ def from_ros(msg: Any) -> dict[str, Any]:
 @dataclass(frozen=True)
 class Crossing:
     """How one key's messages cross: the ROS class and the two directions as bytes <-> ROS, their
-    converters planned when the crossing is made (the per-message work is only the copying)."""
+    converters planned when the crossing is made (the per-message work is only the copying).  With
+    a CDR codec (``cdr``, cdr.py) a topic's messages cross as serialized bytes (``raw``: the bridge's
+    subscription takes them so, its publisher sends them so), never as ROS message objects."""
 
     ros_name: str
     ros_cls: Any
     json_text: bool
     fmrc_type: type
+    cdr: Codec | None = None
+
+    @property
+    def raw(self) -> bool:
+        return self.cdr is not None
 
     def to_ros(self, payload: bytes) -> Any:
-        """A Zenoh payload (JSON) as a ROS message; raises msgspec errors on a bad payload."""
+        """A Zenoh payload (JSON) as what the ROS publisher sends (the CDR bytes, or a message);
+        raises msgspec errors on a bad payload."""
         if self.json_text:
             return self.ros_cls(data=payload.decode("utf-8"))
-        return to_ros_converter(self.fmrc_type, self.ros_cls)(msgspec.json.decode(payload, type=self.fmrc_type))
+        msg = msgspec.json.decode(payload, type=self.fmrc_type)
+        if self.cdr is not None:
+            return self.cdr.encode(msg)
+        return to_ros_converter(self.fmrc_type, self.ros_cls)(msg)
 
     def from_ros(self, msg: Any) -> bytes:
-        """A ROS message as the Zenoh payload, unjudged: the runner validates it as any other."""
+        """A ROS message (CDR bytes when ``raw``) as the Zenoh payload, unjudged: the runner validates
+        it as any other.  Raises CdrError on bytes that do not decode as the type."""
+        if self.cdr is not None:
+            data = self.cdr.decode(msg)
+            return data["data"].encode("utf-8") if self.json_text else msgspec.json.encode(data)
         if self.json_text:
             return msg.data.encode("utf-8")
         return msgspec.json.encode(from_ros_converter(self.ros_cls)(msg))
@@ -187,7 +203,10 @@ class Crossing:
 def crossing(entry: ProtocolEntry) -> Crossing:
     """How ``entry``'s messages cross (importing its ROS class, which needs rclpy's environment)."""
     name = ros_type_name(entry)
-    return Crossing(name, import_ros_type(name), name == JSON_TEXT, entry.message)
+    ros_cls = import_ros_type(name)
+    # services cross as objects (rclpy has no raw services); a JSON text is sent as a String object
+    # (there is no fmrc Struct to encode) and read raw like any topic
+    return Crossing(name, ros_cls, name == JSON_TEXT, entry.message, None if entry.service else codec(ros_cls))
 
 
 def ros_table(protocol: tuple[ProtocolEntry, ...]) -> str:

@@ -210,6 +210,7 @@ class Bus:
         on_error: Callable[[BadMessage], None] | None = None,
         with_sender: bool = False,
         arrival_clock: Callable[[], int] | None = None,
+        inline_local: bool = False,
     ) -> None:
         """Call ``on_message`` with each decoded message; undecodable ones go to ``on_error``.
 
@@ -218,10 +219,20 @@ class Bus:
         ``arrival_clock`` it is ``on_message(msg, sender, arrival)`` (or ``(msg, arrival)``),
         ``arrival`` being ``arrival_clock()`` read on Zenoh's network thread when the sample came
         off the link, in the order of that link: a message sent before a request of the same
-        sender arrived before it, however late this subscription's thread handles it."""
+        sender arrived before it, however late this subscription's thread handles it.
+
+        With ``inline_local`` a message this very session put (a relay hosted in the process, such
+        as the ROS 2 bridge on a runner's session) is handled on the thread that put it, without
+        the handoff to a thread of the subscription's; a remote one as without it.  The putting
+        thread is then the caller of ``on_message``: it must be one that may wait for its locks."""
         handler = self._handler(name, type_, on_message, on_error, with_sender)
         if arrival_clock is None:
-            self._keep(self._session.declare_subscriber(self.key(name), handler))
+            if not inline_local:
+                self._keep(self._session.declare_subscriber(self.key(name), handler))
+                return
+            self._keep(self._session.declare_subscriber(self.key(name), zenoh.handlers.Callback(handler, indirect=False),
+                                                        allowed_origin=zenoh.Locality.SESSION_LOCAL))
+            self._keep(self._session.declare_subscriber(self.key(name), handler, allowed_origin=zenoh.Locality.REMOTE))
             return
         queue: SimpleQueue[tuple[zenoh.Sample, int]] = SimpleQueue()
 

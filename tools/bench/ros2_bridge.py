@@ -134,7 +134,7 @@ def time_round_trips(bus: Bus, n: int, m: int, count: int, warmup: int) -> list[
     """State out on ``bus``, the controller's input back on it: ``count`` round trips (s) after
     ``warmup``, once the ROS controller answers at all."""
     got = threading.Event()
-    bus.subscribe("input", VectorStamped, lambda msg: got.set())  # as the runner does
+    bus.subscribe("input", VectorStamped, lambda msg: got.set(), inline_local=True)  # as the runner does
     pub = bus.publisher("state", latched=True)
     x = np.random.default_rng(0).normal(size=n * m)
     deadline = time.monotonic() + 30  # until the bridge and the node have found each other

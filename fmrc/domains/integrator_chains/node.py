@@ -27,8 +27,11 @@ class DynamaestroNode(RunnerShell):
         super().__init__(bus, core, writer, log, latched=[STATE, INSTANCE, LABELS],
                          keys=dict(mode=MODE, organiser_mode=ORGANISER_MODE, clock=CLOCK, summary=SUMMARY),
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
+        # inline_local: an input of the ROS 2 bridge hosted on this session (`--ros2`) is answered on
+        # the bridge's thread that received it, no thread handoff per step (inputs over Zenoh as before)
         bus.subscribe(INPUT, VectorStamped, lambda msg, sender: self.answer(
-            lambda now: core.handle_input(msg, now, sender)), on_error=self._on_bad_input, with_sender=True)
+            lambda now: core.handle_input(msg, now, sender)), on_error=self._on_bad_input, with_sender=True,
+            inline_local=True)
         bus.subscribe(LASSO, LassoStamped, lambda msg: self.handle(
             lambda now: core.handle_lasso(msgspec.to_builtins(msg.lasso), now)), on_error=self._on_bad_declaration)
         bus.subscribe(MIN_EXECUTION_TIME, MinimumExecutionTime, lambda msg: self.handle(
