@@ -213,13 +213,15 @@ class Bridge:
     def _to_zenoh(self, link: Link, msg: Any) -> None:
         try:
             payload = link.crossing.from_ros(msg)
-        except CdrError as exc:  # serialized bytes no ROS publisher of this type writes: counted, dropped
+        except CdrError as exc:
+            # bytes no publisher of this type writes (a node publishing raw bytes): forwarded as they
+            # are, which is no JSON, so the runner rejects and records them as any malformed message
             self.counts["bad_from_ros"] += 1
-            text = self._limiter.admit("bad_from_ros", f"dropped a message on {link.ros_name} that does not "
-                                                       f"decode as {link.crossing.ros_name}: {exc}")
+            text = self._limiter.admit("bad_from_ros", f"a message on {link.ros_name} does not decode as "
+                                                       f"{link.crossing.ros_name} ({exc}): forwarded as it is")
             if text is not None:
                 log.warning("%s", text)
-            return
+            payload = bytes(msg)
         try:
             self._controller_publisher(link).put_bytes(payload)
             self.counts["to_zenoh"] += 1

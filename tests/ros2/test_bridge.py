@@ -113,6 +113,7 @@ while pub.get_subscription_count() == 0:  # the bridge's subscription discovered
     rclpy.spin_once(node, timeout_sec=0.1)
 pub.publish(VectorStamped(header=header, v=Vector(point=[math.nan])))  # no JSON number: malformed
 pub.publish(VectorStamped(header=header, v=Vector(point=[1.0, 2.0, 3.0])))  # three inputs for one output axis
+pub.publish(b"\\x00\\x01\\x00\\x00\\x07\\x00")  # serialized bytes cut short: no VectorStamped, malformed
 time.sleep(0.3)
 pub.publish(VectorStamped(header=header, v=Vector(point=[])))  # the decision: unrealizable (empty keeps its meaning)
 time.sleep(1.0)
@@ -152,7 +153,8 @@ def test_mode_service_both_ways_bad_ros_messages_recorded_and_latched_instance_f
     assert t["controller"].startswith("ros2_bridge/bad_controller/")
     assert t["realizable"] is False and t["end_reason"] != "controller_lost"
     counts = t["rejected_input_counts"]
-    assert sum(counts.values()) == 2 and len(counts) == 2, t["rejected_inputs"]
+    assert sum(counts.values()) == 3 and len(counts) == 2 and counts["malformed"] == 2, t["rejected_inputs"]
+    assert "does not decode as dynamaestro/msg/VectorStamped" in procs.log("bridge")
     # a ROS node that starts after the trial gets the latched instance (transient local)
     (tmp_path / "late.py").write_text(LATE_LISTENER)
     late = procs.ros("late", [str(tmp_path / "late.py")])

@@ -17,7 +17,7 @@ import sys
 from math import comb
 
 import rclpy
-from dynamaestro.msg import ProblemInstanceJSON, Vector, VectorStamped
+from dynamaestro.msg import ProblemInstanceJSON, VectorStamped
 from dynamaestro.srv import DMMode
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
@@ -46,6 +46,7 @@ class ChainsController(Node):
         self.create_subscription(ProblemInstanceJSON, "dynamaestro/probleminstance_JSON", self.on_instance, LATCHED)
         self.create_subscription(VectorStamped, "state", self.on_state, LATCHED)
         self.input_pub = self.create_publisher(VectorStamped, "input", 100)
+        self.answer = VectorStamped()  # one message, refilled per state (publish() copies it out)
         self.mode = self.create_client(DMMode, "dynamaestro/mode")
         self.instance: dict | None = None
         self.instance_stamp = (0, 0)
@@ -69,6 +70,8 @@ class ChainsController(Node):
         self.target = [(a + b) / 2 for a, b in zip(lo, hi)]
         U = self.instance.get("U")
         self.u_lo, self.u_hi = box_bounds(U["H"], U["K"], n) if U else ([-1.0] * n, [1.0] * n)
+        # (s + a)^m: u = -sum_k C(m, k) a^(m-k) e_k, e_0 = y - target, e_k = k-th derivative
+        self.gains = [comb(self.m, k) * POLE ** (self.m - k) for k in range(self.m)]
         self.ended = False
         early, self.early_state = self.early_state, None
         if early is not None:
@@ -83,15 +86,15 @@ class ChainsController(Node):
         if len(msg.v.point) == 0:  # an empty state ends the trial
             self.ended = True
             return
-        x = msg.v.point
+        x, n = msg.v.point, self.n
         u = []
-        for j in range(self.n):
-            # (s + a)^m: u = -sum_k C(m, k) a^(m-k) e_k, e_0 = y - target, e_k = k-th derivative
-            e = [x[k * self.n + j] - (self.target[j] if k == 0 else 0.0) for k in range(self.m)]
-            value = -sum(comb(self.m, k) * POLE ** (self.m - k) * e[k] for k in range(self.m))
+        for j in range(n):
+            value = self.gains[0] * (self.target[j] - x[j]) - sum(
+                g * x[k * n + j] for k, g in enumerate(self.gains) if k)
             u.append(min(max(value, self.u_lo[j]), self.u_hi[j]))
-        answer = VectorStamped(header=msg.header, v=Vector(point=u))  # the state's header, copied
-        self.input_pub.publish(answer)
+        self.answer.header = msg.header  # the state's header, copied
+        self.answer.v.point = u
+        self.input_pub.publish(self.answer)
         if self.sent_log is not None:
             self.sent_log.write(json.dumps([msg.header.stamp.sec, msg.header.stamp.nanosec, u]) + "\n")
             self.sent_log.flush()
