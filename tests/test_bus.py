@@ -110,6 +110,36 @@ def test_publish_subscribe_typed_and_bad_messages_reported(bus_factory):
     assert "malformed JSON" in bad[0].reason and bad[0].payload == b"{garbage"
 
 
+def test_inline_local_handles_the_sessions_own_puts_on_the_putting_thread_and_remote_ones_once(bus_factory):
+    import threading
+
+    runner, remote = bus_factory("runner"), bus_factory("controller")
+    seen: list[tuple[int, str, str | None]] = []  # (stamp, handling thread, sender)
+    runner.subscribe("/input", VectorStamped, lambda msg, sender: seen.append(
+        (msg.header.stamp.sec, threading.current_thread().name, sender)), with_sender=True, inline_local=True)
+    wait_subscribed(remote, "/input")
+    hosted = runner.speaker("ros2_bridge/ros_node")  # what a bridge hosted on the runner's session speaks as
+    local_pub, remote_pub = hosted.publisher("/input"), remote.publisher("/input")
+
+    def put_locally() -> None:
+        for i in range(20):
+            local_pub.put(VectorStamped(Header(Time(i, 0)), Vector([0.0])))
+
+    putter = threading.Thread(target=put_locally, name="bridge-executor")
+    putter.start()
+    putter.join()
+    local = [s for s in seen if s[0] < 20]
+    assert [s[0] for s in local] == list(range(20))  # each handled before its put returned, in order, once
+    assert {s[1] for s in local} == {"bridge-executor"} and {s[2] for s in local} == {hosted.sender_id}
+    for i in range(100, 110):
+        remote_pub.put(VectorStamped(Header(Time(i, 0)), Vector([0.0])))
+    assert wait_until(lambda: len(seen) == 30)
+    time.sleep(0.2)
+    far = seen[20:]
+    assert len(seen) == 30 and [s[0] for s in far] == list(range(100, 110))  # none twice
+    assert "bridge-executor" not in {s[1] for s in far} and {s[2] for s in far} == {remote.sender_id}
+
+
 def test_messages_on_several_keys_are_handled_in_the_order_they_were_sent(bus_factory):
     """subscribe_in_order: one sender's messages on two keys reach one handler thread in the order
     they were sent, whatever a slow handler does (a monitor must never see a trial's end before its
