@@ -34,6 +34,7 @@ from typing import Any
 
 import msgspec
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -121,6 +122,7 @@ class Bridge:
         self._publishers: dict[str, Any] = {}
         self._latched_lock = threading.Lock()
         self._unheard: dict[str, tuple[Link, bytes]] = {}  # latched messages no ROS node subscribed to yet
+        self._heard: dict[str, int] = {}  # the ROS subscribers of each topic the bridge publishes
         self._absent_since: float | None = None
         self._limiter = LogLimiter()
         ns = bus_config.namespace.strip("/")
@@ -143,7 +145,10 @@ class Bridge:
                                               raw=link.crossing.raw)
             else:
                 self._publishers[link.key] = self.node.create_publisher(
-                    link.crossing.ros_cls, link.ros_name, LATCHED_QOS if entry.latched else STREAM_QOS)
+                    link.crossing.ros_cls, link.ros_name, LATCHED_QOS if entry.latched else STREAM_QOS,
+                    event_callbacks=PublisherEventCallbacks(
+                        matched=lambda info, key=link.key: self._matched(key, info.current_count)))
+                self._heard[link.key] = self._publishers[link.key].get_subscription_count()
                 self.bus.subscribe_raw(link.key, lambda data, lk=link: self._to_ros(lk, data), direct=True)
         self._replay_latched()
         self.node.create_timer(GRAPH_POLL_S, self._watch_graph)
@@ -153,25 +158,35 @@ class Bridge:
 
     # -- Zenoh -> ROS ----------------------------------------------------------------
     def _to_ros(self, link: Link, data: bytes) -> None:
-        """Nothing is converted for a topic nobody subscribes in ROS (per step, /clock is the common
-        case): a volatile message would reach nobody; a latched one is kept, and the graph watch hands
-        the latest on once a subscriber comes (within GRAPH_POLL_S; transient local does the rest)."""
-        publisher = self._publishers[link.key]
+        """Nothing is converted for a topic nobody subscribes in ROS (per step, /clock and the labels
+        are the common case): a volatile message would reach nobody; a latched one is kept, and handed
+        on when a subscriber comes (its match event, or the graph watch within GRAPH_POLL_S; transient
+        local does the rest).  Who subscribes is the count the publisher's match events keep
+        (``_heard``): asking rclpy per message cost as much as the CDR encoding."""
         if not link.entry.latched:
-            if publisher.get_subscription_count():
+            if self._heard[link.key]:
                 self._publish(link, data)
             return
-        with self._latched_lock:  # a message and the graph watch's late hand-on keep their order
-            if publisher.get_subscription_count():
+        with self._latched_lock:  # a message and the late hand-on keep their order
+            if self._heard[link.key]:
                 self._unheard.pop(link.key, None)
                 self._publish(link, data)
             else:
                 self._unheard[link.key] = (link, data)
 
+    def _matched(self, key: str, count: int) -> None:
+        self._heard[key] = count
+        if count:
+            self._hand_on_unheard()
+
     def _hand_on_unheard(self) -> None:
+        """Refresh the subscriber counts from rclpy (should a match event be missed) and hand each
+        kept latched message on to a topic that has a subscriber now."""
         with self._latched_lock:
+            for key, publisher in self._publishers.items():
+                self._heard[key] = publisher.get_subscription_count()
             for key, (link, data) in list(self._unheard.items()):
-                if self._publishers[key].get_subscription_count():
+                if self._heard[key]:
                     del self._unheard[key]
                     self._publish(link, data)
 
