@@ -5,7 +5,9 @@ message types mirror their ROS types field for field (fmrc/msgs.py), so one gene
 converters serves every row, planned once per type from the ROS class's SLOT_TYPES (the per-message
 work is the copying, not a look at each value's type); a message type without a ROS counterpart travels as its JSON text in
 std_msgs/String.  Floats cross as IEEE doubles both ways (msgspec writes the shortest repr that
-reads back exactly), stamps are copied field by field, an empty float64[] stays empty.
+reads back exactly), stamps are copied field by field, an empty float64[] stays empty.  A topic's
+messages cross as CDR bytes (cdr.py) where its ROS class has a checked CDR plan; the object
+converters here serve services and any class without one.
 """
 
 from __future__ import annotations
