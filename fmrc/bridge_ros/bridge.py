@@ -42,7 +42,8 @@ from ..bus import Bus, BusConfig, BusError, Publisher, Speaker, encode
 from ..domains.spec import Domain, ProtocolEntry
 from ..events import LogLimiter
 from .cdr import CdrError
-from .types import Crossing, crossing, from_ros, to_ros
+from .objects import from_ros, to_ros
+from .types import Crossing, crossing
 
 log = logging.getLogger("fmrc.bridge_ros")
 

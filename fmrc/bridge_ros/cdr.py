@@ -180,7 +180,7 @@ def _field(slot: Any) -> tuple[Encoder, Decoder]:
     if isinstance(slot, AbstractGenericString):  # wide strings
         raise Unsupported(type(slot).__name__)
     if isinstance(slot, NamespacedType):
-        from .types import import_ros_type
+        from .objects import import_ros_type
 
         plan = _plan(import_ros_type("/".join([*slot.namespaces, slot.name])))
         return plan.encode_into, plan.decode_from
@@ -248,7 +248,7 @@ def codec(ros_cls: Any) -> Codec | None:
     serialization of a sample (its fields filled with values of every width)."""
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from .types import from_ros
+    from .objects import from_ros
 
     try:
         c = Codec(ros_cls)
@@ -272,7 +272,7 @@ def _sample(ros_cls: Any, depth: int = 0) -> Any:
     """A message of ``ros_cls`` whose every field differs from its default (alignment shows)."""
     from rosidl_parser.definition import AbstractGenericString, AbstractSequence, Array, BasicType, NamespacedType
 
-    from .types import import_ros_type
+    from .objects import import_ros_type
 
     def value(slot: Any, i: int) -> Any:
         if isinstance(slot, BasicType):

@@ -33,16 +33,29 @@ def ros2_missing() -> str | None:
     return None
 
 
+_domains_taken = [0]  # ROS domains this process has given its tests so far
+
+
+def _own_ros_domain() -> int:
+    """A ROS domain no test running beside this one uses: xdist worker k of N gives its tests domains
+    1 + k, 1 + k + N, 1 + k + 2N, ... (once it was derived from the test's free port, and two tests
+    whose ports were equal modulo 100 played in each other's domain)."""
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+    workers = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    k = _domains_taken[0]
+    _domains_taken[0] += 1
+    return 1 + (worker + workers * k) % (100 - 100 % workers)
+
+
 @pytest.fixture
-def ros_env(endpoint, tmp_path, monkeypatch):
-    """DDS discovery on loopback only, logs under tmp_path, a ROS domain of this test's own (from its
-    free port: tests in parallel do not hear each other)."""
+def ros_env(tmp_path, monkeypatch):
+    """DDS discovery on loopback only, logs under tmp_path, a ROS domain of this test's own (tests in
+    parallel do not hear each other, nor the one before on the same worker)."""
     reason = ros2_missing()
     if reason:
         pytest.skip(reason)
-    port = int(endpoint.rsplit(":", 1)[1])
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_LOG_DIR": str(tmp_path / "ros-logs"),
-           "ROS_DOMAIN_ID": str(1 + port % 100), "PYTHONPATH": str(REPO), "RCUTILS_COLORIZED_OUTPUT": "0"}
+           "ROS_DOMAIN_ID": str(_own_ros_domain()), "PYTHONPATH": str(REPO), "RCUTILS_COLORIZED_OUTPUT": "0"}
     for name, value in env.items():
         monkeypatch.setenv(name, value)
     return env
