@@ -1,5 +1,6 @@
 """One short lockstep trial end to end over the bus: `fmrc run cart-clearing` with the runner, the
-partner, the clearance monitor and the reference controller as processes."""
+partner, the clearance monitor and the reference controller as processes; and the reference
+controller against a runner whose START reply is lost."""
 
 from __future__ import annotations
 
@@ -38,3 +39,49 @@ def test_reference_controller_clears_a_cart_with_a_partner(tmp_path):
     assert all(v["holds"] for v in verdicts["guarantees"].values()), verdicts
     assert verdicts["assumptions"]["partner_fairness"]["holds"]
     assert "carts counted" in proc.stdout or "counted" in proc.stdout
+
+
+def test_a_lost_start_reply_neither_kills_the_reference_controller_nor_leaves_it_waiting(router, bus_factory,
+                                                                                         tmp_path):
+    """START's reply comes after the controller's 5 s timeout and the trial did not begin (no state
+    follows): the controller, in its own process, lives on and asks START again (once, the lost
+    reply's BusError killed it)."""
+    import time
+
+    import msgspec
+
+    from fmrc.domains.cart_clearing import protocol as P
+    from fmrc.domains.cart_clearing.generator import draw_instance
+    from fmrc.domains.cart_clearing.instance import TrialsConfig
+    from fmrc.launch import stop_process
+    from fmrc.msgs import Mode, ModeReply, ModeRequest, ProblemInstanceJSON, Time
+
+    from ..conftest import start
+    from ..test_bus import wait_until
+    from .test_session import SMALL
+
+    inst = draw_instance(TrialsConfig.from_json(SMALL), 3)
+    runner = bus_factory("fake_cart_runner")
+    instance_pub = runner.publisher(P.INSTANCE, latched=True)
+    starts: list[float] = []
+
+    def on_mode(req: ModeRequest) -> ModeReply:
+        if req.mode != Mode.START:
+            return ModeReply(False)
+        starts.append(time.monotonic())
+        if len(starts) == 1:
+            time.sleep(6.0)  # after the controller's 5 s timeout; and no state ever comes
+        return ModeReply(False)
+
+    runner.serve(P.MODE, ModeRequest, on_mode)
+    instance_pub.put(ProblemInstanceJSON(Time(1, 0), msgspec.json.encode(inst.public()).decode()))
+    log = tmp_path / "controller.log"
+    controller = start([sys.executable, "-m", "fmrc.controllers.cart_clearing.reference", "--connect", router,
+                        "--trials", "1"], log)
+    try:
+        assert wait_until(lambda: len(starts) >= 2, timeout=60), log.read_text()[-2000:]
+        assert controller.poll() is None, log.read_text()[-2000:]
+        assert starts[1] - starts[0] >= 5.0  # asked again only after waiting for a state in vain
+        assert "waiting for the trial's first state" in log.read_text()
+    finally:
+        stop_process(controller, grace=2)
