@@ -529,7 +529,7 @@ def play(bus, trials: int | None) -> int:
             continue
         if planner is None:
             continue
-        began = began or msg.header.stamp.to_ns() >= stamp.to_ns()  # a state of this trial, not the last
+        began = True  # a state came: START was taken
         with lock:
             objects = latest.get("objects")
             planner.status = latest.get("status", planner.status)
