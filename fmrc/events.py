@@ -100,12 +100,26 @@ class TrialEnding(Protocol):
     def _new_trial(self, now_ns: int) -> list[Event]: ...
 
 
-def owed_answers(controller: str | None, unanswered: int) -> tuple[str | None, int]:
-    """Lockstep, at a trial's end: its controller and how many of the trial's states (published
-    minus the controller's commands) it has yet to answer.  That many of its next commands are
-    answers to the ended trial, recorded ``stale`` however late they come (a controller that fell a
-    state behind on a loaded machine answers two after the end), never ``before_start``."""
-    return (controller, max(0, unanswered)) if controller is not None else (None, 0)
+class OwedAnswers:
+    """Lockstep, from a trial's end: how many of its states (published minus its controller's
+    commands) the controller has yet to answer.  That many of its next commands are answers to the
+    ended trial, recorded ``stale`` however late they come (a controller that fell a state behind on
+    a loaded machine answers two after the end), never ``before_start``."""
+
+    def __init__(self) -> None:
+        self._controller: str | None = None
+        self._left = 0
+
+    def owe(self, controller: str | None, unanswered: int) -> None:
+        """At a trial's end (``controller`` None: nothing is owed, e.g. in real time)."""
+        self._controller, self._left = controller, max(0, unanswered) if controller is not None else 0
+
+    def take(self, sender: str | None) -> bool:
+        """Whether a command of ``sender`` between trials is one of the owed answers (then counted)."""
+        if sender is None or sender != self._controller or self._left == 0:
+            return False
+        self._left -= 1
+        return True
 
 
 def restart_or_reset(core: TrialEnding, asked: Mode, now_ns: int) -> tuple[bool, list[Event]]:

@@ -48,7 +48,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from ...events import Event, Log, Phase, Publish, TrialDone, owed_answers, record_rejection, restart_or_reset, tally, timing_stats
+from ...events import Event, Log, OwedAnswers, Phase, Publish, TrialDone, record_rejection, restart_or_reset, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .generator import draw_instance, trial_seed
@@ -158,7 +158,7 @@ class CartCore:
         self.trial: _Trial | None = None
         self._last_end_wall_ns: int | None = None
         # lockstep: (the ended trial's controller, how many of its states it has not answered yet)
-        self._owed: tuple[str | None, int] = (None, 0)
+        self._owed = OwedAnswers()
         self._sim_floor_ns = 0
         self.partner_prefix = partner_prefix
         self.lower = self.upper = self.vmax = np.zeros(0)
@@ -217,8 +217,8 @@ class CartCore:
         if reason != "restart":
             self.completed += 1
         self._last_end_wall_ns = wall
-        self._owed = owed_answers(t.controller, t.steps + 1 - t.commands) if self.clock == "lockstep" and \
-            t.start_ns is not None else (None, 0)
+        self._owed.owe(t.controller if self.clock == "lockstep" and t.start_ns is not None else None,
+                       t.steps + 1 - t.commands)
         if self.number_trials is not None and self.completed >= self.number_trials:
             self.phase, self.trial = Phase.FINISHED, None
             return events
@@ -284,9 +284,7 @@ class CartCore:
             return [Log("debug", f"{source} input ignored: the run has finished")]
         received = now_ns if received_ns is None else received_ns
         if p is not Phase.RUNNING:
-            if source == "command" and sender is not None and sender == self._owed[0] and self._owed[1] > 0:
-                # lockstep: a state of the ended trial its controller had not answered yet (see owed_answers)
-                self._owed = (sender, self._owed[1] - 1)
+            if source == "command" and self._owed.take(sender):  # lockstep: see OwedAnswers
                 return self.reject(source, now_ns, "stale", "an answer to a state of its ended trial",
                                    sender=sender)
             if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < STALE_WINDOW_NS:

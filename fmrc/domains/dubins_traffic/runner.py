@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from ...events import Event, Log, Phase, Publish, TrialDone, owed_answers, record_rejection, restart_or_reset, tally, timing_stats
+from ...events import Event, Log, OwedAnswers, Phase, Publish, TrialDone, record_rejection, restart_or_reset, tally, timing_stats
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import step
@@ -155,7 +155,7 @@ class MaestroCore:
         self.owners = dict(owners or {})
         self._last_end_wall_ns: int | None = None
         # lockstep: (the ended trial's controller, how many of its states it has not answered yet)
-        self._owed: tuple[str | None, int] = (None, 0)
+        self._owed = OwedAnswers()
         self._sim_floor_ns = 0  # simulated time never runs backwards, across trials too
 
     def _current(self) -> _Trial:
@@ -231,8 +231,8 @@ class MaestroCore:
         if reason != "restart":
             self.completed += 1
         self._last_end_wall_ns = wall
-        self._owed = owed_answers(t.controller, t.steps + 1 - t.ego_commands) if self.clock == "lockstep" and \
-            t.start_ns is not None else (None, 0)
+        self._owed.owe(t.controller if self.clock == "lockstep" and t.start_ns is not None else None,
+                       t.steps + 1 - t.ego_commands)
         if self.number_trials is not None and self.completed >= self.number_trials:
             self.phase, self.trial = Phase.FINISHED, None
             return events
@@ -316,9 +316,7 @@ class MaestroCore:
                                sender=sender)
         received = now_ns if received_ns is None else received_ns
         if p is Phase.READY:
-            if car == EGO and sender is not None and sender == self._owed[0] and self._owed[1] > 0:
-                # lockstep: a state of the ended trial its controller had not answered yet (see owed_answers)
-                self._owed = (sender, self._owed[1] - 1)
+            if car == EGO and self._owed.take(sender):  # lockstep: see OwedAnswers
                 return self.reject(car, now_ns, "stale", "an answer to a state of its ended trial",
                                    sender=sender)
             window = max(4 * self.period_ns, STALE_WINDOW_NS)
