@@ -437,18 +437,31 @@ class Session:
                 reported.add(ended.pid)
                 if self.teams and ended.proc.returncode == 0:
                     continue  # a team's controller that is done playing (its runner may be finishing)
-                self.console.print(f"[red]the {ended.name} exited (code {ended.proc.returncode}); "
-                                   f"see {self.log_dir}/{ended.name}.log")
+                self._report_failure(ended.name, f"exited (code {ended.proc.returncode})")
                 code = 1
                 if not self.teams:
                     break
         self.launcher.stop_all()
         for r in runners:
             if r.proc.returncode not in (0, None) and code == 0 and not self.stopping.is_set():
-                self.console.print(f"[red]the {r.name} failed (code {r.proc.returncode}); "
-                                   f"see {self.log_dir}/{r.name}.log")
+                self._report_failure(r.name, f"failed (code {r.proc.returncode})")
                 code = 1
         return 130 if self.stopping.is_set() else code
+
+    def _report_failure(self, name: str, what: str, lines: int = 15) -> None:
+        """Say which child failed and show the end of its log: the traceback a user would look
+        for first (the whole log stays in the logs directory)."""
+        from pathlib import Path
+
+        path = Path(self.log_dir) / f"{name}.log"
+        self.console.print(f"[red]the {name} {what}; see {path}")
+        try:
+            tail = path.read_text(errors="replace").splitlines()[-lines:]
+        except OSError:
+            return
+        if tail:
+            self.console.print(f"last lines of {path.name}:\n" + "\n".join("  " + line for line in tail),
+                               markup=False, highlight=False, style="dim")
 
     def print_table(self, table, results: str | None = None) -> None:
         """The final table goes to stdout, wide enough even when stdout is not a terminal."""

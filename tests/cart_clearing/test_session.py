@@ -34,7 +34,10 @@ def test_a_session_with_the_scripted_controller_sorts_every_cart(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "fmrc", "run", "cart-clearing", "--trialconf", str(conf), "--seed", "11",
          "--clock", "lockstep", "--controller", "tests.cart_clearing.scripted", "--results", str(results),
-         "--listen", free_tcp_endpoint(), "--monitor-wait", "2"],
+         "--listen", free_tcp_endpoint(), "--monitor-wait", "2",
+         # a budget no loaded machine runs out: an expired one steps without the command, and the
+         # controller's answer to that state is then judged against the next (a velocity violation)
+         "--step-budget", "30"],
         cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "cart clearing" in proc.stdout and "counted" in proc.stdout  # the per-trial table and its caption
@@ -49,9 +52,28 @@ def test_a_session_with_the_scripted_controller_sorts_every_cart(tmp_path):
         assert "right_bin" in outcomes
         releases = [e for e in t["events"] if e["kind"] == "release"]
         assert releases and all(e["correct"] for e in releases)
+        assert t["step_budget_expired"] == 0
         assert not t["violations"] and set(t["rejected_input_counts"]) <= {"stale"}
         assert t["controller"].startswith("cart_scripted_controller/")
         assert len(t["trajectory"]) == t["steps"] + 1
+
+
+def test_a_controller_that_dies_ends_the_session_and_its_traceback_is_shown(tmp_path):
+    """The user sees why, not only where the log is."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "fmrc", "run", "cart-clearing", "--trialconf", str(_small_conf(tmp_path, 1)),
+         "--controller", "tests.cart_clearing.crashing", "--results", str(tmp_path / "r.json"),
+         "--listen", free_tcp_endpoint()],
+        cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "the controller exited (code 1)" in proc.stderr
+    assert "RuntimeError: a policy bug: this controller never plays" in proc.stderr, proc.stderr[-3000:]
+
+
+def _small_conf(tmp_path, trials: int):
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({**SMALL, "number_trials": trials}))
+    return conf
 
 
 HOSTILE = textwrap.dedent('''
