@@ -481,12 +481,15 @@ def play(bus, trials: int | None) -> int:
         return on
 
     signals: list[BinSignal] = []
-    bus.subscribe(P.INSTANCE, ProblemInstanceJSON, lambda m: inbox.put(("instance", m)))
-    bus.subscribe(P.JOINT_STATES, JointState, lambda m: inbox.put(("state", m)))
-    bus.subscribe(P.OBJECTS, CartObjects, keep("objects"))
-    bus.subscribe(P.STATUS, CartStatus, keep("status"))
-    bus.subscribe(P.CELLS, CellOccupancy, keep("cells"))
-    bus.subscribe(P.BIN_SIGNAL, BinSignal, lambda m: (lock.acquire(), signals.append(m), lock.release()))
+    # one thread, in the runner's order: a state of an ended trial never comes after the next instance
+    bus.subscribe_in_order([
+        (P.INSTANCE, ProblemInstanceJSON, lambda m: inbox.put(("instance", m))),
+        (P.JOINT_STATES, JointState, lambda m: inbox.put(("state", m))),
+        (P.OBJECTS, CartObjects, keep("objects")),
+        (P.STATUS, CartStatus, keep("status")),
+        (P.CELLS, CellOccupancy, keep("cells")),
+        (P.BIN_SIGNAL, BinSignal, lambda m: (lock.acquire(), signals.append(m), lock.release())),
+    ])
     commands = bus.publisher(P.COMMANDS)
     services = {"grasp": P.GRASP, "release": P.RELEASE, "ready": P.READY, "done": P.DONE}
     latched = bus.get_latched(P.INSTANCE, ProblemInstanceJSON, timeout=2.0)

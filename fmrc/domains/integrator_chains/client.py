@@ -52,8 +52,8 @@ class ChainsClient:
         self._input = bus.publisher(INPUT)
         self._states: Newest[VectorStamped] = Newest()  # the newest state not yet acted on
         act_on_newest(self._states, self._act_on_state, "policy")
-        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
-        bus.subscribe(STATE, VectorStamped, self._on_state)
+        # in the runner's order: a trial's end (an empty state) never after the next trial's instance
+        bus.subscribe_in_order([(INSTANCE, ProblemInstanceJSON, self._on_instance), (STATE, VectorStamped, self._on_state)])
 
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         self._instance = msg
