@@ -12,10 +12,7 @@ Run as a process: ``python tests/cart_clearing/scripted.py --connect EP [--trial
 
 from __future__ import annotations
 
-import json
-import queue
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -23,14 +20,11 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: the repository's fmrc
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
+from fmrc.domains.cart_clearing.client import CartClient, Observation  # noqa: E402
 from fmrc.domains.cart_clearing.instance import ProblemInstance  # noqa: E402
 from fmrc.domains.cart_clearing.messages import (  # noqa: E402
-    BinSignal,
     CartObjects,
     CartStatus,
-    Empty,
-    Float64MultiArray,
-    JointState,
     TriggerReply,
 )
 from fmrc.domains.cart_clearing.world import World  # noqa: E402
@@ -132,6 +126,13 @@ class Picker:
             return "release"
         return None
 
+    def observe(self, obs: Observation) -> None:
+        if obs.objects is not None:
+            self.objects = obs.objects
+        if obs.status is not None:
+            self.status = obs.status
+        self.signals.update(obs.bins())
+
     def replied(self, service: str, reply: TriggerReply, q: np.ndarray) -> None:
         if service == "grasp" and reply.success:
             self.goal, self.stage = self.world.ik(self.current[1] + [0, 0, LIFT], rest=q), "lift"
@@ -146,65 +147,8 @@ class Picker:
 
 
 def play(bus, trials: int | None) -> int:
-    """Play trials on the bus: one command per joint_states message (lockstep-safe)."""
-    from fmrc.domains.cart_clearing import protocol as P
-    from fmrc.msgs import Mode, ModeReply, ModeRequest, ProblemInstanceJSON
-
-    inbox: queue.Queue = queue.Queue()
-    lock = threading.Lock()
-    latest: dict[str, object] = {}
-
-    def keep(name):
-        def on(msg):
-            with lock:
-                latest[name] = msg
-        return on
-
-    # one thread, in the runner's order: a state of an ended trial never comes after the next instance
-    bus.subscribe_in_order([
-        (P.INSTANCE, ProblemInstanceJSON, lambda m: inbox.put(("instance", m))),
-        (P.JOINT_STATES, JointState, lambda m: inbox.put(("state", m))),
-        (P.OBJECTS, CartObjects, keep("objects")),
-        (P.STATUS, CartStatus, keep("status")),
-        (P.BIN_SIGNAL, BinSignal, keep("signal")),
-    ])
-    commands = bus.publisher(P.COMMANDS)
-    services = {"grasp": P.GRASP, "release": P.RELEASE, "ready": P.READY, "done": P.DONE}
-    latched = bus.get_latched(P.INSTANCE, ProblemInstanceJSON, timeout=2.0)
-    if latched is not None:
-        inbox.put(("instance", latched))
-    played, picker, stamp = 0, None, None
-    while trials is None or played < trials:
-        kind, msg = inbox.get()
-        if kind == "instance":
-            if not msg.problemjson:
-                if picker is not None:
-                    picker.close()
-                    picker, played = None, played + 1
-                continue
-            if msg.stamp == stamp:
-                continue
-            stamp = msg.stamp
-            with lock:
-                latest.clear()
-            picker = Picker(ProblemInstance.from_json(json.loads(msg.problemjson)))
-            bus.call(P.MODE, ModeRequest(Mode.START), ModeReply, timeout=5.0)
-            continue
-        if picker is None:
-            continue
-        with lock:
-            picker.objects = latest.get("objects", picker.objects)
-            picker.status = latest.get("status", picker.status)
-            sig = latest.get("signal")
-        if sig is not None:
-            picker.signals[sig.object] = sig.bin
-        q = np.array(msg.position)
-        target, service = picker.act(q)
-        if service is not None:
-            reply = bus.call(services[service], Empty(), TriggerReply, timeout=5.0)
-            picker.replied(service, reply, q)
-        commands.put(Float64MultiArray(target.tolist()))
-    return played
+    """Play trials on the bus with the SDK's client: one command per joint_states message."""
+    return CartClient(bus, Picker).run(trials)
 
 
 def main() -> int:

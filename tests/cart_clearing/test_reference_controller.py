@@ -85,3 +85,50 @@ def test_a_lost_start_reply_neither_kills_the_reference_controller_nor_leaves_it
         assert "waiting for the trial's first state" in log.read_text()
     finally:
         stop_process(controller, grace=2)
+
+
+def test_a_runner_that_dies_mid_trial_ends_the_controller_within_a_bound(router, bus_factory, tmp_path):
+    """The SDK's client (fmrc.domains.cart_clearing.client) answers the trial's first state, then
+    hears nothing more and its READY pings go unanswered: the controller process ends by itself
+    (code 0) instead of waiting for ever."""
+    import time
+
+    import msgspec
+
+    from fmrc.domains.cart_clearing import protocol as P
+    from fmrc.domains.cart_clearing.generator import draw_instance
+    from fmrc.domains.cart_clearing.instance import TrialsConfig
+    from fmrc.domains.cart_clearing.messages import Float64MultiArray, JointState
+    from fmrc.launch import stop_process
+    from fmrc.msgs import Header, Mode, ModeReply, ModeRequest, ProblemInstanceJSON, Time
+
+    from ..conftest import start
+    from ..test_bus import wait_until
+    from .test_session import SMALL
+
+    inst = draw_instance(TrialsConfig.from_json(SMALL), 3)
+    runner = bus_factory("fake_cart_runner")
+    instance_pub = runner.publisher(P.INSTANCE, latched=True)
+    states = runner.publisher(P.JOINT_STATES)
+    commands: list[Float64MultiArray] = []
+    runner.subscribe(P.COMMANDS, Float64MultiArray, commands.append)
+
+    def on_mode(req: ModeRequest) -> ModeReply:
+        if req.mode == Mode.START:
+            q = [0.0, -0.5, 0.0, -2.0, 0.0, 1.6, 0.8]
+            states.put(JointState(Header(Time(2, 0)), [f"joint{i}" for i in range(1, 8)], q, [0.0] * 7))
+        return ModeReply(req.mode == Mode.START)
+
+    runner.serve(P.MODE, ModeRequest, on_mode)
+    instance_pub.put(ProblemInstanceJSON(Time(1, 0), msgspec.json.encode(inst.public()).decode()))
+    log = tmp_path / "controller.log"
+    controller = start([sys.executable, "tests/cart_clearing/scripted.py", "--connect", router], log)
+    try:
+        assert wait_until(lambda: commands, timeout=60), log.read_text()[-2000:]
+        runner.close()  # the runner dies: no more states, no answers
+        died = time.monotonic()
+        assert controller.wait(timeout=60) == 0, log.read_text()[-2000:]
+        print(f"\nthe controller ended {time.monotonic() - died:.1f} s after its runner")
+        assert "the runner is gone" in log.read_text()
+    finally:
+        stop_process(controller, grace=2)

@@ -111,9 +111,9 @@ def play(core: CartCore, log=print) -> list[dict]:
             if service is not None:
                 reply, events = core.handle_trigger(SERVICES[service], now, ME)
                 pending += events
-                planner.replied(service, reply, q)
-                if planner.plan:
-                    target, _ = planner.act(q)
+                revised = planner.replied(service, reply, q)  # the SDK's answer_state does the same
+                if revised is not None:
+                    target = revised
             pending += core.handle_command(Float64MultiArray([float(v) for v in target]), now, ME)
     return records
 

@@ -30,27 +30,21 @@ It uses nothing but the public protocol; one command per joint_states message (l
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import queue
 import sys
-import threading
 from dataclasses import dataclass
 
 import numpy as np
 
 from fmrc.domains.cart_clearing.clearance import compose
+from fmrc.domains.cart_clearing.client import CartClient, Observation
 from fmrc.domains.cart_clearing.geometry import cart_to_world, matrix_to_quat, quat_to_matrix, yaw_quat
 from fmrc.domains.cart_clearing.instance import ProblemInstance
 from fmrc.domains.cart_clearing.messages import (
-    BinSignal,
     CartObjects,
     CartStatus,
     CellOccupancy,
-    Empty,
-    Float64MultiArray,
-    JointState,
     Point,
     Pose,
     Quaternion,
@@ -423,8 +417,21 @@ class Planner:
             if closer is not None:
                 self._go(q, [closer], None, "lifted")
 
-    def replied(self, service: str, reply: TriggerReply, q: np.ndarray) -> None:
-        q = np.asarray(q, dtype=float)
+    def observe(self, obs: Observation) -> None:
+        if obs.new_objects and obs.objects is not None:
+            self.perceive(obs.objects)
+        if obs.status is not None:
+            self.status = obs.status
+        if obs.cells is not None:
+            self.occupancy = obs.cells
+        self.signals.update(obs.bins())
+
+    def replied(self, service: str, reply: TriggerReply, q: np.ndarray) -> np.ndarray | None:
+        """Learn from the reply; a new plan's first target revises this state's command."""
+        self._learn(service, reply, np.asarray(q, dtype=float))
+        return self.act(q)[0] if self.plan else None
+
+    def _learn(self, service: str, reply: TriggerReply, q: np.ndarray) -> None:
         if service == "grasp":
             self.grasps += 1
             o = self.target
@@ -466,94 +473,7 @@ class Planner:
 
 def play(bus, trials: int | None) -> int:
     """Play trials on the bus."""
-    from fmrc.bus import BusError
-    from fmrc.domains.cart_clearing import protocol as P
-    from fmrc.msgs import Mode, ModeReply, ModeRequest, ProblemInstanceJSON
-
-    inbox: queue.Queue = queue.Queue()
-    lock = threading.Lock()
-    latest: dict[str, object] = {}
-
-    def keep(name):
-        def on(msg):
-            with lock:
-                latest[name] = msg
-        return on
-
-    signals: list[BinSignal] = []
-    # one thread, in the runner's order: a state of an ended trial never comes after the next instance
-    bus.subscribe_in_order([
-        (P.INSTANCE, ProblemInstanceJSON, lambda m: inbox.put(("instance", m))),
-        (P.JOINT_STATES, JointState, lambda m: inbox.put(("state", m))),
-        (P.OBJECTS, CartObjects, keep("objects")),
-        (P.STATUS, CartStatus, keep("status")),
-        (P.CELLS, CellOccupancy, keep("cells")),
-        (P.BIN_SIGNAL, BinSignal, lambda m: (lock.acquire(), signals.append(m), lock.release())),
-    ])
-    commands = bus.publisher(P.COMMANDS)
-    services = {"grasp": P.GRASP, "release": P.RELEASE, "ready": P.READY, "done": P.DONE}
-    latched = bus.get_latched(P.INSTANCE, ProblemInstanceJSON, timeout=2.0)
-    if latched is not None:
-        inbox.put(("instance", latched))
-    played, planner, stamp, began = 0, None, None, False
-    seen_objects = None
-
-    def ask_start() -> None:
-        try:
-            bus.call(P.MODE, ModeRequest(Mode.START), ModeReply, timeout=5.0)
-        except BusError as exc:
-            # the reply was lost or late (a loaded machine): the trial began if states come; if
-            # none has come 5 s from now, START is asked again (see "check_start" below)
-            log.warning("START got no answer (%s); waiting for the trial's first state", exc)
-            threading.Timer(5.0, inbox.put, (("check_start", stamp),)).start()
-
-    while trials is None or played < trials:
-        kind, msg = inbox.get()
-        if kind == "check_start":
-            if planner is not None and msg == stamp and not began:
-                log.warning("no state came: asking START again")
-                ask_start()
-            continue
-        if kind == "instance":
-            if not msg.problemjson:
-                if planner is not None:
-                    planner.close()
-                    planner, played = None, played + 1
-                continue
-            if msg.stamp == stamp:
-                continue
-            stamp = msg.stamp
-            with lock:
-                latest.clear()
-                signals.clear()
-            planner = Planner(ProblemInstance.from_json(json.loads(msg.problemjson)))
-            seen_objects, began = None, False
-            ask_start()
-            continue
-        if planner is None:
-            continue
-        began = True  # a state came: START was taken
-        with lock:
-            objects = latest.get("objects")
-            planner.status = latest.get("status", planner.status)
-            planner.occupancy = latest.get("cells", planner.occupancy)
-            for s in signals:
-                planner.signals[s.object] = s.bin
-            signals.clear()
-        if objects is not None and objects is not seen_objects:
-            seen_objects = objects
-            planner.perceive(objects)
-        q = np.array(msg.position)
-        target, service = planner.act(q)
-        if service is not None:
-            try:
-                reply = bus.call(services[service], Empty(), TriggerReply, timeout=5.0)
-            except Exception as exc:  # noqa: BLE001 - a refused call is a failed one
-                reply = TriggerReply(False, str(exc))
-            planner.replied(service, reply, q)
-            target, _ = planner.act(q) if planner.plan else (target, None)
-        commands.put(Float64MultiArray([float(v) for v in target]))
-    return played
+    return CartClient(bus, Planner).run(trials)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -37,6 +37,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from fmrc.controllers.cart_clearing.reference import Planner
+from fmrc.domains.cart_clearing.client import Perception, answer_state
 from fmrc.domains.cart_clearing.instance import ProblemInstance
 from fmrc.domains.cart_clearing.messages import BinSignal, CartObjects, CartStatus, CellOccupancy, TriggerReply
 
@@ -55,18 +56,18 @@ class CartController(Node):
         self.create_subscription(ProblemInstanceJSON, "cart_clearing_runner/probleminstance_JSON", self.on_instance,
                                  LATCHED)
         self.create_subscription(JointState, "joint_states", self.on_joint_states, LATCHED)
+        self.perception = Perception()  # what came since the previous state (fmrc's cart SDK)
         # the station's messages have no ROS type of their own: their JSON text, decoded with fmrc's types
-        for topic, kind, store in (("cart_station/objects", CartObjects, "objects"),
-                                   ("cart_station/status", CartStatus, "status"),
-                                   ("cart_station/bin_signal", BinSignal, "signal"),
-                                   ("partner/cells", CellOccupancy, "cells")):
-            self.create_subscription(String, topic, lambda msg, k=kind, s=store: self.on_json(msg, k, s), LATCHED)
+        p = self.perception
+        for topic, kind, keep in (("cart_station/objects", CartObjects, p.on_objects),
+                                  ("cart_station/status", CartStatus, p.on_status),
+                                  ("cart_station/bin_signal", BinSignal, p.on_signal),
+                                  ("partner/cells", CellOccupancy, p.on_cells)):
+            self.create_subscription(String, topic, lambda msg, k=kind, f=keep: self.on_json(msg, k, f), LATCHED)
         self.commands = self.create_publisher(Float64MultiArray, "arm_controller/commands", 100)
         self.mode = self.create_client(DMMode, "cart_clearing_runner/mode")
         self.triggers = {name: self.create_client(Trigger, srv) for name, srv in SERVICES.items()}
         self.state: JointState | None = None  # the newest joint state not answered yet
-        self.latest: dict[str, object] = {}
-        self.signals: list[BinSignal] = []
         self.instance: ProblemInstanceJSON | None = None
         self.ended = False
         self.sent = 0
@@ -86,16 +87,13 @@ class CartController(Node):
         # state would keep every later command one state behind
         self.state = msg
 
-    def on_json(self, msg: String, kind: type, store: str) -> None:
+    def on_json(self, msg: String, kind: type, keep) -> None:
         try:
             value = msgspec.json.decode(msg.data, type=kind)
         except msgspec.DecodeError as exc:
-            self.get_logger().warning(f"{store}: not a {kind.__name__}: {exc}")
+            self.get_logger().warning(f"not a {kind.__name__}: {exc}")
             return
-        if store == "signal":
-            self.signals.append(value)
-        else:
-            self.latest[store] = value
+        keep(value)
 
     def spin_until(self, future, timeout: float = 5.0):
         self.spinner.spin_until_future_complete(future, timeout_sec=timeout)
@@ -112,26 +110,13 @@ class CartController(Node):
     def play_trial(self) -> None:
         """One trial with the reference's planner: a command for every joint state until the trial ends."""
         planner = Planner(ProblemInstance.from_json(json.loads(self.instance.problemjson)))
-        seen_objects = None
         try:
             while not self.ended and rclpy.ok():
                 if self.state is None:
                     self.spinner.spin_once(timeout_sec=0.5)
                     continue
                 q, self.state = np.array(self.state.position), None
-                planner.status = self.latest.get("status", planner.status)
-                planner.occupancy = self.latest.get("cells", planner.occupancy)
-                for s in self.signals:
-                    planner.signals[s.object] = s.bin
-                self.signals.clear()
-                objects = self.latest.get("objects")
-                if objects is not None and objects is not seen_objects:
-                    seen_objects = objects
-                    planner.perceive(objects)
-                target, service = planner.act(q)
-                if service is not None:
-                    planner.replied(service, self.trigger(service), q)
-                    target, _ = planner.act(q) if planner.plan else (target, None)
+                target = answer_state(planner, q, self.perception.take(), self.trigger)
                 self.commands.publish(Float64MultiArray(data=[float(v) for v in target]))
                 self.sent += 1
         finally:
@@ -150,8 +135,7 @@ class CartController(Node):
                 self.spinner.spin_once(timeout_sec=0.2)
             last = stamp(self.instance)
             self.state = None
-            self.latest.clear()
-            self.signals.clear()
+            self.perception.clear()
             self.ended = False
             if not self.request(DMMode.Request.START):
                 continue
