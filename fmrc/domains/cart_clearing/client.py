@@ -135,6 +135,7 @@ class CartClient:
         self.perception = Perception()
         self._inbox: queue.Queue[tuple[str, object]] = queue.Queue()
         self._commands = bus.publisher(P.COMMANDS)
+        self._latched_stamp: object = None
         p = self.perception
         bus.subscribe_in_order([
             (P.INSTANCE, ProblemInstanceJSON, self._on_instance),
@@ -145,7 +146,9 @@ class CartClient:
 
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         # on the in-order thread: what the runner sent before it belongs to the trial it ends
-        self.perception.clear()
+        # (but for the published copy of an instance already read latched)
+        if msg.stamp != self._latched_stamp:
+            self.perception.clear()
         self._inbox.put(("instance", msg))
 
     def call(self, service: str) -> TriggerReply:
@@ -175,6 +178,7 @@ class CartClient:
         number played to their end."""
         latched = self.bus.get_latched(P.INSTANCE, ProblemInstanceJSON, timeout=2.0)
         if latched is not None:
+            self._latched_stamp = latched.stamp
             self._inbox.put(("instance", latched))
         policy: CartPolicy | None = None
         stamp, began = None, False
