@@ -17,7 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .msgs import Mode
+from .msgs import Mode, ProblemInstanceJSON, Time
 
 # at most this many rejected inputs / violations are kept in full per trial; all are counted
 MAX_LOGGED = 1000
@@ -120,6 +120,94 @@ class OwedAnswers:
             return False
         self._left -= 1
         return True
+
+
+class SimulatedTrials:
+    """How a trial ends in the cores that simulate their world step by step (Dubins traffic, cart
+    clearing): the empty instance, stamped with the trial's last state so that a listener knows
+    which state closed it even when the two arrive out of order; the record; the owed answers
+    (lockstep); the next trial, or the end of the run.  ``controller_lost``, ``give_up`` and
+    ``stop`` (``RunnerCore``) are built on it.  A core sets the attributes below and provides
+    ``_record``, ``_new_trial``, ``_sim_now`` and ``_trial_period_ns``."""
+
+    INSTANCE_KEY: str  # the domain's instance key
+    phase: Phase
+    trial: Any  # with number, steps, start_ns, last_stamp_ns, controller
+    completed: int
+    number_trials: int | None
+    clock: str
+    _owed: OwedAnswers
+    _last_end_wall_ns: int | None
+    _sim_floor_ns: int
+
+    def _record(self, t: Any, reason: str) -> dict:
+        raise NotImplementedError  # the trial's record, as the results file holds it
+
+    def _new_trial(self, now_ns: int, same: Any = None) -> list[Event]:
+        raise NotImplementedError  # offer the next trial (``same``: the restarted one, offered again)
+
+    def _sim_now(self, wall_ns: int) -> int:
+        raise NotImplementedError  # the simulated time at wall time ``wall_ns``
+
+    def _trial_period_ns(self, t: Any) -> int:
+        raise NotImplementedError
+
+    def _controller_commands(self, t: Any) -> int:
+        """The trial's controller's commands in play (lockstep: one per state published)."""
+        return t.commands
+
+    def _closing(self, t: Any) -> None:
+        """Just before the trial's end is published (the record is made after it)."""
+
+    def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None,
+                   extra: dict | None = None) -> list[Event]:
+        """End the trial at (simulated) ``now_ns``; the next instance is stamped with wall time."""
+        t = self.trial
+        assert t is not None, "a trial ends only once it exists"
+        wall = now_ns if wall_ns is None else wall_ns
+        end_stamp = t.last_stamp_ns if t.last_stamp_ns is not None else now_ns
+        self._sim_floor_ns = max(self._sim_floor_ns, end_stamp + self._trial_period_ns(t))
+        self._closing(t)
+        events: list[Event] = [
+            Publish(self.INSTANCE_KEY, ProblemInstanceJSON(Time.from_ns(end_stamp), "")),
+            TrialDone({**self._record(t, reason), **(extra or {})}),
+            Log("info", f"trial {t.number} ended: {reason} after {t.steps} steps"),
+        ]
+        if reason != "restart":
+            self.completed += 1
+        self._last_end_wall_ns = wall
+        self._owed.owe(t.controller if self.clock == "lockstep" and t.start_ns is not None else None,
+                       t.steps + 1 - self._controller_commands(t))
+        if self.number_trials is not None and self.completed >= self.number_trials:
+            self.phase, self.trial = Phase.FINISHED, None
+            return events
+        return events + self._new_trial(wall, same=t if reason == "restart" else None)
+
+    def controller_lost(self, wall_ns: int, detail: str) -> list[Event]:
+        """The trial's controller is gone (its liveliness token left, or it let the step budget
+        expire for too long): end the trial in progress as ``controller_lost`` and go on."""
+        if self.phase is not Phase.RUNNING:
+            return []
+        t = self.trial
+        return [Log("warning", f"trial {t.number}: controller lost ({detail})")] + self._end_trial(
+            self._sim_now(wall_ns), "controller_lost", wall_ns=wall_ns, extra={"controller_lost": detail})
+
+    def give_up(self, wall_ns: int, detail: str) -> list[Event]:
+        """Nobody started the trial on offer in time: record it (never started, ``no_start``) and
+        finish the run."""
+        events: list[Event] = []
+        if self.phase is Phase.READY and self.trial is not None:
+            t = self.trial
+            events = [Log("error", f"trial {t.number}: {detail}; ending the session"),
+                      TrialDone({**self._record(t, "no_start"), "detail": detail})]
+        self.phase, self.trial = Phase.FINISHED, None
+        return events
+
+    def stop(self, now_ns: int) -> list[Event]:
+        """The run is being stopped: record the trial in progress, if it was started."""
+        events = self._end_trial(now_ns, "stopped") if self.phase is Phase.RUNNING else []
+        self.phase, self.trial = Phase.FINISHED, None
+        return events
 
 
 def restart_or_reset(core: TrialEnding, asked: Mode, now_ns: int) -> tuple[bool, list[Event]]:

@@ -13,7 +13,8 @@ from fmrc.domains.dubins_traffic.instance import TrialsConfig
 from fmrc.domains.dubins_traffic.messages import Twist, Vector3, twist
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODEL_STATES
 from fmrc.domains.dubins_traffic.record import trajectory_poses
-from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, Phase, Publish, TrialDone
+from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, Phase, Publish
+from fmrc.events import TrialDone
 from fmrc.msgs import CONTROLLER_MODES
 
 S = 1_000_000_000

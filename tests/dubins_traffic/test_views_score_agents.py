@@ -12,9 +12,10 @@ from fmrc.domains.dubins_traffic.eagents import EAgent
 from fmrc.domains.dubins_traffic.instance import EAgentSpec, ProblemInstance, TrialsConfig
 from fmrc.domains.dubins_traffic.monitor import monitor_record
 from fmrc.domains.dubins_traffic.roads import RoadNetwork
-from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, TrialDone
+from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode
 from fmrc.domains.dubins_traffic.score import rule_2016, score_results, weighted_score
 from fmrc.domains.dubins_traffic.tracker import TrackerConfig, TrackerCore
+from fmrc.events import TrialDone
 
 from ..conftest import fixture_path
 

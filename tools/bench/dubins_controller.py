@@ -29,8 +29,9 @@ from fmrc.controllers.dubins_traffic.driving import DrivingPolicy  # noqa: E402
 from fmrc.domains.dubins_traffic.eagents import EAgent  # noqa: E402
 from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
-from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode, TrialDone  # noqa: E402
+from fmrc.domains.dubins_traffic.runner import MaestroCore, Mode  # noqa: E402
 from fmrc.domains.dubins_traffic.score import score_trial  # noqa: E402
+from fmrc.events import TrialDone  # noqa: E402
 
 
 def trialconf(seconds: int) -> TrialsConfig:

@@ -48,7 +48,18 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from ...events import Event, Log, OwedAnswers, Phase, Publish, TrialDone, record_rejection, restart_or_reset, tally, timing_stats
+from ...events import (
+    Event,
+    Log,
+    OwedAnswers,
+    Phase,
+    Publish,
+    SimulatedTrials,
+    record_rejection,
+    restart_or_reset,
+    tally,
+    timing_stats,
+)
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .generator import draw_instance, trial_seed
@@ -138,8 +149,10 @@ class _Trial:
         return self.steps * self.instance.period
 
 
-class CartCore:
+class CartCore(SimulatedTrials):
     """The runner core (``fmrc.events.RunnerCore``) of cart clearing."""
+
+    INSTANCE_KEY = INSTANCE
 
     def __init__(self, conf: TrialsConfig, seed: int, number_trials: int | None = None, clock: str = "realtime",
                  instances: list[ProblemInstance] | None = None, world: World | None = None,
@@ -201,49 +214,6 @@ class CartCore:
             Log("info", f"trial {number} ready: {len(inst.carts)} carts on a {inst.cart.rows}x{inst.cart.cols} grid, "
                         f"arrival {inst.arrival.variant}, partner {inst.partner.strategy}, arm {inst.arm.model}"),
         ]
-
-    def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None, extra: dict | None = None) -> list[Event]:
-        t = self.trial
-        wall = now_ns if wall_ns is None else wall_ns
-        end_stamp = t.last_stamp_ns if t.last_stamp_ns is not None else now_ns
-        self._sim_floor_ns = max(self._sim_floor_ns, end_stamp + t.period_ns)
-        if t.start_ns is not None:
-            self._close_carts(t, "trial_end")
-        events: list[Event] = [
-            Publish(INSTANCE, ProblemInstanceJSON(Time.from_ns(end_stamp), "")),
-            TrialDone({**self._record(t, reason), **(extra or {})}),
-            Log("info", f"trial {t.number} ended: {reason} after {t.steps} steps"),
-        ]
-        if reason != "restart":
-            self.completed += 1
-        self._last_end_wall_ns = wall
-        self._owed.owe(t.controller if self.clock == "lockstep" and t.start_ns is not None else None,
-                       t.steps + 1 - t.commands)
-        if self.number_trials is not None and self.completed >= self.number_trials:
-            self.phase, self.trial = Phase.FINISHED, None
-            return events
-        return events + self._new_trial(wall, same=t if reason == "restart" else None)
-
-    def controller_lost(self, wall_ns: int, detail: str) -> list[Event]:
-        if self.phase is not Phase.RUNNING:
-            return []
-        t = self.trial
-        return [Log("warning", f"trial {t.number}: controller lost ({detail})")] + self._end_trial(
-            self._sim_now(wall_ns), "controller_lost", wall_ns=wall_ns, extra={"controller_lost": detail})
-
-    def give_up(self, wall_ns: int, detail: str) -> list[Event]:
-        events: list[Event] = []
-        if self.phase is Phase.READY and self.trial is not None:
-            t = self.trial
-            events = [Log("error", f"trial {t.number}: {detail}; ending the session"),
-                      TrialDone({**self._record(t, "no_start"), "detail": detail})]
-        self.phase, self.trial = Phase.FINISHED, None
-        return events
-
-    def stop(self, now_ns: int) -> list[Event]:
-        events = self._end_trial(now_ns, "stopped") if self.phase is Phase.RUNNING else []
-        self.phase, self.trial = Phase.FINISHED, None
-        return events
 
     # -- mode service -------------------------------------------------------------
     def handle_mode(self, mode: int, now_ns: int, sender: str | None = None,
@@ -566,6 +536,13 @@ class CartCore:
         t.events.append({"time": Time.from_ns(stamp).as_pair(), "t": round(t.tau(), 6), "kind": kind, **data})
 
     # -- time --------------------------------------------------------------------
+    def _trial_period_ns(self, t: _Trial) -> int:
+        return t.period_ns
+
+    def _closing(self, t: _Trial) -> None:
+        if t.start_ns is not None:
+            self._close_carts(t, "trial_end")
+
     def _sim_now(self, now_ns: int) -> int:
         t = self.trial
         if self.clock == "realtime":

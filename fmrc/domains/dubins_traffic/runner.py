@@ -46,7 +46,18 @@ from typing import Any
 
 import numpy as np
 
-from ...events import Event, Log, OwedAnswers, Phase, Publish, TrialDone, record_rejection, restart_or_reset, tally, timing_stats
+from ...events import (
+    Event,
+    Log,
+    OwedAnswers,
+    Phase,
+    Publish,
+    SimulatedTrials,
+    record_rejection,
+    restart_or_reset,
+    tally,
+    timing_stats,
+)
 from ...msgs import ORGANISER_MODES, Header, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import step
@@ -117,7 +128,9 @@ class _Trial:
         return self.start_ns
 
 
-class MaestroCore:
+class MaestroCore(SimulatedTrials):
+    INSTANCE_KEY = INSTANCE
+
     def __init__(
         self,
         conf: TrialsConfig,
@@ -209,60 +222,16 @@ class MaestroCore:
                         f"{len(inst.goals)} goals, {n - 1} e-agents"),
         ]
 
+    def _trial_period_ns(self, t: _Trial) -> int:
+        return self.period_ns
+
+    def _controller_commands(self, t: _Trial) -> int:
+        return t.ego_commands
+
     def instance_json(self) -> str:
         import json
 
         return json.dumps(self._current().instance.to_dict())
-
-    def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None,
-                   extra: dict | None = None) -> list[Event]:
-        """End the trial at (simulated) `now_ns`; the next instance is stamped with wall time."""
-        t = self._current()
-        wall = now_ns if wall_ns is None else wall_ns
-        # the empty instance carries the stamp of the trial's last state, so that a listener
-        # knows which state closes the trial even when the two arrive out of order
-        end_stamp = t.last_stamp_ns if t.last_stamp_ns is not None else now_ns
-        self._sim_floor_ns = max(self._sim_floor_ns, end_stamp + self.period_ns)
-        events: list[Event] = [
-            Publish(INSTANCE, ProblemInstanceJSON(Time.from_ns(end_stamp), "")),
-            TrialDone({**self._record(t, reason), **(extra or {})}),
-            Log("info", f"trial {t.number} ended: {reason} after {t.steps} steps"),
-        ]
-        if reason != "restart":
-            self.completed += 1
-        self._last_end_wall_ns = wall
-        self._owed.owe(t.controller if self.clock == "lockstep" and t.start_ns is not None else None,
-                       t.steps + 1 - t.ego_commands)
-        if self.number_trials is not None and self.completed >= self.number_trials:
-            self.phase, self.trial = Phase.FINISHED, None
-            return events
-        return events + self._new_trial(wall, same=t if reason == "restart" else None)
-
-    def controller_lost(self, wall_ns: int, detail: str) -> list[Event]:
-        """The trial's controller is gone (its liveliness token left, or it let the step budget
-        expire for too long): end the trial in progress as ``controller_lost`` and go on."""
-        if self.phase is not Phase.RUNNING:
-            return []
-        t = self._current()
-        return [Log("warning", f"trial {t.number}: controller lost ({detail})")] + self._end_trial(
-            self._sim_now(wall_ns), "controller_lost", wall_ns=wall_ns, extra={"controller_lost": detail})
-
-    def give_up(self, wall_ns: int, detail: str) -> list[Event]:
-        """Nobody started the trial on offer in time: record it (never started, ``no_start``) and
-        finish the run."""
-        events: list[Event] = []
-        if self.phase is Phase.READY:
-            t = self._current()
-            events = [Log("error", f"trial {t.number}: {detail}; ending the session"),
-                      TrialDone({**self._record(t, "no_start"), "detail": detail})]
-        self.phase, self.trial = Phase.FINISHED, None
-        return events
-
-    def stop(self, now_ns: int) -> list[Event]:
-        """The run is being stopped: record the trial in progress, if it was started."""
-        events = self._end_trial(now_ns, "stopped") if self.phase is Phase.RUNNING else []
-        self.phase, self.trial = Phase.FINISHED, None
-        return events
 
     # -- mode service -------------------------------------------------------------
     def handle_mode(self, mode: int, now_ns: int, sender: str | None = None,
