@@ -10,7 +10,8 @@ import time
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
-from .bus import BusError
+from .bus import Bus, BusError
+from .msgs import Mode, ModeReply, ModeRequest
 
 log = logging.getLogger("fmrc.controller")
 
@@ -132,3 +133,23 @@ def wait_trial_over(over: threading.Event, ping: Callable[[], object], give_up_a
             log.warning("the trial's end never arrived, but the runner offers the next trial: going on")
             return True
     return True
+
+
+class RunnerClient:
+    """What every SDK client holds of its runner: the mode service (``mode_key``), the count of
+    trials played, the event of a trial's end and the bounded waits on the runner."""
+
+    def __init__(self, bus: Bus, mode_key: str, give_up_after: float = 5.0) -> None:
+        self.bus, self.mode_key, self.give_up_after = bus, mode_key, give_up_after
+        self.trials_done = 0
+        self._trial_over = threading.Event()  # set by the subclass when the trial's end arrives
+
+    def _mode(self, mode: Mode) -> bool:
+        """The runner's answer to ``mode``; BusError when it does not answer."""
+        return self.bus.call(self.mode_key, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
+
+    def _wait_ready(self) -> bool:
+        return wait_ready(lambda: self._mode(Mode.READY), self.give_up_after)
+
+    def _wait_trial_over(self) -> bool:
+        return wait_trial_over(self._trial_over, lambda: self._mode(Mode.READY), self.give_up_after)

@@ -26,8 +26,8 @@ from typing import Protocol
 import numpy as np
 
 from ...bus import Bus
-from ...client import Newest, act_on_newest, ask_start, wait_ready, wait_trial_over
-from ...msgs import ModeReply, ModeRequest, ProblemInstanceJSON
+from ...client import Newest, RunnerClient, act_on_newest, ask_start
+from ...msgs import ProblemInstanceJSON
 from .instance import EGO, ProblemInstance
 from .messages import Odometry, TrackedPoses, twist
 from .protocol import EGO_ODOM, INSTANCE, MODE, TRACKED, velocity_key
@@ -42,11 +42,10 @@ class Driver(Protocol):
         `others` the tracker's latest [x, y, theta] of every other car it senses."""
 
 
-class DubinsClient:
+class DubinsClient(RunnerClient):
     def __init__(self, bus: Bus, make_driver: Callable[[ProblemInstance], Driver], give_up_after: float = 5.0):
-        self.bus, self.make_driver = bus, make_driver
-        self.give_up_after = give_up_after
-        self.trials_done = 0
+        super().__init__(bus, MODE, give_up_after)
+        self.make_driver = make_driver
         self.commands_sent = 0
         self._lock = threading.Lock()  # the driver, the sensed cars, the trial's bounds
         self._driver: Driver | None = None
@@ -54,7 +53,6 @@ class DubinsClient:
         self._ended_ns = -1  # stamp of the last ended trial's last state: older odometry is stale
         self._instance: ProblemInstanceJSON | None = None
         self._got_instance = threading.Event()
-        self._trial_over = threading.Event()
         self._fresh_pose = threading.Event()  # an odometry message newer than the last ended trial
         self._pub = bus.publisher(velocity_key(EGO))
         self._poses: Newest[Odometry] = Newest()  # the newest pose not yet acted on
@@ -95,9 +93,6 @@ class DubinsClient:
             self.commands_sent += 1
 
     # -- trials ---------------------------------------------------------------------
-    def _mode(self, mode: Mode) -> bool:
-        return self.bus.call(MODE, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
-
     def run(self, max_trials: int | None = None) -> int:
         """Play trials until `max_trials` have ended or the maestro stops answering; returns the
         number played to their end."""
@@ -127,9 +122,3 @@ class DubinsClient:
                 break
             self.trials_done += 1
         return self.trials_done
-
-    def _wait_trial_over(self) -> bool:
-        return wait_trial_over(self._trial_over, lambda: self._mode(Mode.READY), self.give_up_after)
-
-    def _wait_ready(self) -> bool:
-        return wait_ready(lambda: self._mode(Mode.READY), self.give_up_after)

@@ -20,8 +20,8 @@ from typing import Protocol
 import numpy as np
 
 from ...bus import Bus
-from ...client import Newest, act_on_newest, ask_start, wait_ready, wait_trial_over
-from ...msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON
+from ...client import Newest, RunnerClient, act_on_newest, ask_start
+from ...msgs import Header, ProblemInstanceJSON
 from .instance import ProblemInstance
 from .messages import Vector, VectorStamped
 from .protocol import INPUT, INSTANCE, MODE, STATE
@@ -39,14 +39,12 @@ class Policy(Protocol):
         """The input to hold over the next period, given the state just published."""
 
 
-class ChainsClient:
+class ChainsClient(RunnerClient):
     def __init__(self, bus: Bus, policy: Policy, give_up_after: float = 5.0):
-        self.bus, self.policy = bus, policy
-        self.give_up_after = give_up_after
-        self.trials_done = 0
+        super().__init__(bus, MODE, give_up_after)
+        self.policy = policy
         self._instance: ProblemInstanceJSON | None = None
         self._got_instance = threading.Event()
-        self._trial_over = threading.Event()
         self._lock = threading.Lock()
         self._deciding = True
         self._input = bus.publisher(INPUT)
@@ -77,9 +75,6 @@ class ChainsClient:
             u = self.policy.act(np.asarray(msg.v.point))
             self._input.put(VectorStamped(Header(msg.header.stamp), Vector(np.asarray(u, dtype=float).tolist())))
 
-    def _mode(self, mode: Mode) -> bool:
-        return self.bus.call(MODE, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
-
     def run(self, max_trials: int | None = None) -> int:
         """Play trials until the runner stops answering; returns the number played."""
         while max_trials is None or self.trials_done < max_trials:
@@ -109,9 +104,3 @@ class ChainsClient:
                 break
             self.trials_done += 1
         return self.trials_done
-
-    def _wait_trial_over(self) -> bool:
-        return wait_trial_over(self._trial_over, lambda: self._mode(Mode.READY), self.give_up_after)
-
-    def _wait_ready(self) -> bool:
-        return wait_ready(lambda: self._mode(Mode.READY), self.give_up_after)
