@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+_EPS = float(np.finfo(float).eps)  # np.sinc's stand-in for 0
 
 def wrap_angle(theta: Any) -> Any:
     """Angle(s) wrapped to [-pi, pi)."""
@@ -37,11 +38,15 @@ def step(poses: Any, u: Any, omega: Any, dt: float) -> np.ndarray:
     x, y, theta = p[..., 0], p[..., 1], p[..., 2]
     half = omega * dt / 2
     mid = theta + half
-    travel = u * dt * np.sinc(half / math.pi)
-    x1, y1, theta1 = np.broadcast_arrays(
-        x + travel * np.cos(mid), y + travel * np.sin(mid), wrap_angle(theta + 2 * half)
-    )
-    return np.stack([x1, y1, theta1], axis=-1)
+    # np.sinc(half / pi), written out as numpy does it (the same operations, the same bits,
+    # without its wrapper: it cost as much as the rest of the step)
+    arg = math.pi * (half / math.pi)
+    arg = np.where(arg, arg, _EPS)
+    travel = u * dt * (np.sin(arg) / arg)
+    x1, y1, theta1 = x + travel * np.cos(mid), y + travel * np.sin(mid), wrap_angle(theta + 2 * half)
+    out = np.empty(np.broadcast_shapes(x1.shape, y1.shape, theta1.shape) + (3,))
+    out[..., 0], out[..., 1], out[..., 2] = x1, y1, theta1
+    return out
 
 
 def clamp_inputs(

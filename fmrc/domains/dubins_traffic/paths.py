@@ -335,15 +335,23 @@ class BoxRule:
         self._still = StandingTracker()
         rotation = geometry.network.rotation
         self._cos_sin = (float(rotation[0, 0]), float(rotation[1, 0]))
+        # the network's frame, built once per rule (to_grid/to_world rebuilt it at every call, for
+        # every car about to enter a square, every state): the same operations, the same bits
+        self._origin, self._rotation = np.array(geometry.network.transform[:2]), rotation
+        self._vertex_world: dict[Vertex, np.ndarray] = {}
 
     def front_distances(self, vertex: Vertex, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per pose (N, 3): the front's distance to the square of `vertex`, whether the centre is in
         the square, whether the car heads toward the vertex."""
         net = self.geometry.network
-        local = (net.to_grid(poses[:, :2]) - np.asarray(vertex, dtype=float)) * net.length
-        cheb = np.max(np.abs(local), axis=1)
+        xy = poses[:, :2]
+        local = (((xy - self._origin) @ self._rotation) / net.length - np.asarray(vertex, dtype=float)) * net.length
+        cheb = np.abs(local).max(axis=1)
         half = self.geometry.half_width
-        to_vertex = net.to_world(np.asarray(vertex, dtype=float)) - poses[:, :2]
+        world = self._vertex_world.get(vertex)
+        if world is None:
+            world = self._vertex_world[vertex] = net.to_world(np.asarray(vertex, dtype=float))
+        to_vertex = world - xy
         heading_toward = np.cos(np.arctan2(to_vertex[:, 1], to_vertex[:, 0]) - poses[:, 2]) > 0.5
         return cheb - half - self.half_length, cheb <= half, heading_toward
 

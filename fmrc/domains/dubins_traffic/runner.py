@@ -332,8 +332,11 @@ class MaestroCore:
             return self.reject(car, now_ns, "foreign", foreign, sender=sender)
         if car == EGO:
             t.ego_commands += 1
-        values = [cmd.linear.x, cmd.linear.y, cmd.linear.z, cmd.angular.x, cmd.angular.y, cmd.angular.z]
-        if not all(map(math.isfinite, values)):
+        lin, ang = cmd.linear, cmd.angular
+        isfinite = math.isfinite  # component by component: a list and map per command cost more (every car, every step)
+        if not (isfinite(lin.x) and isfinite(lin.y) and isfinite(lin.z) and isfinite(ang.x) and isfinite(ang.y)
+                and isfinite(ang.z)):
+            values = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
             return self.reject(car, now_ns, "not_finite", f"command {values} holds NaN or infinity", sender=sender)
         inst = t.instance
         sim_ns = self._sim_now(now_ns)
@@ -343,7 +346,8 @@ class MaestroCore:
         if u != cmd.linear.x or omega != cmd.angular.z:
             self._violation(t, car, sim_ns, "input_bounds", [cmd.linear.x, cmd.angular.z],
                             [float(u), float(omega)], f"|u| <= {inst.umax}, |omega| <= {inst.omega_max}")
-        if any(values[i] != 0 for i in (1, 2, 3, 4)):
+        if lin.y != 0 or lin.z != 0 or ang.x != 0 or ang.y != 0:
+            values = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
             self._violation(t, car, sim_ns, "ignored_components", values, [float(u), float(omega)],
                             "a unicycle has only linear.x and angular.z")
         t.u[k], t.omega[k], t.last_cmd_ns[k] = float(u), float(omega), sim_ns
