@@ -364,6 +364,9 @@ STATE = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "map"}, "v"
      "same key twice"),
     (b'{"header": {"stamp": {"sec": 0, "nanosec": 0, "sec": 5}}, "v": {"point": [1.0]}}', "same key twice"),
     (b'{"header": {"stamp": {"sec": 0, "nanosec": 0, "s\\u0065c": 5}}, "v": {"point": [1.0]}}', "same key twice"),
+    # a string with an escaped quote before a colon: the count without strings, not of '":'
+    (b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "c", "frame_id": "a\\":b"}, "v": {"point": [1.0]}}',
+     "same key twice"),
     (b'{"header": ' + b"[" * 1000 + b"]" * 1000 + b', "v": {"point": [1.0]}}', "nested deeper than 32"),
     (b'{"header": ' + b"[" * 100_000 + b"]" * 100_000 + b', "v": {"point": [1.0]}}', "nested deeper than 32"),
     (b'{"v": {"point": [' + b"1.0," * 3_000_000 + b'1.0]}}', "over the limit of 8388608 bytes"),
@@ -377,6 +380,8 @@ def test_codec_limits_do_not_refuse_what_is_inside_strings():
     # brackets, colons and quotes inside strings are neither nesting nor keys
     tricky = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "{[[:\\"{:}\\"]]"}, "v": {"point": [1.0]}}'
     assert decode(tricky, VectorStamped).header.frame_id == '{[[:"{:}"]]'
+    plain = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "a:b:{}:"}, "v": {"point": [1.0]}}'
+    assert decode(plain, VectorStamped).header.frame_id == "a:b:{}:"  # colons in a string without escapes
     deep_but_allowed = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}}, "v": {"point": [1.0]}, "x": ' + \
         b"[" * 29 + b"]" * 29 + b"}"
     assert decode(deep_but_allowed, VectorStamped).v.point == [1.0]

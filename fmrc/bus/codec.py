@@ -71,9 +71,13 @@ def check_structure(data: bytes, max_depth: int = MAX_DEPTH) -> None:
     keys = outside.count(b":")
     if keys:
         try:
-            distinct = _outside_strings(_plain_encoder.encode(msgspec.json.decode(data))).count(b":")
+            canonical = _plain_encoder.encode(msgspec.json.decode(data))
         except (msgspec.DecodeError, msgspec.EncodeError, RecursionError, OverflowError):
             return  # the typed decode says what is wrong with it
+        # msgspec's own text without a backslash has no quote inside a string, and only a key's
+        # closing quote is followed by a colon: one count, no copy of the text without its strings
+        distinct = (canonical.count(b'":') if b"\\" not in canonical
+                    else _outside_strings(canonical).count(b":"))
         if distinct != keys:
             raise DecodeError("a JSON object has the same key twice")
 
