@@ -135,6 +135,9 @@ class LaneGeometry:
         self._vertex_local = network.length * np.array(self._vertices, dtype=float)
         self._segment_index = {s: k for k, s in enumerate(network.segments)}
         self._origin, self._rotation = np.array(network.transform[:2]), network.rotation  # of every state's queries
+        # every state's locations and labels come from a few (car, segment, square) cases: built once each
+        self._locations: dict[tuple[int, int, bool, bool], Location] = {}
+        self._label_names: dict[tuple[str, int, bool], str] = {}  # (car, index, is a segment) -> label
 
     # -- elementary queries ----------------------------------------------------
 
@@ -237,20 +240,20 @@ class LaneGeometry:
         segments, vertices = self.network.segments, self._vertices
         out = []
         # plain lists in the loop: indexing numpy arrays element by element cost more than the rest
+        known = self._locations
         for i, (road, k, sq) in enumerate(zip(on_road.tolist(), nearest.tolist(), square.tolist(), strict=True)):
-            if not road:
-                out.append(Location(False, None, None, None, False))
-                continue
-            in_body = sq < 0
-            out.append(
-                Location(
+            key = (k, sq, right[i], forward[i]) if road else (-1, -1, False, False)
+            loc = known.get(key)
+            if loc is None:
+                in_body = sq < 0
+                loc = known[key] = Location(
                     on_road=True,
                     segment=segments[k],
                     intersection=None if in_body else vertices[sq],
                     side=("right" if right[i] else "left") if in_body else None,
                     wrong_lane=in_body and right[i] != forward[i],
-                )
-            )
+                ) if road else Location(False, None, None, None, False)
+            out.append(loc)
         return out, s, lat
 
     def locate(self, pose: Any) -> Location:
@@ -264,17 +267,27 @@ class LaneGeometry:
         p = np.asarray(poses, dtype=float).reshape(-1, 3)
         if len(cars) != len(p):
             raise ValueError(f"{len(cars)} car names for {len(p)} poses")
-        near = np.linalg.norm(p[:, None, :2] - self._vertex_world[None, :, :], axis=2) <= intersection_radius
+        d = p[:, None, :2] - self._vertex_world[None, :, :]
+        near = np.sqrt(np.add.reduce(d * d, axis=2)) <= intersection_radius  # np.linalg.norm(d, axis=2), unwrapped
         cars_near, vertices_near = np.nonzero(near)  # row-major: each car's intersections in order
         close: list[list[int]] = [[] for _ in cars]
         for i, k in zip(cars_near.tolist(), vertices_near.tolist(), strict=True):
             close[i].append(k)
         labels: list[str] = []
         locations = self.locate_many(p) if locations is None else locations
+        names = self._label_names
         for car, loc, ks in zip(cars, locations, close, strict=True):
             if loc.segment is not None:
-                labels.append(f"{car}_{segment_name(loc.segment)}")
-            labels.extend(f"{car}_{intersection_name(self._vertices[k])}" for k in ks)
+                key = (car, self._index(loc.segment), True)
+                label = names.get(key)
+                if label is None:
+                    label = names[key] = f"{car}_{segment_name(loc.segment)}"
+                labels.append(label)
+            for k in ks:
+                label = names.get((car, k, False))
+                if label is None:
+                    label = names[car, k, False] = f"{car}_{intersection_name(self._vertices[k])}"
+                labels.append(label)
         return labels
 
     def labels(self, car: str, pose: Any, intersection_radius: float) -> list[str]:
