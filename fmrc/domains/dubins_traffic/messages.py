@@ -13,6 +13,7 @@ import math
 from typing import Annotated, Any
 
 import msgspec
+import numpy as np
 
 from ...msgs import Header, Time
 
@@ -136,4 +137,6 @@ def twist(u: float, omega: float) -> Twist:
 
 
 def pose_msgs(poses: Any) -> list[Pose]:
-    return [Pose.planar(x, y, t) for x, y, t in poses]
+    # rows as plain floats: the same values as numpy's scalars (the same IEEE operations), at a
+    # fraction of the cost (every car, every state)
+    return [Pose.planar(x, y, t) for x, y, t in np.asarray(poses, dtype=float).reshape(-1, 3).tolist()]

@@ -463,8 +463,9 @@ class MaestroCore:
         poses = pose_msgs(t.poses)
         twists = [twist(a, b) for a, b in zip(u.tolist(), omega.tolist(), strict=True)]
         events: list[Event] = [Publish(MODEL_STATES, ModelStates(header, list(t.cars), poses, twists, last))]
+        odom_header = Header(header.stamp, "odom")  # one for every car's odometry (messages are immutable)
         for car, pose, tw in zip(t.cars, poses, twists, strict=True):
-            events.append(Publish(odom_key(car), Odometry(Header(header.stamp, "odom"), f"{car}/base_footprint",
+            events.append(Publish(odom_key(car), Odometry(odom_header, f"{car}/base_footprint",
                                                           PoseWithCovariance(pose), TwistWithCovariance(tw))))
         return events
 
