@@ -20,6 +20,7 @@ import numpy as np
 
 _EPS = float(np.finfo(float).eps)  # np.sinc's stand-in for 0
 
+
 def wrap_angle(theta: Any) -> Any:
     """Angle(s) wrapped to [-pi, pi)."""
     return (np.asarray(theta, dtype=float) + math.pi) % (2 * math.pi) - math.pi
