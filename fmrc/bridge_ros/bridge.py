@@ -121,9 +121,10 @@ class Bridge:
         self._controller_pubs: dict[str, Publisher] = {}
         self._generation = 0
         self._publishers: dict[str, Any] = {}
-        self._latched_lock = threading.Lock()
+        self._latched_lock = threading.RLock()  # _listen hands a latched message on under it, via _to_ros
         self._unheard: dict[str, tuple[Link, bytes]] = {}  # latched messages no ROS node subscribed to yet
         self._heard: dict[str, int] = {}  # the ROS subscribers of each topic the bridge publishes
+        self._listening: dict[str, int] = {}  # the keys subscribed on Zenoh: messages received on each
         self._absent_since: float | None = None
         self._limiter = LogLimiter()
         ns = bus_config.namespace.strip("/")
@@ -150,14 +151,38 @@ class Bridge:
                     event_callbacks=PublisherEventCallbacks(
                         matched=lambda info, key=link.key: self._matched(key, info.current_count)))
                 self._heard[link.key] = self._publishers[link.key].get_subscription_count()
-                self.bus.subscribe_raw(link.key, lambda data, lk=link: self._to_ros(lk, data), direct=True)
-        self._replay_latched()
+        for link in self.links:
+            # a bridge process listens to every key from the start: it keeps the latched messages for a
+            # late ROS node even after the runner is gone; hosted, a key once a ROS node takes its topic
+            if link.key in self._publishers and (not self.hosted or self._heard[link.key]):
+                self._listen(link)
         self.node.create_timer(GRAPH_POLL_S, self._watch_graph)
         log.info("%s: %d keys of %s bridged (Zenoh namespace '%s'%s); identity %s", node_name, len(self.links),
                  domain.name, bus_config.namespace, ", hosted on the runner's session" if self.hosted else "",
                  self.sender_id)
 
     # -- Zenoh -> ROS ----------------------------------------------------------------
+    def _listen(self, link: Link) -> None:
+        """Subscribe ``link``'s key on Zenoh, for good.  Hosted, only once a ROS node subscribes its
+        topic: until then the bridge is no subscriber, so the runner, which publishes /clock and the
+        labels only while they are heard (``Publisher.put_if_heard``), encodes and puts neither per
+        step for a ROS node that takes neither.  A latched key's current message is asked of its
+        publisher once subscribed (the runner's queryable), and handed on unless a newer one came first."""
+        if link.key in self._listening:
+            return
+        self._listening[link.key] = 0
+
+        def arrived(data: bytes) -> None:
+            self._listening[link.key] += 1
+            self._to_ros(link, data)
+
+        self.bus.subscribe_raw(link.key, arrived, direct=True)
+        if link.entry.latched:
+            last = self.bus.get_latched(link.key, link.entry.message, timeout=0.5)
+            with self._latched_lock:
+                if last is not None and not self._listening[link.key]:
+                    self._to_ros(link, encode(last))
+
     def _to_ros(self, link: Link, data: bytes) -> None:
         """Nothing is converted for a topic nobody subscribes in ROS (per step, /clock and the labels
         are the common case): a volatile message would reach nobody; a latched one is kept, and handed
@@ -186,6 +211,10 @@ class Bridge:
         with self._latched_lock:
             for key, publisher in self._publishers.items():
                 self._heard[key] = publisher.get_subscription_count()
+        for link in self.links:
+            if link.key in self._publishers and self._heard[link.key] and link.key not in self._listening:
+                self._listen(link)
+        with self._latched_lock:
             for key, (link, data) in list(self._unheard.items()):
                 if self._heard[key]:
                     del self._unheard[key]
@@ -202,14 +231,6 @@ class Bridge:
             return
         self._publishers[link.key].publish(msg)
         self.counts["to_ros"] += 1
-
-    def _replay_latched(self) -> None:
-        """A bridge started mid-trial hands the runner's latched messages on to ROS at once."""
-        for link in self.links:
-            if link.key in self._publishers and link.entry.latched:
-                last = self.bus.get_latched(link.key, link.entry.message, timeout=0.5)
-                if last is not None:
-                    self._to_ros(link, encode(last))
 
     def _serve_for_ros(self, link: Link) -> None:
         """A service the controller serves: Zenoh requests become ROS calls."""

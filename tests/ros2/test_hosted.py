@@ -25,9 +25,33 @@ def hosted_runner_argv(endpoint: str, conf, results, trials: int, *extra: str) -
             "--trialconf", str(conf), "--results", str(results), "--clock", "lockstep", *extra]
 
 
+# a ROS node that takes /clock and the labels (the example controller takes neither): the hosted runner
+# publishes both only while heard, and the bridge listens to them only once a ROS node subscribes
+CLOCK_LISTENER = """
+import json, time
+import rclpy
+from dynamaestro.msg import LabelStamped
+from rosgraph_msgs.msg import Clock
+rclpy.init()
+node = rclpy.create_node("clock_listener")
+clocks, labels = [], []
+node.create_subscription(Clock, "/clock", lambda m: clocks.append((m.clock.sec, m.clock.nanosec)), 1000)
+node.create_subscription(LabelStamped, "/dynamaestro/loutput",
+                         lambda m: labels.append((m.header.stamp.sec, m.header.stamp.nanosec)), 1000)
+began = last = time.monotonic()
+while time.monotonic() - (last if clocks else began) < (3 if clocks else 60):
+    before = len(clocks)
+    rclpy.spin_once(node, timeout_sec=0.2)
+    if len(clocks) > before:
+        last = time.monotonic()
+print(json.dumps({"clocks": clocks, "labels": labels}), flush=True)
+"""
+
+
 def test_lockstep_trials_through_the_hosted_bridge_are_exact_and_name_the_ros_controller(ros_env, procs, tmp_path,
                                                                                          endpoint):
     sent = tmp_path / "sent.jsonl"
+    listener = procs.ros("listener", ["-c", CLOCK_LISTENER])
     # the ROS node first: it waits for the mode service, which comes up with the runner
     ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--trials", "2",
                                    "--sent-log", str(sent)])
@@ -47,6 +71,14 @@ def test_lockstep_trials_through_the_hosted_bridge_are_exact_and_name_the_ros_co
     assert_exact_lockstep(trials, sent, "ros2_bridge/ic_controller/")
     assert all(t["controller"].endswith(f"/{runner.pid}@" + t["controller"].rsplit("@", 1)[1]) for t in trials)
     assert "hosted on the runner's session" in procs.log("runner")
+    # /clock and the labels reached the ROS node that takes them, up to the last state of the last trial
+    assert listener.wait(timeout=30) == 0, procs.log("listener")
+    heard = json.loads(procs.log("listener").strip().splitlines()[-1])
+    last_state = trials[-1]["trajectory"][-1][:2]
+    assert heard["clocks"][-1] == last_state and heard["labels"][-1] == last_state, (heard, last_state)
+    # each the stamp of a state: a trial's first (its start time, the instance's stamp) or a stepped one
+    states = {tuple(t["start_time"]) for t in trials} | {tuple(row[:2]) for t in trials for row in t["trajectory"]}
+    assert all(tuple(c) in states for c in heard["clocks"] + heard["labels"])
 
 
 # the runner of `fmrc node dynamaestro --ros2`, in this process; once the ROS node of the second trial has

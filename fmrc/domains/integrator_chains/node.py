@@ -27,6 +27,9 @@ class DynamaestroNode(RunnerShell):
         super().__init__(bus, core, writer, log, latched=[STATE, INSTANCE, LABELS],
                          keys=dict(mode=MODE, organiser_mode=ORGANISER_MODE, clock=CLOCK, summary=SUMMARY),
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
+        # per step, /clock and the labels are often heard by nobody (a ROS controller through the hosted
+        # bridge takes neither unless it asks): held as the latched value then, not encoded and put
+        self.unheard_kept = frozenset({CLOCK, LABELS})
         # inline_local: an input of the ROS 2 bridge hosted on this session (`--ros2`) is answered on
         # the bridge's thread that received it, no thread handoff per step (inputs over Zenoh as before)
         bus.subscribe(INPUT, VectorStamped, lambda msg, sender: self.answer(
