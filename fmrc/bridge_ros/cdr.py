@@ -50,20 +50,19 @@ def _pad(buf: bytearray, size: int) -> None:
         buf.extend(bytes(size - misaligned))
 
 
-def _aligned(off: int, size: int) -> int:
-    return off + (-(off - HEADER) % size)
-
-
 def _need(data: memoryview, off: int, size: int) -> None:
     if off + size > len(data):
         raise CdrError(f"truncated: {size} bytes wanted at {off} of {len(data)}")
 
 
+U32_BE = struct.Struct(">I")
+
+
 def _length(data: memoryview, off: int, big: bool) -> tuple[int, int]:
-    off = _aligned(off, 4)
-    _need(data, off, 4)
-    (n,) = struct.unpack_from(">I" if big else "<I", data, off)
-    return n, off + 4
+    off += -(off - HEADER) % 4
+    if off + 4 > len(data):
+        _need(data, off, 4)
+    return (U32_BE if big else U32).unpack_from(data, off)[0], off + 4
 
 
 # -- one field kind each: an encoder writing a value, a decoder reading one ----------------------
@@ -72,13 +71,17 @@ def _basic(code: str) -> tuple[Encoder, Decoder]:
     size = le.size
 
     def enc(buf: bytearray, value: Any) -> None:
-        _pad(buf, size)
+        misaligned = (len(buf) - HEADER) % size  # _pad inlined, as _aligned in dec
+        if misaligned:
+            buf.extend(bytes(size - misaligned))
         buf.extend(le.pack(value))
 
     def dec(data: memoryview, off: int, big: bool) -> tuple[Any, int]:
-        off = _aligned(off, size)
-        _need(data, off, size)
-        return (be if big else le).unpack_from(data, off)[0], off + size
+        off += -(off - HEADER) % size  # _aligned and _need inlined: this runs per field of every message
+        end = off + size
+        if end > len(data):
+            _need(data, off, size)
+        return (be if big else le).unpack_from(data, off)[0], end
     return enc, dec
 
 
@@ -125,13 +128,15 @@ def _numbers(code: str, fixed: int | None) -> tuple[Encoder, Decoder]:
             n = fixed
         if not n:
             return [], off
-        off = _aligned(off, size)
-        _need(data, off, n * size)
+        off += -(off - HEADER) % size
+        end = off + n * size
+        if end > len(data):
+            _need(data, off, n * size)
         items = array.array(code)
-        items.frombytes(data[off:off + n * size])
+        items.frombytes(data[off:end])
         if big == NATIVE_LE:
             items.byteswap()
-        return items.tolist(), off + n * size
+        return items.tolist(), end
     return enc, dec
 
 
@@ -200,16 +205,18 @@ class Plan:
         self.ros_cls = ros_cls
         self.names = tuple(ros_cls.get_fields_and_field_types())
         self.fields = [_field(slot) for slot in ros_cls.SLOT_TYPES]
-        self.default = ros_cls()  # what a field the sender does not carry is written as
+        default = ros_cls()  # what a field the sender does not carry is written as
+        # per message only the copying: each field's name and coder, and its default, looked up once
+        self.encoders = tuple((name, enc, getattr(default, name)) for name, (enc, _) in zip(self.names, self.fields))
+        self.decoders = tuple((name, dec) for name, (_, dec) in zip(self.names, self.fields))
 
     def encode_into(self, buf: bytearray, msg: Any) -> None:
-        for name, (enc, _) in zip(self.names, self.fields):
-            value = getattr(msg, name, self)
-            enc(buf, getattr(self.default, name) if value is self else value)
+        for name, enc, default in self.encoders:
+            enc(buf, getattr(msg, name, default))
 
     def decode_from(self, data: memoryview, off: int, big: bool) -> tuple[dict[str, Any], int]:
         out = {}
-        for name, (_, dec) in zip(self.names, self.fields):
+        for name, dec in self.decoders:
             out[name], off = dec(data, off, big)
         return out, off
 
