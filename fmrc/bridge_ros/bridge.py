@@ -4,7 +4,8 @@ relayed between Zenoh and ROS 2 under the reference's ROS names.
 Generated from the table, entry by entry:
 - a topic the controller receives (instance, state, labels, clock, odom, ...): Zenoh subscriber ->
   ROS publisher; latched keys are ``transient_local`` (a late ROS node gets the last message; the
-  bridge also asks the runner for it when it starts), all trial data is reliable;
+  bridge also asks the runner for it: as a process when it starts, hosted when a ROS node first
+  subscribes the topic, see ``_listen``), all trial data is reliable;
 - a topic the controller sends (input, Twist, ...): ROS subscription -> Zenoh publisher;
 - a service the controller calls (``/dynamaestro/mode``): ROS service -> Zenoh query, the runner's
   reply back as the ROS response; a service the controller would serve: Zenoh queryable -> ROS client.

@@ -246,6 +246,7 @@ def main() -> None:
     p.add_argument("--duration", type=int, default=10, help="lockstep trial, simulated seconds of 0.01 s steps")
     p.add_argument("--sizes", default="3x1,10x3,10x10,100x10", help="n x m of the round trips")
     p.add_argument("--lockstep-only", action="store_true", help="skip the round trips")
+    p.add_argument("--lockstep-rounds", type=int, default=3, help="lockstep sessions of each kind, taken in turn")
     args = p.parse_args()
     if not ROS_PYTHON.exists():
         sys.exit(f"{ROS_PYTHON} is missing: run `make ros2` first")
@@ -279,12 +280,17 @@ def main() -> None:
         finally:
             stop_process(router, grace=5)
         print(f"\n{'n*m':>6} {'controller':>30} {'steps':>7} {'steps/s':>8} {'budget expired':>14}  load")
-        for controller, bridge, label in (("ros2", "hosted", "rclpy, bridge hosted"),
-                                          ("ros2", "process", "rclpy, bridge process"),
-                                          ("example", "", "zenoh example")):
-            t = lockstep_session(Path(tmp) / f"{controller}-{bridge}", controller, 3, 1, args.duration, bridge)
-            print(f"{3:>6} {label:>30} {t['steps']:>7} {t['lockstep_steps_per_s']:>8.0f} "
-                  f"{t['step_budget_expired']:>14}  {load()}", flush=True)
+        modes = (("ros2", "hosted", "rclpy, bridge hosted"), ("ros2", "process", "rclpy, bridge process"),
+                 ("example", "", "zenoh example"))
+        rates: dict[str, list[float]] = {label: [] for _, _, label in modes}
+        for round_ in range(args.lockstep_rounds):  # the three in turn: a load that comes and goes hits each
+            for controller, bridge, label in modes:
+                t = lockstep_session(Path(tmp) / f"{controller}-{bridge}-{round_}", controller, 3, 1, args.duration,
+                                     bridge)
+                rates[label].append(t["lockstep_steps_per_s"])
+                print(f"{3:>6} {label:>30} {t['steps']:>7} {t['lockstep_steps_per_s']:>8.0f} "
+                      f"{t['step_budget_expired']:>14}  {load()}", flush=True)
+        print("median steps/s of the rounds: " + ", ".join(f"{label} {np.median(r):.0f}" for label, r in rates.items()))
 
 
 if __name__ == "__main__":
