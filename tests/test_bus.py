@@ -611,3 +611,55 @@ def test_the_runner_records_inputs_over_the_limits_as_malformed_and_answers_such
     details = " | ".join(r["detail"] for r in trial["rejected_inputs"])
     for reason in ("over the limit of 8388608 bytes", "nested deeper than 32", "same key twice"):
         assert reason in details, details
+
+
+GIL_HOG = """
+import sys, random, time
+from fmrc.bus import Bus, BusConfig
+from fmrc.domains.integrator_chains.messages import VectorStamped
+bus = Bus(BusConfig(connect=[sys.argv[1]]), "gil_hog")
+got = []
+bus.subscribe("state", VectorStamped, got.append)  # what the controller SDKs do
+big = [random.random() for _ in range(3_000_000)]
+print("ready", flush=True)
+sys.stdin.readline()
+began = time.monotonic()
+while time.monotonic() - began < 2.0:
+    sorted(big)  # one C call that holds the GIL, as a policy's solver may
+print("hogged", round(time.monotonic() - began, 1), flush=True)
+deadline = time.monotonic() + 10
+while len(got) < int(sys.argv[2]) and time.monotonic() < deadline:
+    time.sleep(0.05)
+print("got", len(got), flush=True)
+bus.close()
+"""
+
+
+def test_a_subscriber_whose_policy_holds_the_gil_for_seconds_keeps_its_link_and_every_message(bus_factory, router,
+                                                                                              tmp_path):
+    """fmrc's lease is 1 s: a session whose network thread stalls that long is dropped.  A plain
+    subscription (zenoh-python's handoff to a thread of the subscriber's) never needs the GIL on
+    that thread, so a controller busy in a C call for 2 s stays on the bus and misses nothing."""
+    count = 100
+    pub_bus = bus_factory("gil_test_publisher")
+    events: list[tuple[str, bool]] = []
+    pub_bus.watch_nodes(lambda node, alive: events.append((node, alive)))
+    script = tmp_path / "hog.py"
+    script.write_text(GIL_HOG)
+    proc = subprocess.Popen([sys.executable, str(script), router, str(count)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
+        wait_subscribed(pub_bus, "state")
+        pub = pub_bus.publisher("state")
+        proc.stdin.write("go\n")
+        proc.stdin.flush()
+        for k in range(count):  # 50 Hz for 2 s, while the subscriber holds the GIL
+            pub.put(VectorStamped(Header(Time(k, 0)), Vector([float(k)])))
+            time.sleep(0.02)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "hogged 2." in out and f"got {count}" in out, (out, err)
+    assert [alive for node, alive in events if node.startswith("gil_hog/")].count(True) == 1, events  # never rejoined

@@ -271,7 +271,11 @@ class Bus:
         Zenoh keeps one sender's messages in order on a link, but its Python binding runs each
         subscriber's callback on a thread of its own, which loses that order across keys: a trial's
         end could be handled before its last state, or its first state before its instance.  Here
-        the network thread only queues each sample (no decoding, no lock of ours)."""
+        the network thread only queues each sample (no decoding, no lock of ours), but that is Python
+        on Zenoh's network thread: it needs the GIL, and a process that holds the GIL for longer than
+        the lease (1 s) in one C call stalls the link, which is then dropped.  For the organiser's
+        nodes, whose work per message is short; a controller (whose policy may hold the GIL for
+        seconds) tells trials apart by stamp instead (the SDKs do)."""
         queue: SimpleQueue[tuple[Callable[[zenoh.Sample], None], zenoh.Sample]] = SimpleQueue()
 
         def drain() -> None:

@@ -8,8 +8,12 @@ first (the newest perception, cart status and partner cells, every bin signal), 
 services (a refused or unanswered call is a failed one), the trial's end (an empty instance), and
 a runner that died (the client returns instead of waiting for ever).
 
-Every message is handled in the order the runner sent it (``Bus.subscribe_in_order``): a state
-of an ended trial never reaches the next trial's policy.
+Each key is handled on a thread of its own (Zenoh's handoff: a policy that holds the GIL for long
+never stalls Zenoh's network thread, whose link would then be dropped after its 1 s lease), so
+the order across keys is not the runner's: stamps tell the trials apart instead.  The empty
+instance that ends a trial carries the stamp of its last state, and every later trial's messages
+are stamped after it; a state or a station message stamped no later than that belongs to an
+ended trial and never reaches the next trial's policy.
 """
 
 from __future__ import annotations
@@ -135,21 +139,19 @@ class CartClient:
         self.perception = Perception()
         self._inbox: queue.Queue[tuple[str, object]] = queue.Queue()
         self._commands = bus.publisher(P.COMMANDS)
-        self._latched_stamp: object = None
+        self._ended_ns = -1  # the last state's stamp of the latest ended trial
         p = self.perception
-        bus.subscribe_in_order([
-            (P.INSTANCE, ProblemInstanceJSON, self._on_instance),
-            (P.JOINT_STATES, JointState, lambda m: self._inbox.put(("state", m))),
-            (P.OBJECTS, CartObjects, p.on_objects), (P.STATUS, CartStatus, p.on_status),
-            (P.CELLS, CellOccupancy, p.on_cells), (P.BIN_SIGNAL, BinSignal, p.on_signal),
-        ])
+        bus.subscribe(P.INSTANCE, ProblemInstanceJSON, lambda m: self._inbox.put(("instance", m)))
+        bus.subscribe(P.JOINT_STATES, JointState, lambda m: self._inbox.put(("state", m)))
+        for key, type_, keep in ((P.OBJECTS, CartObjects, p.on_objects), (P.STATUS, CartStatus, p.on_status),
+                                 (P.CELLS, CellOccupancy, p.on_cells), (P.BIN_SIGNAL, BinSignal, p.on_signal)):
+            bus.subscribe(key, type_, self._of_a_live_trial(keep))
 
-    def _on_instance(self, msg: ProblemInstanceJSON) -> None:
-        # on the in-order thread: what the runner sent before it belongs to the trial it ends
-        # (but for the published copy of an instance already read latched)
-        if msg.stamp != self._latched_stamp:
-            self.perception.clear()
-        self._inbox.put(("instance", msg))
+    def _of_a_live_trial(self, keep: Callable) -> Callable:
+        def on(msg) -> None:
+            if msg.header.stamp.to_ns() > self._ended_ns:
+                keep(msg)
+        return on
 
     def call(self, service: str) -> TriggerReply:
         """A station service; a refused or unanswered call is a failed one (its reason the message)."""
@@ -178,7 +180,6 @@ class CartClient:
         number played to their end."""
         latched = self.bus.get_latched(P.INSTANCE, ProblemInstanceJSON, timeout=2.0)
         if latched is not None:
-            self._latched_stamp = latched.stamp
             self._inbox.put(("instance", latched))
         policy: CartPolicy | None = None
         stamp, began = None, False
@@ -202,7 +203,8 @@ class CartClient:
             ever_heard = True
             if kind == "instance":
                 assert isinstance(msg, ProblemInstanceJSON)
-                if not msg.problemjson:  # the trial is over
+                if not msg.problemjson:  # the trial is over; its last state is stamped msg.stamp
+                    self._ended_ns = max(self._ended_ns, msg.stamp.to_ns())
                     if policy is not None:
                         policy.close()
                         policy, self.trials_done = None, self.trials_done + 1
@@ -212,12 +214,15 @@ class CartClient:
                 if policy is not None:  # a trial we never saw end (a restart by the organiser)
                     policy.close()
                 stamp, began = msg.stamp, False
+                self.perception.clear()  # before START: nothing of this trial can have come yet
                 policy = self.make_policy(ProblemInstance.from_json(json.loads(msg.problemjson)))
                 self._ask_start(stamp)
                 continue
             if policy is None:
                 continue  # between trials
             assert isinstance(msg, JointState)
+            if msg.header.stamp.to_ns() <= self._ended_ns:
+                continue  # a state of an ended trial, handled after the trial's end
             began = True  # a state came: START was taken
             q = np.array(msg.position)
             target = answer_state(policy, q, self.perception.take(), self.call)

@@ -148,9 +148,10 @@ class PartnerNode:
         self.answers = 0
         self.takes: list[tuple[str, bool]] = []
         self._pub = bus.publisher(CELLS, latched=True)
-        # in the runner's order: a scene of an ended trial never after the next instance
-        bus.subscribe_in_order([(INSTANCE, ProblemInstanceJSON, self.on_instance), (ARM_GEOMETRY, ArmGeometry, self.on_geometry),
-                                (OBJECTS, CartObjects, self.on_objects), (SCENE, SceneState, self.on_scene)])
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self.on_instance)
+        bus.subscribe(ARM_GEOMETRY, ArmGeometry, self.on_geometry)
+        bus.subscribe(OBJECTS, CartObjects, self.on_objects)
+        bus.subscribe(SCENE, SceneState, self.on_scene)
         self._worker = threading.Thread(target=self._work, name="partner", daemon=True)
         self._worker.start()
 

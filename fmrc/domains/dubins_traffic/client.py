@@ -57,9 +57,11 @@ class DubinsClient(RunnerClient):
         self._pub = bus.publisher(velocity_key(EGO))
         self._poses: Newest[Odometry] = Newest()  # the newest pose not yet acted on
         act_on_newest(self._poses, self._act_on_pose, "driver")
-        # in the maestro's order: a trial's end never after the next trial's instance or first pose
-        bus.subscribe_in_order([(INSTANCE, ProblemInstanceJSON, self._on_instance), (EGO_ODOM, Odometry, self._on_odom),
-                                (TRACKED, TrackedPoses, self._on_tracked)])
+        # one thread per key (Zenoh's own handoff: a policy holding the GIL never stalls Zenoh's network
+        # thread); across keys the stamps tell trials apart (``_ended_ns``)
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
+        bus.subscribe(EGO_ODOM, Odometry, self._on_odom)
+        bus.subscribe(TRACKED, TrackedPoses, self._on_tracked)
 
     # -- subscriptions (Zenoh's threads: never block here) ---------------------------
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:

@@ -50,8 +50,11 @@ class ChainsClient(RunnerClient):
         self._input = bus.publisher(INPUT)
         self._states: Newest[VectorStamped] = Newest()  # the newest state not yet acted on
         act_on_newest(self._states, self._act_on_state, "policy")
-        # in the runner's order: a trial's end (an empty state) never after the next trial's instance
-        bus.subscribe_in_order([(INSTANCE, ProblemInstanceJSON, self._on_instance), (STATE, VectorStamped, self._on_state)])
+        # one thread per key (Zenoh's own handoff): a policy that holds the GIL for a while never stalls
+        # Zenoh's network thread (its link would be dropped after the 1 s lease); no order across the
+        # two keys is needed: the instance comes only after START, which follows the previous end
+        bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
+        bus.subscribe(STATE, VectorStamped, self._on_state)
 
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         self._instance = msg
