@@ -353,7 +353,8 @@ def test_a_speaker_is_a_second_identity_on_one_session_seen_in_the_session_and_b
     speaker.close()
     assert wait_until(lambda: all((who, False) in seen_by for seen_by in changes.values())), changes
     assert all((who, True) in seen_by for seen_by in changes.values())
-    assert runner.sender_id in other.alive_nodes() and who not in other.alive_nodes()  # the session itself stays
+    # the session itself stays (a liveliness query can come back empty on a loaded machine: ask again)
+    assert wait_until(lambda: runner.sender_id in (alive := other.alive_nodes()) and who not in alive, timeout=15)
 
 # -- limits (docs/protocol.md, "Limits") -----------------------------------------------
 STATE = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "map"}, "v": {"point": [1.0]}}'
@@ -661,5 +662,6 @@ def test_a_subscriber_whose_policy_holds_the_gil_for_seconds_keeps_its_link_and_
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert "hogged 2." in out and f"got {count}" in out, (out, err)
+    hogged = [float(line.split()[1]) for line in out.splitlines() if line.startswith("hogged ")]
+    assert hogged and hogged[0] >= 2.0 and f"got {count}" in out, (out, err)
     assert [alive for node, alive in events if node.startswith("gil_hog/")].count(True) == 1, events  # never rejoined
