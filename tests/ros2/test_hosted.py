@@ -38,6 +38,9 @@ clocks, labels = [], []
 node.create_subscription(Clock, "/clock", lambda m: clocks.append((m.clock.sec, m.clock.nanosec)), 1000)
 node.create_subscription(LabelStamped, "/dynamaestro/loutput",
                          lambda m: labels.append((m.header.stamp.sec, m.header.stamp.nanosec)), 1000)
+while not (node.count_publishers("/clock") and node.count_publishers("/dynamaestro/loutput")):
+    rclpy.spin_once(node, timeout_sec=0.1)  # discovery of the bridge's publishers (the runner's process)
+print("discovered", flush=True)
 began = last = time.monotonic()
 while time.monotonic() - (last if clocks else began) < (3 if clocks else 60):
     before = len(clocks)
@@ -52,13 +55,15 @@ def test_lockstep_trials_through_the_hosted_bridge_are_exact_and_name_the_ros_co
                                                                                          endpoint):
     sent = tmp_path / "sent.jsonl"
     listener = procs.ros("listener", ["-c", CLOCK_LISTENER])
-    # the ROS node first: it waits for the mode service, which comes up with the runner
-    ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--trials", "2",
-                                   "--sent-log", str(sent)])
     results = tmp_path / "results.json"
     # a budget no scheduling hiccup of a loaded machine reaches: every state is answered in time
     runner = procs.ros("runner", hosted_runner_argv(endpoint, ic_conf(tmp_path, 2), results, 2, "--step-budget", "5"))
     assert wait_for_endpoint(endpoint, timeout=30), procs.log("runner")
+    # the listener has found the bridge's publishers before any trial starts (a lockstep session of two 2 s
+    # trials can be over within the time DDS discovery takes on a loaded machine)
+    assert wait_until(lambda: "discovered" in procs.log("listener"), timeout=60), procs.log("listener")
+    ctl = procs.ros("controller", ["-m", "fmrc.controllers.ros2.integrator_chains", "--trials", "2",
+                                   "--sent-log", str(sent)])
     with Bus(BusConfig(connect=[endpoint]), "test_watcher") as bus:  # what `fmrc nodes` lists
         # the bridge's own identity, a second token on the runner's session (the runner's pid)
         assert wait_until(lambda: f"ros2_bridge/{runner.pid}@" in " ".join(bus.alive_nodes()), timeout=30), \
@@ -72,7 +77,7 @@ def test_lockstep_trials_through_the_hosted_bridge_are_exact_and_name_the_ros_co
     assert all(t["controller"].endswith(f"/{runner.pid}@" + t["controller"].rsplit("@", 1)[1]) for t in trials)
     assert "hosted on the runner's session" in procs.log("runner")
     # /clock and the labels reached the ROS node that takes them, up to the last state of the last trial
-    assert listener.wait(timeout=30) == 0, procs.log("listener")
+    assert listener.wait(timeout=90) == 0, procs.log("listener")
     heard = json.loads(procs.log("listener").strip().splitlines()[-1])
     last_state = trials[-1]["trajectory"][-1][:2]
     assert heard["clocks"][-1] == last_state and heard["labels"][-1] == last_state, (heard, last_state)
