@@ -144,9 +144,9 @@ class RunnerClient:
         self.trials_done = 0
         self._trial_over = threading.Event()  # set by the subclass when the trial's end arrives
 
-    def _mode(self, mode: Mode) -> bool:
+    def _mode(self, mode: Mode, timeout: float = 2.0) -> bool:
         """The runner's answer to ``mode``; BusError when it does not answer."""
-        return self.bus.call(self.mode_key, ModeRequest(int(mode)), ModeReply, timeout=2.0).result
+        return self.bus.call(self.mode_key, ModeRequest(int(mode)), ModeReply, timeout=timeout).result
 
     def _wait_ready(self) -> bool:
         return wait_ready(lambda: self._mode(Mode.READY), self.give_up_after)

@@ -30,8 +30,8 @@ from typing import Protocol
 import numpy as np
 
 from ...bus import Bus, BusError
-from ...client import FIRST_CONTACT_S
-from ...msgs import Mode, ModeReply, ModeRequest, ProblemInstanceJSON
+from ...client import FIRST_CONTACT_S, RunnerClient
+from ...msgs import Mode, ProblemInstanceJSON
 from . import protocol as P
 from .instance import ProblemInstance
 from .messages import BinSignal, CartObjects, CartStatus, CellOccupancy, Empty, Float64MultiArray, JointState, TriggerReply
@@ -131,11 +131,10 @@ def answer_state(policy: CartPolicy, q: np.ndarray, obs: Observation,
     return target
 
 
-class CartClient:
+class CartClient(RunnerClient):
     def __init__(self, bus: Bus, make_policy: Callable[[ProblemInstance], CartPolicy], give_up_after: float = 5.0):
-        self.bus, self.make_policy = bus, make_policy
-        self.give_up_after = give_up_after
-        self.trials_done = 0
+        super().__init__(bus, P.MODE, give_up_after)
+        self.make_policy = make_policy
         self.perception = Perception()
         self._inbox: queue.Queue[tuple[str, object]] = queue.Queue()
         self._commands = bus.publisher(P.COMMANDS)
@@ -162,7 +161,7 @@ class CartClient:
 
     def _ask_start(self, stamp: object) -> None:
         try:
-            self.bus.call(P.MODE, ModeRequest(Mode.START), ModeReply, timeout=SERVICE_TIMEOUT_S)
+            self._mode(Mode.START, timeout=SERVICE_TIMEOUT_S)
         except BusError as exc:
             # lost or late (a loaded machine): the trial began if a state comes; else ask again
             log.warning("START got no answer (%s); waiting for the trial's first state", exc)
@@ -170,7 +169,7 @@ class CartClient:
 
     def _runner_answers(self) -> bool:
         try:
-            self.bus.call(P.MODE, ModeRequest(Mode.READY), ModeReply, timeout=2.0)
+            self._mode(Mode.READY)  # side-effect free: the answer itself says the runner lives
             return True
         except BusError:
             return False
@@ -194,13 +193,12 @@ class CartClient:
                     log.info("the runner is gone; stopping")
                     break
                 continue
-            heard = time.monotonic()
-            if kind == "check_start":
+            if kind == "check_start":  # our own timer, not a sign of the runner's life
                 if policy is not None and msg == stamp and not began:
                     log.warning("no state came: asking START again")
                     self._ask_start(stamp)
                 continue
-            ever_heard = True
+            heard, ever_heard = time.monotonic(), True
             if kind == "instance":
                 assert isinstance(msg, ProblemInstanceJSON)
                 if not msg.problemjson:  # the trial is over; its last state is stamped msg.stamp

@@ -170,7 +170,7 @@ class CartCore(SimulatedTrials):
         self.phase = Phase.READY
         self.trial: _Trial | None = None
         self._last_end_wall_ns: int | None = None
-        # lockstep: (the ended trial's controller, how many of its states it has not answered yet)
+        # lockstep: the answers the ended trial's controller still owes (its late ones are stale)
         self._owed = OwedAnswers()
         self._sim_floor_ns = 0
         self.partner_prefix = partner_prefix

@@ -167,7 +167,7 @@ class MaestroCore(SimulatedTrials):
         self.geometry: LaneGeometry | None = None
         self.owners = dict(owners or {})
         self._last_end_wall_ns: int | None = None
-        # lockstep: (the ended trial's controller, how many of its states it has not answered yet)
+        # lockstep: the answers the ended trial's controller still owes (its late ones are stale)
         self._owed = OwedAnswers()
         self._sim_floor_ns = 0  # simulated time never runs backwards, across trials too
 
