@@ -47,3 +47,46 @@ def test_output_polynomial_matches_the_step():
     c = chain.output_polynomial(x, u)
     y_end = sum(c[k] * dt ** k for k in range(m + 1))
     np.testing.assert_allclose(y_end, chain.step(x, u)[:n], atol=1e-14)
+
+
+@pytest.mark.parametrize("n,m", [(1, 1), (3, 1), (2, 3), (5, 2)])
+def test_step_is_the_product_with_the_zoh_matrices_bit_for_bit(n, m):
+    """The step's broadcasting form makes the very products and sums of ``A @ X + outer(b, u)``."""
+    rng = np.random.default_rng(n * 10 + m)
+    chain = Chain(n, m, 0.05)
+    A, b = chain._A, chain._b
+    for _ in range(300):
+        x = rng.normal(size=n * m) * rng.choice([1e-6, 1.0, 1e6])
+        u = rng.normal(size=n) * rng.choice([1e-3, 1.0, 1e3])
+        expected = (A @ x.reshape(m, n) + np.outer(b, u)).reshape(-1)
+        assert np.array_equal(chain.step(x, u), expected)
+
+
+def test_box_membership_by_comparisons_gives_the_verdict_of_the_unit_rows_product():
+    """`Polytope.contains` tests a box by comparing floats: the same verdict as Hn y <= Kn + tol,
+    on faces (y exactly on a bound, or within the tolerance of it), off them, with rows scaled
+    and with NaN or infinity in y."""
+    from fmrc.domains.integrator_chains.polytope import Polytope
+
+    rng = np.random.default_rng(7)
+    for _ in range(400):
+        d = int(rng.integers(1, 5))
+        lo = rng.normal(size=d)
+        hi = lo + rng.random(d) * rng.choice([0.0, 1e-9, 1.0, 5.0])
+        box = Polytope.box(lo, hi)
+        if rng.random() < 0.3:
+            box = Polytope(box.H * rng.choice([2.0, 1e-3, 7.0]), box.K.copy())
+        assert box._axis_faces is not None
+        for _ in range(20):
+            if rng.random() < 0.5:
+                y = lo + (hi - lo) * rng.uniform(-0.2, 1.2, size=d)
+            else:
+                y = np.where(rng.random(d) < 0.5, lo, hi) + rng.choice([0.0, 1e-9, -1e-9, 1.5e-9, 2e-9])
+            if rng.random() < 0.05:
+                y[rng.integers(d)] = rng.choice([np.nan, np.inf, -np.inf])
+            with np.errstate(invalid="ignore"):
+                expected = bool(np.all(box.Hn @ y <= box.Kn + 1e-9))
+            assert box.contains(y) == expected and box.contains_values(y.tolist()) == expected
+    slanted = Polytope(np.array([[1.0, 1.0], [-1.0, 0.0]]), np.array([1.0, 0.0]))
+    assert slanted._axis_faces is None and slanted.contains(np.array([0.5, 0.5])) and \
+        not slanted.contains_values([0.6, 0.5])

@@ -61,10 +61,10 @@ class Chain:
     def __init__(self, n: int, m: int, dt: float):
         self.n, self.m, self.dt = n, m, dt
         self._A, self._b = chain_matrices(m, dt)
+        self._b_column = self._b.reshape(m, 1)  # b_i u_j by broadcasting: np.outer's products, without its overhead
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        X = x.reshape(self.m, self.n)
-        return (self._A @ X + np.outer(self._b, u)).reshape(-1)
+        return (self._A @ x.reshape(self.m, self.n) + self._b_column * u).reshape(-1)
 
     def output_polynomial(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Coefficients c (m+1, n) with y(t0+s) = sum_k c_k s^k for s in [0, dt] (exact checks)."""

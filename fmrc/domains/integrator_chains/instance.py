@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -39,9 +40,9 @@ class ProblemInstance:
     period: float
     extra: dict[str, Any] = field(default_factory=dict)  # fmrc's optional keys ("spec", "noise")
 
-    @property
+    @cached_property
     def n(self) -> int:
-        """Output dimension."""
+        """Output dimension (asked at every step: computed once)."""
         for p in (self.Y, self.U, *(r.poly for r in self.goals + self.obstacles)):
             if p is not None:
                 return p.dim

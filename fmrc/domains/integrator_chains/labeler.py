@@ -10,10 +10,10 @@ from .polytope import TOLERANCE
 
 class Labeler:
     def __init__(self, instance: ProblemInstance):
-        # unit rows: the tolerance is in output units, as in the checker (polytope.py)
-        self._regions = [(r.label, r.poly.Hn, r.poly.Kn) for r in instance.goals + instance.obstacles]
+        # `contains` compares with the unit rows: the tolerance is in output units, as in the checker
+        self._regions = [(r.label, r.poly) for r in instance.goals + instance.obstacles]
         self._n = instance.n
 
     def labels(self, x: np.ndarray) -> list[str]:
-        y = np.asarray(x)[: self._n]
-        return [label for label, H, K in self._regions if np.all(H @ y <= K + TOLERANCE)]
+        y = np.asarray(x)[: self._n].tolist()  # one conversion for every region's test
+        return [label for label, poly in self._regions if poly.contains_values(y, TOLERANCE)]

@@ -93,9 +93,38 @@ class Polytope:
         farthest violated face's hyperplane."""
         return (np.asarray(y, dtype=float) @ self.Hn.T - self.Kn).max(axis=-1)
 
-    def contains(self, y: np.ndarray, tol: float = TOLERANCE) -> bool:
+    def contains(self, y: np.ndarray | list[float], tol: float = TOLERANCE) -> bool:
         """y is in the closed polytope, up to ``tol`` in output units."""
+        if self._axis_faces is not None and isinstance(y, np.ndarray) and y.shape == (self.dim,):
+            return self.contains_values(y.tolist(), tol)  # the runner's U check, at every step
+        return self._contains_by_product(y, tol)
+
+    def _contains_by_product(self, y: np.ndarray | list[float], tol: float) -> bool:
         return bool(np.all(self.Hn @ np.asarray(y, dtype=float) <= self.Kn + tol))
+
+    def contains_values(self, values: list[float], tol: float = TOLERANCE) -> bool:
+        """``contains`` of a point given as ``dim`` floats (the labels test one point against every
+        region: converted once)."""
+        faces = self._axis_faces
+        if faces is None or len(values) != self.dim or not all(map(math.isfinite, values)):
+            return self._contains_by_product(values, tol)
+        return all((values[j] if positive else -values[j]) <= k + tol for j, positive, k in faces)
+
+    @cached_property
+    def _axis_faces(self) -> tuple[tuple[int, bool, float], ...] | None:
+        """(axis j, whether the unit row is +e_j, its Kn) of each row when every unit row is ±e_j
+        exactly (boxes, the common case) and the dimension is small, else None.  For finite y the
+        row's product ``Hn y`` is then ±y_j exactly (the other terms are zeros), so comparing floats
+        gives the verdict of the matrix product, without numpy's cost per call on a few numbers."""
+        if self.dim > 16:
+            return None
+        faces = []
+        for row, k in zip(self.Hn.tolist(), self.Kn.tolist()):
+            nonzero = [j for j, h in enumerate(row) if h != 0.0]
+            if len(nonzero) != 1 or abs(row[nonzero[0]]) != 1.0:
+                return None
+            faces.append((nonzero[0], row[nonzero[0]] > 0, k))
+        return tuple(faces)
 
     def box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(lower, upper) if every row is a multiple of ±e_j (an axis-aligned box), else None.

@@ -372,11 +372,10 @@ class DynamaestroCore:
         if len(point) != n:
             self._last_problem = ("wrong_length", f"expected {n} numbers (the output dimension), got {len(point)}")
             return None
-        u = np.asarray(point, dtype=float)
-        if not np.all(np.isfinite(u)):
+        if not all(map(math.isfinite, point)):
             self._last_problem = ("not_finite", f"input {point} holds NaN or infinity")
             return None
-        return u
+        return np.asarray(point, dtype=float)
 
     # -- section 9.2: proofs of liveness ------------------------------------
     def handle_min_execution_time(self, seconds: float, now_ns: int) -> list[Event]:
@@ -470,7 +469,7 @@ class DynamaestroCore:
         xi = t.noise.process(applied) if t.noise is not None and t.noise.has_process else None
         with np.errstate(over="ignore", invalid="ignore"):
             x_next = t.chain.step(t.x, applied if xi is None else applied + xi)
-        if not (np.all(np.isfinite(x_next)) and np.max(np.abs(x_next), initial=0.0) <= STATE_BOUND):
+        if not _within(x_next, STATE_BOUND):
             events += self.reject(stamp_ns, "state_overflow", f"input {applied.tolist()} would take the state "
                                                               f"beyond ±{STATE_BOUND:g}; zero input held instead")
             applied = np.zeros(n)
@@ -550,6 +549,14 @@ class DynamaestroCore:
             if self.clock == "lockstep" and wall > 0:
                 rec["lockstep_steps_per_s"] = t.steps / wall
         return rec
+
+
+def _within(x: np.ndarray, bound: float) -> bool:
+    """Every entry finite and within ±bound (NaN fails both comparisons); plain floats for the
+    small states of the rules, where numpy's cost per call outweighs its loop."""
+    if x.size > 64:
+        return bool(np.all(np.isfinite(x)) and np.max(np.abs(x), initial=0.0) <= bound)
+    return all(-bound <= v <= bound for v in x.tolist())
 
 
 def generated_source(conf: TrialsConfig, seed: int) -> TrialSource:
