@@ -84,9 +84,9 @@ def test_box_membership_by_comparisons_gives_the_verdict_of_the_unit_rows_produc
                 y = np.where(rng.random(d) < 0.5, lo, hi) + rng.choice([0.0, 1e-9, -1e-9, 1.5e-9, 2e-9])
             if rng.random() < 0.05:
                 y[rng.integers(d)] = rng.choice([np.nan, np.inf, -np.inf])
-            with np.errstate(invalid="ignore"):
+            with np.errstate(invalid="ignore"):  # 0 * inf in the product
                 expected = bool(np.all(box.Hn @ y <= box.Kn + 1e-9))
-            assert box.contains(y) == expected and box.contains_values(y.tolist()) == expected
+                assert box.contains(y) == expected and box.contains_values(y.tolist()) == expected
     slanted = Polytope(np.array([[1.0, 1.0], [-1.0, 0.0]]), np.array([1.0, 0.0]))
     assert slanted._axis_faces is None and slanted.contains(np.array([0.5, 0.5])) and \
         not slanted.contains_values([0.6, 0.5])
