@@ -37,14 +37,13 @@ from __future__ import annotations
 import math
 import zlib
 from collections.abc import Callable, Sequence
-from itertools import accumulate
 from typing import Any
 
 import numpy as np
 
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .paths import BoxRule, LaneDriver, StandingTracker, ahead_of_all, free_distance, free_distances, graph_distances, project
+from .paths import AheadOfAll, BoxRule, LaneDriver, StandingTracker, first_hits, free_distance, graph_distances, project
 from .right_of_way import AllWayStop
 
 STRATEGIES = ("wander", "blocker", "follower")
@@ -113,18 +112,23 @@ class EAgent:
         ahead = self.driver.ahead(self.look)
         others = np.concatenate((poses[:me, :2], poses[me + 1:, :2]))  # np.delete's overhead was a third of act
         free, _ = free_distance(ahead, others, self.clearance)
-        return self._decide(t, names, poses, me, pose, ahead, free, lambda: self.box.speed_limit(
+        return self._decide(t, names, poses, me, pose, lambda: ahead, free, lambda: self.box.speed_limit(
             t, self.driver, self.name, pose, names[:me] + names[me + 1:], np.concatenate((poses[:me], poses[me + 1:]))))
 
-    def _prepare(self, t: float, names: list[str], poses: np.ndarray) -> tuple[int, np.ndarray]:
+    def _prepare(self, t: float, names: list[str], poses: np.ndarray, me: int | None = None, ego: int | None = None,
+                 pose: Any = None) -> tuple[int, Any]:
         """Follow the route to this state's pose, pick the lane; (own row, own pose).  Then look
-        `look` metres ahead along the route for cars."""
-        me = names.index(self.name)
-        pose = poses[me]
-        if EGO in names:
-            self._ego_xy = poses[names.index(EGO), :2]
+        `look` metres ahead along the route for cars.  `act_all` passes what it found once for
+        all: our row `me`, the ego's row `ego` (-1: none) and our pose as plain floats."""
+        if me is None:
+            me = names.index(self.name)
+            ego = names.index(EGO) if EGO in names else -1
+        if pose is None:
+            pose = poses[me]
+        if ego >= 0:
+            self._ego_xy = poses[ego, :2]
         if not self._started:
-            self.driver.reset(pose)
+            self.driver.reset(poses[me])
             self._started = True
         self.driver.advance(pose)
         self._on_new_lane(t)
@@ -134,10 +138,12 @@ class EAgent:
             self.driver.offset = 0.0
         return me, pose
 
-    def _decide(self, t: float, names: list[str], poses: np.ndarray, me: int, pose: np.ndarray, ahead: np.ndarray,
-                free: float, box_limit: Callable[[], float]) -> tuple[float, float]:
-        """The command, given the free distance along `ahead` and the "don't block the box" limit
-        (called once, after the blocker's own limit, as the rule's trackers expect)."""
+    def _decide(self, t: float, names: list[str], poses: np.ndarray, me: int, pose: Any,
+                ahead: Callable[[], np.ndarray], free: float, box_limit: Callable[[], float],
+                observed: bool = False) -> tuple[float, float]:
+        """The command, given the free distance along the points `ahead()` (built only if needed)
+        and the "don't block the box" limit (called once, after the blocker's own limit, as the
+        rule's trackers expect); `observed`: the all-way-stop core has seen this state already."""
         u_wanted = max(0.0, 2.0 * (free - self.keep))
         if u_wanted < STANDING:
             if self._waiting_since is None:
@@ -146,14 +152,15 @@ class EAgent:
                 # standing for long behind a car that does not move either: squeeze past it
                 # as closely as the bodies allow (breaks mutual waits at intersections)
                 tight = self.body.width + 0.02
-                free, _ = free_distance(ahead, np.concatenate((poses[:me, :2], poses[me + 1:, :2])), tight)
+                free, _ = free_distance(ahead(), np.concatenate((poses[:me, :2], poses[me + 1:, :2])), tight)
                 u_wanted = max(0.0, 2.0 * (free - (tight + 0.05 - self.body.width / 2)))
         else:
             self._waiting_since = None
         u_wanted = min(u_wanted, self._blocker_speed(t, pose))
         u_wanted = min(u_wanted, box_limit())
         if self.stops is not None:
-            self.stops.observe(t, names, poses)
+            if not observed:
+                self.stops.observe(t, names, poses)
             if self.driver.on_lane and self.driver.offset == 0.0:
                 u_wanted = min(u_wanted, self.stops.speed_limit(self.name, pose))
         return self.driver.steer(pose, u_wanted)
@@ -190,7 +197,7 @@ class EAgent:
             self.driver.offset = 0.0
             return
         wrong = self.geometry.lane_width
-        clear, _ = free_distance(self.driver.ahead(3.0, offset=wrong), others, self.body.width + 0.15)
+        clear = self.driver.free_ahead(3.0, others, self.body.width + 0.15, offset=wrong)
         self.driver.offset = wrong if math.isinf(clear) else 0.0
 
     def _blocker_speed(self, t: float, pose: np.ndarray) -> float:
@@ -220,25 +227,35 @@ class EAgent:
 def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndarray,
             standing: StandingTracker) -> list[tuple[float, float]]:
     """Every e-agent's `EAgent.act` on one state, the same commands to the bit, at a fraction of the
-    cost: one distance matrix for all their paths ahead (`free_distances`), one standing-still
-    tracker for every car instead of one each, and the other cars' poses built only for the cars
+    cost: one distance matrix for all their paths ahead (`first_hits`; a path's points' distances
+    computed only where needed), one standing-still tracker for every car instead of one each, each
+    all-way-stop core told of the state once, and the other cars' poses built only for the cars
     about to enter a square.  `standing`: the agents' one tracker (they must all see every state
     from their first on, as one node's do)."""
     if not agents:
         return []
-    prepared = [a._prepare(t, names, poses) for a in agents]
-    every, sizes = ahead_of_all([a.driver for a in agents], [a.look for a in agents])
+    row = {name: k for k, name in enumerate(names)}
+    ego = row.get(EGO, -1)
+    plain = poses.tolist()  # the same floats as the rows: the drivers' scalar maths reads them faster
+    prepared = [a._prepare(t, names, poses, row[a.name], ego, plain[row[a.name]]) for a in agents]
+    ahead = AheadOfAll([a.driver for a in agents], [a.look for a in agents])
     own = [me for me, _ in prepared]
     if len({a.clearance for a in agents}) == 1:
-        free = free_distances(every, sizes, poses[:, :2], own, agents[0].clearance)
+        free = [ahead.distance(k) if k >= 0 else math.inf
+                for k in first_hits(ahead.xy, ahead.sizes, poses[:, :2], own, agents[0].clearance)]
     else:  # bodies of different sizes: one by one
-        free = [free_distance(every[e - n:e], np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)[0]
-                for a, me, n, e in zip(agents, own, sizes, accumulate(sizes), strict=True)]
+        free = [free_distance(ahead.block(i), np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)[0]
+                for i, (a, me) in enumerate(zip(agents, own, strict=True))]
     still = standing.update(t, names, poses[:, :2])
+    # the all-way-stop cores' state depends on the states only: told once, before any agent reads it
+    cores = {id(a.stops): a.stops for a in agents if a.stops is not None}
+    for stops in cores.values():
+        stops.observe(t, names, poses)
     out = []
-    for a, (me, pose), f, n, e in zip(agents, prepared, free, sizes, accumulate(sizes), strict=True):
-        out.append(a._decide(t, names, poses, me, pose, every[e - n:e], f,
-                             lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still)))
+    for i, (a, (me, pose), f) in enumerate(zip(agents, prepared, free, strict=True)):
+        out.append(a._decide(t, names, poses, me, pose, lambda i=i: ahead.block(i), f,
+                             lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still),
+                             observed=True))
     return out
 
 

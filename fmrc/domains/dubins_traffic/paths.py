@@ -168,6 +168,23 @@ class LaneDriver:
             out.append(part)
         return (out[0] if len(out) == 1 else np.concatenate(out)) if out else np.zeros((0, 3))
 
+    def free_ahead(self, distance: float, others: np.ndarray, clearance: float, offset: float | None = None,
+                   spacing: float = 0.1) -> float:
+        """``free_distance(self.ahead(distance, spacing, offset), others, clearance)[0]``, the path
+        distance computed only for the point that comes within `clearance` of a car."""
+        parts = self._ahead_parts(distance, spacing, offset)
+        if not parts:
+            return math.inf
+        k, _ = first_hit(parts[0][0] if len(parts) == 1 else np.concatenate([xy for xy, _, _, _ in parts]),
+                         others, clearance)
+        if k < 0:
+            return math.inf
+        for xy, grid, travelled, start in parts:
+            if k < len(xy):
+                return travelled + float(grid[k]) - start
+            k -= len(xy)
+        raise AssertionError("a hit beyond the points")
+
     def _ahead_parts(self, distance: float, spacing: float, offset: float | None
                      ) -> list[tuple[np.ndarray, np.ndarray, float, float]]:
         """`ahead` arc by arc: (points' x y, their arc lengths, path distance travelled before the
@@ -176,10 +193,16 @@ class LaneDriver:
         parts = []
         travelled = 0.0
         start = max(self.s, 0.0)
-        for arc, lane in list(self.arcs):
+        sampled = self._sampled
+        for arc, lane in self.arcs:  # (not changed while we read it)
             length = arc.length - start
             if length > 0:
-                grid, grid_list, xy, normal = self._samples(arc, spacing)
+                got = sampled.get((id(arc), spacing))  # `_samples`, its lookup inlined (every car, every state)
+                if got is None or got[0] is not arc:
+                    self._samples(arc, spacing)  # (it may have replaced the dict)
+                    sampled = self._sampled
+                    got = sampled[(id(arc), spacing)]
+                _, grid, grid_list, xy, normal = got
                 lo = bisect.bisect_left(grid_list, start)
                 hi = max(bisect.bisect_right(grid_list, start + distance - travelled), lo)
                 parts.append((xy[lo:hi] + normal[lo:hi] * offset if lane and offset else xy[lo:hi], grid[lo:hi],
@@ -204,62 +227,103 @@ class LaneDriver:
         return got[1], got[2], got[3], got[4]
 
 
-def ahead_of_all(drivers: Sequence[LaneDriver], distances: Sequence[float], spacing: float = 0.1
-                 ) -> tuple[np.ndarray, list[int]]:
-    """Every driver's `ahead` (its own offset) in one array, each driver's block after the previous
-    one's, and the blocks' sizes: the same numbers as one call per driver, in a few numpy calls."""
-    per_driver = [d._ahead_parts(dist, spacing, None) for d, dist in zip(drivers, distances, strict=True)]
-    parts = [part for ps in per_driver for part in ps]
-    counts = [len(xy) for xy, _, _, _ in parts]
-    sizes = [sum(len(xy) for xy, _, _, _ in ps) for ps in per_driver]
-    every = np.empty((sum(counts), 3))
-    if parts:
-        every[:, :2] = np.concatenate([xy for xy, _, _, _ in parts])
-        travelled = np.repeat([t for _, _, t, _ in parts], counts)
-        start = np.repeat([s for _, _, _, s in parts], counts)
-        every[:, 2] = travelled + np.concatenate([g for _, g, _, _ in parts]) - start
-    return every, sizes
+class AheadOfAll:
+    """Every driver's `ahead` (its own offset), the points' x y stacked in `xy` (M, 2), each
+    driver's block after the previous one's (`sizes`).  The path distances (`ahead`'s third column)
+    are computed only where asked for (`distance` of a row, `block` of a driver): the same numbers
+    as one `ahead` call per driver, most never needed (only the first point in another car's way)."""
+
+    def __init__(self, drivers: Sequence[LaneDriver], distances: Sequence[float], spacing: float = 0.1) -> None:
+        self._parts: list[list[tuple[np.ndarray, np.ndarray, float, float]]] = []
+        self._part_rows: list[int] = []  # first row of every part, in order
+        self._part_at: list[tuple[np.ndarray, float, float]] = []  # (grid, travelled, start) of every part
+        self.sizes: list[int] = []
+        xys = []
+        row = 0
+        for d, dist in zip(drivers, distances, strict=True):
+            parts = d._ahead_parts(dist, spacing, None)
+            self._parts.append(parts)
+            size = 0
+            for xy, grid, travelled, start in parts:
+                self._part_rows.append(row + size)
+                self._part_at.append((grid, travelled, start))
+                xys.append(xy)
+                size += len(xy)
+            self.sizes.append(size)
+            row += size
+        self.xy = np.concatenate(xys) if xys else np.zeros((0, 2))
+
+    def distance(self, row: int) -> float:
+        """Path distance of point `row` (`ahead`'s third column: travelled + arc length - start)."""
+        k = bisect.bisect_right(self._part_rows, row) - 1
+        while k > 0 and self._part_rows[k] == self._part_rows[k - 1]:
+            k -= 1  # (an empty part shares its first row with the next one)
+        while len(self._part_at[k][0]) <= row - self._part_rows[k]:
+            k += 1
+        grid, travelled, start = self._part_at[k]
+        return travelled + float(grid[row - self._part_rows[k]]) - start
+
+    def block(self, i: int) -> np.ndarray:
+        """Driver i's `ahead` (M_i, 3)."""
+        out = []
+        for xy, grid, travelled, start in self._parts[i]:
+            part = np.empty((len(xy), 3))
+            part[:, :2] = xy
+            part[:, 2] = travelled + grid - start
+            out.append(part)
+        return (out[0] if len(out) == 1 else np.concatenate(out)) if out else np.zeros((0, 3))
+
+
+def first_hit(points: np.ndarray, others: np.ndarray, clearance: float) -> tuple[int, int]:
+    """(first row of `points` (M, >= 2) within `clearance` of a centre of `others` (N, 2), the first
+    such centre's row), (-1, -1) if none."""
+    if len(points) == 0 or len(others) == 0:
+        return -1, -1
+    dx, dy = points[:, None, 0] - others[None, :, 0], points[:, None, 1] - others[None, :, 1]
+    # hypot (the exact test) only where the squared distance says it may hit: the margin covers
+    # the square's rounding, so the hits are hypot's to the bit; nonzero keeps row-major order
+    rows, cols = np.nonzero(dx * dx + dy * dy < (clearance * (1 + 1e-9)) ** 2)
+    if len(rows) == 0:
+        return -1, -1
+    exact = np.hypot(dx[rows, cols], dy[rows, cols]) < clearance
+    k = int(exact.argmax())
+    return (int(rows[k]), int(cols[k])) if exact[k] else (-1, -1)
 
 
 def free_distance(points: np.ndarray, others: np.ndarray, clearance: float) -> tuple[float, int]:
     """Path distance to the first point ahead that comes within `clearance` of another car's
     centre (inf if none), and the index of that car (-1)."""
-    if len(points) == 0 or len(others) == 0:
-        return math.inf, -1
-    d = np.hypot(points[:, None, 0] - others[None, :, 0], points[:, None, 1] - others[None, :, 1])
-    hit = d < clearance
-    any_hit = hit.any(axis=1)
-    first = int(any_hit.argmax())
-    if not any_hit[first]:
-        return math.inf, -1
-    return float(points[first, 2]), int(np.argmax(hit[first]))
+    row, car = first_hit(points, others, clearance)
+    return (math.inf, -1) if row < 0 else (float(points[row, 2]), car)
 
 
-def free_distances(every: np.ndarray, sizes: Sequence[int], xy: np.ndarray, own: Sequence[int],
-                   clearance: float) -> list[float]:
-    """`free_distance` of many cars at once (the e-agents one process plays, every state): the
-    points (M_i, 3) of car i's path, stacked in `every` (blocks of `sizes`, `ahead_of_all`), every
-    car's centre `xy` (N, 2), `own[i]` the row of car i in `xy` (never an obstacle to itself).  One
-    distance matrix for all: the same numbers, bit for bit, as one call per car, at the cost of one."""
-    out = [math.inf] * len(sizes)
-    if len(every) == 0 or len(xy) < 2:
+def first_hits(points: np.ndarray, sizes: Sequence[int], xy: np.ndarray, own: Sequence[int],
+               clearance: float) -> list[int]:
+    """`free_distance` of many cars at once (the e-agents one process plays, every state), as the
+    row of the first point of each car's path that comes within `clearance` of another car's
+    centre (-1 if none): the points' x y (M, 2) of car i's path stacked in `points` (blocks of
+    `sizes`, `AheadOfAll`), every car's centre `xy` (N, 2), `own[i]` the row of car i in `xy`
+    (never an obstacle to itself).  One distance matrix for all: the same points, bit for bit, as
+    one call per car, at the cost of one."""
+    out = [-1] * len(sizes)
+    if len(points) == 0 or len(xy) < 2:
         return out
-    dx, dy = every[:, None, 0] - xy[None, :, 0], every[:, None, 1] - xy[None, :, 1]
+    dx, dy = points[:, None, 0] - xy[None, :, 0], points[:, None, 1] - xy[None, :, 1]
     # hypot (the exact test of free_distance) only where the squared distance says it may hit:
     # the margin covers the square's rounding, so the hits are free_distance's to the bit
     rows, cols = np.nonzero(dx * dx + dy * dy < (clearance * (1 + 1e-9)) ** 2)
-    hit = np.zeros(dx.shape, dtype=bool)
-    hit[rows, cols] = np.hypot(dx[rows, cols], dy[rows, cols]) < clearance
-    ends = np.cumsum(sizes)
-    rows = np.repeat(np.arange(len(sizes)), sizes)
-    hit[np.arange(len(every)), np.asarray(own)[rows]] = False
-    hits = np.flatnonzero(hit.any(axis=1))
+    if len(rows) == 0:
+        return out
+    not_own = cols != np.repeat(np.asarray(own), sizes)[rows]
+    rows, cols = rows[not_own], cols[not_own]
+    hits = rows[np.hypot(dx[rows, cols], dy[rows, cols]) < clearance]  # ascending (row-major order)
     if len(hits) == 0:
         return out
+    ends = np.cumsum(sizes)
     at = np.searchsorted(hits, ends - np.asarray(sizes))  # the first hit row of each car's block
-    for i, k in enumerate(at.tolist()):
-        if k < len(hits) and hits[k] < ends[i]:
-            out[i] = float(every[hits[k], 2])
+    for i, (k, end) in enumerate(zip(at.tolist(), ends.tolist(), strict=True)):
+        if k < len(hits) and hits[k] < end:
+            out[i] = int(hits[k])
     return out
 
 
@@ -338,19 +402,21 @@ class BoxRule:
         # the network's frame, built once per rule (to_grid/to_world rebuilt it at every call, for
         # every car about to enter a square, every state): the same operations, the same bits
         self._origin, self._rotation = np.array(geometry.network.transform[:2]), rotation
-        self._vertex_world: dict[Vertex, np.ndarray] = {}
+        self._vertex_world: dict[Vertex, tuple[np.ndarray, np.ndarray]] = {}  # grid and world coordinates
 
     def front_distances(self, vertex: Vertex, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per pose (N, 3): the front's distance to the square of `vertex`, whether the centre is in
         the square, whether the car heads toward the vertex."""
         net = self.geometry.network
         xy = poses[:, :2]
-        local = (((xy - self._origin) @ self._rotation) / net.length - np.asarray(vertex, dtype=float)) * net.length
-        cheb = np.abs(local).max(axis=1)
+        got = self._vertex_world.get(vertex)
+        if got is None:
+            at = np.asarray(vertex, dtype=float)
+            got = self._vertex_world[vertex] = (at, net.to_world(at))
+        at, world = got
+        local = (((xy - self._origin) @ self._rotation) / net.length - at) * net.length
+        cheb = np.maximum(np.abs(local[:, 0]), np.abs(local[:, 1]))  # (max(axis=1) costs more, same values)
         half = self.geometry.half_width
-        world = self._vertex_world.get(vertex)
-        if world is None:
-            world = self._vertex_world[vertex] = net.to_world(np.asarray(vertex, dtype=float))
         to_vertex = world - xy
         heading_toward = np.cos(np.arctan2(to_vertex[:, 1], to_vertex[:, 0]) - poses[:, 2]) > 0.5
         return cheb - half - self.half_length, cheb <= half, heading_toward
@@ -418,7 +484,7 @@ class BoxRule:
         # room beyond the square; a car standing inside is left to the driver's own look-ahead
         across = lane.length - driver.s + turn.length
         need = across + self.half_length + self.keep + BOX_AIM
-        free, _ = free_distance(driver.ahead(need + 0.1, offset=0.0), poses[~waiting_inside, :2], self.clearance)
+        free = driver.free_ahead(need + 0.1, poses[~waiting_inside, :2], self.clearance, offset=0.0)
         return math.inf if free >= need else self._stop(front)
 
     @staticmethod
