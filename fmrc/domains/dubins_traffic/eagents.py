@@ -43,7 +43,17 @@ import numpy as np
 
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .paths import AheadOfAll, BoxRule, LaneDriver, StandingTracker, first_hits, free_distance, graph_distances, project
+from .paths import (
+    BOX_DECIDE,
+    AheadOfAll,
+    BoxRule,
+    LaneDriver,
+    StandingTracker,
+    first_hits,
+    free_distance,
+    graph_distances,
+    project,
+)
 from .right_of_way import AllWayStop
 
 STRATEGIES = ("wander", "blocker", "follower")
@@ -89,6 +99,9 @@ class EAgent:
         self.look = self.body.length + self.gap + 1.0  # m of route ahead where cars are looked for
         self.clearance = self.body.width + 0.1  # another car's centre this close to our path is in the way
         self.keep = self.clearance + self.gap - self.body.width / 2  # we stop this far before such a point
+        # a car farther ahead than this cannot change the command: 2 (free - keep) is then above
+        # the cruise speed, which caps the speed in `steer` (what `act_all` looks for; 0.2 m margin)
+        self.free_look = min(self.look, self.keep + self.driver.cruise / 2 + 0.2)
         self.box = BoxRule(self.geometry, self.body.length, self.clearance, self.keep,
                            self.stops.stops if self.stops is not None else frozenset())
 
@@ -165,8 +178,13 @@ class EAgent:
                 u_wanted = min(u_wanted, self.stops.speed_limit(self.name, pose))
         return self.driver.steer(pose, u_wanted)
 
-    def _box_limit(self, me: int, pose: np.ndarray, names: list[str], poses: np.ndarray, standing: np.ndarray) -> float:
-        approach = self.box.approach(self.driver, pose)
+    def _box_limit(self, me: int, pose: Any, names: list[str], poses: np.ndarray, standing: np.ndarray) -> float:
+        driver = self.driver
+        if driver.arcs[0][0].length - driver.s - self.box.half_length > BOX_DECIDE + 1e-6:
+            # too far from the square ahead to decide (its front's Chebyshev distance to the square
+            # is at least the lane left): `approach` would say None (the 1 µm covers rounding)
+            return math.inf
+        approach = self.box.approach(driver, pose)
         if approach is None:
             return math.inf
         rest = np.concatenate((poses[:me], poses[me + 1:]))
@@ -227,33 +245,34 @@ class EAgent:
 def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndarray,
             standing: StandingTracker) -> list[tuple[float, float]]:
     """Every e-agent's `EAgent.act` on one state, the same commands to the bit, at a fraction of the
-    cost: one distance matrix for all their paths ahead (`first_hits`; a path's points' distances
-    computed only where needed), one standing-still tracker for every car instead of one each, each
-    all-way-stop core told of the state once, and the other cars' poses built only for the cars
-    about to enter a square.  `standing`: the agents' one tracker (they must all see every state
-    from their first on, as one node's do)."""
+    cost: one distance matrix for all their paths ahead (`first_hits`), only as far as a car could
+    change the command (`free_look`), a path's points' distances computed only where needed; one
+    standing-still tracker for every car instead of one each; each all-way-stop core told of the
+    state once; the other cars' poses built only for the cars about to enter a square.
+    `standing`: the agents' one tracker (they must all see every state from their first on, as one
+    node's do)."""
     if not agents:
         return []
     row = {name: k for k, name in enumerate(names)}
     ego = row.get(EGO, -1)
     plain = poses.tolist()  # the same floats as the rows: the drivers' scalar maths reads them faster
     prepared = [a._prepare(t, names, poses, row[a.name], ego, plain[row[a.name]]) for a in agents]
-    ahead = AheadOfAll([a.driver for a in agents], [a.look for a in agents])
+    ahead = AheadOfAll([a.driver for a in agents], [a.free_look for a in agents])
     own = [me for me, _ in prepared]
     if len({a.clearance for a in agents}) == 1:
         free = [ahead.distance(k) if k >= 0 else math.inf
                 for k in first_hits(ahead.xy, ahead.sizes, poses[:, :2], own, agents[0].clearance)]
     else:  # bodies of different sizes: one by one
-        free = [free_distance(ahead.block(i), np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)[0]
-                for i, (a, me) in enumerate(zip(agents, own, strict=True))]
+        free = [a.driver.free_ahead(a.free_look, np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)
+                for a, me in zip(agents, own, strict=True)]
     still = standing.update(t, names, poses[:, :2])
     # the all-way-stop cores' state depends on the states only: told once, before any agent reads it
     cores = {id(a.stops): a.stops for a in agents if a.stops is not None}
     for stops in cores.values():
         stops.observe(t, names, poses)
     out = []
-    for i, (a, (me, pose), f) in enumerate(zip(agents, prepared, free, strict=True)):
-        out.append(a._decide(t, names, poses, me, pose, lambda i=i: ahead.block(i), f,
+    for a, (me, pose), f in zip(agents, prepared, free, strict=True):
+        out.append(a._decide(t, names, poses, me, pose, lambda a=a: a.driver.ahead(a.look), f,
                              lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still),
                              observed=True))
     return out

@@ -230,11 +230,10 @@ class LaneDriver:
 class AheadOfAll:
     """Every driver's `ahead` (its own offset), the points' x y stacked in `xy` (M, 2), each
     driver's block after the previous one's (`sizes`).  The path distances (`ahead`'s third column)
-    are computed only where asked for (`distance` of a row, `block` of a driver): the same numbers
+    are computed only where asked for (`distance` of a row): the same numbers
     as one `ahead` call per driver, most never needed (only the first point in another car's way)."""
 
     def __init__(self, drivers: Sequence[LaneDriver], distances: Sequence[float], spacing: float = 0.1) -> None:
-        self._parts: list[list[tuple[np.ndarray, np.ndarray, float, float]]] = []
         self._part_rows: list[int] = []  # first row of every part, in order
         self._part_at: list[tuple[np.ndarray, float, float]] = []  # (grid, travelled, start) of every part
         self.sizes: list[int] = []
@@ -242,7 +241,6 @@ class AheadOfAll:
         row = 0
         for d, dist in zip(drivers, distances, strict=True):
             parts = d._ahead_parts(dist, spacing, None)
-            self._parts.append(parts)
             size = 0
             for xy, grid, travelled, start in parts:
                 self._part_rows.append(row + size)
@@ -262,16 +260,6 @@ class AheadOfAll:
             k += 1
         grid, travelled, start = self._part_at[k]
         return travelled + float(grid[row - self._part_rows[k]]) - start
-
-    def block(self, i: int) -> np.ndarray:
-        """Driver i's `ahead` (M_i, 3)."""
-        out = []
-        for xy, grid, travelled, start in self._parts[i]:
-            part = np.empty((len(xy), 3))
-            part[:, :2] = xy
-            part[:, 2] = travelled + grid - start
-            out.append(part)
-        return (out[0] if len(out) == 1 else np.concatenate(out)) if out else np.zeros((0, 3))
 
 
 def first_hit(points: np.ndarray, others: np.ndarray, clearance: float) -> tuple[int, int]:
