@@ -156,7 +156,8 @@ class EAgent:
                 observed: bool = False) -> tuple[float, float]:
         """The command, given the free distance along the points `ahead()` (built only if needed)
         and the "don't block the box" limit (called once, after the blocker's own limit, as the
-        rule's trackers expect); `observed`: the all-way-stop core has seen this state already."""
+        rule's trackers expect); `observed`: the all-way-stop core has seen this state already and
+        `box_limit` has no side effects (`act_all`'s: the standing-still tracker is shared)."""
         u_wanted = max(0.0, 2.0 * (free - self.keep))
         if u_wanted < STANDING:
             if self._waiting_since is None:
@@ -170,11 +171,13 @@ class EAgent:
         else:
             self._waiting_since = None
         u_wanted = min(u_wanted, self._blocker_speed(t, pose))
-        u_wanted = min(u_wanted, box_limit())
+        # limits are >= 0: at 0 already, a limit without side effects need not be asked
+        if u_wanted > 0.0 or not observed:
+            u_wanted = min(u_wanted, box_limit())
         if self.stops is not None:
             if not observed:
                 self.stops.observe(t, names, poses)
-            if self.driver.on_lane and self.driver.offset == 0.0:
+            if self.driver.on_lane and self.driver.offset == 0.0 and u_wanted > 0.0:
                 u_wanted = min(u_wanted, self.stops.speed_limit(self.name, pose))
         return self.driver.steer(pose, u_wanted)
 
@@ -257,15 +260,26 @@ def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndar
     ego = row.get(EGO, -1)
     plain = poses.tolist()  # the same floats as the rows: the drivers' scalar maths reads them faster
     prepared = [a._prepare(t, names, poses, row[a.name], ego, plain[row[a.name]]) for a in agents]
-    ahead = AheadOfAll([a.driver for a in agents], [a.free_look for a in agents])
     own = [me for me, _ in prepared]
-    if len({a.clearance for a in agents}) == 1:
-        free = [ahead.distance(k) if k >= 0 else math.inf
-                for k in first_hits(ahead.xy, ahead.sizes, poses[:, :2], own, agents[0].clearance)]
+    # a cheap bound first: an agent with no other car within its path's reach plus the clearance
+    # has nothing in its way (inf), its points are not even built (1 µm covers rounding)
+    xy = poses[:, :2]
+    apart = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    np.fill_diagonal(apart, math.inf)
+    nearest = apart.min(axis=1).tolist() if len(xy) > 1 else [math.inf] * len(xy)
+    looking = [i for i, (a, me) in enumerate(zip(agents, own, strict=True))
+               if nearest[me] <= a.driver.reach(a.free_look) + a.clearance + 1e-6]
+    free = [math.inf] * len(agents)
+    if len({agents[i].clearance for i in looking}) == 1:
+        ahead = AheadOfAll([agents[i].driver for i in looking], [agents[i].free_look for i in looking])
+        hits = first_hits(ahead.xy, ahead.sizes, xy, [own[i] for i in looking], agents[looking[0]].clearance)
+        for i, k in zip(looking, hits, strict=True):
+            free[i] = ahead.distance(k) if k >= 0 else math.inf
     else:  # bodies of different sizes: one by one
-        free = [a.driver.free_ahead(a.free_look, np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)
-                for a, me in zip(agents, own, strict=True)]
-    still = standing.update(t, names, poses[:, :2])
+        for i in looking:
+            a, me = agents[i], own[i]
+            free[i] = a.driver.free_ahead(a.free_look, np.concatenate((xy[:me], xy[me + 1:])), a.clearance)
+    still = standing.update(t, names, xy)
     # the all-way-stop cores' state depends on the states only: told once, before any agent reads it
     cores = {id(a.stops): a.stops for a in agents if a.stops is not None}
     for stops in cores.values():

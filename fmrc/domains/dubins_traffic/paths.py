@@ -84,6 +84,7 @@ class LaneDriver:
         self.prev: Vertex | None = None
         self.at: Vertex | None = None
         self.s = 0.0
+        self.lat = 0.0  # lateral offset of the last `advance`'s pose from the route
         self.offset = 0.0
         self._sampled: dict[tuple[int, float], tuple[Arc, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._settled: tuple[float, float, float, Arc, float, float, float] | None = None  # the last projection
@@ -137,9 +138,17 @@ class LaneDriver:
             # settled: a second call with this pose would neither move along the route nor reset it
             settled = s < arc.length and abs(lat) <= 3 * self.geometry.lane_width
             self._settled = (x, y, theta, arc, s, lat, heading) if settled else None
-        self.s = s
+        self.s, self.lat = s, lat
         offset = self.offset if self.on_lane else 0.0
         return lat - offset, wrap(theta - heading)
+
+    def reach(self, distance: float) -> float:
+        """A bound on how far from the pose of the last `advance` any point of `ahead(distance)`
+        (any offset up to the current one) lies: to the path (lateral error, and back along the
+        arc when before its start or past its end), then along it (a chord is no longer than its
+        arc), plus the offset."""
+        arc = self.arcs[0][0]
+        return abs(self.lat) + max(0.0, -self.s) + max(0.0, self.s - arc.length) + distance + abs(self.offset)
 
     def steer(self, pose: Any, u_wanted: float) -> tuple[float, float]:
         """(u, omega) within the bounds for the wanted speed along the route."""
@@ -395,19 +404,27 @@ class BoxRule:
     def front_distances(self, vertex: Vertex, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per pose (N, 3): the front's distance to the square of `vertex`, whether the centre is in
         the square, whether the car heads toward the vertex."""
+        cheb = self._chebyshev(vertex, poses)
+        return cheb - self.geometry.half_width - self.half_length, cheb <= self.geometry.half_width, \
+            self._toward(vertex, poses)
+
+    def _chebyshev(self, vertex: Vertex, poses: np.ndarray) -> np.ndarray:
+        """Chebyshev distance of each pose's centre to `vertex` in the network's frame (m)."""
         net = self.geometry.network
-        xy = poses[:, :2]
+        local = (((poses[:, :2] - self._origin) @ self._rotation) / net.length - self._vertex_at(vertex)[0]) * net.length
+        return np.maximum(np.abs(local[:, 0]), np.abs(local[:, 1]))  # (max(axis=1) costs more, same values)
+
+    def _toward(self, vertex: Vertex, poses: np.ndarray) -> np.ndarray:
+        """Whether each pose heads toward `vertex` (within 60 degrees)."""
+        to_vertex = self._vertex_at(vertex)[1] - poses[:, :2]
+        return np.cos(np.arctan2(to_vertex[:, 1], to_vertex[:, 0]) - poses[:, 2]) > 0.5
+
+    def _vertex_at(self, vertex: Vertex) -> tuple[np.ndarray, np.ndarray]:
         got = self._vertex_world.get(vertex)
         if got is None:
             at = np.asarray(vertex, dtype=float)
-            got = self._vertex_world[vertex] = (at, net.to_world(at))
-        at, world = got
-        local = (((xy - self._origin) @ self._rotation) / net.length - at) * net.length
-        cheb = np.maximum(np.abs(local[:, 0]), np.abs(local[:, 1]))  # (max(axis=1) costs more, same values)
-        half = self.geometry.half_width
-        to_vertex = world - xy
-        heading_toward = np.cos(np.arctan2(to_vertex[:, 1], to_vertex[:, 0]) - poses[:, 2]) > 0.5
-        return cheb - half - self.half_length, cheb <= half, heading_toward
+            got = self._vertex_world[vertex] = (at, self.geometry.network.to_world(at))
+        return got
 
     def _vertex(self, turn: Arc) -> Vertex:
         got = self._vertex_of.get(id(turn))
@@ -457,11 +474,13 @@ class BoxRule:
         front, vertex, lane, turn = approach
         waiting_inside = np.zeros(len(poses), dtype=bool)
         if len(poses):
-            fronts, inside, toward = self.front_distances(vertex, poses)
+            cheb = self._chebyshev(vertex, poses)  # (front_distances, the heading only when needed)
+            inside = cheb <= self.geometry.half_width
             if (inside & ~standing).any():
                 return self._stop(front)
             waiting_inside = inside & standing
             if vertex not in self.stops:
+                fronts, toward = cheb - self.geometry.half_width - self.half_length, self._toward(vertex, poses)
                 rank = math.floor(front / BOX_RANK)
                 # plain floats and bools: iterating numpy arrays element by element cost more
                 for other, f, heading_in, in_square in zip(names, fronts.tolist(), toward.tolist(), inside.tolist(),
