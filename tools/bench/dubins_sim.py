@@ -94,8 +94,7 @@ def maestro_cost(n_agents: int, steps: int) -> float:
                                                  and e.name not in unread)]
         for msg in out:
             codec.encode(msg)
-        for car, cmd in zip(*host.commands(state), strict=True):
-            core.handle_velocity(car, cmd, 5, "bench", 5, in_process=True)
+        core.handle_velocities(*host.commands(state), 5, "bench", 5, in_process=True)  # as the maestro's node
         core.handle_velocity("ego", twist(0.0, 0.0), 5, "bench", 5)
         events = core.step(wall_ns=0)
     return 1e3 * (time.process_time() - c0) / steps

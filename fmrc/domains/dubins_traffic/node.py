@@ -108,8 +108,7 @@ class MaestroNode(RunnerShell):
         keys from this node (called under the shell's lock, right after `msg` went out)."""
         names, commands = self._eagents.commands(msg) if self._eagents is not None else ([], [])
         sender, now = self.bus.sender_id, self.clock.now_ns()
-        for car, cmd in zip(names, commands, strict=True):
-            super().dispatch(self.core.handle_velocity(car, cmd, now, sender, now, in_process=True))
+        super().dispatch(self.core.handle_velocities(names, commands, now, sender, now, in_process=True))
 
     def state_stamp(self, ev: Publish) -> Time | None:
         return ev.msg.header.stamp if ev.name == MODEL_STATES else None

@@ -275,53 +275,73 @@ class MaestroCore(SimulatedTrials):
         """A command of `car` from `sender`, handled at wall time `now_ns` (received at
         `received_ns`, before it waited for the node's lock); `in_process`: computed in this
         process (not off the bus), by an e-agent the runner plays itself."""
+        return self.handle_velocities((car,), (cmd,), now_ns, sender, received_ns, in_process)
+
+    def handle_velocities(self, cars: Sequence[str], cmds: Sequence[Twist], now_ns: int, sender: str | None = None,
+                          received_ns: int | None = None, in_process: bool = False) -> list[Event]:
+        """`handle_velocity` of each (car, command) in turn, the same events and records, in one call
+        (the hosted e-agents' commands of a state: the phase, the trial and the time looked up once;
+        no command changes them)."""
         p = self.phase
         if p is Phase.FINISHED:
-            return [Log("debug", f"command of {car} ignored: the run has finished")]
+            return [Log("debug", f"command of {car} ignored: the run has finished") for car in cars]
         t = self._current()
-        k = t.index(car)
-        if k is None:
-            return self.reject(car, now_ns, "not_in_trial", f"{car!r} is not a car of this trial {t.cars}",
-                               sender=sender)
         received = now_ns if received_ns is None else received_ns
-        if p is Phase.READY:
-            if car == EGO and self._owed.take(sender):  # lockstep: see OwedAnswers
-                return self.reject(car, now_ns, "stale", "an answer to a state of its ended trial",
-                                   sender=sender)
-            window = max(4 * self.period_ns, STALE_WINDOW_NS)
-            if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < window:
-                return self.reject(car, now_ns, "stale", "a command arriving after its trial ended (an answer "
-                                   "to its last state) is never applied to another trial", sender=sender)
-            return self.reject(car, now_ns, "before_start", "a command arrived before START", sender=sender)
-        if received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns:
-            return self.reject(car, now_ns, "stale", "received before this trial's START was handled",
-                               sender=sender)
-        foreign = self._foreign(t, car, sender, in_process)
-        if foreign:
-            return self.reject(car, now_ns, "foreign", foreign, sender=sender)
-        if car == EGO:
-            t.ego_commands += 1
-        lin, ang = cmd.linear, cmd.angular
-        isfinite = math.isfinite  # component by component: a list and map per command cost more (every car, every step)
-        if not (isfinite(lin.x) and isfinite(lin.y) and isfinite(lin.z) and isfinite(ang.x) and isfinite(ang.y)
-                and isfinite(ang.z)):
-            values = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
-            return self.reject(car, now_ns, "not_finite", f"command {values} holds NaN or infinity", sender=sender)
         inst = t.instance
-        sim_ns = self._sim_now(now_ns)
-        # clamp_inputs' clipping on two floats (numpy on scalars cost more than the rest of a command)
-        u = min(max(cmd.linear.x, -inst.umax), inst.umax)
-        omega = min(max(cmd.angular.z, -inst.omega_max), inst.omega_max)
-        if u != cmd.linear.x or omega != cmd.angular.z:
-            self._violation(t, car, sim_ns, "input_bounds", [cmd.linear.x, cmd.angular.z],
-                            [float(u), float(omega)], f"|u| <= {inst.umax}, |omega| <= {inst.omega_max}")
-        if lin.y != 0 or lin.z != 0 or ang.x != 0 or ang.y != 0:
-            values = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
-            self._violation(t, car, sim_ns, "ignored_components", values, [float(u), float(omega)],
-                            "a unicycle has only linear.x and angular.z")
-        t.u[k], t.omega[k], t.last_cmd_ns[k] = float(u), float(omega), sim_ns
-        t.answered.add(car)
-        return []
+        umax, omega_max = inst.umax, inst.omega_max
+        sim_ns: int | None = None
+        isfinite = math.isfinite  # component by component: a list and map per command cost more (every car, every step)
+        events: list[Event] = []
+        for car, cmd in zip(cars, cmds, strict=True):
+            k = t.index(car)
+            if k is None:
+                events += self.reject(car, now_ns, "not_in_trial", f"{car!r} is not a car of this trial {t.cars}",
+                                      sender=sender)
+                continue
+            if p is Phase.READY:
+                if car == EGO and self._owed.take(sender):  # lockstep: see OwedAnswers
+                    events += self.reject(car, now_ns, "stale", "an answer to a state of its ended trial",
+                                          sender=sender)
+                    continue
+                window = max(4 * self.period_ns, STALE_WINDOW_NS)
+                if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < window:
+                    events += self.reject(car, now_ns, "stale", "a command arriving after its trial ended (an "
+                                          "answer to its last state) is never applied to another trial", sender=sender)
+                    continue
+                events += self.reject(car, now_ns, "before_start", "a command arrived before START", sender=sender)
+                continue
+            if received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns:
+                events += self.reject(car, now_ns, "stale", "received before this trial's START was handled",
+                                      sender=sender)
+                continue
+            foreign = self._foreign(t, car, sender, in_process)
+            if foreign:
+                events += self.reject(car, now_ns, "foreign", foreign, sender=sender)
+                continue
+            if car == EGO:
+                t.ego_commands += 1
+            lin, ang = cmd.linear, cmd.angular
+            if not (isfinite(lin.x) and isfinite(lin.y) and isfinite(lin.z) and isfinite(ang.x) and isfinite(ang.y)
+                    and isfinite(ang.z)):
+                values = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
+                events += self.reject(car, now_ns, "not_finite", f"command {values} holds NaN or infinity",
+                                      sender=sender)
+                continue
+            if sim_ns is None:
+                sim_ns = self._sim_now(now_ns)
+            # clamp_inputs' clipping on two floats (numpy on scalars cost more than the rest of a command)
+            u = min(max(lin.x, -umax), umax)
+            omega = min(max(ang.z, -omega_max), omega_max)
+            if u != lin.x or omega != ang.z:
+                self._violation(t, car, sim_ns, "input_bounds", [lin.x, ang.z],
+                                [float(u), float(omega)], f"|u| <= {umax}, |omega| <= {omega_max}")
+            if lin.y != 0 or lin.z != 0 or ang.x != 0 or ang.y != 0:
+                values = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
+                self._violation(t, car, sim_ns, "ignored_components", values, [float(u), float(omega)],
+                                "a unicycle has only linear.x and angular.z")
+            t.u[k], t.omega[k], t.last_cmd_ns[k] = float(u), float(omega), sim_ns
+            t.answered.add(car)
+        return events
 
     def _foreign(self, t: _Trial, car: str, sender: str | None, in_process: bool = False) -> str:
         """Why `sender` may not drive `car` in this trial ("" when it may); binds an e-agent car."""
