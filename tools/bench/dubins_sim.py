@@ -12,8 +12,11 @@ and the old way (`--eagents hosted --tracker separate`: both in processes of the
 reference controller as ego and with the idle controller (answers (0, 0) at once: the framework's
 own cost), in the same invocation; the ratios new / old are printed.
 
-    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--session [--session-seconds 10] [--agents 10]
-                                               [--baseline DIR]]
+    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--agents 10] [--baseline DIR]
+                                               [--session [--session-seconds 10]]
+
+With ``--baseline DIR`` (a checkout of other code) the policies' and the maestro's in-process cost is also
+measured against DIR's in pairs (`paired_costs`), and so are the new way's sessions.
 """
 
 from __future__ import annotations
@@ -119,6 +122,78 @@ def policy_cost(n_agents: int, steps: int) -> float:
     return 1e3 * spent / steps
 
 
+# A worker of the paired in-process comparison (`paired_costs`): run with PYTHONPATH at one checkout,
+# it plays the policies and the maestro's step of the bench's trial, chunk by chunk as told on stdin,
+# and prints each chunk's CPU ms; only what both checkouts have (handle_velocities where it exists,
+# as that checkout's node does).
+_WORKER = r"""
+import sys, time
+from fmrc.domains.dubins_traffic.eagents_node import EAgentHost
+from fmrc.domains.dubins_traffic.instance import TrialsConfig
+from fmrc.domains.dubins_traffic.messages import twist
+from fmrc.domains.dubins_traffic.protocol import MODEL_STATES, odom_key
+from fmrc.domains.dubins_traffic.runner import IN_PROCESS, MaestroCore, Mode, Publish
+from fmrc.domains.dubins_traffic.tracker import TrackerConfig, TrackerCore
+from fmrc.bus import codec
+n = int(sys.argv[1])
+conf = TrialsConfig.from_dict({"version": 0, "problem_domain": "dubins_traffic",
+    "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [5, 5]},
+    "e-agents": [{"type": "fmrc/wander", "name": f"a{i}"} for i in range(n)],
+    "duration_bounds": [1000, 1000], "number_trials": 1})
+owners = {f"a{i}": IN_PROCESS for i in range(n)}
+core = MaestroCore(conf, seed=1, clock="lockstep", owners=owners)
+problemjson = next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Publish))
+host, tracker = EAgentHost(problemjson), TrackerCore.for_trial(problemjson, TrackerConfig())
+unread = {odom_key(car) for car in owners}
+_, events = core.handle_mode(Mode.START, 1, sender="bench")
+for line in sys.stdin:
+    policy = whole = 0.0
+    for _ in range(int(line)):
+        c0 = time.process_time()
+        state = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
+        for msg in [*tracker.observe_states(state), *(e.msg for e in events if isinstance(e, Publish)
+                                                      and e.name not in unread)]:
+            codec.encode(msg)
+        c1 = time.process_time()
+        names, commands = host.commands(state)
+        c2 = time.process_time()
+        if hasattr(core, "handle_velocities"):
+            core.handle_velocities(names, commands, 5, "bench", 5, in_process=True)
+        else:
+            for car, cmd in zip(names, commands, strict=True):
+                core.handle_velocity(car, cmd, 5, "bench", 5, in_process=True)
+        core.handle_velocity("ego", twist(0.0, 0.0), 5, "bench", 5)
+        events = core.step(wall_ns=0)
+        policy += c2 - c1
+        whole += time.process_time() - c0
+    print(1e3 * policy, 1e3 * whole, flush=True)
+"""
+
+
+def paired_costs(trees: dict[str, Path], n_agents: int, steps: int, chunk: int = 20) -> dict[str, tuple[float, float]]:
+    """CPU ms per step of the e-agents' policies and of the maestro's whole step (as `maestro_cost`)
+    for the code of each checkout, measured in pairs: one process per checkout plays the same trial
+    (the same states to the bit), and they take turns every `chunk` steps, so that both see the same
+    load of a shared machine."""
+    procs = {name: subprocess.Popen([sys.executable, "-c", _WORKER, str(n_agents)], cwd=tree, text=True,
+                                    env={**os.environ, "PYTHONPATH": str(tree)}, stdin=subprocess.PIPE,
+                                    stdout=subprocess.PIPE) for name, tree in trees.items()}
+    sums = {name: [0.0, 0.0] for name in trees}
+    try:
+        for done in range(0, steps, chunk):
+            for name, proc in procs.items():
+                proc.stdin.write(f"{min(chunk, steps - done)}\n")
+                proc.stdin.flush()
+                policy, whole = map(float, proc.stdout.readline().split())
+                sums[name][0] += policy
+                sums[name][1] += whole
+    finally:
+        for proc in procs.values():
+            proc.stdin.close()
+            proc.wait(timeout=30)
+    return {name: (p / steps, w / steps) for name, (p, w) in sums.items()}
+
+
 NODES = ("dubins-maestro", "dubins-eagents", "dubins-eagent", "dubins-monitor", "dubins-tracker", "controllers",
          "router")
 WAYS = {"new": ("maestro", "maestro"), "old": ("hosted", "separate")}  # (--eagents, --tracker)
@@ -181,9 +256,10 @@ def main() -> int:
     p.add_argument("--session", action="store_true", help="also run short lockstep sessions over the bus")
     p.add_argument("--session-seconds", type=int, default=10,
                    help="simulated seconds of the short session (the long one: 3x)")
-    p.add_argument("--agents", type=int, default=10, help="e-agents of the sessions")
-    p.add_argument("--baseline", type=Path, help="also run the new way's sessions with the code of this checkout "
-                   "(e.g. `git worktree add /tmp/base HEAD~1`), interleaved, and print this / baseline")
+    p.add_argument("--agents", type=int, default=10, help="e-agents of the sessions and of the paired comparison")
+    p.add_argument("--baseline", type=Path, help="also measure in process, and run the new way's sessions, with "
+                   "the code of this checkout (e.g. `git worktree add /tmp/base HEAD~1`), interleaved, and print "
+                   "this / baseline")
     args = p.parse_args()
     print("in-process step cost (CPU ms per step; share of one core at 20 Hz):")
     for n in (1, 10, 50):
@@ -193,6 +269,13 @@ def main() -> int:
               f"{r['bytes_per_step']} bytes/step; e-agents' policies {policy_cost(n, args.steps):.3f} ms/step; "
               f"the maestro's whole step (--eagents maestro --tracker maestro, no bus) {maestro_cost(n, args.steps):.3f}"
               f" ms/step")
+    if args.baseline is not None:
+        got = paired_costs({"baseline": args.baseline.resolve(), "this": REPO}, args.agents, args.steps)
+        (p0, w0), (p1, w1) = got["baseline"], got["this"]
+        print(f"in process, this checkout against {args.baseline} (paired, taking turns every 20 steps; "
+              f"{args.agents} e-agents, {args.steps} steps): e-agents' policies {p1:.3f} / {p0:.3f} ms/step = "
+              f"{p1 / p0:.2f}; the maestro's whole step {w1:.3f} / {w0:.3f} ms/step = {w1 / w0:.2f}; "
+              f"load average {os.getloadavg()[0]:.1f}", flush=True)
     if args.session:
         print(f"lockstep sessions over the bus ({args.session_seconds} s and {3 * args.session_seconds} s simulated "
               f"each, {args.agents} e-agents); new: --eagents maestro --tracker maestro, old: --eagents hosted "
