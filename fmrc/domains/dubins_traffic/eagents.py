@@ -179,7 +179,7 @@ class EAgent:
                 self.stops.observe(t, names, poses)
             if self.driver.on_lane and self.driver.offset == 0.0 and u_wanted > 0.0:
                 u_wanted = min(u_wanted, self.stops.speed_limit(self.name, pose))
-        return self.driver.steer(pose, u_wanted)
+        return self.driver.steer(pose, u_wanted, advanced=True)  # (by `_prepare`, for this pose)
 
     def _box_limit(self, me: int, pose: Any, names: list[str], poses: np.ndarray, standing: np.ndarray) -> float:
         driver = self.driver

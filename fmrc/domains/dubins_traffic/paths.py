@@ -150,10 +150,18 @@ class LaneDriver:
         arc = self.arcs[0][0]
         return abs(self.lat) + max(0.0, -self.s) + max(0.0, self.s - arc.length) + distance + abs(self.offset)
 
-    def steer(self, pose: Any, u_wanted: float) -> tuple[float, float]:
-        """(u, omega) within the bounds for the wanted speed along the route."""
-        e_lat, e_head = self.advance(pose)
-        kappa = self.arcs[0][0].curvature
+    def steer(self, pose: Any, u_wanted: float, advanced: bool = False) -> tuple[float, float]:
+        """(u, omega) within the bounds for the wanted speed along the route; `advanced`: `advance`
+        was called with this very pose last and nothing moved along the route since (its settled
+        projection is then taken as is, without comparing the pose again)."""
+        done = self._settled
+        if advanced and done is not None:
+            arc, lane = self.arcs[0]
+            e_lat, e_head = done[5] - (self.offset if lane else 0.0), wrap(done[2] - done[6])
+        else:
+            e_lat, e_head = self.advance(pose)
+            arc = self.arcs[0][0]
+        kappa = arc.curvature
         u = min(u_wanted, self.cruise)
         if kappa != 0.0:
             u = min(u, 0.8 * self.omega_max / abs(kappa))
