@@ -13,7 +13,7 @@ reference controller as ego and with the idle controller (answers (0, 0) at once
 own cost), in the same invocation; the ratios new / old are printed.
 
     .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--agents 10] [--baseline DIR]
-                                               [--session [--session-seconds 10]]
+                                               [--session [--session-seconds 10] [--rounds 2]]
 
 With ``--baseline DIR`` (a checkout of other code) the policies' and the maestro's in-process cost is also
 measured against DIR's in pairs (`paired_costs`), and so are the new way's sessions.
@@ -256,6 +256,7 @@ def main() -> int:
     p.add_argument("--session", action="store_true", help="also run short lockstep sessions over the bus")
     p.add_argument("--session-seconds", type=int, default=10,
                    help="simulated seconds of the short session (the long one: 3x)")
+    p.add_argument("--rounds", type=int, default=2, help="rounds of the sessions against --baseline")
     p.add_argument("--agents", type=int, default=10, help="e-agents of the sessions and of the paired comparison")
     p.add_argument("--baseline", type=Path, help="also measure in process, and run the new way's sessions, with "
                    "the code of this checkout (e.g. `git worktree add /tmp/base HEAD~1`), interleaved, and print "
@@ -295,18 +296,23 @@ def main() -> int:
             print(f"  ego {controller}: new / old = {rates[controller, 'new'] / max(rates[controller, 'old'], 1e-9):.2f}"
                   f" (target with 10 e-agents: >= 1000 steps/s)")
         if args.baseline is not None:
-            print(f"the new way, this checkout against {args.baseline} (interleaved):")
+            print(f"the new way, this checkout against {args.baseline} ({args.rounds} rounds, the order of the two "
+                  f"checkouts alternating from round to round):")
+            trees = (("baseline", args.baseline.resolve()), ("this", REPO))
             for controller in ("reference", "idle"):
-                got = {}
-                for name, tree in (("baseline", args.baseline.resolve()), ("this", REPO)):
-                    short = session(args.agents, args.session_seconds, controller=controller, tree=tree)
-                    long = session(args.agents, 3 * args.session_seconds, controller=controller, tree=tree)
-                    got[name] = long["lockstep_steps_per_s"] or 0.0
-                    cpu = marginal_cpu_ms(short, long)
-                    print(f"  ego {controller:9s} {name:8s}: {got[name]:6.0f} steps/s; CPU ms/step "
-                          + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
-                          + f"; total {sum(cpu.values()):.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
-                print(f"  ego {controller}: this / baseline = {got['this'] / max(got['baseline'], 1e-9):.2f}")
+                got: dict[str, list[float]] = {"baseline": [], "this": []}
+                for r in range(args.rounds):
+                    for name, tree in trees if r % 2 == 0 else trees[::-1]:
+                        short = session(args.agents, args.session_seconds, controller=controller, tree=tree)
+                        long = session(args.agents, 3 * args.session_seconds, controller=controller, tree=tree)
+                        got[name].append(long["lockstep_steps_per_s"] or 0.0)
+                        cpu = marginal_cpu_ms(short, long)
+                        print(f"  ego {controller:9s} {name:8s}: {got[name][-1]:6.0f} steps/s; CPU ms/step "
+                              + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
+                              + f"; total {sum(cpu.values()):.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
+                mean = {name: sum(v) / len(v) for name, v in got.items()}
+                print(f"  ego {controller}: mean {mean['this']:.0f} / {mean['baseline']:.0f} steps/s, this / baseline = "
+                      f"{mean['this'] / max(mean['baseline'], 1e-9):.2f}")
         print(f"  load average during the sessions: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     return 0
 
