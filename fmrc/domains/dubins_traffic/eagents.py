@@ -153,11 +153,11 @@ class EAgent:
 
     def _decide(self, t: float, names: list[str], poses: np.ndarray, me: int, pose: Any,
                 ahead: Callable[[], np.ndarray], free: float, box_limit: Callable[[], float],
-                observed: bool = False) -> tuple[float, float]:
+                batched: bool = False) -> tuple[float, float]:
         """The command, given the free distance along the points `ahead()` (built only if needed)
         and the "don't block the box" limit (called once, after the blocker's own limit, as the
-        rule's trackers expect); `observed`: the all-way-stop core has seen this state already and
-        `box_limit` has no side effects (`act_all`'s: the standing-still tracker is shared)."""
+        rule's trackers expect); `batched` (by `act_all`): the all-way-stop core has seen this state
+        already and `box_limit` has no side effects (the standing-still tracker is act_all's)."""
         u_wanted = max(0.0, 2.0 * (free - self.keep))
         if u_wanted < STANDING:
             if self._waiting_since is None:
@@ -172,10 +172,10 @@ class EAgent:
             self._waiting_since = None
         u_wanted = min(u_wanted, self._blocker_speed(t, pose))
         # limits are >= 0: at 0 already, a limit without side effects need not be asked
-        if u_wanted > 0.0 or not observed:
+        if u_wanted > 0.0 or not batched:
             u_wanted = min(u_wanted, box_limit())
         if self.stops is not None:
-            if not observed:
+            if not batched:
                 self.stops.observe(t, names, poses)
             if self.driver.on_lane and self.driver.offset == 0.0 and u_wanted > 0.0:
                 u_wanted = min(u_wanted, self.stops.speed_limit(self.name, pose))
@@ -221,7 +221,7 @@ class EAgent:
         clear = self.driver.free_ahead(3.0, others, self.body.width + 0.15, offset=wrong)
         self.driver.offset = wrong if math.isinf(clear) else 0.0
 
-    def _blocker_speed(self, t: float, pose: np.ndarray) -> float:
+    def _blocker_speed(self, t: float, pose: Any) -> float:
         if self._stopped_until is not None:
             if t < self._stopped_until:
                 return 0.0
@@ -240,7 +240,7 @@ class EAgent:
         return math.inf
 
 
-    def _in_own_lane(self, pose: np.ndarray) -> bool:
+    def _in_own_lane(self, pose: Any) -> bool:
         """Within 10 cm of the centre of its right lane (not driving in, or coming back from, the other)."""
         return self.driver.offset == 0.0 and abs(project(self.driver.arcs[0][0], pose)[1]) <= 0.1
 
@@ -288,7 +288,7 @@ def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndar
     for a, (me, pose), f in zip(agents, prepared, free, strict=True):
         out.append(a._decide(t, names, poses, me, pose, lambda a=a: a.driver.ahead(a.look), f,
                              lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still),
-                             observed=True))
+                             batched=True))
     return out
 
 
