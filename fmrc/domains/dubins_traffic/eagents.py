@@ -37,14 +37,23 @@ from __future__ import annotations
 import math
 import zlib
 from collections.abc import Callable, Sequence
-from itertools import accumulate
 from typing import Any
 
 import numpy as np
 
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
-from .paths import BoxRule, LaneDriver, StandingTracker, ahead_of_all, free_distance, free_distances, graph_distances, project
+from .paths import (
+    BOX_DECIDE,
+    AheadOfAll,
+    BoxRule,
+    LaneDriver,
+    StandingTracker,
+    first_hits,
+    free_distance,
+    graph_distances,
+    project,
+)
 from .right_of_way import AllWayStop
 
 STRATEGIES = ("wander", "blocker", "follower")
@@ -90,6 +99,9 @@ class EAgent:
         self.look = self.body.length + self.gap + 1.0  # m of route ahead where cars are looked for
         self.clearance = self.body.width + 0.1  # another car's centre this close to our path is in the way
         self.keep = self.clearance + self.gap - self.body.width / 2  # we stop this far before such a point
+        # a car farther ahead than this cannot change the command: 2 (free - keep) is then above
+        # the cruise speed, which caps the speed in `steer` (what `act_all` looks for; 0.2 m margin)
+        self.free_look = min(self.look, self.keep + self.driver.cruise / 2 + 0.2)
         self.box = BoxRule(self.geometry, self.body.length, self.clearance, self.keep,
                            self.stops.stops if self.stops is not None else frozenset())
 
@@ -113,18 +125,23 @@ class EAgent:
         ahead = self.driver.ahead(self.look)
         others = np.concatenate((poses[:me, :2], poses[me + 1:, :2]))  # np.delete's overhead was a third of act
         free, _ = free_distance(ahead, others, self.clearance)
-        return self._decide(t, names, poses, me, pose, ahead, free, lambda: self.box.speed_limit(
+        return self._decide(t, names, poses, me, pose, lambda: ahead, free, lambda: self.box.speed_limit(
             t, self.driver, self.name, pose, names[:me] + names[me + 1:], np.concatenate((poses[:me], poses[me + 1:]))))
 
-    def _prepare(self, t: float, names: list[str], poses: np.ndarray) -> tuple[int, np.ndarray]:
+    def _prepare(self, t: float, names: list[str], poses: np.ndarray, me: int | None = None, ego: int | None = None,
+                 pose: Any = None) -> tuple[int, Any]:
         """Follow the route to this state's pose, pick the lane; (own row, own pose).  Then look
-        `look` metres ahead along the route for cars."""
-        me = names.index(self.name)
-        pose = poses[me]
-        if EGO in names:
-            self._ego_xy = poses[names.index(EGO), :2]
+        `look` metres ahead along the route for cars.  `act_all` passes what it found once for
+        all: our row `me`, the ego's row `ego` (-1: none) and our pose as plain floats."""
+        if me is None:
+            me = names.index(self.name)
+            ego = names.index(EGO) if EGO in names else -1
+        if pose is None:
+            pose = poses[me]
+        if ego >= 0:
+            self._ego_xy = poses[ego, :2]
         if not self._started:
-            self.driver.reset(pose)
+            self.driver.reset(poses[me])
             self._started = True
         self.driver.advance(pose)
         self._on_new_lane(t)
@@ -134,10 +151,13 @@ class EAgent:
             self.driver.offset = 0.0
         return me, pose
 
-    def _decide(self, t: float, names: list[str], poses: np.ndarray, me: int, pose: np.ndarray, ahead: np.ndarray,
-                free: float, box_limit: Callable[[], float]) -> tuple[float, float]:
-        """The command, given the free distance along `ahead` and the "don't block the box" limit
-        (called once, after the blocker's own limit, as the rule's trackers expect)."""
+    def _decide(self, t: float, names: list[str], poses: np.ndarray, me: int, pose: Any,
+                ahead: Callable[[], np.ndarray], free: float, box_limit: Callable[[], float],
+                batched: bool = False) -> tuple[float, float]:
+        """The command, given the free distance along the points `ahead()` (built only if needed)
+        and the "don't block the box" limit (called once, after the blocker's own limit, as the
+        rule's trackers expect); `batched` (by `act_all`): the all-way-stop core has seen this state
+        already and `box_limit` has no side effects (the standing-still tracker is act_all's)."""
         u_wanted = max(0.0, 2.0 * (free - self.keep))
         if u_wanted < STANDING:
             if self._waiting_since is None:
@@ -146,20 +166,28 @@ class EAgent:
                 # standing for long behind a car that does not move either: squeeze past it
                 # as closely as the bodies allow (breaks mutual waits at intersections)
                 tight = self.body.width + 0.02
-                free, _ = free_distance(ahead, np.concatenate((poses[:me, :2], poses[me + 1:, :2])), tight)
+                free, _ = free_distance(ahead(), np.concatenate((poses[:me, :2], poses[me + 1:, :2])), tight)
                 u_wanted = max(0.0, 2.0 * (free - (tight + 0.05 - self.body.width / 2)))
         else:
             self._waiting_since = None
         u_wanted = min(u_wanted, self._blocker_speed(t, pose))
-        u_wanted = min(u_wanted, box_limit())
+        # limits are >= 0: at 0 already, a limit without side effects need not be asked
+        if u_wanted > 0.0 or not batched:
+            u_wanted = min(u_wanted, box_limit())
         if self.stops is not None:
-            self.stops.observe(t, names, poses)
-            if self.driver.on_lane and self.driver.offset == 0.0:
+            if not batched:
+                self.stops.observe(t, names, poses)
+            if self.driver.on_lane and self.driver.offset == 0.0 and u_wanted > 0.0:
                 u_wanted = min(u_wanted, self.stops.speed_limit(self.name, pose))
-        return self.driver.steer(pose, u_wanted)
+        return self.driver.steer(pose, u_wanted, advanced=True)  # (by `_prepare`, for this pose)
 
-    def _box_limit(self, me: int, pose: np.ndarray, names: list[str], poses: np.ndarray, standing: np.ndarray) -> float:
-        approach = self.box.approach(self.driver, pose)
+    def _box_limit(self, me: int, pose: Any, names: list[str], poses: np.ndarray, standing: np.ndarray) -> float:
+        driver = self.driver
+        if driver.arcs[0][0].length - driver.s - self.box.half_length > BOX_DECIDE + 1e-6:
+            # too far from the square ahead to decide (its front's Chebyshev distance to the square
+            # is at least the lane left): `approach` would say None (the 1 µm covers rounding)
+            return math.inf
+        approach = self.box.approach(driver, pose)
         if approach is None:
             return math.inf
         rest = np.concatenate((poses[:me], poses[me + 1:]))
@@ -190,10 +218,10 @@ class EAgent:
             self.driver.offset = 0.0
             return
         wrong = self.geometry.lane_width
-        clear, _ = free_distance(self.driver.ahead(3.0, offset=wrong), others, self.body.width + 0.15)
+        clear = self.driver.free_ahead(3.0, others, self.body.width + 0.15, offset=wrong)
         self.driver.offset = wrong if math.isinf(clear) else 0.0
 
-    def _blocker_speed(self, t: float, pose: np.ndarray) -> float:
+    def _blocker_speed(self, t: float, pose: Any) -> float:
         if self._stopped_until is not None:
             if t < self._stopped_until:
                 return 0.0
@@ -212,7 +240,7 @@ class EAgent:
         return math.inf
 
 
-    def _in_own_lane(self, pose: np.ndarray) -> bool:
+    def _in_own_lane(self, pose: Any) -> bool:
         """Within 10 cm of the centre of its right lane (not driving in, or coming back from, the other)."""
         return self.driver.offset == 0.0 and abs(project(self.driver.arcs[0][0], pose)[1]) <= 0.1
 
@@ -220,25 +248,47 @@ class EAgent:
 def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndarray,
             standing: StandingTracker) -> list[tuple[float, float]]:
     """Every e-agent's `EAgent.act` on one state, the same commands to the bit, at a fraction of the
-    cost: one distance matrix for all their paths ahead (`free_distances`), one standing-still
-    tracker for every car instead of one each, and the other cars' poses built only for the cars
-    about to enter a square.  `standing`: the agents' one tracker (they must all see every state
-    from their first on, as one node's do)."""
+    cost: one distance matrix for all their paths ahead (`first_hits`), only as far as a car could
+    change the command (`free_look`), a path's points' distances computed only where needed; one
+    standing-still tracker for every car instead of one each; each all-way-stop core told of the
+    state once; the other cars' poses built only for the cars about to enter a square.
+    `standing`: the agents' one tracker (they must all see every state from their first on, as one
+    node's do)."""
     if not agents:
         return []
-    prepared = [a._prepare(t, names, poses) for a in agents]
-    every, sizes = ahead_of_all([a.driver for a in agents], [a.look for a in agents])
+    row = {name: k for k, name in enumerate(names)}
+    ego = row.get(EGO, -1)
+    plain = poses.tolist()  # the same floats as the rows: the drivers' scalar maths reads them faster
+    prepared = [a._prepare(t, names, poses, row[a.name], ego, plain[row[a.name]]) for a in agents]
     own = [me for me, _ in prepared]
-    if len({a.clearance for a in agents}) == 1:
-        free = free_distances(every, sizes, poses[:, :2], own, agents[0].clearance)
+    # a cheap bound first: an agent with no other car within its path's reach plus the clearance
+    # has nothing in its way (inf), its points are not even built (1 µm covers rounding)
+    xy = poses[:, :2]
+    apart = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    np.fill_diagonal(apart, math.inf)
+    nearest = apart.min(axis=1).tolist() if len(xy) > 1 else [math.inf] * len(xy)
+    looking = [i for i, (a, me) in enumerate(zip(agents, own, strict=True))
+               if nearest[me] <= a.driver.reach(a.free_look) + a.clearance + 1e-6]
+    free = [math.inf] * len(agents)
+    if len({agents[i].clearance for i in looking}) == 1:
+        ahead = AheadOfAll([agents[i].driver for i in looking], [agents[i].free_look for i in looking])
+        hits = first_hits(ahead.xy, ahead.sizes, xy, [own[i] for i in looking], agents[looking[0]].clearance)
+        for i, k in zip(looking, hits, strict=True):
+            free[i] = ahead.distance(k) if k >= 0 else math.inf
     else:  # bodies of different sizes: one by one
-        free = [free_distance(every[e - n:e], np.concatenate((poses[:me, :2], poses[me + 1:, :2])), a.clearance)[0]
-                for a, me, n, e in zip(agents, own, sizes, accumulate(sizes), strict=True)]
-    still = standing.update(t, names, poses[:, :2])
+        for i in looking:
+            a, me = agents[i], own[i]
+            free[i] = a.driver.free_ahead(a.free_look, np.concatenate((xy[:me], xy[me + 1:])), a.clearance)
+    still = standing.update(t, names, xy)
+    # the all-way-stop cores' state depends on the states only: told once, before any agent reads it
+    cores = {id(a.stops): a.stops for a in agents if a.stops is not None}
+    for stops in cores.values():
+        stops.observe(t, names, poses)
     out = []
-    for a, (me, pose), f, n, e in zip(agents, prepared, free, sizes, accumulate(sizes), strict=True):
-        out.append(a._decide(t, names, poses, me, pose, every[e - n:e], f,
-                             lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still)))
+    for a, (me, pose), f in zip(agents, prepared, free, strict=True):
+        out.append(a._decide(t, names, poses, me, pose, lambda a=a: a.driver.ahead(a.look), f,
+                             lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still),
+                             batched=True))
     return out
 
 
