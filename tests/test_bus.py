@@ -368,6 +368,10 @@ STATE = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "map"}, "v"
     # a string with an escaped quote before a colon: the count without strings, not of '":'
     (b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "c", "frame_id": "a\\":b"}, "v": {"point": [1.0]}}',
      "same key twice"),
+    # whitespace before the colon; a repeat after a thousand numbers
+    (b'{"header": {"stamp": {"sec" : 0, "nanosec": 0, "sec"\n:5}}, "v": {"point": [1.0]}}', "same key twice"),
+    (b'{"header": {"stamp": {"sec": 0, "nanosec": 0}}, "v": {"point": [' + b"0.5," * 1000 + b'1]}, "header": {}}',
+     "same key twice"),
     (b'{"header": ' + b"[" * 1000 + b"]" * 1000 + b', "v": {"point": [1.0]}}', "nested deeper than 32"),
     (b'{"header": ' + b"[" * 100_000 + b"]" * 100_000 + b', "v": {"point": [1.0]}}', "nested deeper than 32"),
     (b'{"v": {"point": [' + b"1.0," * 3_000_000 + b'1.0]}}', "over the limit of 8388608 bytes"),
@@ -388,6 +392,13 @@ def test_codec_limits_do_not_refuse_what_is_inside_strings():
     assert decode(deep_but_allowed, VectorStamped).v.point == [1.0]
     assert decode(b'{"v": {"point": [' + b"0.5," * 100_000 + b'0.5]}, "header": {"stamp": {"sec": 1, "nanosec": 0}}}',
                   VectorStamped).header.stamp.sec == 1
+    # one key name in two objects is no repeat; a value string spelled as a key name is no key
+    from fmrc.domains.dubins_traffic.messages import Twist
+
+    twist = decode(b'{"linear": {"x": 0.5, "y": 0, "z": 0}, "angular": {"x": 0, "y": 0, "z": -1}}', Twist)
+    assert twist.linear.x == 0.5 and twist.angular.z == -1
+    named = b'{"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": "sec"}, "v": {"point": [1.0]}}'
+    assert decode(named, VectorStamped).header.frame_id == "sec"
 
 
 def test_oversized_deep_and_duplicate_payloads_reach_on_error_and_services_reply_errors(bus_factory):

@@ -59,9 +59,17 @@ def _outside_strings(data: bytes) -> bytes:
 def check_structure(data: bytes, max_depth: int = MAX_DEPTH) -> None:
     """Refuse nesting deeper than ``max_depth`` and duplicate keys (msgspec keeps the last value
     of a repeated key silently).  The text outside strings tells the nesting and the number of
-    keys (one colon each); the same count on an untyped decode written out again tells how many
-    distinct keys there were (all of it in C: a Python walk of the tree cost more than the decode)."""
-    outside = _outside_strings(data)
+    keys (one colon each).  When no key name occurs twice in the whole text (most messages: their
+    cost is then that of splitting the text at its quotes, whatever the count of numbers), no object
+    can hold one twice; otherwise the same count on an untyped decode written out again tells how
+    many distinct keys there were (all of it in C: a Python walk of the tree cost more than the decode)."""
+    if b"\\" in data:
+        outside, names = _STRING.sub(b"", data), None
+    else:  # no escapes: every quote opens or closes a string, so the pieces between quotes alternate
+        parts = data.split(b'"')
+        outside = b"".join(parts[::2])
+        # a key is a string followed by a colon; names each used once cannot repeat in any object
+        names = [parts[i] for i in range(1, len(parts) - 1, 2) if parts[i + 1].lstrip()[:1] == b":"]
     brackets = outside.translate(None, _NOT_BRACKETS)
     if len(brackets) > 2 * max_depth:  # fewer brackets cannot nest deeper
         steps = np.frombuffer(brackets.translate(_DEPTH_STEPS), np.int8)  # +1 an opening, -1 a closing
@@ -69,6 +77,8 @@ def check_structure(data: bytes, max_depth: int = MAX_DEPTH) -> None:
         if depth > max_depth:
             raise DecodeError(f"JSON nested deeper than {max_depth} levels")
     keys = outside.count(b":")
+    if keys and names is not None and len(names) == keys and len(set(names)) == keys:
+        return  # the common case, whatever the size (a state of 1000 numbers): no untyped decode
     if keys:
         try:
             canonical = _plain_encoder.encode(msgspec.json.decode(data))
