@@ -69,10 +69,24 @@ def endpoint() -> str:
 
 
 @pytest.fixture
-def router(endpoint, tmp_path):
-    """A `fmrc router` process on a free loopback port, stopped by its PID afterwards."""
-    proc = start([sys.executable, "-m", "fmrc", "router", "--listen", endpoint], tmp_path / "router.log")
-    assert wait_for_endpoint(endpoint, timeout=15), (tmp_path / "router.log").read_text()
+def router(tmp_path):
+    """A `fmrc router` process on a free loopback port, stopped by its PID afterwards.  Its endpoint
+    is yielded only once this router says it is ready: two test workers can draw the same free port
+    at once, and the one whose router lost it would otherwise see the other's accept connections
+    and run its test on the other's bus (nodes of two tests answering each other)."""
+    import time
+
+    for attempt in range(5):
+        endpoint, log = free_tcp_endpoint(), tmp_path / f"router{attempt or ''}.log"
+        proc = start([sys.executable, "-m", "fmrc", "router", "--listen", endpoint], log)
+        deadline = time.monotonic() + 30
+        while proc.poll() is None and b"router ready" not in log.read_bytes() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if proc.poll() is None and b"router ready" in log.read_bytes() and wait_for_endpoint(endpoint, timeout=15):
+            break
+        stop_process(proc, grace=5)  # lost the port (it exited) or never came up: another port
+    else:
+        pytest.fail(f"no router came up in 5 attempts: {log.read_text()}")
     yield endpoint
     stop_process(proc, grace=5)
 

@@ -49,6 +49,9 @@ def run_router(config: BusConfig, ready: threading.Event | None = None, stop=Non
                 stop.install(exit_within=NODE_EXIT_BOUND_S)
         if ready is not None:
             ready.set()
+        # said once its endpoints are bound: a launcher that waits for it knows the router serving
+        # them is this one, not another that won the port (the token says the same, for a remote peer)
+        log.info("router ready (%s)", identity(ROUTER_NODE))
         stop.wait()
     finally:
         if own_process:
