@@ -127,6 +127,8 @@ class CollisionChecker:
         p = np.asarray(poses, dtype=float).reshape(-1, 3)
         if len(p) != len(self._objects):
             raise ValueError(f"expected {len(self._objects)} poses, got {len(p)}")
+        if len(p) < 2:  # no pair (a trial without e-agents: every state)
+            return []
         diff = p[:, None, :2] - p[None, :, :2]
         near = np.hypot(diff[..., 0], diff[..., 1]) <= 2 * self.body.bounding_radius
         candidates = np.argwhere(near & self._upper)

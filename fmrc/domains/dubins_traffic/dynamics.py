@@ -44,8 +44,13 @@ def step(poses: Any, u: Any, omega: Any, dt: float) -> np.ndarray:
     arg = math.pi * (half / math.pi)
     arg = np.where(arg, arg, _EPS)
     travel = u * dt * (np.sin(arg) / arg)
-    x1, y1, theta1 = x + travel * np.cos(mid), y + travel * np.sin(mid), wrap_angle(theta + 2 * half)
-    out = np.empty(np.broadcast_shapes(x1.shape, y1.shape, theta1.shape) + (3,))
+    # wrap_angle written out (its asarray and call cost a tenth of the step on a few cars)
+    x1, y1 = x + travel * np.cos(mid), y + travel * np.sin(mid)
+    theta1 = (theta + 2 * half + math.pi) % (2 * math.pi) - math.pi
+    shape = x1.shape
+    if not shape == y1.shape == theta1.shape:
+        shape = np.broadcast_shapes(shape, y1.shape, theta1.shape)
+    out = np.empty(shape + (3,))
     out[..., 0], out[..., 1], out[..., 2] = x1, y1, theta1
     return out
 

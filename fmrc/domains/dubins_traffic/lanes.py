@@ -193,8 +193,9 @@ class LaneGeometry:
     def _square_index(self, points: np.ndarray) -> np.ndarray:
         """Index of the square containing each point, -1 for none (squares are disjoint)."""
         q = self._network_frame(points)
-        inside = np.max(np.abs(q[:, None, :] - self._vertex_local[None, :, :]), axis=2) <= self.half_width
-        return np.where(inside.any(axis=1), np.argmax(inside, axis=1), -1)
+        # the arrays' methods, not numpy's wrappers of them (every state: they cost as much as the work)
+        inside = np.abs(q[:, None, :] - self._vertex_local[None, :, :]).max(axis=2) <= self.half_width
+        return np.where(inside.any(axis=1), inside.argmax(axis=1), -1)
 
     def lane_side(self, point: Any, segment: Segment) -> Side:
         """Lane of the point relative to the segment's direction (the centreline counts as right)."""
@@ -228,10 +229,11 @@ class LaneGeometry:
         s, lat = self._local(xy)
         h = self.half_width
         inside = (s >= -h) & (s <= self._seg_length + h) & (np.abs(lat) <= h)
-        dist = np.where(inside, np.hypot(s - np.clip(s, 0.0, self._seg_length), lat), np.inf)
+        # np.clip(s, 0, length) as clip computes it (minimum of maximum), without its wrapper
+        dist = np.where(inside, np.hypot(s - np.minimum(np.maximum(s, 0.0), self._seg_length), lat), np.inf)
         # Beyond the ends of several roads a point is equally far from all of them;
         # take the first in network order so that the choice survives rounding.
-        nearest = np.argmax(dist <= dist.min(axis=1, keepdims=True) + _TIE, axis=1)
+        nearest = (dist <= dist.min(axis=1, keepdims=True) + _TIE).argmax(axis=1)
         rows = np.arange(len(p))
         on_road = inside.any(axis=1)
         square = self._square_index(xy)

@@ -216,9 +216,9 @@ class MonitorCore:
     def _goal_step(self, ego: np.ndarray | None) -> None:
         if ego is None or not len(self._goals):
             return
-        d = np.hypot(*(self._goal_xy - ego[:2]).T)
-        inside = np.flatnonzero(d <= self.instance.intersection_radius)
-        g = int(inside[0]) if len(inside) else None
+        rel = self._goal_xy - ego[:2]
+        inside = np.hypot(rel[:, 0], rel[:, 1]) <= self.instance.intersection_radius
+        g = int(inside.argmax()) if inside.any() else None  # the first goal it is inside
         if g is not None and g != self._in_goal:
             self.goal_visits += 1
             if g != self._last_goal:

@@ -64,7 +64,15 @@ from .dynamics import step
 from .generator import draw_trial
 from .instance import EGO, ListedTrial, ProblemInstance, TrialsConfig
 from .lanes import LaneGeometry, spawn_poses
-from .messages import ModelStates, Odometry, PoseWithCovariance, Twist, TwistWithCovariance, pose_msgs, twist
+from .messages import (
+    ModelStates,
+    Odometry,
+    PoseWithCovariance,
+    Twist,
+    TwistWithCovariance,
+    Vector3,
+    pose_msgs,
+)
 from .protocol import INSTANCE, MODEL_STATES, ORGANISER_MODE, odom_key
 from .record import trajectory_columns
 
@@ -413,10 +421,11 @@ class MaestroCore(SimulatedTrials):
         k = t.steps + 1
         stamp_ns = t.started_ns() + k * self.period_ns
         fresh = (stamp_ns - self.period_ns) - t.last_cmd_ns <= self.command_timeout_ns
-        u = np.where(fresh, t.u, 0.0)
-        omega = np.where(fresh, t.omega, 0.0)
+        if not fresh.all():  # a command timed out: it decays to zero (the held ones stay as they are)
+            t.u, t.omega = np.where(fresh, t.u, 0.0), np.where(fresh, t.omega, 0.0)
+        # the held inputs of this step (copies: the next commands overwrite t.u and t.omega in place)
+        u, omega = t.u.copy(), t.omega.copy()
         t.poses = step(t.poses, u, omega, self.period_ns / 1e9)
-        t.u, t.omega = np.where(fresh, t.u, 0.0), np.where(fresh, t.omega, 0.0)
         t.steps = k
         t.last_stamp_ns = stamp_ns
         t.answered = set()
@@ -437,20 +446,26 @@ class MaestroCore(SimulatedTrials):
         return events
 
     def _row(self, t: _Trial, u: np.ndarray | None = None, omega: np.ndarray | None = None) -> np.ndarray:
-        n = len(t.cars)
-        u = np.zeros(n) if u is None else u
-        omega = np.zeros(n) if omega is None else omega
-        return np.column_stack([u, omega, t.poses]).ravel()
+        row = np.zeros((len(t.cars), 5))  # per car u, omega, x, y, theta (np.column_stack's layout, cheaper)
+        if u is not None:
+            row[:, 0] = u
+        if omega is not None:
+            row[:, 1] = omega
+        row[:, 2:] = t.poses
+        return row.ravel()
 
     def _state_events(self, stamp_ns: int, u: np.ndarray | None = None, omega: np.ndarray | None = None,
                       last: bool = False) -> list[Event]:
         t = self._current()
         n = len(t.cars)
-        u = np.zeros(n) if u is None else u
-        omega = np.zeros(n) if omega is None else omega
         header = Header(Time.from_ns(stamp_ns))
         poses = pose_msgs(t.poses)
-        twists = [twist(a, b) for a, b in zip(u.tolist(), omega.tolist(), strict=True)]
+        if u is None or omega is None:
+            u = np.zeros(n) if u is None else u
+            omega = np.zeros(n) if omega is None else omega
+        # plain floats from tolist (twist's float() of each is a no-op on them)
+        twists = [Twist(Vector3(a, 0.0, 0.0), Vector3(0.0, 0.0, b)) for a, b in zip(u.tolist(), omega.tolist(),
+                                                                                      strict=True)]
         events: list[Event] = [Publish(MODEL_STATES, ModelStates(header, list(t.cars), poses, twists, last))]
         odom_header = Header(header.stamp, "odom")  # one for every car's odometry (messages are immutable)
         for car, pose, tw in zip(t.cars, poses, twists, strict=True):

@@ -20,7 +20,7 @@ import numpy as np
 
 from ...msgs import Header, Time
 from .instance import EGO
-from .messages import ModelStates, TrackedPoses, pose_msgs
+from .messages import ModelStates, Pose, TrackedPoses, pose_msgs
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,16 @@ class TrackerCore:
 
     def observe(self, stamp_ns: int, names: list[str], poses: np.ndarray) -> list[TrackedPoses]:
         """Measurements due for publication at this state (oldest first)."""
+        return self._observe(stamp_ns, names, poses, None)
+
+    def observe_states(self, msg: ModelStates) -> list[TrackedPoses]:
+        """`observe` of a state as published (the poses as its receivers decode them)."""
+        rows = [p.xytheta() for p in msg.pose]
+        return self._observe(msg.header.stamp.to_ns(), list(msg.name), None, rows)
+
+    def _observe(self, stamp_ns: int, names: list[str], poses: np.ndarray | None,
+                 rows: list[tuple[float, float, float]] | None) -> list[TrackedPoses]:
+        """`observe` of `poses`, or of `rows` (their plain floats: numpy only where the noise needs it)."""
         c = self.config
         if EGO in names and (self._next_ns is None or stamp_ns >= self._next_ns):
             self._next_ns = (stamp_ns if self._next_ns is None else self._next_ns) + round(1e9 / c.rate)
@@ -60,20 +70,26 @@ class TrackerCore:
                 self.dropped += 1
             else:
                 self.measured += 1
-                ego = poses[names.index(EGO)]
-                near = np.hypot(poses[:, 0] - ego[0], poses[:, 1] - ego[1]) <= self.radius
+                if poses is None:
+                    poses = np.array(rows)
+                first: dict[str, int] = {}
+                for i, n in enumerate(names):
+                    first.setdefault(n, i)
+                ego = poses[first[EGO]]
+                near = (np.hypot(poses[:, 0] - ego[0], poses[:, 1] - ego[1]) <= self.radius).tolist()
                 keep = [EGO] + [n for n, v in zip(names, near, strict=True) if v and n != EGO]
-                idx = [names.index(n) for n in keep]
-                measured = poses[idx].copy()
-                measured[:, :2] += self.rng.normal(0.0, c.noise_xy, (len(idx), 2)) if c.noise_xy else 0.0
-                measured[:, 2] += self.rng.normal(0.0, c.noise_theta, len(idx)) if c.noise_theta else 0.0
-                msg = TrackedPoses(Header(Time.from_ns(stamp_ns)), keep, pose_msgs(measured))
+                idx = [first[n] for n in keep]
+                if c.noise_xy or c.noise_theta:
+                    measured = poses[idx].copy()
+                    measured[:, :2] += self.rng.normal(0.0, c.noise_xy, (len(idx), 2)) if c.noise_xy else 0.0
+                    measured[:, 2] += self.rng.normal(0.0, c.noise_theta, len(idx)) if c.noise_theta else 0.0
+                    pose = pose_msgs(measured)
+                else:  # exact: "+ 0.0" as the noise's addition does it (it turns -0.0 into 0.0)
+                    picked = poses[idx].tolist() if rows is None else [rows[i] for i in idx]
+                    pose = [Pose.planar(x + 0.0, y + 0.0, t + 0.0) for x, y, t in picked]
+                msg = TrackedPoses(Header(Time.from_ns(stamp_ns)), keep, pose)
                 self._queue.append((stamp_ns + round(c.latency * 1e9), msg))
         out = []
         while self._queue and self._queue[0][0] <= stamp_ns:
             out.append(self._queue.popleft()[1])
         return out
-
-    def observe_states(self, msg: ModelStates) -> list[TrackedPoses]:
-        """`observe` of a state as published (the poses as its receivers decode them)."""
-        return self.observe(msg.header.stamp.to_ns(), list(msg.name), np.array([p.xytheta() for p in msg.pose]))
