@@ -123,11 +123,14 @@ class _Trial:
     first_wall_ns: int | None = None
     last_wall_ns: int | None = None
 
+    def __post_init__(self) -> None:
+        # car -> its first index in `cars` (list.index's answer): every command looks its car up
+        self._indices: dict[str, int] = {}
+        for k, car in enumerate(self.cars):
+            self._indices.setdefault(car, k)
+
     def index(self, car: str) -> int | None:
-        try:
-            return self.cars.index(car)
-        except ValueError:
-            return None
+        return self._indices.get(car)
 
     def started_ns(self) -> int:
         """The simulated time of the initial state (of a trial in play)."""
