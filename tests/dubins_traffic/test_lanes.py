@@ -165,3 +165,24 @@ def test_parse_label():
     assert parse_label("agent_0_t_4_5") == ("agent_0", "t", (4, 5))
     with pytest.raises(ValueError):
         parse_label("ego_q_1_2")
+
+
+@pytest.mark.parametrize("length", [1.25, 3.0])  # 1.25: squares too close for the rounded lookup (test every one)
+def test_square_index_is_the_first_square_whose_chebyshev_distance_is_within_half_a_road(length):
+    from fmrc.domains.dubins_traffic.roads import grid_segments
+
+    geo = geometry(grid_segments(3, 4), length=length, transform=(1.0, -2.0, 0.7))
+    rng = np.random.default_rng(5)
+    h = geo.half_width
+    corners = geo._vertex_world[rng.integers(0, len(geo._vertex_world), 400)]
+    edge = np.array([math.cos(0.7) * h, math.sin(0.7) * h])  # on a square's edge, and a hair either side of it
+    points = np.vstack([rng.uniform(-2, 4 * length, (2000, 2)), corners + edge, np.nextafter(corners + edge, 0),
+                        np.nextafter(corners + edge, 99), corners, [[math.nan, 0.0], [math.inf, 1.0]]])
+    with np.errstate(invalid="ignore"):  # the NaN and infinite points
+        q = geo._network_frame(points)
+        inside = np.max(np.abs(q[:, None, :] - geo._vertex_local[None, :, :]), axis=2) <= h
+        want = np.where(inside.any(axis=1), np.argmax(inside, axis=1), -1)
+        got = geo._square_index(points)
+    assert (geo._square_of is None) == (length == 1.25)
+    assert (want >= 0).sum() > 400
+    assert got.tolist() == want.tolist()

@@ -138,6 +138,15 @@ class LaneGeometry:
         # every state's locations and labels come from a few (car, segment, square) cases: built once each
         self._locations: dict[tuple[int, int, bool, bool], Location] = {}
         self._label_names: dict[tuple[str, int, bool], str] = {}  # (car, index, is a segment) -> label
+        # squares well apart (length > 2 half widths is enforced above; the margin keeps a point's
+        # rounding clear of the halfway line): the only square a point can be in is that of the vertex
+        # its network-frame coordinates round to (a lookup instead of a test against every square)
+        self._square_of: dict[tuple[int, int], int] | None = None
+        if network.length > 2.2 * self.half_width:
+            self._square_of = {}
+            for k, v in enumerate(self._vertices):
+                self._square_of.setdefault((int(v[0]), int(v[1])), k)
+        self._vertex_local_rows: list[list[float]] = self._vertex_local.tolist()
 
     # -- elementary queries ----------------------------------------------------
 
@@ -193,9 +202,19 @@ class LaneGeometry:
     def _square_index(self, points: np.ndarray) -> np.ndarray:
         """Index of the square containing each point, -1 for none (squares are disjoint)."""
         q = self._network_frame(points)
-        # the arrays' methods, not numpy's wrappers of them (every state: they cost as much as the work)
-        inside = np.abs(q[:, None, :] - self._vertex_local[None, :, :]).max(axis=2) <= self.half_width
-        return np.where(inside.any(axis=1), inside.argmax(axis=1), -1)
+        if self._square_of is None:
+            # the arrays' methods, not numpy's wrappers of them (every state: they cost as much as the work)
+            inside = np.abs(q[:, None, :] - self._vertex_local[None, :, :]).max(axis=2) <= self.half_width
+            return np.where(inside.any(axis=1), inside.argmax(axis=1), -1)
+        # the same comparisons on the one candidate square, in plain floats (exact: a difference and abs)
+        h, length, vertices, of = self.half_width, self.network.length, self._vertex_local_rows, self._square_of
+        out = []
+        for qx, qy in q.tolist():
+            k = of.get((round(qx / length), round(qy / length)), -1) if math.isfinite(qx + qy) else -1
+            if k >= 0 and not (abs(qx - vertices[k][0]) <= h and abs(qy - vertices[k][1]) <= h):
+                k = -1
+            out.append(k)
+        return np.array(out, dtype=np.intp)
 
     def lane_side(self, point: Any, segment: Segment) -> Side:
         """Lane of the point relative to the segment's direction (the centreline counts as right)."""
