@@ -15,7 +15,7 @@ own cost), in the same invocation; the ratios new / old are printed.
     .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--agents 10] [--baseline DIR]
                                                [--session [--session-seconds 10] [--rounds 2]]
 
-With ``--baseline DIR`` (a checkout of other code) the policies' and the maestro's in-process cost is also
+With ``--baseline DIR`` (a checkout of other code) the policies', the maestro's and the monitor's in-process cost is also
 measured against DIR's in pairs (`paired_costs`), and so are the new way's sessions.
 """
 
@@ -131,10 +131,12 @@ import sys, time
 from fmrc.domains.dubins_traffic.eagents_node import EAgentHost
 from fmrc.domains.dubins_traffic.instance import TrialsConfig
 from fmrc.domains.dubins_traffic.messages import twist
+from fmrc.domains.dubins_traffic.monitor import MonitorCore
 from fmrc.domains.dubins_traffic.protocol import MODEL_STATES, odom_key
 from fmrc.domains.dubins_traffic.runner import IN_PROCESS, MaestroCore, Mode, Publish
 from fmrc.domains.dubins_traffic.tracker import TrackerConfig, TrackerCore
 from fmrc.bus import codec
+import numpy as np
 n = int(sys.argv[1])
 conf = TrialsConfig.from_dict({"version": 0, "problem_domain": "dubins_traffic",
     "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [5, 5]},
@@ -146,8 +148,9 @@ problemjson = next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Pub
 host, tracker = EAgentHost(problemjson), TrackerCore.for_trial(problemjson, TrackerConfig())
 unread = {odom_key(car) for car in owners}
 _, events = core.handle_mode(Mode.START, 1, sender="bench")
+monitor = MonitorCore(core.trial.instance, core.trial.cars)
 for line in sys.stdin:
-    policy = whole = 0.0
+    policy = whole = watch = 0.0
     for _ in range(int(line)):
         c0 = time.process_time()
         state = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
@@ -164,34 +167,40 @@ for line in sys.stdin:
                 core.handle_velocity(car, cmd, 5, "bench", 5, in_process=True)
         core.handle_velocity("ego", twist(0.0, 0.0), 5, "bench", 5)
         events = core.step(wall_ns=0)
+        c3 = time.process_time()
+        # the monitor's core on the state as its node decodes it
+        state = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
+        monitor.observe(state.header.stamp.to_ns(), list(state.name), np.array([p.xytheta() for p in state.pose]),
+                        np.array([tw.linear.x for tw in state.twist]))
+        watch += time.process_time() - c3
         policy += c2 - c1
-        whole += time.process_time() - c0
-    print(1e3 * policy, 1e3 * whole, flush=True)
+        whole += c3 - c0
+    print(1e3 * policy, 1e3 * whole, 1e3 * watch, flush=True)
 """
 
 
-def paired_costs(trees: dict[str, Path], n_agents: int, steps: int, chunk: int = 20) -> dict[str, tuple[float, float]]:
-    """CPU ms per step of the e-agents' policies and of the maestro's whole step (as `maestro_cost`)
-    for the code of each checkout, measured in pairs: one process per checkout plays the same trial
-    (the same states to the bit), and they take turns every `chunk` steps, so that both see the same
+def paired_costs(trees: dict[str, Path], n_agents: int, steps: int,
+                 chunk: int = 20) -> dict[str, tuple[float, float, float]]:
+    """CPU ms per step of the e-agents' policies, of the maestro's whole step (as `maestro_cost`) and of
+    the monitor's core on each state for the code of each checkout, measured in pairs: one process per
+    checkout plays the same trial (the same states to the bit), and they take turns every `chunk` steps, so that both see the same
     load of a shared machine."""
     procs = {name: subprocess.Popen([sys.executable, "-c", _WORKER, str(n_agents)], cwd=tree, text=True,
                                     env={**os.environ, "PYTHONPATH": str(tree)}, stdin=subprocess.PIPE,
                                     stdout=subprocess.PIPE) for name, tree in trees.items()}
-    sums = {name: [0.0, 0.0] for name in trees}
+    sums = {name: [0.0, 0.0, 0.0] for name in trees}
     try:
         for done in range(0, steps, chunk):
             for name, proc in procs.items():
                 proc.stdin.write(f"{min(chunk, steps - done)}\n")
                 proc.stdin.flush()
-                policy, whole = map(float, proc.stdout.readline().split())
-                sums[name][0] += policy
-                sums[name][1] += whole
+                for k, v in enumerate(map(float, proc.stdout.readline().split())):
+                    sums[name][k] += v
     finally:
         for proc in procs.values():
             proc.stdin.close()
             proc.wait(timeout=30)
-    return {name: (p / steps, w / steps) for name, (p, w) in sums.items()}
+    return {name: (p / steps, w / steps, m / steps) for name, (p, w, m) in sums.items()}
 
 
 NODES = ("dubins-maestro", "dubins-eagents", "dubins-eagent", "dubins-monitor", "dubins-tracker", "controllers",
@@ -272,10 +281,11 @@ def main() -> int:
               f" ms/step")
     if args.baseline is not None:
         got = paired_costs({"baseline": args.baseline.resolve(), "this": REPO}, args.agents, args.steps)
-        (p0, w0), (p1, w1) = got["baseline"], got["this"]
+        (p0, w0, m0), (p1, w1, m1) = got["baseline"], got["this"]
         print(f"in process, this checkout against {args.baseline} (paired, taking turns every 20 steps; "
               f"{args.agents} e-agents, {args.steps} steps): e-agents' policies {p1:.3f} / {p0:.3f} ms/step = "
               f"{p1 / p0:.2f}; the maestro's whole step {w1:.3f} / {w0:.3f} ms/step = {w1 / w0:.2f}; "
+              f"the monitor's core {m1:.3f} / {m0:.3f} ms/state = {m1 / m0:.2f}; "
               f"load average {os.getloadavg()[0]:.1f}", flush=True)
     if args.session:
         print(f"lockstep sessions over the bus ({args.session_seconds} s and {3 * args.session_seconds} s simulated "
