@@ -130,6 +130,9 @@ class LaneGeometry:
         self._seg_length = np.linalg.norm(delta, axis=1)
         self._dir = delta / self._seg_length[:, None]
         self._heading = np.arctan2(self._dir[:, 1], self._dir[:, 0])
+        # the columns of _start and _dir, contiguous: every state's _local works on them
+        self._start_x, self._start_y = self._start[:, 0].copy(), self._start[:, 1].copy()
+        self._dir_x, self._dir_y = self._dir[:, 0].copy(), self._dir[:, 1].copy()
         self._vertices = network.intersections
         self._vertex_world = network.to_world(np.array(self._vertices, dtype=float))
         self._vertex_local = network.length * np.array(self._vertices, dtype=float)
@@ -152,9 +155,11 @@ class LaneGeometry:
 
     def _local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Along-segment s and left-positive lateral offset of points (N, 2) for every segment: (N, M)."""
-        rel = points[:, None, :] - self._start[None, :, :]
-        s = rel[..., 0] * self._dir[:, 0] + rel[..., 1] * self._dir[:, 1]
-        lat = self._dir[:, 0] * rel[..., 1] - self._dir[:, 1] * rel[..., 0]
+        # points - start per coordinate (the same differences as one broadcast (N, M, 2) array, on
+        # contiguous columns: a third of the time)
+        rel_x, rel_y = points[:, 0:1] - self._start_x, points[:, 1:2] - self._start_y
+        s = rel_x * self._dir_x + rel_y * self._dir_y
+        lat = self._dir_x * rel_y - self._dir_y * rel_x
         return s, lat
 
     def local_coordinates(self, points: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -289,7 +294,10 @@ class LaneGeometry:
         if len(cars) != len(p):
             raise ValueError(f"{len(cars)} car names for {len(p)} poses")
         d = p[:, None, :2] - self._vertex_world[None, :, :]
-        near = np.sqrt(np.add.reduce(d * d, axis=2)) <= intersection_radius  # np.linalg.norm(d, axis=2), unwrapped
+        # np.linalg.norm(d, axis=2) unwrapped; its sum of two squares written as one addition (the same
+        # bits, without a reduction over an axis of length 2)
+        d2 = d * d
+        near = np.sqrt(d2[..., 0] + d2[..., 1]) <= intersection_radius
         cars_near, vertices_near = np.nonzero(near)  # row-major: each car's intersections in order
         close: list[list[int]] = [[] for _ in cars]
         for i, k in zip(cars_near.tolist(), vertices_near.tolist(), strict=True):
