@@ -129,8 +129,8 @@ class CollisionChecker:
             raise ValueError(f"expected {len(self._objects)} poses, got {len(p)}")
         if len(p) < 2:  # no pair (a trial without e-agents: every state)
             return []
-        diff = p[:, None, :2] - p[None, :, :2]
-        near = np.hypot(diff[..., 0], diff[..., 1]) <= 2 * self.body.bounding_radius
+        x, y = p[:, 0], p[:, 1]  # the pairwise differences per coordinate (not one strided (N, N, 2) array)
+        near = np.hypot(x[:, None] - x, y[:, None] - y) <= 2 * self.body.bounding_radius
         candidates = np.argwhere(near & self._upper)
         if len(candidates) == 0:
             return []
