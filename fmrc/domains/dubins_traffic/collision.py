@@ -127,8 +127,10 @@ class CollisionChecker:
         p = np.asarray(poses, dtype=float).reshape(-1, 3)
         if len(p) != len(self._objects):
             raise ValueError(f"expected {len(self._objects)} poses, got {len(p)}")
-        diff = p[:, None, :2] - p[None, :, :2]
-        near = np.hypot(diff[..., 0], diff[..., 1]) <= 2 * self.body.bounding_radius
+        if len(p) < 2:  # no pair (a trial without e-agents: every state)
+            return []
+        x, y = p[:, 0], p[:, 1]  # the pairwise differences per coordinate (not one strided (N, N, 2) array)
+        near = np.hypot(x[:, None] - x, y[:, None] - y) <= 2 * self.body.bounding_radius
         candidates = np.argwhere(near & self._upper)
         if len(candidates) == 0:
             return []

@@ -130,6 +130,9 @@ class LaneGeometry:
         self._seg_length = np.linalg.norm(delta, axis=1)
         self._dir = delta / self._seg_length[:, None]
         self._heading = np.arctan2(self._dir[:, 1], self._dir[:, 0])
+        # the columns of _start and _dir, contiguous: every state's _local works on them
+        self._start_x, self._start_y = self._start[:, 0].copy(), self._start[:, 1].copy()
+        self._dir_x, self._dir_y = self._dir[:, 0].copy(), self._dir[:, 1].copy()
         self._vertices = network.intersections
         self._vertex_world = network.to_world(np.array(self._vertices, dtype=float))
         self._vertex_local = network.length * np.array(self._vertices, dtype=float)
@@ -138,14 +141,25 @@ class LaneGeometry:
         # every state's locations and labels come from a few (car, segment, square) cases: built once each
         self._locations: dict[tuple[int, int, bool, bool], Location] = {}
         self._label_names: dict[tuple[str, int, bool], str] = {}  # (car, index, is a segment) -> label
+        # squares well apart (length > 2 half widths is enforced above; the margin keeps a point's
+        # rounding clear of the halfway line): the only square a point can be in is that of the vertex
+        # its network-frame coordinates round to (a lookup instead of a test against every square)
+        self._square_of: dict[tuple[int, int], int] | None = None
+        if network.length > 2.2 * self.half_width:
+            self._square_of = {}
+            for k, v in enumerate(self._vertices):
+                self._square_of.setdefault((int(v[0]), int(v[1])), k)
+        self._vertex_local_rows: list[list[float]] = self._vertex_local.tolist()
 
     # -- elementary queries ----------------------------------------------------
 
     def _local(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Along-segment s and left-positive lateral offset of points (N, 2) for every segment: (N, M)."""
-        rel = points[:, None, :] - self._start[None, :, :]
-        s = rel[..., 0] * self._dir[:, 0] + rel[..., 1] * self._dir[:, 1]
-        lat = self._dir[:, 0] * rel[..., 1] - self._dir[:, 1] * rel[..., 0]
+        # points - start per coordinate (the same differences as one broadcast (N, M, 2) array, on
+        # contiguous columns: a third of the time)
+        rel_x, rel_y = points[:, 0:1] - self._start_x, points[:, 1:2] - self._start_y
+        s = rel_x * self._dir_x + rel_y * self._dir_y
+        lat = self._dir_x * rel_y - self._dir_y * rel_x
         return s, lat
 
     def local_coordinates(self, points: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -193,8 +207,19 @@ class LaneGeometry:
     def _square_index(self, points: np.ndarray) -> np.ndarray:
         """Index of the square containing each point, -1 for none (squares are disjoint)."""
         q = self._network_frame(points)
-        inside = np.max(np.abs(q[:, None, :] - self._vertex_local[None, :, :]), axis=2) <= self.half_width
-        return np.where(inside.any(axis=1), np.argmax(inside, axis=1), -1)
+        if self._square_of is None:
+            # the arrays' methods, not numpy's wrappers of them (every state: they cost as much as the work)
+            inside = np.abs(q[:, None, :] - self._vertex_local[None, :, :]).max(axis=2) <= self.half_width
+            return np.where(inside.any(axis=1), inside.argmax(axis=1), -1)
+        # the same comparisons on the one candidate square, in plain floats (exact: a difference and abs)
+        h, length, vertices, of = self.half_width, self.network.length, self._vertex_local_rows, self._square_of
+        out = []
+        for qx, qy in q.tolist():
+            k = of.get((round(qx / length), round(qy / length)), -1) if math.isfinite(qx + qy) else -1
+            if k >= 0 and not (abs(qx - vertices[k][0]) <= h and abs(qy - vertices[k][1]) <= h):
+                k = -1
+            out.append(k)
+        return np.array(out, dtype=np.intp)
 
     def lane_side(self, point: Any, segment: Segment) -> Side:
         """Lane of the point relative to the segment's direction (the centreline counts as right)."""
@@ -228,10 +253,11 @@ class LaneGeometry:
         s, lat = self._local(xy)
         h = self.half_width
         inside = (s >= -h) & (s <= self._seg_length + h) & (np.abs(lat) <= h)
-        dist = np.where(inside, np.hypot(s - np.clip(s, 0.0, self._seg_length), lat), np.inf)
+        # np.clip(s, 0, length) as clip computes it (minimum of maximum), without its wrapper
+        dist = np.where(inside, np.hypot(s - np.minimum(np.maximum(s, 0.0), self._seg_length), lat), np.inf)
         # Beyond the ends of several roads a point is equally far from all of them;
         # take the first in network order so that the choice survives rounding.
-        nearest = np.argmax(dist <= dist.min(axis=1, keepdims=True) + _TIE, axis=1)
+        nearest = (dist <= dist.min(axis=1, keepdims=True) + _TIE).argmax(axis=1)
         rows = np.arange(len(p))
         on_road = inside.any(axis=1)
         square = self._square_index(xy)
@@ -268,7 +294,10 @@ class LaneGeometry:
         if len(cars) != len(p):
             raise ValueError(f"{len(cars)} car names for {len(p)} poses")
         d = p[:, None, :2] - self._vertex_world[None, :, :]
-        near = np.sqrt(np.add.reduce(d * d, axis=2)) <= intersection_radius  # np.linalg.norm(d, axis=2), unwrapped
+        # np.linalg.norm(d, axis=2) unwrapped; its sum of two squares written as one addition (the same
+        # bits, without a reduction over an axis of length 2)
+        d2 = d * d
+        near = np.sqrt(d2[..., 0] + d2[..., 1]) <= intersection_radius
         cars_near, vertices_near = np.nonzero(near)  # row-major: each car's intersections in order
         close: list[list[int]] = [[] for _ in cars]
         for i, k in zip(cars_near.tolist(), vertices_near.tolist(), strict=True):
