@@ -13,12 +13,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-import struct
 import sys
 from pathlib import Path
 
 import msgspec
-import numpy as np
 import pytest
 
 from fmrc.domains.dubins_traffic.eagents import EAgent, agent_seed
@@ -27,6 +25,8 @@ from fmrc.domains.dubins_traffic.instance import TrialsConfig
 from fmrc.domains.dubins_traffic.messages import ModelStates, Twist, Vector3, twist
 from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODEL_STATES
 from fmrc.domains.dubins_traffic.runner import IN_PROCESS, MaestroCore, Mode, Publish
+
+from .test_eagents_commands import command_bytes, first_difference, state_commands
 
 RECORDING = Path(__file__).resolve().parents[1] / "samples" / "dubins_traffic-dense-lockstep.json"
 STEPS = 400
@@ -61,15 +61,8 @@ def play(all_way_stop: bool, per_car: bool, steps: int = STEPS) -> list[str]:
     digests, h = [], hashlib.sha256()
     for k in range(steps):
         state: ModelStates = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
-        if per_car:
-            poses = np.array([p.xytheta() for p in state.pose])
-            speeds = np.array([tw.linear.x for tw in state.twist])
-            t = state.header.stamp.to_seconds()
-            names, commands = [a.name for a in agents], [twist(*a.act(t, state.name, poses, speeds)) for a in agents]
-        else:
-            names, commands = host.commands(state)
-        values = [v for c in commands for v in (c.linear.x, c.angular.z)]
-        h.update(",".join(names).encode() + struct.pack(f"<{len(values)}d", *values))
+        names, commands = state_commands(state, agents if per_car else None, host)
+        h.update(command_bytes(names, commands))
         if k % CHUNK == CHUNK - 1:
             digests.append(h.hexdigest()[:16])
             h = hashlib.sha256()
@@ -85,10 +78,6 @@ def play(all_way_stop: bool, per_car: bool, steps: int = STEPS) -> list[str]:
     record = [list(t.rows), t.violations, t.rejected, t.violation_counts, t.rejected_counts]
     digests.append(hashlib.sha256(msgspec.json.encode(record)).hexdigest()[:16])
     return digests
-
-
-def first_difference(got: list[str], want: list[str]) -> int | None:
-    return next((k for k, (a, b) in enumerate(zip(got, want, strict=True)) if a != b), None)
 
 
 @pytest.mark.parametrize("all_way_stop", [False, True])

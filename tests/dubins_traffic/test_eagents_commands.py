@@ -42,6 +42,23 @@ def dense_conf(all_way_stop: bool) -> TrialsConfig:
         "duration_bounds": [1000, 1000], "number_trials": 1, "all_way_stop": all_way_stop})
 
 
+def state_commands(state: ModelStates, agents: list[EAgent] | None, host: EAgentHost) -> tuple[list[str], list]:
+    """The e-agents' commands answering `state`: each agent's own `act` (``agents``), else the
+    host's batch (`act_all`)."""
+    if agents is None:
+        return host.commands(state)
+    poses = np.array([p.xytheta() for p in state.pose])
+    speeds = np.array([tw.linear.x for tw in state.twist])
+    t = state.header.stamp.to_seconds()
+    return [a.name for a in agents], [twist(*a.act(t, state.name, poses, speeds)) for a in agents]
+
+
+def command_bytes(names: list[str], commands: list) -> bytes:
+    """The names and every (u, omega), bit for bit, as the digests read them."""
+    values = [v for c in commands for v in (c.linear.x, c.angular.z)]
+    return ",".join(names).encode() + struct.pack(f"<{len(values)}d", *values)
+
+
 def digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()[:16]
 
@@ -63,15 +80,8 @@ def play(all_way_stop: bool, per_car: bool) -> tuple[list[str], list[str]]:
         seen = monitor.observe(state.header.stamp.to_ns(), list(state.name),
                                np.array([p.xytheta() for p in state.pose]), np.array([tw.linear.x for tw in state.twist]))
         labels.append(digest(msgspec.json.encode(seen)))
-        if per_car:
-            poses = np.array([p.xytheta() for p in state.pose])
-            speeds = np.array([tw.linear.x for tw in state.twist])
-            t = state.header.stamp.to_seconds()
-            names, commands = [a.name for a in agents], [twist(*a.act(t, state.name, poses, speeds)) for a in agents]
-        else:
-            names, commands = host.commands(state)
-        values = [v for c in commands for v in (c.linear.x, c.angular.z)]
-        digests.append(digest(",".join(names).encode() + struct.pack(f"<{len(values)}d", *values)))
+        names, commands = state_commands(state, agents if per_car else None, host)
+        digests.append(digest(command_bytes(names, commands)))
         for car, cmd in zip(names, commands, strict=True):
             core.handle_velocity(car, cmd, 0)
         core.handle_velocity("ego", twist(0.2, 0.3), 0)
