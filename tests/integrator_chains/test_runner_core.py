@@ -285,11 +285,11 @@ def test_the_decision_must_carry_the_instance_stamp_and_stale_inputs_are_never_a
     last = published(c.step(), "state")[0].header.stamp.to_ns()
     rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
     start(c, T0 + 2 * S)
-    # trial 1's late answer, unstamped inputs and wrong stamps: none is a decision
+    # trial 1's late answer (the one owed: ignored), unstamped inputs and wrong stamps: none is a decision
     c.handle_input(inp(0.7, stamp=last), T0 + 2 * S + 1)
     c.handle_input(inp(0.7), T0 + 2 * S + 2)
     c.handle_input(inp(0.7, stamp=T0 + 3 * S), T0 + 2 * S + 3)
-    c.handle_input(inp(stamp=last), T0 + 2 * S + 4)  # a late "unrealizable" neither
+    c.handle_input(inp(stamp=last), T0 + 2 * S + 4)  # a late "unrealizable" neither (stale: owed once)
     assert c.phase is Phase.WAITING
     c.handle_input(inp(0.2, stamp=T0 + 2 * S), T0 + 2 * S + 5)
     assert c.phase is Phase.RUNNING
@@ -297,8 +297,33 @@ def test_the_decision_must_carry_the_instance_stamp_and_stale_inputs_are_never_a
     c.step()
     rec = done(c.handle_mode(Mode.RESET, T0 + 3 * S)[1])[0]
     assert rec["decision_time"] == Time.from_ns(T0 + 2 * S + 5).as_pair()
-    assert rec["rejected_input_counts"] == {"stale": 3, "decision_stamp": 2}
+    assert rec["rejected_input_counts"] == {"stale": 2, "decision_stamp": 2}
     assert [r[2] for r in rec["trajectory"]] == [0.2]
+
+
+def test_the_answer_to_the_last_state_overtaken_by_the_next_start_is_not_held_against_the_next_trial():
+    """A lockstep controller answers the last state, then asks START; the runner takes the two on
+    different threads, so START may come first: that one answer is ignored, a second is stale."""
+    c = core(trials=2, duration=1, clock="lockstep")
+    c.handle_mode(Mode.START, T0, sender="team")
+    c.handle_input(inp(0.0, stamp=T0), T0 + 1, sender="team")
+    now, events = T0 + 2, []
+    while not done(events):
+        states = published(events, "state")
+        if states and states[-1].v.point:
+            c.handle_input(inp(0.1, stamp=states[-1].header.stamp.to_ns()), now, sender="team")
+        events = c.step()
+        now += 1
+    last = [s for s in published(events, "state") if s.v.point][-1].header.stamp.to_ns()
+    now += 1_000_000_000  # past the late window: only the owed answer is told apart
+    assert c.handle_mode(Mode.START, now, sender="team")[0]
+    answer = c.handle_input(inp(0.1, stamp=last), now + 1, sender="team")
+    assert answer and all(isinstance(e, Log) and e.level == "debug" for e in answer)
+    again = c.handle_input(inp(0.1, stamp=last), now + 2, sender="team")
+    assert any(isinstance(e, Log) and "stale" in e.text for e in again)
+    c.handle_input(inp(0.0, stamp=c.trial.start_ns), now + 3, sender="team")
+    rec = done(c.handle_mode(Mode.RESET, now + 4)[1])[0]
+    assert rec["rejected_input_counts"] == {"stale": 1}
 
 
 def test_only_the_start_sender_controls_the_trial_and_an_anonymous_one_owns_unattached_inputs():

@@ -141,6 +141,11 @@ class DynamaestroCore:
         # period, last stamp).  In lockstep simulated time runs ahead of wall time, so an earlier
         # trial's stamps can lie after a later trial's start: "stale" is decided by these grids.
         self._past_grids: list[tuple[int, int, int, int]] = []
+        # (controller, stamp) of the answer an ended trial's controller still owes: its last state's.
+        # The controller sends it before asking the next START, but the runner takes the two on
+        # different threads, so that START may be handled first: the answer is then ignored, not
+        # held against the next trial as a stale input (it is one answer, once)
+        self._owed_answer: tuple[str | None, int] | None = None
         if number_trials == 0:
             self.phase = Phase.FINISHED
         else:
@@ -205,6 +210,7 @@ class DynamaestroCore:
         self._past_grids.append((t.start_ns, t.grid_origin_ns if t.steps else t.start_ns, t.period_ns,
                                  max(t.last_state_ns, t.start_ns)))
         self._late_window_ns = max(2 * t.period_ns, 200_000_000)
+        self._owed_answer = (t.controller, t.last_state_ns) if t.steps else None
         if self.number_trials is not None and self.completed >= self.number_trials:
             self.phase = Phase.FINISHED
             self.trial = None
@@ -309,6 +315,9 @@ class DynamaestroCore:
         p = self.phase
         if p is Phase.FINISHED:
             return [Log("warning", "input ignored: the run has finished", kind="finished")]
+        if self._owed_answer is not None and self._owed_answer == (sender, msg.header.stamp.to_ns()):
+            self._owed_answer = None
+            return [Log("debug", "the answer to the previous trial's last state ignored")]
         if p is Phase.READY:
             if self._last_end_ns is not None and now_ns - self._last_end_ns < self._late_window_ns:
                 # the answer to the last state of the trial that just ended: nothing to apply it to
