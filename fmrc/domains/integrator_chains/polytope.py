@@ -115,7 +115,9 @@ class Polytope:
         """(axis j, whether the unit row is +e_j, its Kn) of each row when every unit row is ±e_j
         exactly (boxes, the common case) and the dimension is small, else None.  For finite y the
         row's product ``Hn y`` is then ±y_j exactly (the other terms are zeros), so comparing floats
-        gives the verdict of the matrix product, without numpy's cost per call on a few numbers."""
+        gives the verdict of the matrix product, without numpy's cost per call on a few numbers.
+        Not ``box_bounds``: that merges the rows of an axis and divides K by H as written, while
+        this must compare row by row with ``Kn`` as the product does."""
         if self.dim > 16:
             return None
         faces = []

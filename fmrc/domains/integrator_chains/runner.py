@@ -315,7 +315,8 @@ class DynamaestroCore:
         p = self.phase
         if p is Phase.FINISHED:
             return [Log("warning", "input ignored: the run has finished", kind="finished")]
-        if self._owed_answer is not None and self._owed_answer == (sender, msg.header.stamp.to_ns()):
+        stamp = msg.header.stamp.to_ns()
+        if self._owed_answer is not None and self._owed_answer == (sender, stamp):
             self._owed_answer = None
             return [Log("debug", "the answer to the previous trial's last state ignored")]
         if p is Phase.READY:
@@ -330,7 +331,6 @@ class DynamaestroCore:
         if p is Phase.PAUSED:
             return self.reject(now_ns, "paused", "an input arrived while paused")
         point = msg.v.point
-        stamp = msg.header.stamp.to_ns()
         if stamp and (stamp < t.start_ns or self._is_past_stamp(stamp)):
             return self.reject(now_ns, "stale", f"input stamped {stamp} answers a state of an earlier trial "
                                                 f"(this one started at {t.start_ns})")
