@@ -1,7 +1,8 @@
 """The ROS 2 bridge's cost: state -> controller -> input round trip through `fmrc bridge ros2` and an
 rclpy controller, divided by the same controller over raw Zenoh (fmrc's bus) in the same run; and
 lockstep steps per second of a whole session with the example rclpy controller behind the bridge,
-beside the same session with the Zenoh example controller.
+beside the same session with the Zenoh example controller and, as its ceiling, as many back-to-back
+round trips between two rclpy nodes (the floor's ping-pong: what DDS and rclpy cost without fmrc).
 
 Both modes of the bridge in the same run against the same Zenoh baseline: `fmrc bridge ros2` as a
 process between the runner and the ROS node, and the bridge hosted on the runner's own session
@@ -236,6 +237,10 @@ def load() -> str:
     return "load average " + " ".join(f"{v:.1f}" for v in os.getloadavg())
 
 
+# the lockstep rows' ceiling: the state's and the input's DDS hops between two rclpy nodes, no fmrc at all
+FLOOR = "rclpy ping-pong (no fmrc)"
+
+
 def main() -> None:
     if sys.argv[1:2] == ["--hosted-child"]:  # this file run by the ROS 2 Python: the hosted bridge's side
         return hosted_child(*sys.argv[2:])
@@ -281,16 +286,24 @@ def main() -> None:
             stop_process(router, grace=5)
         print(f"\n{'n*m':>6} {'controller':>30} {'steps':>7} {'steps/s':>8} {'budget expired':>14}  load")
         modes = (("ros2", "hosted", "rclpy, bridge hosted"), ("ros2", "process", "rclpy, bridge process"),
-                 ("example", "", "zenoh example"))
+                 ("example", "", "zenoh example"), ("floor", "", FLOOR))
         rates: dict[str, list[float]] = {label: [] for _, _, label in modes}
-        for round_ in range(args.lockstep_rounds):  # the three in turn: a load that comes and goes hits each
+        for round_ in range(args.lockstep_rounds):  # the four in turn: a load that comes and goes hits each
             for controller, bridge, label in modes:
+                if controller == "floor":  # the ceiling: as many round trips, back to back, without fmrc
+                    rtts = rclpy_roundtrip(3, 1, 100 * args.duration, "events")
+                    rates[label].append(len(rtts) / sum(rtts))
+                    print(f"{3:>6} {label:>30} {len(rtts):>7} {rates[label][-1]:>8.0f} {'':>14}  {load()}", flush=True)
+                    continue
                 t = lockstep_session(Path(tmp) / f"{controller}-{bridge}-{round_}", controller, 3, 1, args.duration,
                                      bridge)
                 rates[label].append(t["lockstep_steps_per_s"])
                 print(f"{3:>6} {label:>30} {t['steps']:>7} {t['lockstep_steps_per_s']:>8.0f} "
                       f"{t['step_budget_expired']:>14}  {load()}", flush=True)
         print("median steps/s of the rounds: " + ", ".join(f"{label} {np.median(r):.0f}" for label, r in rates.items()))
+        ratio = [h / f for h, f in zip(rates["rclpy, bridge hosted"], rates[FLOOR], strict=True)]
+        print(f"rclpy, bridge hosted / {FLOOR}, round by round: " + " ".join(f"{r:.2f}" for r in ratio)
+              + f"; median {np.median(ratio):.2f}")
 
 
 if __name__ == "__main__":
