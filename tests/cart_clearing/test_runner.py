@@ -339,10 +339,13 @@ def test_commands_before_start_and_after_the_trial_are_rejected(world):
     first = next(e.record for e in events if isinstance(e, TrialDone))
     assert first["rejected_input_counts"] == {"before_start": 1}
     core.handle_command(Float64MultiArray([0.0] * 7), T0 + 3 * 10**9 + 1000, CTL)  # an answer to the last state
-    assert core.trial.rejected_counts == {"stale": 1}
+    core.handle_command(Float64MultiArray([0.0] * 7), T0 + 3 * 10**9 + 2000, "other/2@h")  # within the window
+    assert core.trial.rejected_counts == {"late_answer": 2}  # neither applied, nor stale nor early
+    core.handle_command(Float64MultiArray([0.0] * 7), T0 + 4 * 10**9, CTL)  # 1 s after: early
+    assert core.trial.rejected_counts == {"late_answer": 2, "before_start": 1}
 
 
-def test_in_lockstep_the_controllers_late_answer_to_the_last_state_is_stale_however_late(world):
+def test_in_lockstep_the_controllers_late_answer_to_the_last_state_is_late_however_late(world):
     core = CartCore(TrialsConfig(number_trials=2), 3, clock="lockstep", instances=[instance(time_limit=0.1)],
                     world=world)
     core.begin(T0)
@@ -354,7 +357,7 @@ def test_in_lockstep_the_controllers_late_answer_to_the_last_state_is_stale_howe
     core.handle_command(Float64MultiArray([0.0] * 7), late, "other/2@h")  # not the trial's controller
     core.handle_command(Float64MultiArray([0.0] * 7), late, CTL)  # its answer to the last state
     core.handle_command(Float64MultiArray([0.0] * 7), late, CTL)  # one more: early for the next trial
-    assert [r["reason"] for r in core.trial.rejected] == ["before_start", "stale", "before_start"]
+    assert [r["reason"] for r in core.trial.rejected] == ["before_start", "late_answer", "before_start"]
 
 
 def test_the_partner_occupancy_blocks_grasps_and_lets_the_helpful_partner_take(world):

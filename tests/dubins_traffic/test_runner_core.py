@@ -193,27 +193,29 @@ def test_an_anonymous_controller_owns_the_commands_without_a_sender():
     assert _rejected(core) == ["foreign", "foreign"] and core.trial.u.tolist()[:2] == [0.2, 0.1]
 
 
-def test_commands_between_trials_or_overtaken_by_start_are_stale_and_never_applied():
+def test_commands_between_trials_or_overtaken_by_start_are_never_applied_and_late_answers_are_told_apart():
     core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
     started(core)
     _finish(core)
     t1 = core.trial
     wall_end = 0  # _finish steps with wall_ns=0: the trial ended at wall time 0
-    core.handle_velocity("ego", twist(0.6, 0), wall_end + 100_000_000)  # an answer to the last state
+    core.handle_velocity("ego", twist(0.6, 0), wall_end + 100_000_000)  # an answer to the last state: late
+    core.handle_velocity("a0", twist(0.6, 0), wall_end + 200_000_000)  # an e-agent's answer: late too
     core.handle_velocity("ego", twist(0.6, 0), wall_end + 2 * S)
     assert core.handle_mode(Mode.START, 3 * S)[0]
     core.handle_velocity("ego", twist(0.6, 0), 3 * S + 1, received_ns=3 * S - 1)  # sent before START, later
     core.handle_velocity("ego", twist(0.1, 0), 3 * S + 2, received_ns=3 * S + 2)
-    assert core.trial is t1 and _rejected(core) == ["stale", "before_start", "stale"]
+    assert core.trial is t1 and _rejected(core) == ["late_answer", "late_answer", "before_start", "stale"]
     assert core.trial.u[0] == 0.1
 
 
-def test_in_lockstep_the_controllers_late_answers_to_its_ended_trial_are_stale_however_late():
+def test_in_lockstep_the_controllers_late_answers_to_its_ended_trial_are_late_however_late():
     """When a lockstep trial ends, its controller owes an answer to each state it has not answered
-    (published minus its commands): that many of its commands after the end are stale even 2 s
-    later (a loaded machine); anything more is early for the next trial."""
-    for skipped, expected in ((0, ["before_start", "stale", "before_start"]),
-                              (1, ["before_start", "stale", "stale"])):  # it fell one state behind
+    (published minus its commands): that many of its commands after the end are late answers even
+    2 s later (a loaded machine), never applied; anything more, or another sender's, is early for
+    the next trial."""
+    for skipped, expected in ((0, ["before_start", "late_answer", "before_start"]),
+                              (1, ["before_start", "late_answer", "late_answer"])):  # it fell one state behind
         core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
         core.begin(10 * S)
         assert core.handle_mode(Mode.START, 10 * S, sender="ctl/1@h")[0]
@@ -227,6 +229,25 @@ def test_in_lockstep_the_controllers_late_answers_to_its_ended_trial_are_stale_h
         core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")  # its answer to the last state, late
         core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")
         assert _rejected(core) == expected, skipped
+
+
+def test_the_owed_answer_overtaken_by_the_next_start_is_a_late_answer_once():
+    """The controller answers the last state, then asks START; the maestro takes commands and mode
+    requests on different threads, so it may handle that START first.  The answer (received before
+    the START) is a late answer, not a stale command of the new trial; a second command received
+    before the START, later than the late-answer window, is stale."""
+    core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
+    core.begin(10 * S)
+    assert core.handle_mode(Mode.START, 10 * S, sender="ctl/1@h")[0]
+    ended = False
+    while not ended:
+        core.handle_velocity("ego", twist(0.1, 0), 0, sender="ctl/1@h")
+        ended = any(isinstance(ev, TrialDone) for ev in core.step(wall_ns=0))
+    assert core.handle_mode(Mode.START, 5 * S, sender="ctl/1@h")[0]
+    t2 = core.trial
+    core.handle_velocity("ego", twist(0.6, 0), 5 * S + 1, sender="ctl/1@h", received_ns=2 * S)  # the owed answer
+    core.handle_velocity("ego", twist(0.6, 0), 5 * S + 2, sender="ctl/1@h", received_ns=3 * S)
+    assert core.trial is t2 and _rejected(core) == ["late_answer", "stale"] and t2.u[0] == 0.0
 
 
 def test_the_controller_key_refuses_reset_and_restart_and_times_have_one_base():
@@ -293,3 +314,19 @@ def test_the_ego_is_never_spawned_inside_a_goal_region():
         inside_before += any(np.hypot(*(goals - np.array(inst.spawn[a.name][:2])).T).min()
                              <= inst.intersection_radius for a in inst.e_agents)
     assert inside_before > 0  # the draws do reach goal regions (e-agents may start there)
+
+
+def test_the_summary_table_counts_every_rejected_command_but_the_late_answers():
+    """A late answer is recorded (reason and all) but is no fault: the table's "rejected" leaves it out."""
+    from fmrc.domains.dubins_traffic.summary import trial_row
+    from fmrc.events import rejected_count
+
+    core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
+    started(core)
+    _finish(core)
+    core.handle_velocity("ego", twist(0.6, 0), 100_000_000)  # the answer to the last state: late
+    core.handle_velocity("ego", twist(0.6, 0), 2 * S)  # early
+    assert core.handle_mode(Mode.START, 3 * S)[0]
+    record = _finish(core)
+    assert record["rejected_input_counts"] == {"late_answer": 1, "before_start": 1}
+    assert rejected_count(record) == 1 and trial_row(1, record)["rejected"] == 1

@@ -49,6 +49,7 @@ import msgspec
 import numpy as np
 
 from ...events import (
+    LATE_ANSWER,
     Event,
     Log,
     OwedAnswers,
@@ -84,7 +85,7 @@ from .protocol import ARM_GEOMETRY, BIN_SIGNAL, INSTANCE, JOINT_STATES, OBJECTS,
 from .world import World
 
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
-STALE_WINDOW_NS = 500_000_000  # commands this soon after a trial ended answer its last state
+LATE_ANSWER_WINDOW_NS = 500_000_000  # commands this soon after a trial ended answer its last state: late_answer
 TIME_BASE = "simulated"
 
 
@@ -253,14 +254,13 @@ class CartCore(SimulatedTrials):
         if p is Phase.FINISHED:
             return [Log("debug", f"{source} input ignored: the run has finished")]
         received = now_ns if received_ns is None else received_ns
-        if p is not Phase.RUNNING:
-            if source == "command" and self._owed.take(sender):  # lockstep: see OwedAnswers
-                return self.reject(source, now_ns, "stale", "an answer to a state of its ended trial",
-                                   sender=sender)
-            if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < STALE_WINDOW_NS:
-                return self.reject(source, now_ns, "stale", "arrived after its trial ended", sender=sender)
-            return self.reject(source, now_ns, "before_start", "arrived before START", sender=sender)
-        if received_ns is not None and received_ns < t.start_wall_ns:
+        before_start = received_ns is not None and p is Phase.RUNNING and received_ns < t.start_wall_ns
+        if p is not Phase.RUNNING or before_start:  # not an input of this trial
+            if self._answers_ended_trial(sender, received, LATE_ANSWER_WINDOW_NS, source == "command"):
+                return self.reject(source, now_ns, LATE_ANSWER, "an answer to the ended trial (its last state), never "
+                                   "applied to another trial", sender=sender)
+            if p is not Phase.RUNNING:
+                return self.reject(source, now_ns, "before_start", "arrived before START", sender=sender)
             return self.reject(source, now_ns, "stale", "received before this trial's START", sender=sender)
         return None
 

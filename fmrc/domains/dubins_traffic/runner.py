@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from ...events import (
+    LATE_ANSWER,
     Event,
     Log,
     OwedAnswers,
@@ -78,8 +79,8 @@ from .record import trajectory_columns
 
 # the reference's MMode: no PAUSE/UNPAUSE in this domain
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
-# commands arriving within max(4 periods, this) after a trial ended answer its last state: recorded as stale
-STALE_WINDOW_NS = 500_000_000
+# commands arriving within max(4 periods, this) after a trial ended answer its last state: late_answer
+LATE_ANSWER_WINDOW_NS = 500_000_000
 # the owner of an e-agent car the runner's own process plays (``owners``); set by the runner's
 # configuration, never taken from a message
 IN_PROCESS = "<played in the maestro's process>"
@@ -178,7 +179,7 @@ class MaestroCore(SimulatedTrials):
         self.geometry: LaneGeometry | None = None
         self.owners = dict(owners or {})
         self._last_end_wall_ns: int | None = None
-        # lockstep: the answers the ended trial's controller still owes (its late ones are stale)
+        # lockstep: the answers the ended trial's controller still owes (late_answer however late)
         self._owed = OwedAnswers()
         self._sim_floor_ns = 0  # simulated time never runs backwards, across trials too
 
@@ -309,21 +310,17 @@ class MaestroCore(SimulatedTrials):
                 events += self.reject(car, now_ns, "not_in_trial", f"{car!r} is not a car of this trial {t.cars}",
                                       sender=sender)
                 continue
-            if p is Phase.READY:
-                if car == EGO and self._owed.take(sender):  # lockstep: see OwedAnswers
-                    events += self.reject(car, now_ns, "stale", "an answer to a state of its ended trial",
+            before_start = received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns
+            if p is Phase.READY or before_start:  # not a command of this trial
+                if self._answers_ended_trial(sender, received, max(4 * self.period_ns, LATE_ANSWER_WINDOW_NS),
+                                             car == EGO):
+                    events += self.reject(car, now_ns, LATE_ANSWER, "an answer to the ended trial (its last state), "
+                                          "never applied to another trial", sender=sender)
+                elif p is Phase.READY:
+                    events += self.reject(car, now_ns, "before_start", "a command arrived before START", sender=sender)
+                else:
+                    events += self.reject(car, now_ns, "stale", "received before this trial's START was handled",
                                           sender=sender)
-                    continue
-                window = max(4 * self.period_ns, STALE_WINDOW_NS)
-                if self._last_end_wall_ns is not None and received - self._last_end_wall_ns < window:
-                    events += self.reject(car, now_ns, "stale", "a command arriving after its trial ended (an "
-                                          "answer to its last state) is never applied to another trial", sender=sender)
-                    continue
-                events += self.reject(car, now_ns, "before_start", "a command arrived before START", sender=sender)
-                continue
-            if received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns:
-                events += self.reject(car, now_ns, "stale", "received before this trial's START was handled",
-                                      sender=sender)
                 continue
             foreign = self._foreign(t, car, sender, in_process)
             if foreign:

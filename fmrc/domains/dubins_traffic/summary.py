@@ -6,13 +6,14 @@ from typing import Any
 
 from rich.table import Table
 
+from ...events import rejected_count
 from .score import rules_trials, score_trial
 
 
 def trial_row(k: int, trial: dict[str, Any]) -> dict[str, Any]:
     s = score_trial(trial)
     return {**s, "trial": k, "steps": trial.get("steps", 0),
-            "rejected": sum((trial.get("rejected_input_counts") or {}).values()),
+            "rejected": rejected_count(trial),
             "violations": sum((trial.get("violation_counts") or {}).values())}
 
 

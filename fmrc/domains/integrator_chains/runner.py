@@ -31,7 +31,18 @@ from typing import Any
 
 import numpy as np
 
-from ...events import IN_TRIAL, Event, Log, Phase, Publish, TrialDone, record_rejection, tally, timing_stats
+from ...events import (
+    IN_TRIAL,
+    LATE_ANSWER,
+    Event,
+    Log,
+    Phase,
+    Publish,
+    TrialDone,
+    record_rejection,
+    tally,
+    timing_stats,
+)
 from ...msgs import ORGANISER_MODES, Header, LabelStamped, Mode, ProblemInstanceJSON, Time
 from ...results import Trajectory
 from .dynamics import Chain
@@ -143,8 +154,8 @@ class DynamaestroCore:
         self._past_grids: list[tuple[int, int, int, int]] = []
         # (controller, stamp) of the answer an ended trial's controller still owes: its last state's.
         # The controller sends it before asking the next START, but the runner takes the two on
-        # different threads, so that START may be handled first: the answer is then ignored, not
-        # held against the next trial as a stale input (it is one answer, once)
+        # different threads, so that START may be handled first: the answer is then a late_answer
+        # (events.LATE_ANSWER), not a stale input of the next trial (it is one answer, once)
         self._owed_answer: tuple[str | None, int] | None = None
         if number_trials == 0:
             self.phase = Phase.FINISHED
@@ -318,11 +329,13 @@ class DynamaestroCore:
         stamp = msg.header.stamp.to_ns()
         if self._owed_answer is not None and self._owed_answer == (sender, stamp):
             self._owed_answer = None
-            return [Log("debug", "the answer to the previous trial's last state ignored")]
+            return self.reject(now_ns, LATE_ANSWER, f"input stamped {stamp} answers the last state of the ended "
+                                                    "trial; never applied to another trial")
         if p is Phase.READY:
             if self._last_end_ns is not None and now_ns - self._last_end_ns < self._late_window_ns:
                 # the answer to the last state of the trial that just ended: nothing to apply it to
-                return [Log("debug", "input after the end of the previous trial ignored")]
+                return self.reject(now_ns, LATE_ANSWER, "an input right after the end of the previous trial "
+                                                        "(an answer to its last state); never applied")
             return self.reject(now_ns, "before_start", "an input arrived before START")
         t = self._current()
         if sender != t.controller:
