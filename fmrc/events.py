@@ -77,6 +77,11 @@ class RejectingTrial(Protocol):
     rejected_counts: Counter
 
 
+# the reason recorded for an answer to an ended trial that came after its end (every domain): never
+# applied, and no fault of an honest controller, which answers the last state after the trial ended
+LATE_ANSWER = "late_answer"
+
+
 def record_rejection(trial: RejectingTrial | None, text: str, reason: str, entry: dict,
                      payload: bytes | None = None, kind: str | None = None) -> list[Event]:
     """Count a rejected input (``entry``, its record) in ``trial`` (None: between trials, when no
@@ -106,11 +111,6 @@ class TrialEnding(Protocol):
     def _end_trial(self, now_ns: int, reason: str) -> list[Event]: ...
 
     def _new_trial(self, now_ns: int) -> list[Event]: ...
-
-
-# the reason recorded for an answer to an ended trial that came after its end (every domain): never
-# applied, and no fault of an honest controller, which answers the last state after the trial ended
-LATE_ANSWER = "late_answer"
 
 
 class OwedAnswers:
