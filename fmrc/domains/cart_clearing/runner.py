@@ -34,7 +34,8 @@ a benchmark or a node.  docs/cart_clearing.md defines the rules; in short:
 - Commands: a joint target outside the position limits is clipped; one farther than a period at
   the velocity limit (or beyond the acceleration limit, if the instance sets one) is approached at
   the limit; each is recorded as a violation.  Malformed, non-finite, wrong-length, foreign,
-  stale and early commands are rejected and recorded, never applied.
+  stale and early commands are rejected and recorded, never applied (an answer to the ended
+  trial's last state as ``late_answer``, no fault: ``SimulatedTrials._answers_ended_trial``).
 - Lockstep: the step waits for the controller's command and, when the trial has a partner, for
   the partner's cell occupancy stamped with the latest state.
 """
@@ -254,8 +255,8 @@ class CartCore(SimulatedTrials):
         if p is Phase.FINISHED:
             return [Log("debug", f"{source} input ignored: the run has finished")]
         received = now_ns if received_ns is None else received_ns
-        before_start = received_ns is not None and p is Phase.RUNNING and received_ns < t.start_wall_ns
-        if p is not Phase.RUNNING or before_start:  # not an input of this trial
+        overtaken = received_ns is not None and p is Phase.RUNNING and received_ns < t.start_wall_ns
+        if p is not Phase.RUNNING or overtaken:  # not an input of this trial (overtaken: by the START)
             if self._answers_ended_trial(sender, received, LATE_ANSWER_WINDOW_NS, source == "command"):
                 return self.reject(source, now_ns, LATE_ANSWER, "an answer to the ended trial (its last state), never "
                                    "applied to another trial", sender=sender)

@@ -28,7 +28,8 @@ trial whose node is that e-agent's (``owners``).  Any other sender's command
 is rejected as ``foreign`` and never applied.
 
 Every bad command is rejected with a reason (malformed, not_finite, stale,
-before_start, not_in_trial, foreign) or, when it is a command but breaks a
+before_start, not_in_trial, foreign; late_answer: an answer to the ended trial,
+no fault, ``SimulatedTrials._answers_ended_trial``) or, when it is a command but breaks a
 rule, applied clipped and recorded as a violation (input_bounds: |u| > umax or
 |omega| > omega_max; ignored_components: non-zero linear.y/z or angular.x/y).
 Every ``time`` in a record's rejected commands and violations is simulated time
@@ -310,8 +311,8 @@ class MaestroCore(SimulatedTrials):
                 events += self.reject(car, now_ns, "not_in_trial", f"{car!r} is not a car of this trial {t.cars}",
                                       sender=sender)
                 continue
-            before_start = received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns
-            if p is Phase.READY or before_start:  # not a command of this trial
+            overtaken = received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns
+            if p is Phase.READY or overtaken:  # not a command of this trial (overtaken: by the START)
                 if self._answers_ended_trial(sender, received, max(4 * self.period_ns, LATE_ANSWER_WINDOW_NS),
                                              car == EGO):
                     events += self.reject(car, now_ns, LATE_ANSWER, "an answer to the ended trial (its last state), "
