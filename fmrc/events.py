@@ -77,29 +77,31 @@ class RejectingTrial(Protocol):
     rejected_counts: Counter
 
 
-# the reason recorded for an answer to an ended trial that came after its end (every domain): never
-# applied, and no fault of an honest controller, which answers the last state after the trial ended
-LATE_ANSWER = "late_answer"
-
-
 def record_rejection(trial: RejectingTrial | None, text: str, reason: str, entry: dict,
                      payload: bytes | None = None, kind: str | None = None) -> list[Event]:
     """Count a rejected input (``entry``, its record) in ``trial`` (None: between trials, when no
     trial is left to record it in) and return the warning that says so (``text``), rate-limited
-    by ``kind`` (default ``rejected:<reason>``).  A late answer (LATE_ANSWER, every honest
-    controller's answer to a trial's last state) is said at debug level."""
+    by ``kind`` (default ``rejected:<reason>``)."""
     kind = f"rejected:{reason}" if kind is None else kind
-    level = "debug" if reason == LATE_ANSWER else "warning"
     if trial is None:
-        return [Log(level, text + " [no trial left to record it in]", kind=kind)]
+        return [Log("warning", text + " [no trial left to record it in]", kind=kind)]
     tally(trial.rejected, trial.rejected_counts, reason, entry, payload)
-    return [Log(level, text, kind=kind)]
+    return [Log("warning", text, kind=kind)]
 
 
-def rejected_count(record: dict) -> int:
-    """The rejected inputs of a trial's record that the summary tables show: every one but the late
-    answers (LATE_ANSWER), which an honest controller sends at the end of every trial."""
-    return sum(n for reason, n in (record.get("rejected_input_counts") or {}).items() if reason != LATE_ANSWER)
+class LateAnsweredTrial(Protocol):
+    late_answers: int
+
+
+def record_late_answer(trial: LateAnsweredTrial | None, text: str) -> list[Event]:
+    """An input that answers the ended trial, come after its end (every domain; who tells them apart:
+    ``SimulatedTrials._answers_ended_trial``, integrator chains by stamp): never applied, counted in
+    the trial being offered or played as its record's ``late_answers``, not among its rejected
+    inputs.  An honest controller answers the last state after its trial ended, or sees the end
+    first and does not, as timing has it: a record's rejections must not depend on that."""
+    if trial is not None:
+        trial.late_answers += 1
+    return [Log("debug", text, kind="late_answer")]
 
 
 class TrialEnding(Protocol):
@@ -117,8 +119,7 @@ class OwedAnswers:
     """Lockstep, from a trial's end: how many of its states (published minus its controller's
     commands) the controller has yet to answer.  That many of its next commands are answers to the
     ended trial, however late they come (a controller that fell a state behind on a loaded machine
-    answers two after the end): never applied, recorded as ``late_answer``
-    (``SimulatedTrials._answers_ended_trial``)."""
+    answers two after the end): never applied, counted as late answers (``record_late_answer``)."""
 
     def __init__(self) -> None:
         self._controller: str | None = None
@@ -179,10 +180,10 @@ class SimulatedTrials:
         before that START was handled) answers the ended trial: one its controller owed (lockstep,
         ``OwedAnswers``; ``from_controller``: an input on the controller's own key) or any that
         arrived within ``window_ns`` wall time of the end (typically every car's answer to the last
-        state, in real time).  Such an input is never applied and is recorded in the next trial as
-        ``late_answer`` (LATE_ANSWER), a reason of its own: an honest controller's answer to the
-        last state is no ``stale`` or ``before_start`` input (integrator chains, whose inputs carry
-        stamps, tells the owed answer by its stamp; the rule is the same)."""
+        state, in real time).  Such an input is never applied and is counted in the next trial's
+        ``late_answers`` (``record_late_answer``): an honest controller's answer to the last state is
+        no ``stale`` or ``before_start`` input (integrator chains, whose inputs carry stamps, tells
+        the owed answer by its stamp; the rule is the same)."""
         if from_controller and self._owed.take(sender):
             return True
         return self._last_end_wall_ns is not None and received_ns - self._last_end_wall_ns < window_ns

@@ -340,9 +340,9 @@ def test_commands_before_start_and_after_the_trial_are_rejected(world):
     assert first["rejected_input_counts"] == {"before_start": 1}
     core.handle_command(Float64MultiArray([0.0] * 7), T0 + 3 * 10**9 + 1000, CTL)  # an answer to the last state
     core.handle_command(Float64MultiArray([0.0] * 7), T0 + 3 * 10**9 + 2000, "other/2@h")  # within the window
-    assert core.trial.rejected_counts == {"late_answer": 2}  # neither applied, nor stale nor early
+    assert not core.trial.rejected_counts and core.trial.late_answers == 2  # neither applied, nor stale nor early
     core.handle_command(Float64MultiArray([0.0] * 7), T0 + 4 * 10**9, CTL)  # 1 s after: early
-    assert core.trial.rejected_counts == {"late_answer": 2, "before_start": 1}
+    assert core.trial.rejected_counts == {"before_start": 1}
 
 
 def test_in_lockstep_the_controllers_late_answer_to_the_last_state_is_late_however_late(world):
@@ -357,7 +357,8 @@ def test_in_lockstep_the_controllers_late_answer_to_the_last_state_is_late_howev
     core.handle_command(Float64MultiArray([0.0] * 7), late, "other/2@h")  # not the trial's controller
     core.handle_command(Float64MultiArray([0.0] * 7), late, CTL)  # its answer to the last state
     core.handle_command(Float64MultiArray([0.0] * 7), late, CTL)  # one more: early for the next trial
-    assert [r["reason"] for r in core.trial.rejected] == ["before_start", "late_answer", "before_start"]
+    assert [r["reason"] for r in core.trial.rejected] == ["before_start", "before_start"]
+    assert core.trial.late_answers == 1
 
 
 def test_the_partner_occupancy_blocks_grasps_and_lets_the_helpful_partner_take(world):

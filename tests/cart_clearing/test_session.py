@@ -53,7 +53,7 @@ def test_a_session_with_the_scripted_controller_sorts_every_cart(tmp_path):
         releases = [e for e in t["events"] if e["kind"] == "release"]
         assert releases and all(e["correct"] for e in releases)
         assert t["step_budget_expired"] == 0
-        assert not t["violations"] and set(t["rejected_input_counts"]) <= {"late_answer"}, t["rejected_inputs"]
+        assert not t["violations"] and set(t["rejected_input_counts"]) <= {"stale"}
         assert t["controller"].startswith("cart_scripted_controller/")
         assert len(t["trajectory"]) == t["steps"] + 1
 

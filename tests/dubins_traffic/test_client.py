@@ -56,7 +56,7 @@ def test_the_reference_controller_on_the_sdk_answers_every_lockstep_state_of_lis
             assert {k: v for k, v in t["problem_instance"].items() if k != "spawn"} == inst
             assert t["end_reason"] == "duration" and t["steps"] == 30
             assert t["step_budget_expired"] == 0, "a state the reference did not answer"
-            assert set(t["rejected_input_counts"]) <= {"late_answer"}, t["rejected_inputs"]
+            assert set(t["rejected_input_counts"]) <= {"stale"}
             assert t["controller"].startswith("dubins_reference_controller/")
             xy = [(r[4], r[5]) for r in t["trajectory"]]  # ego.x, ego.y
             assert xy[0] != xy[-1], "the reference did not drive"

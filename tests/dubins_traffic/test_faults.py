@@ -139,8 +139,8 @@ def test_commands_sent_between_trials_are_never_applied_to_the_next_trial(router
             assert 0.6 not in u.tolist(), u  # no stale command was ever applied
             assert set(u.tolist()) <= {0.0, 0.05}
             counts = t["rejected_input_counts"]
-            assert set(counts) <= {"stale", "before_start", "late_answer"}, counts
-            rejected += sum(counts.values())
+            assert set(counts) <= {"stale", "before_start"}, counts
+            rejected += sum(counts.values()) + t["late_answers"]  # those within the late window are counted there
             assert all(r["sender"] == stats["sender"] for r in t["rejected_inputs"])
         # those after the last trial are not recorded: the run had finished
         assert 3 <= rejected <= stats["stale_sent"] + 2  # + its answers to the last states of trials 0 and 1

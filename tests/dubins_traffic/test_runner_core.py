@@ -205,7 +205,7 @@ def test_commands_between_trials_or_overtaken_by_start_are_never_applied_and_lat
     assert core.handle_mode(Mode.START, 3 * S)[0]
     core.handle_velocity("ego", twist(0.6, 0), 3 * S + 1, received_ns=3 * S - 1)  # sent before START, later
     core.handle_velocity("ego", twist(0.1, 0), 3 * S + 2, received_ns=3 * S + 2)
-    assert core.trial is t1 and _rejected(core) == ["late_answer", "late_answer", "before_start", "stale"]
+    assert core.trial is t1 and _rejected(core) == ["before_start", "stale"] and t1.late_answers == 2
     assert core.trial.u[0] == 0.1
 
 
@@ -214,8 +214,8 @@ def test_in_lockstep_the_controllers_late_answers_to_its_ended_trial_are_late_ho
     (published minus its commands): that many of its commands after the end are late answers even
     2 s later (a loaded machine), never applied; anything more, or another sender's, is early for
     the next trial."""
-    for skipped, expected in ((0, ["before_start", "late_answer", "before_start"]),
-                              (1, ["before_start", "late_answer", "late_answer"])):  # it fell one state behind
+    for skipped, expected, late in ((0, ["before_start", "before_start"], 1),
+                                    (1, ["before_start"], 2)):  # it fell one state behind
         core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
         core.begin(10 * S)
         assert core.handle_mode(Mode.START, 10 * S, sender="ctl/1@h")[0]
@@ -228,7 +228,7 @@ def test_in_lockstep_the_controllers_late_answers_to_its_ended_trial_are_late_ho
         core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="other/2@h")  # not the trial's controller
         core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")  # its answer to the last state, late
         core.handle_velocity("ego", twist(0.6, 0), 2 * S, sender="ctl/1@h")
-        assert _rejected(core) == expected, skipped
+        assert _rejected(core) == expected and core.trial.late_answers == late, skipped
 
 
 def test_the_owed_answer_overtaken_by_the_next_start_is_a_late_answer_once():
@@ -247,7 +247,7 @@ def test_the_owed_answer_overtaken_by_the_next_start_is_a_late_answer_once():
     t2 = core.trial
     core.handle_velocity("ego", twist(0.6, 0), 5 * S + 1, sender="ctl/1@h", received_ns=2 * S)  # the owed answer
     core.handle_velocity("ego", twist(0.6, 0), 5 * S + 2, sender="ctl/1@h", received_ns=3 * S)
-    assert core.trial is t2 and _rejected(core) == ["late_answer", "stale"] and t2.u[0] == 0.0
+    assert core.trial is t2 and _rejected(core) == ["stale"] and t2.late_answers == 1 and t2.u[0] == 0.0
 
 
 def test_the_controller_key_refuses_reset_and_restart_and_times_have_one_base():
@@ -316,10 +316,10 @@ def test_the_ego_is_never_spawned_inside_a_goal_region():
     assert inside_before > 0  # the draws do reach goal regions (e-agents may start there)
 
 
-def test_the_summary_table_counts_every_rejected_command_but_the_late_answers():
-    """A late answer is recorded (reason and all) but is no fault: the table's "rejected" leaves it out."""
+def test_the_record_counts_the_late_answers_apart_from_the_rejected_commands():
+    """A late answer is no fault: the record counts it (``late_answers``), not among its rejected
+    commands, nor in the table's "rejected"."""
     from fmrc.domains.dubins_traffic.summary import trial_row
-    from fmrc.events import rejected_count
 
     core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
     started(core)
@@ -328,5 +328,5 @@ def test_the_summary_table_counts_every_rejected_command_but_the_late_answers():
     core.handle_velocity("ego", twist(0.6, 0), 2 * S)  # early
     assert core.handle_mode(Mode.START, 3 * S)[0]
     record = _finish(core)
-    assert record["rejected_input_counts"] == {"late_answer": 1, "before_start": 1}
-    assert rejected_count(record) == 1 and trial_row(1, record)["rejected"] == 1
+    assert record["rejected_input_counts"] == {"before_start": 1} and record["late_answers"] == 1
+    assert trial_row(1, record)["rejected"] == 1

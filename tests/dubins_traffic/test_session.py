@@ -64,9 +64,9 @@ def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_
         assert t["end_reason"] == "duration" and t["steps"] == 160 and len(t["trajectory"]) == 161
         assert t["cars"] == ["ego", "agent0", "agent1"]
         assert t["step_budget_expired"] <= 2  # every car answered every state
-        # the only rejected commands: every car's answer to the previous trial's last state (late)
+        # every car's answer to the previous trial's last state is a late answer, not a rejected command
         counts = t["rejected_input_counts"]
-        assert set(counts) <= {"late_answer"} and counts.get("late_answer", 0) <= len(t["cars"]), counts
+        assert set(counts) <= {"stale"} and t["late_answers"] <= len(t["cars"]), (counts, t["late_answers"])
         assert t["violation_counts"] == {} and t["time_base"] == "simulated"
         assert t["controller"].startswith("dubins_reference_controller/")
         # both e-agents played by the maestro itself (the default), each car owned by it

@@ -285,7 +285,7 @@ def test_the_decision_must_carry_the_instance_stamp_and_stale_inputs_are_never_a
     last = published(c.step(), "state")[0].header.stamp.to_ns()
     rec = done(c.handle_mode(Mode.RESET, T0 + S)[1])[0]
     start(c, T0 + 2 * S)
-    # trial 1's late answer (the one owed: late_answer), unstamped inputs and wrong stamps: none is a decision
+    # trial 1's late answer (the one owed: counted apart), unstamped inputs and wrong stamps: none is a decision
     c.handle_input(inp(0.7, stamp=last), T0 + 2 * S + 1)
     c.handle_input(inp(0.7), T0 + 2 * S + 2)
     c.handle_input(inp(0.7, stamp=T0 + 3 * S), T0 + 2 * S + 3)
@@ -297,14 +297,14 @@ def test_the_decision_must_carry_the_instance_stamp_and_stale_inputs_are_never_a
     c.step()
     rec = done(c.handle_mode(Mode.RESET, T0 + 3 * S)[1])[0]
     assert rec["decision_time"] == Time.from_ns(T0 + 2 * S + 5).as_pair()
-    assert rec["rejected_input_counts"] == {"late_answer": 1, "stale": 2, "decision_stamp": 2}
+    assert rec["rejected_input_counts"] == {"stale": 2, "decision_stamp": 2} and rec["late_answers"] == 1
     assert [r[2] for r in rec["trajectory"]] == [0.2]
 
 
 def test_the_answer_to_the_last_state_overtaken_by_the_next_start_is_not_held_against_the_next_trial():
     """A lockstep controller answers the last state, then asks START; the runner takes the two on
-    different threads, so START may come first: that one answer is a late_answer (never applied,
-    said at debug level), a second is stale."""
+    different threads, so START may come first: that one answer is a late answer (never applied,
+    counted apart, said at debug level), a second is stale."""
     c = core(trials=2, duration=1, clock="lockstep")
     c.handle_mode(Mode.START, T0, sender="team")
     c.handle_input(inp(0.0, stamp=T0), T0 + 1, sender="team")
@@ -324,7 +324,7 @@ def test_the_answer_to_the_last_state_overtaken_by_the_next_start_is_not_held_ag
     assert any(isinstance(e, Log) and "stale" in e.text for e in again)
     c.handle_input(inp(0.0, stamp=c.trial.start_ns), now + 3, sender="team")
     rec = done(c.handle_mode(Mode.RESET, now + 4)[1])[0]
-    assert rec["rejected_input_counts"] == {"late_answer": 1, "stale": 1}
+    assert rec["rejected_input_counts"] == {"stale": 1} and rec["late_answers"] == 1
 
 
 def test_only_the_start_sender_controls_the_trial_and_an_anonymous_one_owns_unattached_inputs():

@@ -56,9 +56,8 @@ def test_lockstep_session_with_a_controller_completes_and_prints_the_table(locks
         assert t["violation_counts"] == {}  # inputs always within U
         # lockstep: the controller answered (almost) every state in its budget
         assert t["step_budget_expired"] <= 2, t["step_budget_expired"]
-        # at most its answer to the previous trial's last state (late, never applied)
-        assert set(t["rejected_input_counts"]) <= {"late_answer"} and t["rejected_input_counts"].get("late_answer", 0) <= 1, \
-            t["rejected_inputs"][:3]
+        assert sum(t["rejected_input_counts"].values()) == 0, t["rejected_inputs"][:3]
+        assert t["late_answers"] <= 1  # at most its answer to the previous trial's last state
     assert "integrator chains" in out.stdout and "reached" in out.stdout
     # the same seed gives the same instances: the other session's (another run, another controller)
     other, results2 = next(lockstep_sessions[c] for c in CONTROLLERS if c != controller)

@@ -35,7 +35,7 @@ a benchmark or a node.  docs/cart_clearing.md defines the rules; in short:
   the velocity limit (or beyond the acceleration limit, if the instance sets one) is approached at
   the limit; each is recorded as a violation.  Malformed, non-finite, wrong-length, foreign,
   stale and early commands are rejected and recorded, never applied (an answer to the ended
-  trial's last state as ``late_answer``, no fault: ``SimulatedTrials._answers_ended_trial``).
+  trial's last state is no fault and only counted: ``record_late_answer``).
 - Lockstep: the step waits for the controller's command and, when the trial has a partner, for
   the partner's cell occupancy stamped with the latest state.
 """
@@ -50,13 +50,13 @@ import msgspec
 import numpy as np
 
 from ...events import (
-    LATE_ANSWER,
     Event,
     Log,
     OwedAnswers,
     Phase,
     Publish,
     SimulatedTrials,
+    record_late_answer,
     record_rejection,
     restart_or_reset,
     tally,
@@ -86,7 +86,7 @@ from .protocol import ARM_GEOMETRY, BIN_SIGNAL, INSTANCE, JOINT_STATES, OBJECTS,
 from .world import World
 
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
-LATE_ANSWER_WINDOW_NS = 500_000_000  # commands this soon after a trial ended answer its last state: late_answer
+LATE_ANSWER_WINDOW_NS = 500_000_000  # commands this soon after a trial ended answer its last state: late answers
 TIME_BASE = "simulated"
 
 
@@ -113,6 +113,7 @@ class _Trial:
     rows: Trajectory = field(default_factory=Trajectory)
     rejected: list[dict] = field(default_factory=list)
     rejected_counts: Counter = field(default_factory=Counter)
+    late_answers: int = 0  # answers to the trial before this one, come after its end (record_late_answer)
     violations: list[dict] = field(default_factory=list)
     violation_counts: Counter = field(default_factory=Counter)
     lateness_ns: list[int] = field(default_factory=list)
@@ -258,8 +259,7 @@ class CartCore(SimulatedTrials):
         overtaken = received_ns is not None and p is Phase.RUNNING and received_ns < t.start_wall_ns
         if p is not Phase.RUNNING or overtaken:  # not an input of this trial (overtaken: by the START)
             if self._answers_ended_trial(sender, received, LATE_ANSWER_WINDOW_NS, source == "command"):
-                return self.reject(source, now_ns, LATE_ANSWER, "an answer to the ended trial (its last state), never "
-                                   "applied to another trial", sender=sender)
+                return record_late_answer(t, f"{source} input answering the ended trial: not applied")
             if p is not Phase.RUNNING:
                 return self.reject(source, now_ns, "before_start", "arrived before START", sender=sender)
             return self.reject(source, now_ns, "stale", "received before this trial's START", sender=sender)
@@ -708,7 +708,7 @@ class CartCore(SimulatedTrials):
             rec["restarts"] = t.restarts
             rec["instance_available_time"] = Time.from_ns(t.available_ns).as_pair()
         rec.update(end_reason=reason, time_base=TIME_BASE, steps=t.steps, rejected_inputs=t.rejected,
-                   rejected_input_counts=dict(t.rejected_counts), violations=t.violations,
+                   rejected_input_counts=dict(t.rejected_counts), late_answers=t.late_answers, violations=t.violations,
                    violation_counts=dict(t.violation_counts))
         if self.clock == "lockstep":
             rec["step_budget_expired"] = t.budget_expired

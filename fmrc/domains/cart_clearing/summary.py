@@ -10,7 +10,6 @@ from typing import Any
 
 from rich.table import Table
 
-from ...events import rejected_count
 from ..dubins_traffic.score import rules_trials
 from .score import score_trial
 
@@ -23,7 +22,7 @@ def trial_row(k: int, trial: dict[str, Any]) -> dict[str, Any]:
     return {**score_trial(trial), "trial": k, "steps": trial.get("steps", 0),
             "wrong": sum(o in ("wrong_bin", "before_signal") for o in outcomes), "dropped": outcomes.count("dropped"),
             "grasps": len(grasps), "failed": sum(not e["success"] for e in grasps),
-            "rejected": rejected_count(trial),
+            "rejected": sum((trial.get("rejected_input_counts") or {}).values()),
             "violations": sum((trial.get("violation_counts") or {}).values())}
 
 

@@ -28,8 +28,8 @@ trial whose node is that e-agent's (``owners``).  Any other sender's command
 is rejected as ``foreign`` and never applied.
 
 Every bad command is rejected with a reason (malformed, not_finite, stale,
-before_start, not_in_trial, foreign; late_answer: an answer to the ended trial,
-no fault, ``SimulatedTrials._answers_ended_trial``) or, when it is a command but breaks a
+before_start, not_in_trial, foreign; an answer to the ended trial is no fault and
+only counted, ``record_late_answer``) or, when it is a command but breaks a
 rule, applied clipped and recorded as a violation (input_bounds: |u| > umax or
 |omega| > omega_max; ignored_components: non-zero linear.y/z or angular.x/y).
 Every ``time`` in a record's rejected commands and violations is simulated time
@@ -48,13 +48,13 @@ from typing import Any
 import numpy as np
 
 from ...events import (
-    LATE_ANSWER,
     Event,
     Log,
     OwedAnswers,
     Phase,
     Publish,
     SimulatedTrials,
+    record_late_answer,
     record_rejection,
     restart_or_reset,
     tally,
@@ -80,7 +80,7 @@ from .record import trajectory_columns
 
 # the reference's MMode: no PAUSE/UNPAUSE in this domain
 OFFERED_MODES = frozenset({Mode.RESET, Mode.RESTART, Mode.READY, Mode.START})
-# commands arriving within max(4 periods, this) after a trial ended answer its last state: late_answer
+# commands arriving within max(4 periods, this) after a trial ended answer its last state: late answers
 LATE_ANSWER_WINDOW_NS = 500_000_000
 # the owner of an e-agent car the runner's own process plays (``owners``); set by the runner's
 # configuration, never taken from a message
@@ -118,6 +118,7 @@ class _Trial:
     rows: Trajectory = field(default_factory=Trajectory)
     rejected: list[dict] = field(default_factory=list)
     rejected_counts: Counter = field(default_factory=Counter)
+    late_answers: int = 0  # answers to the trial before this one, come after its end (record_late_answer)
     violations: list[dict] = field(default_factory=list)
     violation_counts: Counter = field(default_factory=Counter)
     lateness_ns: list[int] = field(default_factory=list)
@@ -180,7 +181,7 @@ class MaestroCore(SimulatedTrials):
         self.geometry: LaneGeometry | None = None
         self.owners = dict(owners or {})
         self._last_end_wall_ns: int | None = None
-        # lockstep: the answers the ended trial's controller still owes (late_answer however late)
+        # lockstep: the answers the ended trial's controller still owes (late answers however late)
         self._owed = OwedAnswers()
         self._sim_floor_ns = 0  # simulated time never runs backwards, across trials too
 
@@ -315,8 +316,7 @@ class MaestroCore(SimulatedTrials):
             if p is Phase.READY or overtaken:  # not a command of this trial (overtaken: by the START)
                 if self._answers_ended_trial(sender, received, max(4 * self.period_ns, LATE_ANSWER_WINDOW_NS),
                                              car == EGO):
-                    events += self.reject(car, now_ns, LATE_ANSWER, "an answer to the ended trial (its last state), "
-                                          "never applied to another trial", sender=sender)
+                    events += record_late_answer(t, f"a command of {car} answering the ended trial: not applied")
                 elif p is Phase.READY:
                     events += self.reject(car, now_ns, "before_start", "a command arrived before START", sender=sender)
                 else:
@@ -505,6 +505,7 @@ class MaestroCore(SimulatedTrials):
             steps=t.steps,
             rejected_inputs=t.rejected,
             rejected_input_counts=dict(t.rejected_counts),
+            late_answers=t.late_answers,
             violations=t.violations,
             violation_counts=dict(t.violation_counts),
         )

@@ -6,14 +6,13 @@ from typing import Any
 
 from rich.table import Table
 
-from ...events import rejected_count
 from .score import rules_trials, score_trial
 
 
 def trial_row(k: int, trial: dict[str, Any]) -> dict[str, Any]:
     s = score_trial(trial)
     return {**s, "trial": k, "steps": trial.get("steps", 0),
-            "rejected": rejected_count(trial),
+            "rejected": sum((trial.get("rejected_input_counts") or {}).values()),
             "violations": sum((trial.get("violation_counts") or {}).values())}
 
 

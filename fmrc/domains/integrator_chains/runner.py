@@ -33,12 +33,12 @@ import numpy as np
 
 from ...events import (
     IN_TRIAL,
-    LATE_ANSWER,
     Event,
     Log,
     Phase,
     Publish,
     TrialDone,
+    record_late_answer,
     record_rejection,
     tally,
     timing_stats,
@@ -96,6 +96,7 @@ class _Trial:
     rows: Trajectory = field(default_factory=Trajectory)
     rejected: list[dict] = field(default_factory=list)
     rejected_counts: Counter = field(default_factory=Counter)
+    late_answers: int = 0  # answers to the trial before this one, come after its end (record_late_answer)
     violations: list[dict] = field(default_factory=list)
     violation_counts: Counter = field(default_factory=Counter)
     lateness_ns: list[int] = field(default_factory=list)
@@ -154,8 +155,8 @@ class DynamaestroCore:
         self._past_grids: list[tuple[int, int, int, int]] = []
         # (controller, stamp) of the answer an ended trial's controller still owes: its last state's.
         # The controller sends it before asking the next START, but the runner takes the two on
-        # different threads, so that START may be handled first: the answer is then a late_answer
-        # (events.LATE_ANSWER), not a stale input of the next trial (it is one answer, once)
+        # different threads, so that START may be handled first: the answer is then a late answer
+        # (events.record_late_answer), not a stale input of the next trial (it is one answer, once)
         self._owed_answer: tuple[str | None, int] | None = None
         if number_trials == 0:
             self.phase = Phase.FINISHED
@@ -329,13 +330,13 @@ class DynamaestroCore:
         stamp = msg.header.stamp.to_ns()
         if self._owed_answer is not None and self._owed_answer == (sender, stamp):
             self._owed_answer = None
-            return self.reject(now_ns, LATE_ANSWER, f"input stamped {stamp} answers the last state of the ended "
-                                                    "trial; never applied to another trial")
+            return record_late_answer(self.trial, f"input stamped {stamp} answers the last state of the ended trial: "
+                                                  "not applied")
         if p is Phase.READY:
             if self._last_end_ns is not None and now_ns - self._last_end_ns < self._late_window_ns:
                 # the answer to the last state of the trial that just ended: nothing to apply it to
-                return self.reject(now_ns, LATE_ANSWER, "an input right after the end of the previous trial "
-                                                        "(an answer to its last state); never applied")
+                return record_late_answer(self.trial, "an input right after the end of the previous trial (an answer "
+                                                      "to its last state): not applied")
             return self.reject(now_ns, "before_start", "an input arrived before START")
         t = self._current()
         if sender != t.controller:
@@ -552,6 +553,7 @@ class DynamaestroCore:
         rec["steps"] = t.steps
         rec["rejected_inputs"] = t.rejected
         rec["rejected_input_counts"] = dict(t.rejected_counts)
+        rec["late_answers"] = t.late_answers
         rec["violations"] = t.violations
         rec["violation_counts"] = dict(t.violation_counts)
         if t.pauses:

@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 from rich.table import Table
 
-from ...events import rejected_count
 from .instance import ProblemInstance
 from .labeler import Labeler
 
@@ -25,7 +24,7 @@ def trial_row(k: int, trial: dict[str, Any]) -> dict[str, Any]:
         "period": inst.period, "duration": trial.get("duration"), "decision": "none",
         "decision_s": None, "steps": 0, "goals_reached": 0,
         "violations": sum((trial.get("violation_counts") or {}).values()) or len(trial.get("violations") or []),
-        "rejected": rejected_count(trial),
+        "rejected": sum((trial.get("rejected_input_counts") or {}).values()),
         "end": trial.get("end_reason", ""),
     }
     if "decision_time" in trial:
