@@ -140,6 +140,47 @@ def test_inline_local_handles_the_sessions_own_puts_on_the_putting_thread_and_re
     assert "bridge-executor" not in {s[1] for s in far} and {s[2] for s in far} == {remote.sender_id}
 
 
+def test_a_put_of_the_session_hands_its_in_process_subscribers_the_message_itself_and_others_the_payload(bus_factory):
+    """Publisher.put_decoded / put: a session whose only subscribers of a key take decoded messages
+    (inline_local ones, a direct raw one with on_decoded) hands them the message object on the
+    putting thread, never also through Zenoh; other sessions get the payload once.  A payload that
+    would not decode the same (a NaN, written null) or a session with another subscriber of the key
+    goes the whole way through Zenoh, so every receiver judges it as before."""
+    runner, remote = bus_factory("runner"), bus_factory("watcher")
+    typed: list = []
+    bad: list = []
+    raw: list = []
+    runner.subscribe("/input", VectorStamped, lambda msg, sender: typed.append((msg, sender)), on_error=bad.append,
+                     with_sender=True, inline_local=True)
+    runner.subscribe_raw("/state", lambda data: raw.append(("bytes", data)), direct=True,
+                         on_decoded=lambda msg, data: raw.append(("decoded", msg, data)))
+    far: list = []
+    remote.subscribe_raw("/input", far.append)
+    wait_subscribed(runner, "/input")
+    pub = runner.speaker("ros2_bridge/node").publisher("/input")
+    msg = VectorStamped(Header(Time(1, 0)), Vector([0.5, -0.0]))
+    pub.put_decoded(msg, encode(msg))
+    assert len(typed) == 1 and typed[0][0] is msg  # the object itself, before put_decoded returned
+    assert wait_until(lambda: len(far) == 1) and far[0] == encode(msg)
+    nan = VectorStamped(Header(Time(2, 0)), Vector([math.nan]))
+    pub.put(nan)  # null in the payload: decoded by the receiver, and refused, here as over the network
+    assert wait_until(lambda: len(bad) == 1) and "invalid VectorStamped" in bad[0].reason
+    state = VectorStamped(Header(Time(3, 0)), Vector([1.0]))
+    runner.publisher("/state", latched=True).put(state)
+    assert raw == [("decoded", state, encode(state))]
+    time.sleep(0.2)
+    assert len(typed) == 1 and len(raw) == 1  # nothing came twice through Zenoh
+    # another subscriber of the key in the session: Zenoh delivers to each, once
+    everything: list = []
+    runner.subscribe_raw("/input", everything.append)
+    third = VectorStamped(Header(Time(4, 0)), Vector([2.0]))
+    pub.put_decoded(third, encode(third))
+    assert wait_until(lambda: len(typed) == 2 and encode(third) in everything)
+    assert typed[1][0] == third and typed[1][0] is not third and typed[1][1] == pub._sender_id
+    time.sleep(0.2)
+    assert len(typed) == 2 and everything.count(encode(third)) == 1
+
+
 def test_messages_on_several_keys_are_handled_in_the_order_they_were_sent(bus_factory):
     """subscribe_in_order: one sender's messages on two keys reach one handler thread in the order
     they were sent, whatever a slow handler does (a monitor must never see a trial's end before its

@@ -173,18 +173,20 @@ class Bridge:
             return
         self._listening[link.key] = 0
 
-        def arrived(data: bytes) -> None:
+        def arrived(data: bytes, msg: Any = None) -> None:
             self._listening[link.key] += 1
-            self._to_ros(link, data)
+            self._to_ros(link, data, msg)
 
-        self.bus.subscribe_raw(link.key, arrived, direct=True)
+        # hosted, the runner's message itself comes with its payload: no decoding of what it just encoded
+        self.bus.subscribe_raw(link.key, arrived, direct=True,
+                               on_decoded=(lambda msg, data: arrived(data, msg)) if self.hosted else None)
         if link.entry.latched:
             last = self.bus.get_latched(link.key, link.entry.message, timeout=0.5)
             with self._latched_lock:
                 if last is not None and not self._listening[link.key]:
                     self._to_ros(link, encode(last))
 
-    def _to_ros(self, link: Link, data: bytes) -> None:
+    def _to_ros(self, link: Link, data: bytes, msg: Any = None) -> None:
         """Nothing is converted for a topic nobody subscribes in ROS (per step, /clock and the labels
         are the common case): a volatile message would reach nobody; a latched one is kept, and handed
         on when a subscriber comes (its match event, or the graph watch within GRAPH_POLL_S; transient
@@ -192,12 +194,12 @@ class Bridge:
         (``_heard``): asking rclpy per message cost as much as the CDR encoding."""
         if not link.entry.latched:
             if self._heard[link.key]:
-                self._publish(link, data)
+                self._publish(link, data, msg)
             return
         with self._latched_lock:  # a message and the late hand-on keep their order
             if self._heard[link.key]:
                 self._unheard.pop(link.key, None)
-                self._publish(link, data)
+                self._publish(link, data, msg)
             else:
                 self._unheard[link.key] = (link, data)
 
@@ -221,9 +223,9 @@ class Bridge:
                     del self._unheard[key]
                     self._publish(link, data)
 
-    def _publish(self, link: Link, data: bytes) -> None:
+    def _publish(self, link: Link, data: bytes, decoded: Any = None) -> None:
         try:
-            msg = link.crossing.to_ros(data)
+            msg = link.crossing.to_ros(data, decoded)
         except Exception as exc:  # a bad payload from a Zenoh node: dropped here, never crashes the bridge
             self.counts["bad_from_zenoh"] += 1
             text = self._limiter.admit("bad_from_zenoh", f"dropped a bad message on {link.key}: {exc}")
@@ -249,8 +251,9 @@ class Bridge:
 
     # -- ROS -> Zenoh ------------------------------------------------------------------
     def _to_zenoh(self, link: Link, msg: Any) -> None:
+        decoded = None
         try:
-            payload = link.crossing.from_ros(msg)
+            payload, decoded = link.crossing.from_ros_decoded(msg)
         except CdrError as exc:
             # bytes no publisher of this type writes (a node publishing raw bytes): forwarded as they
             # are, which is no JSON, so the runner rejects and records them as any malformed message
@@ -261,7 +264,8 @@ class Bridge:
                 log.warning("%s", text)
             payload = bytes(msg)
         try:
-            self._controller_publisher(link).put_bytes(payload)
+            # hosted, the runner's inline subscriber takes the decoded message as it is (put_decoded)
+            self._controller_publisher(link).put_decoded(decoded, payload)
             self.counts["to_zenoh"] += 1
         except Exception:  # the bridge outlives anything a ROS node sends
             log.exception("could not forward a message of %s", link.ros_name)

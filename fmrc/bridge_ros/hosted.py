@@ -1,9 +1,12 @@
 """The ROS 2 bridge hosted in the runner's process (`fmrc node <runner> --ros2`, `fmrc run ...
 --controller ros2`): the bridge on the runner's own Zenoh session, spun on a thread of its own.
 
-A step then costs runner -> DDS -> ROS controller -> DDS -> runner: Zenoh hands the runner's state to
-the bridge, and the bridge's input to the runner, inside the process (the state reaches the bridge on
-the thread that published it; the input reaches the runner on the executor's thread that received it).
+A step then costs runner -> DDS -> ROS controller -> DDS -> runner: the runner's state reaches the
+bridge, and the bridge's input the runner, inside the process, as the message objects themselves
+(``Publisher.put_decoded``: no JSON decoded, no routing through Zenoh; the state on the thread that
+published it, the input on the executor's thread that received it).  An input that would not decode
+as it is (a NaN, which JSON writes as null) goes the whole way instead, and the runner rejects it as
+over Zenoh.
 The separate `fmrc bridge ros2` process remains for a runner on another machine.
 
 What the runner sees is what it sees of the bridge as a process: the ROS controller speaks under

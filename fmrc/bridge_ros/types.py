@@ -17,6 +17,7 @@ from typing import Any
 
 import msgspec
 
+from ..bus.codec import MAX_PAYLOAD_BYTES
 from ..domains.cart_clearing.messages import Empty, Float64MultiArray, JointState, TriggerReply
 from ..domains.dubins_traffic.messages import Odometry, Twist
 from ..domains.integrator_chains.messages import Vector, VectorStamped
@@ -78,12 +79,13 @@ class Crossing:
     def raw(self) -> bool:
         return self.cdr is not None
 
-    def to_ros(self, payload: bytes) -> Any:
+    def to_ros(self, payload: bytes, decoded: Any = None) -> Any:
         """A Zenoh payload (JSON) as what the ROS publisher sends (the CDR bytes, or a message);
-        raises msgspec errors on a bad payload."""
+        raises msgspec errors on a bad payload.  ``decoded``: the message the payload encodes, when
+        at hand (a put of the runner's session the bridge is hosted on), not decoded again."""
         if self.json_text:
             return self.ros_cls(data=payload.decode("utf-8"))
-        msg = msgspec.json.decode(payload, type=self.fmrc_type)
+        msg = decoded if type(decoded) is self.fmrc_type else msgspec.json.decode(payload, type=self.fmrc_type)
         if self.cdr is not None:
             return self.cdr.encode(msg)
         return to_ros_converter(self.fmrc_type, self.ros_cls)(msg)
@@ -91,12 +93,28 @@ class Crossing:
     def from_ros(self, msg: Any) -> bytes:
         """A ROS message (CDR bytes when ``raw``) as the Zenoh payload, unjudged: the runner validates
         it as any other.  Raises CdrError on bytes that do not decode as the type."""
-        if self.cdr is not None:
-            data = self.cdr.decode(msg)
-            return data["data"].encode("utf-8") if self.json_text else msgspec.json.encode(data)
-        if self.json_text:
-            return msg.data.encode("utf-8")
-        return msgspec.json.encode(from_ros_converter(self.ros_cls)(msg))
+        return self.from_ros_decoded(msg)[0]
+
+    def from_ros_decoded(self, msg: Any) -> tuple[bytes, Any]:
+        """``from_ros``, and the fmrc message the payload decodes to when that is certain without
+        decoding it (else None): a CDR message whose payload has no ``null`` (a NaN or an infinity
+        is written as null, which the runner rejects), is within MAX_PAYLOAD_BYTES and converts to
+        the fmrc type.  Such a payload passes codec.decode's structure check by construction (no key
+        twice; nesting fixed by the ROS type), and msgspec converts its data to what decoding its
+        JSON gives, floats bit for bit; anything else goes the whole way (Publisher.put_decoded)."""
+        if self.cdr is None or self.json_text:
+            if self.cdr is not None:
+                return self.cdr.decode(msg)["data"].encode("utf-8"), None
+            return (msg.data.encode("utf-8") if self.json_text else
+                    msgspec.json.encode(from_ros_converter(self.ros_cls)(msg))), None
+        data = self.cdr.decode(msg)
+        payload = msgspec.json.encode(data)
+        if b"null" in payload or len(payload) > MAX_PAYLOAD_BYTES:
+            return payload, None
+        try:
+            return payload, msgspec.convert(data, self.fmrc_type)
+        except msgspec.ValidationError:
+            return payload, None
 
 
 def crossing(entry: ProtocolEntry) -> Crossing:

@@ -30,6 +30,7 @@ R = TypeVar("R")
 log = logging.getLogger("fmrc.bus")
 
 NODES_PREFIX = "fmrc/nodes"
+InProcess = Callable[[Any, bytes, "str | None"], None]  # a message put in this process: (message, payload, sender)
 MAX_SENDER_BYTES = 256  # a longer attachment is cut: it is an identity, not data
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
@@ -121,26 +122,75 @@ class Publisher(Generic[T]):
         self._last: bytes | None = None
         self._held: T | None = None  # the latest message, kept unencoded while nobody subscribes
         self._queryable = bus._session.declare_queryable(key, self._answer) if latched else None
+        self._bus, self._sender_id = bus, sender or bus.sender_id
+        self._remote: Any = None  # the publisher to other sessions only (put_decoded), declared when first used
+        self._heard: list[bool] | None = None  # put_if_heard: whether a subscriber matches, from a listener
+        self._matching: Any = None
 
     def put(self, msg: T) -> None:
-        self.put_bytes(codec.encode(msg))
+        data = codec.encode(msg)
+        # null: a NaN or infinity, which a receiver's decode rejects; an in-process one must see the same
+        self.put_decoded(None if b"null" in data else msg, data)
 
     def put_bytes(self, data: bytes) -> None:
         if self._queryable is not None:
             self._last, self._held = data, None
         self._pub.put(data, attachment=self._sender)
 
+    def put_decoded(self, msg: T | None, data: bytes) -> None:
+        """``put_bytes(data)`` of a ``data`` that decodes to ``msg`` (a relay that has both, the
+        hosted ROS 2 bridge).  When this session's only subscribers of the key are ``inline_local``
+        ones, each is handed ``msg`` itself, on this thread: no decoding and no routing through Zenoh
+        inside the process (what a relay hosted on a runner's session costs per message); the other
+        sessions get ``data`` as ever.  Otherwise (or when ``msg`` is None, or no subscriber of this
+        session takes decoded messages) ``put_bytes(data)``.  The caller vouches that ``data``
+        decodes to ``msg`` and passes the limits (codec.decode)."""
+        handlers = self._bus._inline_handlers(self.key) if msg is not None else None
+        if not handlers:
+            self.put_bytes(data)
+            return
+        if self._queryable is not None:
+            self._last, self._held = data, None
+        if self._remote is None:
+            self._remote = self._bus._session.declare_publisher(
+                self.key, encoding=_JSON, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE, express=True, allowed_destination=zenoh.Locality.REMOTE)
+        self._remote.put(data, attachment=self._sender)
+        for handler in handlers:
+            handler(msg, data, self._sender_id)
+
     def put_if_heard(self, msg: T) -> bool:
-        """`put` when a subscriber matches the key (Zenoh's matching status, asked at each call: the
-        very knowledge Zenoh routes a put by, so no receiver misses anything); else only hold `msg`
-        as the latched value, encoded if a query asks for it.  What is saved is the encoding and
-        the put of a message nobody reads."""
-        if self._pub.matching_status.matching:  # type: ignore[attr-defined]  # see SubscriberWatch
+        """`put` when a subscriber matches the key, else only hold `msg` as the latched value,
+        encoded if a query asks for it.  What is saved is the encoding and the put of a message
+        nobody reads (per step, /clock and the labels).  A subscriber of this session matches at
+        once (the session's own list); one elsewhere once Zenoh's matching listener has said so,
+        which follows Zenoh's routing a moment later: to that subscriber, no different from its
+        declaration arriving that moment later.  (Asking Zenoh's matching status at every call
+        cost more than the put.)"""
+        if self._heard is None:
+            self._heard = self._watch_matching()
+        if self._heard[0] or self._bus._reaches_here(self.key):
             self.put(msg)
             return True
         if self._queryable is not None:
             self._held = msg
         return False
+
+    def _watch_matching(self) -> list[bool]:
+        """[whether a subscriber matches], kept by a matching listener from now on."""
+        heard, changes, lock = [False], [0], threading.Lock()
+
+        def changed(status: Any) -> None:
+            with lock:
+                heard[0] = bool(status.matching)
+                changes[0] += 1
+
+        self._matching = self._pub.declare_matching_listener(lambda status: _guard(changed, status))
+        now = bool(self._pub.matching_status.matching)  # type: ignore[attr-defined]  # see SubscriberWatch
+        with lock:
+            if not changes[0]:  # a change reported meanwhile is newer than this
+                heard[0] = now
+        return heard
 
     def _answer(self, query: zenoh.Query) -> None:
         held, last = self._held, self._last
@@ -152,6 +202,9 @@ class Publisher(Generic[T]):
     def close(self) -> None:
         if self._queryable is not None:
             self._queryable.undeclare()
+        for entity in (self._remote, self._matching):
+            if entity is not None:
+                entity.undeclare()
         self._pub.undeclare()
 
 
@@ -192,6 +245,11 @@ class Bus:
         self._lock = threading.Lock()
         self._entities: list[Any] = []
         self._token = None
+        # this session's subscriptions that a put of its own reaches: (key expression, for one that
+        # takes decoded messages its handler of (message, payload, sender), else None) (Publisher.put_decoded)
+        self._local_subscriptions: list[tuple[str, InProcess | None]] = []
+        self._inline_cache: dict[str, list[InProcess] | None] = {}
+        self._here_cache: dict[str, bool] = {}
         try:
             self._session = zenoh.open(conf)
         except BusError:
@@ -206,6 +264,33 @@ class Bus:
         # which node sent a message and notice when that node goes away (watch_nodes)
         self.sender_id = identity(self.node)
         self._token = self._session.liveliness().declare_token(f"{NODES_PREFIX}/{self.sender_id}")
+
+    def _subscribed(self, key: str, inline: InProcess | None = None) -> None:
+        with self._lock:
+            self._local_subscriptions.append((key, inline))
+            self._inline_cache, self._here_cache = {}, {}
+
+    def _reaches_here(self, key: str) -> bool:
+        """Whether a put on ``key`` reaches a subscription of this session."""
+        cache = self._here_cache
+        if key not in cache:
+            target = zenoh.KeyExpr(key)
+            with self._lock:
+                cache[key] = any(zenoh.KeyExpr(expr).intersects(target) for expr, _ in self._local_subscriptions)
+        return cache[key]
+
+    def _inline_handlers(self, key: str) -> list[InProcess] | None:
+        """The in-process handlers of ``key`` when they are all of this session's subscriptions
+        a put on ``key`` reaches (none is fine), else None."""
+        cache = self._inline_cache
+        if key in cache:
+            return cache[key]
+        target = zenoh.KeyExpr(key)
+        with self._lock:
+            reached = [inline for expr, inline in self._local_subscriptions if zenoh.KeyExpr(expr).intersects(target)]
+        found = None if any(inline is None for inline in reached) else [h for h in reached if h is not None]
+        cache[key] = found
+        return found
 
     # -- names -------------------------------------------------------------
     def key(self, name: str) -> str:
@@ -243,12 +328,22 @@ class Bus:
         handler = self._handler(name, type_, on_message, on_error, with_sender)
         if arrival_clock is None:
             if not inline_local:
+                self._subscribed(self.key(name))
                 self._keep(self._session.declare_subscriber(self.key(name), handler))
                 return
+
+            def decoded(msg: Any, data: bytes, sender: str | None) -> None:  # a put_decoded of this session
+                if with_sender:
+                    _guard(on_message, msg, sender)
+                else:
+                    _guard(on_message, msg)
+
+            self._subscribed(self.key(name), decoded)
             self._keep(self._session.declare_subscriber(self.key(name), zenoh.handlers.Callback(handler, indirect=False),
                                                         allowed_origin=zenoh.Locality.SESSION_LOCAL))
             self._keep(self._session.declare_subscriber(self.key(name), handler, allowed_origin=zenoh.Locality.REMOTE))
             return
+        self._subscribed(self.key(name))
         queue: SimpleQueue[tuple[zenoh.Sample, int]] = SimpleQueue()
 
         def drain() -> None:
@@ -289,6 +384,7 @@ class Bus:
 
         for name, type_, on_message, *on_error in subscriptions:
             handler = self._handler(name, type_, on_message, on_error[0] if on_error else None, False)
+            self._subscribed(self.key(name))
             self._keep(self._session.declare_subscriber(
                 self.key(name), zenoh.handlers.Callback(enqueue(handler), indirect=False)))
 
@@ -318,15 +414,23 @@ class Bus:
 
         return callback
 
-    def subscribe_raw(self, name: str, on_bytes: Callable[[bytes], None], direct: bool = False) -> None:
+    def subscribe_raw(self, name: str, on_bytes: Callable[[bytes], None], direct: bool = False,
+                      on_decoded: Callable[[Any, bytes], None] | None = None) -> None:
         """Subscribe without decoding (tools that print or relay payloads).  ``direct``: ``on_bytes``
         runs on the thread that delivers the sample, no handoff to a thread of the subscriber's:
         the putting thread for a put of this session, Zenoh's network thread for another's; it must
-        be quick and never wait (a relay that hands the payload on)."""
+        be quick and never wait (a relay that hands the payload on).  ``on_decoded`` (direct only):
+        a put of this session whose message is at hand comes as ``on_decoded(message, payload)``
+        instead, still on the putting thread (Publisher.put_decoded)."""
         def callback(sample: zenoh.Sample) -> None:
             _guard(on_bytes, sample.payload.to_bytes())
 
         handler = zenoh.handlers.Callback(callback, indirect=False) if direct else callback
+        if direct and on_decoded is not None:
+            decoded = on_decoded
+            self._subscribed(self.key(name), lambda msg, data, sender: _guard(decoded, msg, data))
+        else:
+            self._subscribed(self.key(name))
         self._keep(self._session.declare_subscriber(self.key(name), handler))
 
     def get_latched(self, name: str, type_: type[T], timeout: float = 2.0) -> T | None:

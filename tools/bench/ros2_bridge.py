@@ -67,7 +67,10 @@ except BaseException:
 
 # the floor: the bridge's two DDS hops without the bridge: an rclpy node publishes the state from its
 # main thread (as the bridge does from Zenoh's) and its executor, in another thread, receives the
-# answer of ROS_ECHO; argv = n, m, count, warmup, executor.  Prints the round trips (s) as JSON.
+# answer of ROS_ECHO; argv = n, m, count, warmup, executor[, chained].  Prints the round trips (s) as
+# JSON.  "chained": each answer's callback publishes the next state itself, on the executor's thread,
+# as the hosted bridge's runner steps (the lockstep rows' ceiling); the round trips are then the
+# intervals between answers.
 ROS_PING = r"""
 import json, os, sys, threading, time
 import numpy as np
@@ -79,12 +82,27 @@ from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 n, m, count, warmup, kind = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+chained = sys.argv[6:7] == ["chained"]
 rclpy.init()
 node = rclpy.create_node("bench_ping")
 got = threading.Event()
 qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 pub = node.create_publisher(VectorStamped, "/ping", qos)
-node.create_subscription(VectorStamped, "/pong", lambda msg: got.set(), 100)
+answers = []  # chained: the time of each answer
+
+
+def on_pong(msg):
+    if chained and answers is not None:
+        answers.append(time.perf_counter())
+        if len(answers) > warmup + count:
+            got.set()
+            return
+        pub.publish(state())
+    else:
+        got.set()
+
+
+node.create_subscription(VectorStamped, "/pong", on_pong, 100)
 executor = EventsExecutor() if kind == "events" else SingleThreadedExecutor()
 executor.add_node(node)
 
@@ -102,9 +120,20 @@ def state():
     return VectorStamped(header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9)), v=Vector(point=x.tolist()))
 
 deadline = time.monotonic() + 30  # until the echo node has been discovered and answers
+saved, answers = answers, None
 while not got.is_set() and time.monotonic() < deadline:
     pub.publish(state())
     got.wait(0.2)
+if chained:
+    time.sleep(0.5)  # the discovery's pings answered
+    got.clear()
+    answers = saved
+    pub.publish(state())
+    if not got.wait(600):
+        sys.exit("the echo node stopped answering")
+    intervals = [b - a for a, b in zip(answers[warmup:], answers[warmup + 1:])]
+    print(json.dumps(intervals), flush=True)
+    os._exit(0)
 rtts = []
 for i in range(warmup + count):
     got.clear()
@@ -196,11 +225,13 @@ def hosted_child(ep: str, n: str, m: str, count: str, warmup: str, executor: str
     bus.close()
 
 
-def rclpy_roundtrip(n: int, m: int, count: int, executor: str, warmup: int = 200) -> list[float]:
-    """The floor: the same echo node answering an rclpy publisher directly (two DDS hops, no bridge)."""
+def rclpy_roundtrip(n: int, m: int, count: int, executor: str, warmup: int = 200, chained: bool = False) -> list[float]:
+    """The floor: the same echo node answering an rclpy publisher directly (two DDS hops, no bridge);
+    ``chained``: each next state published from the answer's callback (see ROS_PING)."""
     ctl = ros_echo(n, executor, "/ping", "/pong")
     try:
-        out = subprocess.run([str(ROS_PYTHON), "-c", ROS_PING, str(n), str(m), str(count), str(warmup), executor],
+        out = subprocess.run([str(ROS_PYTHON), "-c", ROS_PING, str(n), str(m), str(count), str(warmup), executor,
+                              *(["chained"] if chained else [])],
                              capture_output=True, text=True, cwd=REPO, timeout=600)
     finally:
         stop_process(ctl, grace=5)
@@ -237,7 +268,8 @@ def load() -> str:
     return "load average " + " ".join(f"{v:.1f}" for v in os.getloadavg())
 
 
-# the lockstep rows' ceiling: the state's and the input's DDS hops between two rclpy nodes, no fmrc at all
+# the lockstep rows' ceiling: the state's and the input's DDS hops between two rclpy nodes, no fmrc at
+# all, each next state published from the answer's callback as the hosted runner does
 FLOOR = "rclpy ping-pong (no fmrc)"
 
 
@@ -291,7 +323,7 @@ def main() -> None:
         for round_ in range(args.lockstep_rounds):  # the four in turn: a load that comes and goes hits each
             for controller, bridge, label in modes:
                 if controller == "floor":  # the ceiling: as many round trips, back to back, without fmrc
-                    rtts = rclpy_roundtrip(3, 1, 100 * args.duration, "events")
+                    rtts = rclpy_roundtrip(3, 1, 100 * args.duration, "events", chained=True)
                     rates[label].append(len(rtts) / sum(rtts))
                     print(f"{3:>6} {label:>30} {len(rtts):>7} {rates[label][-1]:>8.0f} {'':>14}  {load()}", flush=True)
                     continue
