@@ -9,7 +9,7 @@ from fmrc.bus import Bus, BusConfig, wait_for_endpoint
 from fmrc.results import load
 
 from ..test_bus import wait_until
-from .test_bridge import assert_exact_lockstep
+from .test_bridge import BAD_CONTROLLER, assert_exact_lockstep
 
 
 def ic_conf(tmp_path, duration: float):
@@ -84,6 +84,24 @@ def test_lockstep_trials_through_the_hosted_bridge_are_exact_and_name_the_ros_co
     # each the stamp of a state: a trial's first (its start time, the instance's stamp) or a stepped one
     states = {tuple(t["start_time"]) for t in trials} | {tuple(row[:2]) for t in trials for row in t["trajectory"]}
     assert all(tuple(c) in states for c in heard["clocks"] + heard["labels"])
+
+
+def test_bad_ros_messages_through_the_hosted_bridge_are_rejected_as_over_zenoh(ros_env, procs, tmp_path, endpoint):
+    """Hosted, a clean input reaches the runner as the decoded message itself (Publisher.put_decoded);
+    a NaN (JSON null) and bytes that are no VectorStamped go the whole way: the same rejections as
+    through the bridge process (test_bridge's bad controller) and over Zenoh."""
+    results = tmp_path / "results.json"
+    runner = procs.ros("runner", hosted_runner_argv(endpoint, ic_conf(tmp_path, 30), results, 1))
+    assert wait_for_endpoint(endpoint, timeout=30), procs.log("runner")
+    (tmp_path / "bad.py").write_text(BAD_CONTROLLER)
+    bad = procs.ros("bad", [str(tmp_path / "bad.py")])
+    assert bad.wait(timeout=60) == 0, procs.log("bad") + procs.log("runner")
+    assert runner.wait(timeout=30) == 0, procs.log("runner")
+    (t,) = load(results)["trials"]
+    assert t["controller"].startswith("ros2_bridge/bad_controller/") and t["realizable"] is False
+    assert t["rejected_input_counts"] == {"malformed": 2, "wrong_length": 1}, t["rejected_inputs"]
+    nan = [r for r in t["rejected_inputs"] if r["reason"] == "malformed" and "null" in r.get("detail", "")]
+    assert nan, t["rejected_inputs"]  # the NaN as the runner's decode saw it: null where a number must be
 
 
 # the runner of `fmrc node dynamaestro --ros2`, in this process; once the ROS node of the second trial has
