@@ -12,7 +12,7 @@ with the SingleThreadedExecutor beside the EventsExecutor.
 Targets: round-trip ratio of medians <= 2.0 at n·m = 3 (reported up to n·m = 1000); lockstep
 >= 1000 steps/s through the bridge at n·m = 3.  Needs `make ros2` (.venv-ros2, or $FMRC_ROS2_PYTHON).
 
-    .venv/bin/python tools/bench/ros2_bridge.py [--count 2000]
+    .venv/bin/python tools/bench/ros2_bridge.py [--count 2000] [--lockstep-only] [--baseline DIR]
 """
 
 from __future__ import annotations
@@ -240,7 +240,10 @@ def rclpy_roundtrip(n: int, m: int, count: int, executor: str, warmup: int = 200
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def lockstep_session(tmp: Path, controller: str, n: int, m: int, duration: int, bridge: str = "hosted") -> dict:
+def lockstep_session(tmp: Path, controller: str, n: int, m: int, duration: int, bridge: str = "hosted",
+                     repo: Path = REPO) -> dict:
+    """One `fmrc run integrator-chains` lockstep session; its first trial's record.  ``repo``: the
+    checkout whose fmrc runs it (--baseline), this one's by default."""
     from common import chain_instance
 
     tmp.mkdir(parents=True, exist_ok=True)
@@ -252,11 +255,11 @@ def lockstep_session(tmp: Path, controller: str, n: int, m: int, duration: int, 
             "--results", str(results), "--seed", "1"]
     if controller == "ros2":
         argv += ["--ros2-bridge", bridge]
-    env = {**os.environ, "FMRC_ROS2_PYTHON": str(ROS_PYTHON)}
-    session = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    env = {**os.environ, "FMRC_ROS2_PYTHON": str(ROS_PYTHON), "PYTHONPATH": str(repo)}
+    session = subprocess.Popen(argv, cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     node = None
     if controller == "ros2":
-        node = subprocess.Popen([str(ROS_PYTHON), "-m", "fmrc.controllers.ros2.integrator_chains"], cwd=REPO, env=env,
+        node = subprocess.Popen([str(ROS_PYTHON), "-m", "fmrc.controllers.ros2.integrator_chains"], cwd=repo, env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     session.wait(timeout=600)
     if node is not None:
@@ -271,6 +274,7 @@ def load() -> str:
 # the lockstep rows' ceiling: the state's and the input's DDS hops between two rclpy nodes, no fmrc at
 # all, each next state published from the answer's callback as the hosted runner does
 FLOOR = "rclpy ping-pong (no fmrc)"
+BASELINE = "baseline: rclpy, bridge hosted"
 
 
 def main() -> None:
@@ -284,6 +288,8 @@ def main() -> None:
     p.add_argument("--sizes", default="3x1,10x3,10x10,100x10", help="n x m of the round trips")
     p.add_argument("--lockstep-only", action="store_true", help="skip the round trips")
     p.add_argument("--lockstep-rounds", type=int, default=3, help="lockstep sessions of each kind, taken in turn")
+    p.add_argument("--baseline", type=Path, help="a checkout of other code: its hosted-bridge sessions too, in the "
+                                                 "same rounds (the ratio this code / that code)")
     args = p.parse_args()
     if not ROS_PYTHON.exists():
         sys.exit(f"{ROS_PYTHON} is missing: run `make ros2` first")
@@ -319,6 +325,8 @@ def main() -> None:
         print(f"\n{'n*m':>6} {'controller':>30} {'steps':>7} {'steps/s':>8} {'budget expired':>14}  load")
         modes = (("ros2", "hosted", "rclpy, bridge hosted"), ("ros2", "process", "rclpy, bridge process"),
                  ("example", "", "zenoh example"), ("floor", "", FLOOR))
+        if args.baseline is not None:
+            modes = (*modes, ("baseline", "hosted", BASELINE))
         rates: dict[str, list[float]] = {label: [] for _, _, label in modes}
         for round_ in range(args.lockstep_rounds):  # the four in turn: a load that comes and goes hits each
             for controller, bridge, label in modes:
@@ -327,8 +335,9 @@ def main() -> None:
                     rates[label].append(len(rtts) / sum(rtts))
                     print(f"{3:>6} {label:>30} {len(rtts):>7} {rates[label][-1]:>8.0f} {'':>14}  {load()}", flush=True)
                     continue
-                t = lockstep_session(Path(tmp) / f"{controller}-{bridge}-{round_}", controller, 3, 1, args.duration,
-                                     bridge)
+                repo = args.baseline.resolve() if controller == "baseline" else REPO
+                t = lockstep_session(Path(tmp) / f"{controller}-{bridge}-{round_}", "ros2" if controller == "baseline"
+                                     else controller, 3, 1, args.duration, bridge, repo)
                 rates[label].append(t["lockstep_steps_per_s"])
                 print(f"{3:>6} {label:>30} {t['steps']:>7} {t['lockstep_steps_per_s']:>8.0f} "
                       f"{t['step_budget_expired']:>14}  {load()}", flush=True)
@@ -336,6 +345,10 @@ def main() -> None:
         ratio = [h / f for h, f in zip(rates["rclpy, bridge hosted"], rates[FLOOR], strict=True)]
         print(f"rclpy, bridge hosted / {FLOOR}, round by round: " + " ".join(f"{r:.2f}" for r in ratio)
               + f"; median {np.median(ratio):.2f}")
+        if args.baseline is not None:
+            ratio = [h / b for h, b in zip(rates["rclpy, bridge hosted"], rates[BASELINE], strict=True)]
+            print(f"rclpy, bridge hosted / {BASELINE}, round by round: " + " ".join(f"{r:.2f}" for r in ratio)
+                  + f"; median {np.median(ratio):.2f}")
 
 
 if __name__ == "__main__":
