@@ -139,8 +139,9 @@ class Publisher(Generic[T]):
 
     def put_decoded(self, msg: T | None, data: bytes) -> None:
         """``put_bytes(data)`` of a ``data`` that decodes to ``msg`` (a relay that has both, the
-        hosted ROS 2 bridge).  When this session's only subscribers of the key are ``inline_local``
-        ones, each is handed ``msg`` itself, on this thread: no decoding and no routing through Zenoh
+        hosted ROS 2 bridge).  When this session's only subscribers of the key take decoded messages
+        (``inline_local`` ones, direct raw ones with ``on_decoded``), each is handed ``msg`` itself, on
+        this thread, and never the same message again through Zenoh: no decoding and no routing through Zenoh
         inside the process (what a relay hosted on a runner's session costs per message); the other
         sessions get ``data`` as ever.  Otherwise (or when ``msg`` is None, or no subscriber of this
         session takes decoded messages) ``put_bytes(data)``.  The caller vouches that ``data``
