@@ -125,6 +125,7 @@ class Publisher(Generic[T]):
         self._bus, self._sender_id = bus, sender or bus.sender_id
         self._remote: Any = None  # the publisher to other sessions only (put_decoded), declared when first used
         self._heard: list[bool] | None = None  # put_if_heard: whether a subscriber matches, from a listener
+        self._heard_lock = threading.Lock()
         self._matching: Any = None
 
     def put(self, msg: T) -> None:
@@ -169,7 +170,9 @@ class Publisher(Generic[T]):
         declaration arriving that moment later.  (Asking Zenoh's matching status at every call
         cost more than the put.)"""
         if self._heard is None:
-            self._heard = self._watch_matching()
+            with self._heard_lock:  # one listener, whichever thread puts first
+                if self._heard is None:
+                    self._heard = self._watch_matching()
         if self._heard[0] or self._bus._reaches_here(self.key):
             self.put(msg)
             return True
