@@ -181,6 +181,28 @@ def test_a_put_of_the_session_hands_its_in_process_subscribers_the_message_itsel
     assert len(typed) == 2 and everything.count(encode(third)) == 1
 
 
+def test_put_if_heard_puts_for_a_subscriber_of_the_session_at_once_and_for_one_elsewhere_once_zenoh_matches(
+        bus_factory):
+    """put_if_heard: nobody subscribed, the message is only held as the latched value (a query gets
+    it); a subscriber elsewhere gets the puts once Zenoh's matching listener has reported it (within
+    the time its declaration takes to arrive); one of the session itself from the next put on."""
+    runner, remote = bus_factory("runner"), bus_factory("listener")
+    pub = runner.publisher("/clock_like", latched=True)
+    assert pub.put_if_heard(VectorStamped(Header(Time(1, 0)), Vector([1.0]))) is False
+    held = remote.get_latched("/clock_like", VectorStamped)
+    assert held is not None and held.header.stamp.sec == 1  # held, and encoded for the query
+    far: list = []
+    remote.subscribe("/clock_like", VectorStamped, far.append)
+    assert wait_until(lambda: pub.put_if_heard(VectorStamped(Header(Time(2, 0)), Vector([2.0]))), timeout=10)
+    assert wait_until(lambda: any(m.header.stamp.sec == 2 for m in far))
+    other = runner.publisher("/local_only")
+    assert other.put_if_heard(VectorStamped(Header(Time(3, 0)), Vector([3.0]))) is False
+    here: list = []
+    runner.subscribe("/local_only", VectorStamped, here.append, inline_local=True)
+    assert other.put_if_heard(VectorStamped(Header(Time(4, 0)), Vector([4.0]))) is True  # at once, no listener wait
+    assert [m.header.stamp.sec for m in here] == [4]
+
+
 def test_messages_on_several_keys_are_handled_in_the_order_they_were_sent(bus_factory):
     """subscribe_in_order: one sender's messages on two keys reach one handler thread in the order
     they were sent, whatever a slow handler does (a monitor must never see a trial's end before its
