@@ -146,7 +146,8 @@ class Publisher(Generic[T]):
         inside the process (what a relay hosted on a runner's session costs per message); the other
         sessions get ``data`` as ever.  Otherwise (or when ``msg`` is None, or no subscriber of this
         session takes decoded messages) ``put_bytes(data)``.  The caller vouches that ``data``
-        decodes to ``msg`` and passes the limits (codec.decode)."""
+        decodes to ``msg`` and passes the limits (codec.decode); the object is shared, so neither
+        the caller nor a subscriber may change it afterwards (fmrc's nodes only read messages)."""
         handlers = self._bus._inline_handlers(self.key) if msg is not None else None
         if not handlers:
             self.put_bytes(data)
