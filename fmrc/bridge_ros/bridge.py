@@ -253,7 +253,8 @@ class Bridge:
     def _to_zenoh(self, link: Link, msg: Any) -> None:
         decoded = None
         try:
-            payload, decoded = link.crossing.from_ros_decoded(msg)
+            # hosted, the runner's inline subscriber takes the decoded message as it is (put_decoded)
+            payload, decoded = link.crossing.from_ros_decoded(msg) if self.hosted else (link.crossing.from_ros(msg), None)
         except CdrError as exc:
             # bytes no publisher of this type writes (a node publishing raw bytes): forwarded as they
             # are, which is no JSON, so the runner rejects and records them as any malformed message
@@ -264,7 +265,6 @@ class Bridge:
                 log.warning("%s", text)
             payload = bytes(msg)
         try:
-            # hosted, the runner's inline subscriber takes the decoded message as it is (put_decoded)
             self._controller_publisher(link).put_decoded(decoded, payload)
             self.counts["to_zenoh"] += 1
         except Exception:  # the bridge outlives anything a ROS node sends

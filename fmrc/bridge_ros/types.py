@@ -93,7 +93,7 @@ class Crossing:
     def from_ros(self, msg: Any) -> bytes:
         """A ROS message (CDR bytes when ``raw``) as the Zenoh payload, unjudged: the runner validates
         it as any other.  Raises CdrError on bytes that do not decode as the type."""
-        return self.from_ros_decoded(msg)[0]
+        return self._payload(msg)[0]
 
     def from_ros_decoded(self, msg: Any) -> tuple[bytes, Any]:
         """``from_ros``, and the fmrc message the payload decodes to when that is certain without
@@ -102,19 +102,24 @@ class Crossing:
         the fmrc type.  Such a payload passes codec.decode's structure check by construction (no key
         twice; nesting fixed by the ROS type), and msgspec converts its data to what decoding its
         JSON gives, floats bit for bit; anything else goes the whole way (Publisher.put_decoded)."""
-        if self.cdr is None or self.json_text:
-            if self.cdr is not None:
-                return self.cdr.decode(msg)["data"].encode("utf-8"), None
-            return (msg.data.encode("utf-8") if self.json_text else
-                    msgspec.json.encode(from_ros_converter(self.ros_cls)(msg))), None
-        data = self.cdr.decode(msg)
-        payload = msgspec.json.encode(data)
-        if b"null" in payload or len(payload) > MAX_PAYLOAD_BYTES:
+        payload, data = self._payload(msg)
+        if data is None or b"null" in payload or len(payload) > MAX_PAYLOAD_BYTES:
             return payload, None
         try:
             return payload, msgspec.convert(data, self.fmrc_type)
         except msgspec.ValidationError:
             return payload, None
+
+    def _payload(self, msg: Any) -> tuple[bytes, dict[str, Any] | None]:
+        """The Zenoh payload of a ROS message, and the CDR's decoded data it encodes (None for a JSON
+        text or a message object)."""
+        if self.cdr is None:
+            return (msg.data.encode("utf-8") if self.json_text else
+                    msgspec.json.encode(from_ros_converter(self.ros_cls)(msg))), None
+        data = self.cdr.decode(msg)
+        if self.json_text:
+            return data["data"].encode("utf-8"), None
+        return msgspec.json.encode(data), data
 
 
 def crossing(entry: ProtocolEntry) -> Crossing:

@@ -130,8 +130,12 @@ class Publisher(Generic[T]):
 
     def put(self, msg: T) -> None:
         data = codec.encode(msg)
+        handlers = self._bus._inline_handlers(self.key)
         # null: a NaN or infinity, which a receiver's decode rejects; an in-process one must see the same
-        self.put_decoded(None if b"null" in data else msg, data)
+        if handlers and b"null" not in data:
+            self._put_in_process(msg, data, handlers)
+        else:
+            self.put_bytes(data)
 
     def put_bytes(self, data: bytes) -> None:
         if self._queryable is not None:
@@ -149,9 +153,12 @@ class Publisher(Generic[T]):
         decodes to ``msg`` and passes the limits (codec.decode); the object is shared, so neither
         the caller nor a subscriber may change it afterwards (fmrc's nodes only read messages)."""
         handlers = self._bus._inline_handlers(self.key) if msg is not None else None
-        if not handlers:
+        if handlers:
+            self._put_in_process(msg, data, handlers)
+        else:
             self.put_bytes(data)
-            return
+
+    def _put_in_process(self, msg: Any, data: bytes, handlers: list[InProcess]) -> None:
         if self._queryable is not None:
             self._last, self._held = data, None
         if self._remote is None:
@@ -253,8 +260,7 @@ class Bus:
         # this session's subscriptions that a put of its own reaches: (key expression, for one that
         # takes decoded messages its handler of (message, payload, sender), else None) (Publisher.put_decoded)
         self._local_subscriptions: list[tuple[str, InProcess | None]] = []
-        self._inline_cache: dict[str, list[InProcess] | None] = {}
-        self._here_cache: dict[str, bool] = {}
+        self._reach_cache: dict[str, list[InProcess | None]] = {}
         try:
             self._session = zenoh.open(conf)
         except BusError:
@@ -273,29 +279,27 @@ class Bus:
     def _subscribed(self, key: str, inline: InProcess | None = None) -> None:
         with self._lock:
             self._local_subscriptions.append((key, inline))
-            self._inline_cache, self._here_cache = {}, {}
+            self._reach_cache = {}
 
-    def _reaches_here(self, key: str) -> bool:
-        """Whether a put on ``key`` reaches a subscription of this session."""
-        cache = self._here_cache
+    def _reached(self, key: str) -> list[InProcess | None]:
+        """This session's subscriptions a put on ``key`` reaches: for each, its in-process handler or None."""
+        cache = self._reach_cache
         if key not in cache:
             target = zenoh.KeyExpr(key)
             with self._lock:
-                cache[key] = any(zenoh.KeyExpr(expr).intersects(target) for expr, _ in self._local_subscriptions)
+                cache[key] = [inline for expr, inline in self._local_subscriptions
+                              if zenoh.KeyExpr(expr).intersects(target)]
         return cache[key]
+
+    def _reaches_here(self, key: str) -> bool:
+        """Whether a put on ``key`` reaches a subscription of this session."""
+        return bool(self._reached(key))
 
     def _inline_handlers(self, key: str) -> list[InProcess] | None:
         """The in-process handlers of ``key`` when they are all of this session's subscriptions
         a put on ``key`` reaches (none is fine), else None."""
-        cache = self._inline_cache
-        if key in cache:
-            return cache[key]
-        target = zenoh.KeyExpr(key)
-        with self._lock:
-            reached = [inline for expr, inline in self._local_subscriptions if zenoh.KeyExpr(expr).intersects(target)]
-        found = None if any(inline is None for inline in reached) else [h for h in reached if h is not None]
-        cache[key] = found
-        return found
+        reached = self._reached(key)
+        return None if None in reached else reached  # type: ignore[return-value]  # no None in it then
 
     # -- names -------------------------------------------------------------
     def key(self, name: str) -> str:
