@@ -464,6 +464,52 @@ def test_codec_limits_do_not_refuse_what_is_inside_strings():
     assert decode(named, VectorStamped).header.frame_id == "sec"
 
 
+def test_a_shape_that_passed_the_key_check_lets_no_duplicate_key_through_later():
+    """The duplicate-key check keeps the skeletons of the texts that passed (brackets, colons,
+    commas, where each string is, every string): each text below is checked after a valid one of
+    the same look, and a text that was not JSON must not have been kept for a valid one."""
+    from fmrc.bus import codec
+    from fmrc.domains.dubins_traffic.messages import Twist
+
+    codec._passed.clear()
+    good = b'{"linear": {"x": 0.5, "y": 0, "z": 0}, "angular": {"x": 0, "y": 0, "z": -1}}'  # names repeat
+    assert decode(good, Twist).linear.x == 0.5
+    assert len(codec._passed) == 1
+    assert decode(good.replace(b"0.5", b"-2.25e-3"), Twist).linear.x == -2.25e-3  # other numbers: one lookup
+    assert len(codec._passed) == 1
+    for dup in (b'{"linear": {"x": 0.5, "x": 0, "z": 0}, "angular": {"x": 0, "y": 0, "z": -1}}',
+                b'{"linear": {"x": 0.5, "y": 0, "z": 0}, "linear": {"x": 0, "y": 0, "z": -1}}',
+                b'{"linear": {"x": 0.5, "y": 0, "z": 0, "angular": {"x": 0, "y": 0}, "z": -1}}'):
+        with pytest.raises(DecodeError, match="same key twice"):
+            decode(dup, Twist)
+    # a key and a value swapped keep the strings' order but not their places
+    codec._passed.clear()
+    decode(b'{"linear": {"x": "x", "y": 0, "z": 0}, "angular": {"x": 0, "y": 0, "z": 0}}', dict)
+    with pytest.raises(DecodeError, match="same key twice"):
+        decode(b'{"linear": {"x": 0, "x": "y", "z": 0}, "angular": {"x": 0, "y": 0, "z": 0}}', dict)
+    # not JSON, a key twice: refused as malformed and not kept, so the valid text of its look is refused too
+    codec._passed.clear()
+    with pytest.raises(DecodeError, match="malformed"):
+        decode(b'{"a": 1, "a": 2 3}', dict)
+    assert not codec._passed
+    with pytest.raises(DecodeError, match="same key twice"):
+        decode(b'{"a": 1, "a": 2}', dict)
+    # what passed at one depth limit does not pass at a lower one
+    deep = b'{"a": [[[[1]]]]}'
+    codec.check_structure(deep)
+    with pytest.raises(DecodeError, match="nested deeper than 3"):
+        codec.check_structure(deep, max_depth=3)
+    # a sender of ever new shapes costs the full check each time, and the kept skeletons stay bounded
+    codec._passed.clear()
+    for k in range(2000):
+        decode(b'{"k%d": {"x": 1, "y": 2}, "p": {"x": 1, "y": 2}}' % k, dict)
+    assert codec._passed.size <= codec._passed.limit and len(codec._passed) == 2000
+    big = b'{"v": [' + b'{"x": 1, "y": 2},' * 300_000 + b'{"x": 1}]}'
+    for _ in range(4):
+        decode(big.replace(b'"v"', b'"v%d"' % _), dict)
+    assert codec._passed.size <= codec._passed.limit and len(codec._passed) <= 3
+
+
 def test_oversized_deep_and_duplicate_payloads_reach_on_error_and_services_reply_errors(bus_factory):
     a, b = bus_factory("a"), bus_factory("b")
     got, bad = [], []
