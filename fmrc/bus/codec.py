@@ -37,6 +37,8 @@ _STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"')
 _NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
 _DEPTH_STEPS = bytes(1 if b in b"[{" else 255 for b in range(256))  # 255 is -1 as int8
 _NOT_SKELETON = bytes(b for b in range(256) if b not in b'[]{}:,"')
+
+
 class _Skeletons:
     """A bounded set of skeletons, (max_depth, structure, strings), each at most as long as its text:
     the texts' sizes are summed, and the set is emptied when they would pass `limit` bytes (a sender
