@@ -15,10 +15,10 @@ from fmrc.domains.dubins_traffic.eagents import EAgent, agent_seed
 from fmrc.domains.dubins_traffic.instance import ProblemInstance
 from fmrc.domains.dubins_traffic.messages import Odometry, TrackedPoses, pose_msgs
 from fmrc.domains.dubins_traffic.monitor import monitor_record
-from fmrc.domains.dubins_traffic.protocol import EGO_ODOM, LABELS, TRACKED
+from fmrc.domains.dubins_traffic.protocol import CLOCK, EGO_ODOM, LABELS, TRACKED
 from fmrc.domains.dubins_traffic.record import trajectory_poses
 from fmrc.domains.dubins_traffic.score import score_results
-from fmrc.msgs import LabelStamped
+from fmrc.msgs import Clock, LabelStamped
 from fmrc.results import load
 
 from ..conftest import REPO
@@ -102,7 +102,10 @@ def _relative(messages: list, start_ns: int) -> list:
     out = []
     for m in messages:
         b = msgspec.to_builtins(m)
-        b["header"]["stamp"] = m.header.stamp.to_ns() - start_ns
+        if isinstance(m, Clock):
+            b["clock"] = m.clock.to_ns() - start_ns
+        else:
+            b["header"]["stamp"] = m.header.stamp.to_ns() - start_ns
         out.append(b)
     return out
 
@@ -119,7 +122,7 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
         "e-agents": [{"type": "fmrc/wander", "name": "agent0"}, {"type": "fmrc/follower", "name": "agent1"},
                      {"type": "fmrc/blocker", "name": "agent2", "params": {"stop_bounds": [1, 2]}}],
         "number_trials": 1, "duration_bounds": [6, 6], "number_goals_bounds": [2, 2]}))
-    seen: dict[str, list] = {EGO_ODOM: [], TRACKED: [], LABELS: []}
+    seen: dict[str, list] = {EGO_ODOM: [], TRACKED: [], LABELS: [], CLOCK: []}
     lock = threading.Lock()
 
     def record(key: str, msg) -> None:
@@ -127,7 +130,8 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
             seen[key].append(msg)
 
     probe = bus_factory("test_controller_view")  # the ego controller's keys only, none organiser-only
-    for key, type_ in ((EGO_ODOM, Odometry), (TRACKED, TrackedPoses), (LABELS, LabelStamped)):
+    # /clock and the labels are put only while heard: heard here, every state's
+    for key, type_ in ((EGO_ODOM, Odometry), (TRACKED, TrackedPoses), (LABELS, LabelStamped), (CLOCK, Clock)):
         probe.subscribe(key, type_, lambda msg, key=key: record(key, msg))
     runs = {}
     for way, options in (("maestro", []), ("own processes", ["--eagents", "hosted", "--tracker", "separate"])):
@@ -143,7 +147,8 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
         assert hosted_mismatches(t) == 0  # every e-agent answered every state, by its policy
         # a helper's last messages may still be on their way when the session has ended
         tracked = len(runs["maestro"][1][TRACKED]) if runs else 0
-        wait_until(lambda: len(seen[EGO_ODOM]) >= 121 and len(seen[LABELS]) >= 121 and len(seen[TRACKED]) >= tracked,
+        wait_until(lambda: len(seen[EGO_ODOM]) >= 121 and len(seen[LABELS]) >= 121 and len(seen[CLOCK]) >= 121
+                   and len(seen[TRACKED]) >= tracked,
                    timeout=10)
         with lock:
             view = {k: list(v) for k, v in seen.items()}
@@ -162,5 +167,6 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
     assert [r[2] for r in a["monitor"]["labels"]] == [r[2] for r in b["monitor"]["labels"]]
     assert a["monitor"]["summary"] == b["monitor"]["summary"]
     assert len(seen_a[EGO_ODOM]) == 121 and len(seen_a[TRACKED]) >= 100 and len(seen_a[LABELS]) == 121
+    assert len(seen_a[CLOCK]) == 121
     for key in seen_a:
         assert seen_a[key] == seen_b[key], key
