@@ -16,7 +16,8 @@ own cost), in the same invocation; the ratios new / old are printed.
                                                [--session [--session-seconds 10] [--rounds 2]]
 
 With ``--baseline DIR`` (a checkout of other code) the policies', the maestro's and the monitor's in-process cost is also
-measured against DIR's in pairs (`paired_costs`), and so are the new way's sessions.
+measured against DIR's in pairs (`paired_costs`: ``--workers`` processes per checkout on one CPU), and so are the new
+way's sessions.
 """
 
 from __future__ import annotations
@@ -179,28 +180,35 @@ for line in sys.stdin:
 """
 
 
-def paired_costs(trees: dict[str, Path], n_agents: int, steps: int,
-                 chunk: int = 20) -> dict[str, tuple[float, float, float]]:
+def paired_costs(trees: dict[str, Path], n_agents: int, steps: int, chunk: int = 20,
+                 workers: int = 3) -> dict[str, list[tuple[float, float, float]]]:
     """CPU ms per step of the e-agents' policies, of the maestro's whole step (as `maestro_cost`) and of
-    the monitor's core on each state for the code of each checkout, measured in pairs: one process per
-    checkout plays the same trial (the same states to the bit), and they take turns every `chunk` steps, so that both see the same
-    load of a shared machine."""
-    procs = {name: subprocess.Popen([sys.executable, "-c", _WORKER, str(n_agents)], cwd=tree, text=True,
-                                    env={**os.environ, "PYTHONPATH": str(tree)}, stdin=subprocess.PIPE,
-                                    stdout=subprocess.PIPE) for name, tree in trees.items()}
-    sums = {name: [0.0, 0.0, 0.0] for name in trees}
+    the monitor's core on each state for the code of each checkout, per worker: `workers` processes per
+    checkout play the same trial (the same states to the bit), all taking turns every `chunk` steps, so
+    that all see the same load of a shared machine, and all on one CPU: the two CPUs of this machine
+    differ in speed by up to 15 % at a time, and workers left to the scheduler had two checkouts of the
+    same code measure 0.83-1.09 apart (pinned: 0.99-1.03)."""
+    cpu = max(os.sched_getaffinity(0))
+    procs = {(name, k): subprocess.Popen([sys.executable, "-c", _WORKER, str(n_agents)], cwd=tree, text=True,
+                                         env={**os.environ, "PYTHONPATH": str(tree)}, stdin=subprocess.PIPE,
+                                         stdout=subprocess.PIPE, preexec_fn=lambda: os.sched_setaffinity(0, {cpu}))
+             for k in range(workers) for name, tree in trees.items()}
+    sums = {key: [0.0, 0.0, 0.0] for key in procs}
     try:
         for done in range(0, steps, chunk):
-            for name, proc in procs.items():
+            for key, proc in procs.items():
                 proc.stdin.write(f"{min(chunk, steps - done)}\n")
                 proc.stdin.flush()
                 for k, v in enumerate(map(float, proc.stdout.readline().split())):
-                    sums[name][k] += v
+                    sums[key][k] += v
     finally:
         for proc in procs.values():
             proc.stdin.close()
             proc.wait(timeout=30)
-    return {name: (p / steps, w / steps, m / steps) for name, (p, w, m) in sums.items()}
+    out: dict[str, list[tuple[float, float, float]]] = {name: [] for name in trees}
+    for (name, _), (p, w, m) in sums.items():
+        out[name].append((p / steps, w / steps, m / steps))
+    return out
 
 
 NODES = ("dubins-maestro", "dubins-eagents", "dubins-eagent", "dubins-monitor", "dubins-tracker", "controllers",
@@ -267,6 +275,7 @@ def main() -> int:
                    help="simulated seconds of the short session (the long one: 3x)")
     p.add_argument("--rounds", type=int, default=2, help="rounds of the sessions against --baseline")
     p.add_argument("--agents", type=int, default=10, help="e-agents of the sessions and of the paired comparison")
+    p.add_argument("--workers", type=int, default=3, help="processes per checkout of the paired comparison")
     p.add_argument("--baseline", type=Path, help="also measure in process, and run the new way's sessions, with "
                    "the code of this checkout (e.g. `git worktree add /tmp/base HEAD~1`), interleaved, and print "
                    "this / baseline")
@@ -280,13 +289,19 @@ def main() -> int:
               f"the maestro's whole step (--eagents maestro --tracker maestro, no bus) {maestro_cost(n, args.steps):.3f}"
               f" ms/step")
     if args.baseline is not None:
-        got = paired_costs({"baseline": args.baseline.resolve(), "this": REPO}, args.agents, args.steps)
-        (p0, w0, m0), (p1, w1, m1) = got["baseline"], got["this"]
-        print(f"in process, this checkout against {args.baseline} (paired, taking turns every 20 steps; "
-              f"{args.agents} e-agents, {args.steps} steps): e-agents' policies {p1:.3f} / {p0:.3f} ms/step = "
-              f"{p1 / p0:.2f}; the maestro's whole step {w1:.3f} / {w0:.3f} ms/step = {w1 / w0:.2f}; "
-              f"the monitor's core {m1:.3f} / {m0:.3f} ms/state = {m1 / m0:.2f}; "
-              f"load average {os.getloadavg()[0]:.1f}", flush=True)
+        got = paired_costs({"baseline": args.baseline.resolve(), "this": REPO}, args.agents, args.steps,
+                           workers=args.workers)
+        mean = {name: [sum(col) / len(col) for col in zip(*rows, strict=True)] for name, rows in got.items()}
+        spread = {name: [f"{min(col):.3f}-{max(col):.3f}" for col in zip(*rows, strict=True)]
+                  for name, rows in got.items()}
+        (p0, w0, m0), (p1, w1, m1) = mean["baseline"], mean["this"]
+        print(f"in process, this checkout against {args.baseline} (paired: {args.workers} workers each on one CPU, "
+              f"taking turns every 20 steps; {args.agents} e-agents, {args.steps} steps; means, each worker's range "
+              f"in brackets): "
+              f"e-agents' policies {p1:.3f} [{spread['this'][0]}] / {p0:.3f} [{spread['baseline'][0]}] ms/step = "
+              f"{p1 / p0:.2f}; the maestro's whole step {w1:.3f} [{spread['this'][1]}] / {w0:.3f} "
+              f"[{spread['baseline'][1]}] ms/step = {w1 / w0:.2f}; the monitor's core {m1:.3f} / {m0:.3f} ms/state = "
+              f"{m1 / m0:.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
     if args.session:
         print(f"lockstep sessions over the bus ({args.session_seconds} s and {3 * args.session_seconds} s simulated "
               f"each, {args.agents} e-agents); new: --eagents maestro --tracker maestro, old: --eagents hosted "
