@@ -67,6 +67,7 @@ report: install browser
 # benchmarks are run by hand and print their figures (see README, "Performance")
 bench: install
 	$(PY) tools/bench/roundtrip.py
+	$(PY) tools/bench/decode.py
 	$(PY) tools/bench/lockstep.py
 	$(PY) tools/bench/realtime.py --seconds 60
 	$(PY) tools/bench/ic_checker.py
