@@ -153,6 +153,7 @@ class SimulatedTrials:
     clock: str
     _owed: OwedAnswers
     _last_end_wall_ns: int | None
+    _ended_senders: frozenset[str | None] = frozenset()  # who drove a car of the ended trial
     _sim_floor_ns: int
 
     def _record(self, t: Any, reason: str) -> dict:
@@ -174,19 +175,26 @@ class SimulatedTrials:
     def _closing(self, t: Any) -> None:
         """Just before the trial's end is published (the record is made after it)."""
 
+    def _senders(self, t: Any) -> set[str | None]:
+        """Who drove the trial's cars (its controller; a domain adds its e-agents' nodes): only their
+        inputs can be answers to it."""
+        return {t.controller}
+
     def _answers_ended_trial(self, sender: str | None, received_ns: int, window_ns: int,
                              from_controller: bool) -> bool:
         """Whether an input that came between a trial's end and the next START (or was received
         before that START was handled) answers the ended trial: one its controller owed (lockstep,
-        ``OwedAnswers``; ``from_controller``: an input on the controller's own key) or any that
-        arrived within ``window_ns`` wall time of the end (typically every car's answer to the last
-        state, in real time).  Such an input is never applied and is counted in the next trial's
+        ``OwedAnswers``; ``from_controller``: an input on the controller's own key) or one of a
+        sender that drove a car of it (`_senders`) that arrived within ``window_ns`` wall time of the
+        end (typically every car's answer to the last state, in real time); anyone else's input is
+        judged as any other between trials.  Such an input is never applied and is counted in the next trial's
         ``late_answers`` (``record_late_answer``): an honest controller's answer to the last state is
         no ``stale`` or ``before_start`` input (integrator chains, whose inputs carry stamps, tells
         the owed answer by its stamp; the rule is the same)."""
         if from_controller and self._owed.take(sender):
             return True
-        return self._last_end_wall_ns is not None and received_ns - self._last_end_wall_ns < window_ns
+        return (self._last_end_wall_ns is not None and received_ns - self._last_end_wall_ns < window_ns
+                and sender in self._ended_senders)
 
     def _end_trial(self, now_ns: int, reason: str, wall_ns: int | None = None,
                    extra: dict | None = None) -> list[Event]:
@@ -205,6 +213,7 @@ class SimulatedTrials:
         if reason != "restart":
             self.completed += 1
         self._last_end_wall_ns = wall
+        self._ended_senders = frozenset(self._senders(t))
         self._owed.owe(t.controller if self.clock == "lockstep" and t.start_ns is not None else None,
                        t.steps + 1 - self._controller_commands(t))
         if self.number_trials is not None and self.completed >= self.number_trials:

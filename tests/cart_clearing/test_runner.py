@@ -339,10 +339,12 @@ def test_commands_before_start_and_after_the_trial_are_rejected(world):
     first = next(e.record for e in events if isinstance(e, TrialDone))
     assert first["rejected_input_counts"] == {"before_start": 1}
     core.handle_command(Float64MultiArray([0.0] * 7), T0 + 3 * 10**9 + 1000, CTL)  # an answer to the last state
-    core.handle_command(Float64MultiArray([0.0] * 7), T0 + 3 * 10**9 + 2000, "other/2@h")  # within the window
-    assert not core.trial.rejected_counts and core.trial.late_answers == 2  # neither applied, nor stale nor early
+    assert not core.trial.rejected_counts and core.trial.late_answers == 1  # not applied, nor stale nor early
+    # within the window too, but from a sender that drove nothing in the ended trial: early for this one
+    core.handle_command(Float64MultiArray([0.0] * 7), T0 + 3 * 10**9 + 2000, "other/2@h")
+    assert core.trial.rejected_counts == {"before_start": 1} and core.trial.late_answers == 1
     core.handle_command(Float64MultiArray([0.0] * 7), T0 + 4 * 10**9, CTL)  # 1 s after: early
-    assert core.trial.rejected_counts == {"before_start": 1}
+    assert core.trial.rejected_counts == {"before_start": 2}
 
 
 def test_in_lockstep_the_controllers_late_answer_to_the_last_state_is_late_however_late(world):

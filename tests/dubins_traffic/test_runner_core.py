@@ -209,6 +209,31 @@ def test_commands_between_trials_or_overtaken_by_start_are_never_applied_and_lat
     assert core.trial.u[0] == 0.1
 
 
+def test_only_who_drove_a_car_of_the_ended_trial_sends_it_late_answers():
+    """Within the late-answer window after a trial's end, a command is a late answer only from its
+    controller or an e-agent node that drove one of its cars; a third party's commands then are
+    early for the next trial (before_start), on the ego's key and on an e-agent's alike, and they
+    never add to the next trial's late answers."""
+    core = MaestroCore(conf(), seed=3, clock="lockstep", period=0.1)
+    core.begin(10 * S)
+    assert core.handle_mode(Mode.START, 10 * S, sender="ctl/1@h")[0]
+    ended = False
+    while not ended:  # every state answered by both; the trial ends at wall time 11 s
+        core.handle_velocity("ego", twist(0.1, 0), 10 * S + 1, sender="ctl/1@h")
+        core.handle_velocity("a0", twist(0.1, 0), 10 * S + 1, sender="dubins_eagent_a0/5@h")
+        ended = any(isinstance(ev, TrialDone) for ev in core.step(wall_ns=11 * S))
+    t2 = core.trial
+    assert core.phase is Phase.READY and t2.number == 1
+    for car, sender in (("ego", "intruder/9@h"), ("a0", "intruder/9@h"), ("ego", None)):
+        core.handle_velocity(car, twist(0.6, 0), 11 * S + 100_000_000, sender=sender)
+    assert _rejected(core) == ["before_start"] * 3 and t2.late_answers == 0
+    core.handle_velocity("ego", twist(0.6, 0), 11 * S + 100_000_000, sender="ctl/1@h")
+    core.handle_velocity("a0", twist(0.6, 0), 11 * S + 200_000_000, sender="dubins_eagent_a0/5@h")
+    assert t2.late_answers == 2 and _rejected(core) == ["before_start"] * 3
+    core.handle_velocity("ego", twist(0.6, 0), 13 * S, sender="ctl/1@h")  # past the window: early
+    assert _rejected(core) == ["before_start"] * 4 and t2.late_answers == 2
+
+
 def test_in_lockstep_the_controllers_late_answers_to_its_ended_trial_are_late_however_late():
     """When a lockstep trial ends, its controller owes an answer to each state it has not answered
     (published minus its commands): that many of its commands after the end are late answers even

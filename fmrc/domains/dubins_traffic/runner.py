@@ -352,6 +352,9 @@ class MaestroCore(SimulatedTrials):
             t.answered.add(car)
         return events
 
+    def _senders(self, t: _Trial) -> set[str | None]:
+        return {t.controller, *t.owners.values()}  # (the e-agents' nodes that drove a car in it)
+
     def _foreign(self, t: _Trial, car: str, sender: str | None, in_process: bool = False) -> str:
         """Why `sender` may not drive `car` in this trial ("" when it may); binds an e-agent car."""
         if self.owners.get(car) == IN_PROCESS and not in_process:
