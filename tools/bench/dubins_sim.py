@@ -12,7 +12,7 @@ and the old way (`--eagents hosted --tracker separate`: both in processes of the
 reference controller as ego and with the idle controller (answers (0, 0) at once: the framework's
 own cost), in the same invocation; the ratios new / old are printed.
 
-    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--agents 10] [--baseline DIR]
+    .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--agents 10] [--baseline DIR [--workers 3]]
                                                [--session [--session-seconds 10] [--rounds 2]]
 
 With ``--baseline DIR`` (a checkout of other code) the policies', the maestro's and the monitor's in-process cost is also
