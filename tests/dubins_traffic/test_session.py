@@ -13,9 +13,9 @@ import numpy as np
 from fmrc.bus import free_tcp_endpoint
 from fmrc.domains.dubins_traffic.eagents import EAgent, agent_seed
 from fmrc.domains.dubins_traffic.instance import ProblemInstance
-from fmrc.domains.dubins_traffic.messages import Odometry, TrackedPoses, pose_msgs
+from fmrc.domains.dubins_traffic.messages import ModelStates, Odometry, TrackedPoses, pose_msgs
 from fmrc.domains.dubins_traffic.monitor import monitor_record
-from fmrc.domains.dubins_traffic.protocol import CLOCK, EGO_ODOM, LABELS, TRACKED
+from fmrc.domains.dubins_traffic.protocol import CLOCK, EGO_ODOM, LABELS, MODEL_STATES, TRACKED
 from fmrc.domains.dubins_traffic.record import trajectory_poses
 from fmrc.domains.dubins_traffic.score import score_results
 from fmrc.msgs import Clock, LabelStamped
@@ -129,6 +129,13 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
         with lock:
             seen[key].append(msg)
 
+    # the order a state's messages arrive in (one queue for the four keys: Zenoh keeps one sender's order)
+    order: list[tuple[str, int]] = []
+    stamp_of = {CLOCK: lambda m: m.clock.to_ns(), EGO_ODOM: lambda m: m.header.stamp.to_ns(),
+                MODEL_STATES: lambda m: m.header.stamp.to_ns(), TRACKED: lambda m: m.header.stamp.to_ns()}
+    bus_factory("test_order").subscribe_in_order(
+        [(key, type_, lambda m, key=key: order.append((key, stamp_of[key](m))))
+         for key, type_ in ((CLOCK, Clock), (EGO_ODOM, Odometry), (MODEL_STATES, ModelStates), (TRACKED, TrackedPoses))])
     probe = bus_factory("test_controller_view")  # the ego controller's keys only, none organiser-only
     # /clock and the labels are put only while heard: heard here, every state's
     for key, type_ in ((EGO_ODOM, Odometry), (TRACKED, TrackedPoses), (LABELS, LabelStamped), (CLOCK, Clock)):
@@ -154,6 +161,19 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
             view = {k: list(v) for k, v in seen.items()}
             for v in seen.values():
                 v.clear()
+            arrived, order[:] = list(order), []
+        # each state's clock, then the ego's odometry (what its controller answers), then the state; the
+        # maestro's tracker measurements before all three
+        keys = [CLOCK, EGO_ODOM, MODEL_STATES] + ([TRACKED] if way == "maestro" else [])
+        first = {}
+        for at, (key, stamp) in enumerate(arrived):
+            first.setdefault((key, stamp), at)
+        states = sorted({stamp for key, stamp in arrived if key == MODEL_STATES})
+        assert len(states) == 121, way
+        for stamp in states:
+            at = {key: first.get((key, stamp)) for key in keys}
+            assert at[CLOCK] < at[EGO_ODOM] < at[MODEL_STATES], (way, stamp, at)
+            assert at.get(TRACKED) is None or at[TRACKED] < at[CLOCK], (way, stamp, at)
         start_ns = t["start_time"][0] * 1_000_000_000 + t["start_time"][1]
         runs[way] = t, {k: _relative(v, start_ns) for k, v in view.items()}
     (a, seen_a), (b, seen_b) = runs["maestro"], runs["own processes"]

@@ -31,6 +31,7 @@ from .messages import EAgentCommands, ModelStates, MonitorReport, Twist
 from .protocol import (
     CLOCK,
     EAGENT_COMMANDS,
+    EGO_ODOM,
     INSTANCE,
     MODE,
     MODEL_STATES,
@@ -85,16 +86,21 @@ class MaestroNode(RunnerShell):
             self._pubs[TRACKED] = bus.publisher(TRACKED)
 
     def dispatch(self, events: list[Event]) -> None:
-        if not self._eagents_here and self._tracker_config is None:
-            super().dispatch(events)
-            return
         out: list[Event] = []
-        for ev in events:  # the tracker first: its measurements of a state leave just before the state
+        # a state's messages leave in this order: the tracker's measurements, then (the clock and) the
+        # ego's odometry, which is what its controller answers, then the state and the other odometry
+        ego_odom = next((ev for ev in events if isinstance(ev, Publish) and ev.name == EGO_ODOM), None)
+        for ev in events:
             if isinstance(ev, Publish) and ev.name == INSTANCE and self._tracker_config is not None:
                 problemjson = ev.msg.problemjson
                 self._tracker = TrackerCore.for_trial(problemjson, self._tracker_config) if problemjson else None
-            elif isinstance(ev, Publish) and ev.name == MODEL_STATES and self._tracker is not None:
-                out += [Publish(TRACKED, m) for m in self._tracker.observe_states(ev.msg)]
+            elif isinstance(ev, Publish) and ev.name == MODEL_STATES:
+                if self._tracker is not None:
+                    out += [Publish(TRACKED, m) for m in self._tracker.observe_states(ev.msg)]
+                if ego_odom is not None:
+                    out.append(ego_odom)
+            elif ev is ego_odom:
+                continue
             out.append(ev)
         super().dispatch(out)
         if self._eagents_here:  # then the e-agents, once the state is out
@@ -112,7 +118,7 @@ class MaestroNode(RunnerShell):
         super().dispatch(self.core.handle_velocities(names, commands, now, sender, now, in_process=True))
 
     def state_stamp(self, ev: Publish) -> Time | None:
-        return ev.msg.header.stamp if ev.name == MODEL_STATES else None
+        return ev.msg.header.stamp if ev.name == EGO_ODOM else None  # (a state's first message, `dispatch`)
 
     def _on_velocity(self, car: str, msg: Twist, sender: str | None, arrival: int) -> None:
         self.answer(lambda now: self.core.handle_velocity(car, msg, now, sender, arrival))
