@@ -187,10 +187,10 @@ class SimulatedTrials:
         ``OwedAnswers``; ``from_controller``: an input on the controller's own key) or one of a
         sender that drove a car of it (`_senders`) that arrived within ``window_ns`` wall time of the
         end (typically every car's answer to the last state, in real time); anyone else's input is
-        judged as any other between trials.  Such an input is never applied and is counted in the next trial's
-        ``late_answers`` (``record_late_answer``): an honest controller's answer to the last state is
-        no ``stale`` or ``before_start`` input (integrator chains, whose inputs carry stamps, tells
-        the owed answer by its stamp; the rule is the same)."""
+        judged as any other between trials.  Such an input is never applied and is counted in the
+        next trial's ``late_answers`` (``record_late_answer``): an honest controller's answer to the
+        last state is no ``stale`` or ``before_start`` input (integrator chains, whose inputs carry
+        stamps, tells the owed answer by its stamp; the rule is the same)."""
         if from_controller and self._owed.take(sender):
             return True
         return (self._last_end_wall_ns is not None and received_ns - self._last_end_wall_ns < window_ns
