@@ -189,8 +189,12 @@ def test_put_if_heard_puts_for_a_subscriber_of_the_session_at_once_and_for_one_e
     runner, remote = bus_factory("runner"), bus_factory("listener")
     pub = runner.publisher("/clock_like", latched=True)
     assert pub.put_if_heard(VectorStamped(Header(Time(1, 0)), Vector([1.0]))) is False
-    held = remote.get_latched("/clock_like", VectorStamped)
-    assert held is not None and held.header.stamp.sec == 1  # held, and encoded for the query
+    # held, and encoded for the query (asked again: the queryable's declaration may not have reached
+    # the other session yet, on a loaded machine)
+    got: list = []
+    assert wait_until(lambda: got.append(remote.get_latched("/clock_like", VectorStamped, timeout=1.0)) or got[-1],
+                      timeout=15)
+    assert got[-1].header.stamp.sec == 1
     far: list = []
     remote.subscribe("/clock_like", VectorStamped, far.append)
     assert wait_until(lambda: pub.put_if_heard(VectorStamped(Header(Time(2, 0)), Vector([2.0]))), timeout=10)
