@@ -90,7 +90,7 @@ class MaestroNode(RunnerShell):
         # a state's messages leave in this order: the tracker's measurements, then (the clock and) the
         # ego's odometry, which is what its controller answers, then the state and the other odometry
         ego_odom = next((ev for ev in events if isinstance(ev, Publish) and ev.name == EGO_ODOM), None)
-        if not any(isinstance(ev, Publish) and ev.name == MODEL_STATES for ev in events):
+        if ego_odom is not None and not any(isinstance(ev, Publish) and ev.name == MODEL_STATES for ev in events):
             ego_odom = None  # (only a state's own odometry is moved before it)
         for ev in events:
             if isinstance(ev, Publish) and ev.name == INSTANCE and self._tracker_config is not None:
