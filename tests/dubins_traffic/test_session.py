@@ -137,7 +137,7 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
         [(key, type_, lambda m, key=key: order.append((key, stamp_of[key](m))))
          for key, type_ in ((CLOCK, Clock), (EGO_ODOM, Odometry), (MODEL_STATES, ModelStates), (TRACKED, TrackedPoses))])
     probe = bus_factory("test_controller_view")  # the ego controller's keys only, none organiser-only
-    # /clock and the labels are put only while heard: heard here, every state's
+    # every state's clock too
     for key, type_ in ((EGO_ODOM, Odometry), (TRACKED, TrackedPoses), (LABELS, LabelStamped), (CLOCK, Clock)):
         probe.subscribe(key, type_, lambda msg, key=key: record(key, msg))
     runs = {}
@@ -172,7 +172,7 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
         assert len(states) == 121, way
         for stamp in states:
             at = {key: first.get((key, stamp)) for key in keys}
-            assert at[CLOCK] < at[EGO_ODOM] < at[MODEL_STATES], (way, stamp, at)
+            assert None not in (at[CLOCK], at[EGO_ODOM]) and at[CLOCK] < at[EGO_ODOM] < at[MODEL_STATES], (way, stamp, at)
             assert at.get(TRACKED) is None or at[TRACKED] < at[CLOCK], (way, stamp, at)
         start_ns = t["start_time"][0] * 1_000_000_000 + t["start_time"][1]
         runs[way] = t, {k: _relative(v, start_ns) for k, v in view.items()}

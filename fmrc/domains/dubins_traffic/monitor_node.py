@@ -130,7 +130,7 @@ class MonitorNode:
             poses = np.array([p.xytheta() for p in msg.pose])
             speeds = np.array([t.linear.x for t in msg.twist])
             labels, new = core.observe(stamp_ns, list(msg.name), poses, speeds)
-            self._labels.put_if_heard(LabelStamped(msg.header, labels))  # (read by no bundled node)
+            self._labels.put(LabelStamped(msg.header, labels))
             for f in new:
                 self._infractions.put(f)
             if ending is not None:

@@ -63,10 +63,9 @@ class MaestroNode(RunnerShell):
                          keys=dict(mode=MODE, organiser_mode=ORGANISER_MODE, clock=CLOCK, summary=SUMMARY),
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
         self.reports = MonitorReports(bus.key(MONITOR_NODE) + "/", monitor_wait)
-        # the e-agents' odometry is organiser-only and mostly unread, and /clock is read by no bundled
-        # node: encoded and put only while a subscriber matches (the latched value stays the newest;
-        # the ego's odometry is always put)
-        self.unheard_kept = frozenset([CLOCK, *(k for k in ground_truth_keys(cars) if k != MODEL_STATES)])
+        # the e-agents' odometry is organiser-only and mostly unread: encoded and put only while a
+        # subscriber matches (the latched value stays the newest; the ego's is always put)
+        self.unheard_kept = frozenset(k for k in ground_truth_keys(cars) if k != MODEL_STATES)
         for car in cars:
             # stamped as they come off the link: a command put before its sender's START is stale,
             # however late the subscriber's thread gets to it
