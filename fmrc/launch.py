@@ -71,10 +71,23 @@ class StopFlag:
         return self._raised
 
     def wait(self, timeout: float | None = None) -> bool:
-        """True as soon as the flag is raised, False after ``timeout`` seconds without."""
-        if not self._raised:
-            select.select([self._r], [], [], timeout)  # the byte is never read: every waiter wakes
+        """True as soon as the flag is raised, False after ``timeout`` seconds without.
+
+        The wait is cut into slices of at most ``_WAIT_SLICE_S``: a signal the kernel delivers to
+        another thread (one of Zenoh's) does not interrupt the main thread's ``select``, and its
+        Python handler, the one that raises the flag, runs only when the main thread is back in
+        the interpreter (a router signalled so once slept on until its watchdog ended it)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._raised:
+            left = _WAIT_SLICE_S if deadline is None else min(_WAIT_SLICE_S, deadline - time.monotonic())
+            if left <= 0:
+                break
+            select.select([self._r], [], [], left)  # the byte is never read: every waiter wakes
         return self._raised
+
+
+# how long a StopFlag.wait may leave a signal's Python handler waiting (see StopFlag.wait)
+_WAIT_SLICE_S = 0.1
 
 
 # a node asked to stop by a signal (Ctrl-C, `stop_process`, its launcher's death) is gone within this

@@ -204,6 +204,43 @@ def test_a_node_stuck_in_a_call_still_exits_within_its_bound_after_a_signal(with
         stop_process(proc, grace=1)
 
 
+OTHER_THREAD = """
+import signal, sys, threading, time
+from fmrc import launch
+from fmrc.launch import StopFlag
+launch._WAIT_SLICE_S = {slice_s}
+stop = StopFlag().install()
+threading.Thread(target=time.sleep, args=(60,), daemon=True).start()  # its mask lets SIGTERM in
+signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGTERM])  # so the kernel hands SIGTERM to that thread
+print("ready", flush=True)
+print("stopped" if stop.wait(20) else "timed out", flush=True)
+"""
+
+
+@pytest.mark.parametrize("slice_s", [0.1, 1e6])
+def test_a_stop_signal_delivered_to_another_thread_still_ends_the_main_threads_wait(slice_s, tmp_path):
+    """A process-directed signal may land on any thread that does not block it (Zenoh's, in a
+    node); Python's handler then waits for the main thread to come back to the interpreter, which
+    a bare ``select`` on the flag's pipe never did: a router lived on after its launcher's SIGKILL
+    until its watchdog ended it (fresh-clone CI).  With one endless slice, the old wait, the
+    signal is not seen within the bound."""
+    proc = subprocess.Popen([sys.executable, "-c", OTHER_THREAD.format(slice_s=slice_s)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        os.kill(proc.pid, signal.SIGTERM)
+        signalled = time.monotonic()
+        if slice_s < 1:
+            assert proc.stdout.readline().strip() == "stopped"
+            assert time.monotonic() - signalled < EXIT_BOUND_S
+            assert proc.wait(timeout=10) == 0
+        else:
+            with pytest.raises(subprocess.TimeoutExpired):
+                proc.wait(timeout=3)
+    finally:
+        stop_process(proc, grace=1)
+
+
 def test_a_ctrl_c_inside_an_imports_weakref_callback_still_ends_a_starting_process(tmp_path):
     """CPython prints and ignores an exception raised in a weakref callback (importlib's module
     locks run one), so a Ctrl-C landing there during start-up was lost: a `fmrc run` lived on
