@@ -287,14 +287,17 @@ def test_a_noisy_session_over_the_bus_is_judged_on_the_true_output(tmp_path):
     inst["noise"] = {"process": {"kind": "bounded", **box(-0.02, 0.02), "signal": "adversarial"},
                      "sensor": {"kind": "gaussian", "cov": [[1e-6, 0.0], [0.0, 1e-6]]}}
     (tmp_path / "instances.json").write_text(json.dumps([inst]))
-    (tmp_path / "conf.json").write_text(json.dumps({"version": 0, "duration_bounds": [4, 4]}))
+    # the decision is due within the trial's duration, in wall time even in lockstep: 10 s leave a
+    # starting controller room on a loaded machine (4 s once ran out in CI: no decision, no trajectory)
+    (tmp_path / "conf.json").write_text(json.dumps({"version": 0, "duration_bounds": [10, 10]}))
     results = tmp_path / "results.json"
     argv = [sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", free_tcp_endpoint(),
             "--instances", str(tmp_path / "instances.json"), "--trialconf", str(tmp_path / "conf.json"),
             "--clock", "lockstep", "--controller", "reference", "--results", str(results), "--seed", "3"]
     subprocess.run(argv, timeout=120, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     trial = load(results)["trials"][0]
-    assert trial["realizable"] is True and trial["noise_seeds"]
+    why = {k: trial.get(k) for k in ("end_reason", "rejected_input_counts", "rejected_inputs", "steps", "late_answers")}
+    assert trial.get("realizable") is True and trial["noise_seeds"], why
     assert len(trial["measured"]) == len(trial["trajectory"]) + 1 == len(trial["process_noise"]) + 1
     check = check_trial(trial)
     assert check.valid and check.safe and check.satisfied, check.violations
