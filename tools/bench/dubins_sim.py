@@ -10,7 +10,9 @@ lockstep steps/s (target: >= 1000 with 10 e-agents), psutil every node's CPU.  E
 (`--eagents maestro --tracker maestro`, the defaults: e-agents and tracker in the maestro's process)
 and the old way (`--eagents hosted --tracker separate`: both in processes of their own), with the
 reference controller as ego and with the idle controller (answers (0, 0) at once: the framework's
-own cost), in the same invocation; the ratios new / old are printed.
+own cost), in the same invocation; the ratios new / old are printed.  Then the new way once more with the
+e-agents only following their lanes (`FREE_POLICIES`, bench only): what the cars cost the framework
+without their policies, and the ratio of the rates with and without them.
 
     .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--agents 10] [--baseline DIR [--workers 3]]
                                                [--session [--session-seconds 10] [--rounds 2]]
@@ -221,13 +223,43 @@ def _node_name(cmdline: list[str]) -> str:
     return "controller" if "controllers" in word else word
 
 
+# `session(free_policies=True)`: the maestro's e-agents only follow their lanes (no look-ahead, no
+# "don't block the box", no stops: they drive through each other), so that the session measures
+# what 10 cars cost the framework itself (states, tracker, monitor, stepping) without their policies
+FREE_POLICIES = """
+import sys
+if "dubins-maestro" in sys.argv:
+    from fmrc.domains.dubins_traffic import eagents_node
+    from fmrc.domains.dubins_traffic.messages import twist
+
+    def commands(self, msg):
+        agents = [a for a in self.agents if a.name in msg.name] if not msg.last else []
+        if not agents:
+            return [], []
+        t, row = msg.header.stamp.to_seconds(), {name: k for k, name in enumerate(msg.name)}
+        poses = [p.xytheta() for p in msg.pose]
+        out = []
+        for a in agents:
+            pose = poses[row[a.name]]
+            a._prepare(t, msg.name, poses, row[a.name], -1, pose)
+            out.append(twist(*a.driver.steer(pose, a.driver.cruise, advanced=True)))
+        return [a.name for a in agents], out
+
+    eagents_node.EAgentHost.commands = commands
+"""
+
+
 def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str = "maestro",
-            controller: str = "reference", tree: Path = REPO) -> dict:
+            controller: str = "reference", tree: Path = REPO, free_policies: bool = False) -> dict:
     """One lockstep session of the code in `tree`; its steps/s and every node's CPU seconds (polled
-    until it ends; the e-agents' processes summed)."""
+    until it ends; the e-agents' processes summed).  `free_policies`: see FREE_POLICIES."""
     import psutil
 
     with tempfile.TemporaryDirectory() as tmp:
+        path = str(tree)
+        if free_policies:
+            (Path(tmp) / "sitecustomize.py").write_text(FREE_POLICIES)
+            path = f"{tmp}{os.pathsep}{tree}"
         cfg = Path(tmp) / "conf.json"
         cfg.write_text(json.dumps({
             "version": 0, "problem_domain": "dubins_traffic",
@@ -240,7 +272,7 @@ def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str 
         proc = subprocess.Popen([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
                                  "--trialconf", str(cfg), "--seed", "1", "--clock", "lockstep", "--results",
                                  str(results), "--eagents", eagents, "--tracker", tracker, "--controller", controller],
-                                cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)},
+                                cwd=tree, env={**os.environ, "PYTHONPATH": path},
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         cpu: dict[int, tuple[str, float]] = {}
         root = psutil.Process(proc.pid)
@@ -320,6 +352,16 @@ def main() -> int:
         for controller in ("reference", "idle"):
             print(f"  ego {controller}: new / old = {rates[controller, 'new'] / max(rates[controller, 'old'], 1e-9):.2f}"
                   f" (target with 10 e-agents: >= 1000 steps/s)")
+        # the same new-way sessions with the policies taken out: what the cars cost the framework
+        for controller in ("idle", "reference"):
+            short = session(args.agents, args.session_seconds, controller=controller, free_policies=True)
+            long = session(args.agents, 3 * args.session_seconds, controller=controller, free_policies=True)
+            free = long["lockstep_steps_per_s"] or 0.0
+            cpu = marginal_cpu_ms(short, long)
+            print(f"  ego {controller:9s} new, e-agents only following their lanes (no policy): {free:6.0f} steps/s; "
+                  f"with their policies / without = {rates[controller, 'new'] / max(free, 1e-9):.2f}; CPU ms/step "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
+                  + f"; total {sum(cpu.values()):.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
         if args.baseline is not None:
             print(f"the new way, this checkout against {args.baseline} ({args.rounds} rounds, the order of the two "
                   f"checkouts alternating from round to round):")
