@@ -19,6 +19,7 @@ import msgspec
 import numpy as np
 import pytest
 
+from fmrc.domains.dubins_traffic import policy_kernels
 from fmrc.domains.dubins_traffic.eagents import EAgent, agent_seed
 from fmrc.domains.dubins_traffic.eagents_node import EAgentHost
 from fmrc.domains.dubins_traffic.instance import TrialsConfig
@@ -108,6 +109,42 @@ def test_hosted_eagents_and_the_monitor_give_exactly_what_the_code_before_record
         f"first differing labels: state {first_difference(got_labels, want_labels)}"
     reference, _ = play(all_way_stop, per_car=True)
     assert first_difference(reference, want) is None, f"per car: first differing step {first_difference(reference, want)}"
+
+
+def jam_conf(all_way_stop: bool) -> TrialsConfig:
+    """Ten e-agents of every strategy on a 3x3 grid, some breaking the rules, all in each other's way."""
+    return TrialsConfig.from_dict({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [3, 3]},
+        "e-agents": [{"type": f"fmrc/{STRATEGIES[i % 3]}", "name": f"a{i}",
+                      "params": {"rule_breaking": 0.3} if i % 4 == 1 else {}} for i in range(10)],
+        "duration_bounds": [1000, 1000], "number_trials": 1, "all_way_stop": all_way_stop})
+
+
+@pytest.mark.skipif(not policy_kernels.available(), reason="numba is not importable here: no compiled policies")
+@pytest.mark.parametrize("all_way_stop", [False, True])
+@pytest.mark.parametrize("conf", [dense_conf, jam_conf])
+def test_the_compiled_policies_give_numpys_commands_bit_for_bit_through_jams(conf, all_way_stop):
+    """`policy_kernels` against numpy's path of `act_all` on the same states, every command to the
+    bit, for 1500 states with the ego standing still in its lane: queues form behind it and at the
+    squares, so cars squeeze past, wait at and enter squares, break the rules and come back."""
+    core = MaestroCore(conf(all_way_stop), seed=5, clock="lockstep")
+    problemjson = next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Publish) and e.name == INSTANCE)
+    compiled, numpy_path = EAgentHost(problemjson), EAgentHost(problemjson, compiled=False)
+    _, events = core.handle_mode(Mode.START, 1)
+    standing = 0
+    for k in range(1500):
+        state: ModelStates = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
+        names, commands = compiled.commands(state)
+        want = numpy_path.commands(state)
+        assert command_bytes(names, commands) == command_bytes(*want), f"state {k}: {commands} != {want[1]}"
+        standing += sum(c.linear.x == 0.0 for c in commands)
+        for car, cmd in zip(names, commands, strict=True):
+            core.handle_velocity(car, cmd, 0)
+        core.handle_velocity("ego", twist(0.0, 0.0), 0)
+        events = core.step(wall_ns=0)
+    print(f"{standing} of {1500 * len(compiled.agents)} commands were to stand")
+    assert standing > 500, f"only {standing} commands to stand: no jam to test the waits with"
 
 
 if __name__ == "__main__":

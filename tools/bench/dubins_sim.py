@@ -37,6 +37,7 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 from fmrc.bus import codec  # noqa: E402
+from fmrc.domains.dubins_traffic import policy_kernels  # noqa: E402
 from fmrc.domains.dubins_traffic.eagents_node import EAgentHost  # noqa: E402
 from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
@@ -106,11 +107,11 @@ def maestro_cost(n_agents: int, steps: int) -> float:
     return 1e3 * (time.process_time() - c0) / steps
 
 
-def policy_cost(n_agents: int, steps: int) -> float:
+def policy_cost(n_agents: int, steps: int, compiled: bool = True) -> float:
     """CPU ms per step of the e-agents' policies (``EAgentHost``, as the maestro plays them), every
-    e-agent driving by its policy (ego standing)."""
+    e-agent driving by its policy (ego standing); `compiled` False: numpy's path throughout."""
     core = MaestroCore(conf(n_agents), seed=1, clock="lockstep")
-    host = EAgentHost(next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Publish)))
+    host = EAgentHost(next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Publish)), compiled=compiled)
     _, events = core.handle_mode(Mode.START, 1)
     spent = 0.0
     for _ in range(steps):
@@ -140,6 +141,11 @@ from fmrc.domains.dubins_traffic.runner import IN_PROCESS, MaestroCore, Mode, Pu
 from fmrc.domains.dubins_traffic.tracker import TrackerConfig, TrackerCore
 from fmrc.bus import codec
 import numpy as np
+try:  # a checkout with compiled policies: loaded before the first chunk, as its nodes do at start
+    from fmrc.domains.dubins_traffic import policy_kernels
+    policy_kernels.warm_up()
+except ImportError:
+    pass
 n = int(sys.argv[1])
 conf = TrialsConfig.from_dict({"version": 0, "problem_domain": "dubins_traffic",
     "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [5, 5]},
@@ -312,12 +318,16 @@ def main() -> int:
                    "the code of this checkout (e.g. `git worktree add /tmp/base HEAD~1`), interleaved, and print "
                    "this / baseline")
     args = p.parse_args()
+    compiled = policy_kernels.warm_up()  # (its loading is not a step's cost)
     print("in-process step cost (CPU ms per step; share of one core at 20 Hz):")
     for n in (1, 10, 50):
         r = step_cost(n, args.steps)
+        policies = policy_cost(n, args.steps)
+        baseline = (f" (numpy's path: {(numpy_path := policy_cost(n, args.steps, compiled=False)):.3f}, compiled / "
+                    f"numpy = {policies / numpy_path:.2f})") if compiled else " (numba not importable: numpy's path)"
         print(f"  {n:2d} e-agents: sim {r['sim_ms']:.3f} + encode {r['encode_ms']:.3f} + monitor {r['monitor_ms']:.3f}"
               f" = {r['total_ms']:.3f} ms/step -> {100 * r['core_share_at_20Hz']:.1f} % of a core; "
-              f"{r['bytes_per_step']} bytes/step; e-agents' policies {policy_cost(n, args.steps):.3f} ms/step; "
+              f"{r['bytes_per_step']} bytes/step; e-agents' policies {policies:.3f} ms/step{baseline}; "
               f"the maestro's whole step (--eagents maestro --tracker maestro, no bus) {maestro_cost(n, args.steps):.3f}"
               f" ms/step")
     if args.baseline is not None:

@@ -37,6 +37,7 @@ from ...launch import (
 )
 from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
+from . import policy_kernels
 from .instance import EGO, PROBLEM_DOMAIN, TrialsConfig, load_instances, load_trialconf
 from .protocol import INSTANCE, SUMMARY
 
@@ -186,6 +187,8 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
         header["instances"] = str(args.instances)
     names = e_agent_names(conf, args)
     cars = [EGO] + names
+    if args.eagents == "maestro" and names:
+        policy_kernels.warm_up()  # now, not at the first state of a lockstep trial
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
         # an e-agent car is driven only by the node of that e-agent (see serve_eagent), or the maestro
@@ -245,6 +248,7 @@ def serve_eagent(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from .eagents_node import EAgentNode
 
     name = getattr(args, "name", None)
+    policy_kernels.warm_up()  # now, not at the first state of a lockstep trial
     bus = Bus(bus_config, eagent_node(name))
     node = EAgentNode(bus, name)
     _catch_up(bus, node._on_instance)

@@ -41,10 +41,13 @@ from typing import Any
 
 import numpy as np
 
+from . import policy_kernels
 from .instance import EGO, ProblemInstance
 from .lanes import LaneGeometry
 from .paths import (
+    BOX_AIM,
     BOX_DECIDE,
+    BOX_RANK,
     AheadOfAll,
     BoxRule,
     LaneDriver,
@@ -99,6 +102,7 @@ class EAgent:
         self.look = self.body.length + self.gap + 1.0  # m of route ahead where cars are looked for
         self.clearance = self.body.width + 0.1  # another car's centre this close to our path is in the way
         self.keep = self.clearance + self.gap - self.body.width / 2  # we stop this far before such a point
+        self.tight = self.body.width + 0.02  # the clearance of a car squeezing past a standing one
         # a car farther ahead than this cannot change the command: 2 (free - keep) is then above
         # the cruise speed, which caps the speed in `steer` (what `act_all` looks for; 0.2 m margin)
         self.free_look = min(self.look, self.keep + self.driver.cruise / 2 + 0.2)
@@ -125,8 +129,9 @@ class EAgent:
         ahead = self.driver.ahead(self.look)
         others = np.concatenate((poses[:me, :2], poses[me + 1:, :2]))  # np.delete's overhead was a third of act
         free, _ = free_distance(ahead, others, self.clearance)
-        return self._decide(t, names, poses, me, pose, lambda: ahead, free, lambda: self.box.speed_limit(
-            t, self.driver, self.name, pose, names[:me] + names[me + 1:], np.concatenate((poses[:me], poses[me + 1:]))))
+        return self._decide(t, names, poses, me, pose, lambda: free_distance(ahead, others, self.tight)[0], free,
+                            lambda: self.box.speed_limit(t, self.driver, self.name, pose, names[:me] + names[me + 1:],
+                                                         np.concatenate((poses[:me], poses[me + 1:]))))
 
     def _prepare(self, t: float, names: list[str], poses: np.ndarray, me: int | None = None, ego: int | None = None,
                  pose: Any = None) -> tuple[int, Any]:
@@ -152,11 +157,12 @@ class EAgent:
         return me, pose
 
     def _decide(self, t: float, names: list[str], poses: np.ndarray, me: int, pose: Any,
-                ahead: Callable[[], np.ndarray], free: float, box_limit: Callable[[], float],
+                squeeze: Callable[[], float], free: float, box_limit: Callable[[], float],
                 batched: bool = False) -> tuple[float, float]:
-        """The command, given the free distance along the points `ahead()` (built only if needed)
-        and the "don't block the box" limit (called once, after the blocker's own limit, as the
-        rule's trackers expect); `batched` (by `act_all`): the all-way-stop core has seen this state
+        """The command, given the free distance ahead, the free distance with the tight clearance
+        of a car squeezing past (`squeeze()`, over `look` metres; asked only when needed) and the
+        "don't block the box" limit (called once, after the blocker's own limit, as the rule's
+        trackers expect); `batched` (by `act_all`): the all-way-stop core has seen this state
         already and `box_limit` has no side effects (the standing-still tracker is act_all's)."""
         u_wanted = max(0.0, 2.0 * (free - self.keep))
         if u_wanted < STANDING:
@@ -165,9 +171,7 @@ class EAgent:
             if t - self._waiting_since >= self._patience:
                 # standing for long behind a car that does not move either: squeeze past it
                 # as closely as the bodies allow (breaks mutual waits at intersections)
-                tight = self.body.width + 0.02
-                free, _ = free_distance(ahead(), np.concatenate((poses[:me, :2], poses[me + 1:, :2])), tight)
-                u_wanted = max(0.0, 2.0 * (free - (tight + 0.05 - self.body.width / 2)))
+                u_wanted = max(0.0, 2.0 * (squeeze() - (self.tight + 0.05 - self.body.width / 2)))
         else:
             self._waiting_since = None
         u_wanted = min(u_wanted, self._blocker_speed(t, pose))
@@ -246,20 +250,27 @@ class EAgent:
 
 
 def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndarray,
-            standing: StandingTracker) -> list[tuple[float, float]]:
+            standing: StandingTracker, pack: policy_kernels.RoutePack | None = None,
+            compiled: bool = True) -> list[tuple[float, float]]:
     """Every e-agent's `EAgent.act` on one state, the same commands to the bit, at a fraction of the
     cost: one distance matrix for all their paths ahead (`first_hits`), only as far as a car could
     change the command (`free_look`), a path's points' distances computed only where needed; one
     standing-still tracker for every car instead of one each; each all-way-stop core told of the
     state once; the other cars' poses built only for the cars about to enter a square.
     `standing`: the agents' one tracker (they must all see every state from their first on, as one
-    node's do)."""
+    node's do).  With numba (`compiled`, and the agents sharing one geometry) the free distances and
+    box limits come from `policy_kernels`, to the same bits; `pack` caches the routes it reads
+    (one per set of agents, kept from state to state)."""
     if not agents:
         return []
     row = {name: k for k, name in enumerate(names)}
     ego = row.get(EGO, -1)
     plain = poses.tolist()  # the same floats as the rows: the drivers' scalar maths reads them faster
     prepared = [a._prepare(t, names, poses, row[a.name], ego, plain[row[a.name]]) for a in agents]
+    decide = policy_kernels.kernel() if compiled else None
+    if decide is not None and all(a.geometry is agents[0].geometry for a in agents):
+        return _act_all_compiled(decide, pack if pack is not None else policy_kernels.RoutePack(), agents, t, names,
+                                 poses, standing, prepared)
     own = [me for me, _ in prepared]
     # a cheap bound first: an agent with no other car within its path's reach plus the clearance
     # has nothing in its way (inf), its points are not even built (1 µm covers rounding)
@@ -286,10 +297,51 @@ def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndar
         stops.observe(t, names, poses)
     out = []
     for a, (me, pose), f in zip(agents, prepared, free, strict=True):
-        out.append(a._decide(t, names, poses, me, pose, lambda a=a: a.driver.ahead(a.look), f,
+        out.append(a._decide(t, names, poses, me, pose,
+                             lambda a=a, me=me: free_distance(a.driver.ahead(a.look), np.concatenate(
+                                 (xy[:me], xy[me + 1:])), a.tight)[0], f,
                              lambda a=a, me=me, pose=pose: a._box_limit(me, pose, names, poses, still),
                              batched=True))
     return out
+
+
+def _act_all_compiled(decide: Any, pack: policy_kernels.RoutePack, agents: Sequence[EAgent], t: float,
+                      names: list[str], poses: np.ndarray, standing: StandingTracker,
+                      prepared: list[tuple[int, Any]]) -> list[tuple[float, float]]:
+    """`act_all` after `_prepare`, the free distances and box limits from the compiled kernel
+    (`policy_kernels`): the same numbers, the same order of the agents' own decisions."""
+    xy = poses[:, :2]
+    still = standing.update(t, names, xy)
+    cores = {id(a.stops): a.stops for a in agents if a.stops is not None}
+    for stops in cores.values():
+        stops.observe(t, names, poses)
+    pack.update([a.driver for a in agents])
+    by_name = {name: k for k, name in enumerate(sorted(names))}  # the tie-break's alphabetical order
+    rows = []
+    for a, (me, pose) in zip(agents, prepared, strict=True):
+        d, box = a.driver, a.box
+        approach = None
+        if d.arcs[0][0].length - d.s - box.half_length <= BOX_DECIDE + 1e-6:  # (as `_box_limit`)
+            approach = box.approach(d, pose)
+        if approach is None:
+            rows.append([me, d.s, d.offset, a.free_look, a.look, a.clearance, a.tight, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                         0.0, 0.0, 0.0, by_name[a.name], box.half_length, box.keep])
+        else:
+            front, vertex, lane, turn = approach
+            grid, world = box._vertex_at(vertex)
+            rows.append([me, d.s, d.offset, a.free_look, a.look, a.clearance, a.tight, 1.0, front, grid[0], grid[1],
+                         world[0], world[1], 1.0 if vertex in box.stops else 0.0, lane.length, turn.length,
+                         by_name[a.name], box.half_length, box.keep])
+    box0, geometry = agents[0].box, agents[0].geometry
+    frame = np.array([box0._origin[0], box0._origin[1], box0._rotation[0, 0], box0._rotation[0, 1],
+                      box0._rotation[1, 0], box0._rotation[1, 1], geometry.network.length, geometry.half_width,
+                      BOX_DECIDE, BOX_RANK, BOX_AIM, STANDING])
+    got = np.empty((len(agents), 3))
+    decide(np.array(rows), np.ascontiguousarray(poses, dtype=float), still,
+           np.array([by_name[n] for n in names], dtype=float), pack.arcs, pack.n_arcs, pack.grid, pack.xy,
+           pack.normal, frame, got)
+    return [a._decide(t, names, poses, me, pose, lambda v=tight: v, free, lambda v=limit: v, batched=True)
+            for a, (me, pose), (free, tight, limit) in zip(agents, prepared, got.tolist(), strict=True)]
 
 
 def agent_seed(name: str, problemjson: str) -> int:

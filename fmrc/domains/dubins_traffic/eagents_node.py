@@ -27,6 +27,7 @@ from .instance import ProblemInstance
 from .lanes import LaneGeometry
 from .messages import EAgentCommands, ModelStates, Twist, twist
 from .paths import StandingTracker
+from .policy_kernels import RoutePack
 from .protocol import EAGENT_COMMANDS, follow_trials, velocity_key
 from .right_of_way import AllWayStop
 
@@ -38,13 +39,17 @@ class EAgentHost:
     the instance's JSON as published, each state answered with every hosted e-agent's command.
     The e-agents' node and the maestro (``--eagents maestro``) both play them through this."""
 
-    def __init__(self, problemjson: str, name: str | None = None) -> None:
+    def __init__(self, problemjson: str, name: str | None = None, compiled: bool = True) -> None:
+        """``compiled``: with the policies' compiled part where numba is there (`policy_kernels`);
+        False: numpy's path throughout (the same commands, what the tests compare it with)."""
         inst = ProblemInstance.from_dict(json.loads(problemjson))
         # one geometry and one all-way-stop core for all: they see the same states
         geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
         stops = AllWayStop(geometry, inst.vehicle.length) if inst.all_way_stop else None
         self.agents: list[EAgent] = []
         self._standing = StandingTracker()  # one for all: who stands still depends on the states only
+        self._routes = RoutePack()  # their routes as the compiled policies read them, kept between states
+        self._compiled = compiled
         for spec in inst.e_agents:
             if name is not None and spec.name != name:
                 continue
@@ -64,7 +69,8 @@ class EAgentHost:
             return [], []
         poses = np.array([p.xytheta() for p in msg.pose])
         t = msg.header.stamp.to_seconds()
-        return [a.name for a in agents], [twist(*c) for c in act_all(agents, t, msg.name, poses, self._standing)]
+        return [a.name for a in agents], [twist(*c) for c in act_all(agents, t, msg.name, poses, self._standing,
+                                                                        self._routes, self._compiled)]
 
 
 class EAgentNode:

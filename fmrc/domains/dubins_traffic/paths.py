@@ -88,6 +88,7 @@ class LaneDriver:
         self.offset = 0.0
         self._sampled: dict[tuple[int, float], tuple[Arc, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._settled: tuple[float, float, float, Arc, float, float, float] | None = None  # the last projection
+        self.route_version = 0  # changes whenever `arcs` does (`policy_kernels.RoutePack` rereads it then)
 
     def reset(self, pose: Any) -> None:
         """Start on the lane the pose is in, heading to the end it faces."""
@@ -98,6 +99,7 @@ class LaneDriver:
         a, b = ((seg[0], seg[1]), (seg[2], seg[3])) if forward else ((seg[2], seg[3]), (seg[0], seg[1]))
         self.arcs.clear()
         self.arcs.append((geo.right_lane(seg, forward), True))
+        self.route_version += 1
         self.prev, self.at = a, b
         self.s = 0.0
         self._extend()
@@ -108,6 +110,7 @@ class LaneDriver:
             seg = self.geometry.network.segment_between(self.at, nxt)
             self.arcs.append((self.geometry.turn(self.prev, self.at, nxt), False))
             self.arcs.append((self.geometry.right_lane(seg, (seg[0], seg[1]) == self.at), True))
+            self.route_version += 1
             self.prev, self.at = self.at, nxt
 
     @property
@@ -128,6 +131,7 @@ class LaneDriver:
                 if s < arc.length or len(self.arcs) == 1:
                     break
                 self.arcs.popleft()
+                self.route_version += 1
                 self._extend()
             self.s = s
             if abs(lat) > 3 * self.geometry.lane_width:  # thrown off the route: start again where we are

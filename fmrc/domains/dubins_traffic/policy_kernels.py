@@ -1,0 +1,120 @@
+"""The e-agents' look-ahead and "don't block the box", compiled (numba): `eagents.act_all`'s heavy part.
+
+What `act_all` asks of numpy at every state, for every e-agent: the free distance along its path
+ahead (`paths.LaneDriver.free_ahead`), the same with the tight clearance of a car that squeezes
+past, and the speed limit of `paths.BoxRule.limit` for a car about to enter a square.  In Python
+each is a few dozen numpy calls on arrays of about ten cars, whose per-call cost was most of a
+lockstep step with ten e-agents.  Here one call computes all three for every e-agent, from the
+same numbers in the same order: the points of a path are `LaneDriver._ahead_parts`' (the same
+bisections of the same sample grids), a point is in the way when ``hypot(dx, dy) < clearance``
+(numpy's and numba's hypot are the C library's), path distances are ``travelled + grid - start``
+as there.  The only values computed otherwise are the Chebyshev distances and headings of
+`BoxRule.limit` (numpy may fuse a multiply-add there), which are only ever compared with
+thresholds; the commands are checked bit for bit against the recordings
+(``tests/dubins_traffic/test_eagents_commands.py`` and the kernel-against-numpy test).
+
+Without numba (`available()` false) `act_all` keeps its numpy path.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+
+_kernel: Any = None
+_failed = False
+
+log = logging.getLogger("fmrc.dubins_traffic.eagent")
+
+
+def available() -> bool:
+    """Whether the compiled kernel can be used (numba importable and the kernel compiled)."""
+    return kernel() is not None
+
+
+def kernel() -> Any:
+    """`decide`, compiled on first use (numba's cache keeps it across processes), or None."""
+    global _kernel, _failed
+    if _kernel is None and not _failed:
+        try:
+            _kernel = _compile()
+        except Exception as exc:  # no numba, or it cannot compile here: the numpy path stays
+            _failed = True
+            log.warning("the e-agents' policies run without their compiled part (%s: %s): same commands, slower",
+                        type(exc).__name__, exc)
+    return _kernel
+
+
+def warm_up() -> bool:
+    """Load the compiled kernel now (numba's import, then its cache, or a compilation the first time:
+    about 0.5 s, or 2 s), not at a trial's first state, where it would stall a lockstep trial
+    for that long; called by the nodes that play e-agents when they start.  Whether it is there."""
+    decide = kernel()
+    if decide is None:
+        return False
+    # the types of every real call (C-contiguous float64, int64 route counts, booleans)
+    decide(np.zeros((1, 19)), np.zeros((2, 3)), np.zeros(2, dtype=bool), np.zeros(2), np.zeros((1, 1, 4)),
+           np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(12), np.empty((1, 3)))
+    return True
+
+
+def _compile() -> Any:
+    from ._policy_kernels_compiled import decide
+
+    return decide
+
+
+class RoutePack:
+    """Every agent's route as the kernel reads it: per agent and arc (first sample, samples, arc
+    length, is a lane) in `arcs`; the samples (`LaneDriver._samples`, spacing 0.1) of every arc any
+    route has had, each arc once, stacked in `grid`, `xy`, `normal` (a network has a few hundred
+    arcs: the store stops growing early in a trial).  An agent's row is rebuilt only when its route
+    changed (`LaneDriver.route_version`)."""
+
+    SPACING = 0.1
+
+    def __init__(self) -> None:
+        self._drivers: list[Any] = []
+        self._versions: list[int] = []
+        self._where: dict[Any, tuple[int, int]] = {}  # arc (by value: equal arcs, equal samples) -> (first, count)
+        self._parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._stored = 0  # samples in the store
+        self.arcs = np.zeros((0, 0, 4))
+        self.n_arcs = np.zeros(0, dtype=np.int64)
+        self.grid = np.zeros(0)
+        self.xy = np.zeros((0, 2))
+        self.normal = np.zeros((0, 2))
+
+    def update(self, drivers: list[Any]) -> None:
+        versions = [d.route_version for d in drivers]
+        same_drivers = len(drivers) == len(self._drivers) and all(
+            a is b for a, b in zip(drivers, self._drivers, strict=True))
+        if same_drivers and versions == self._versions:
+            return
+        width = max(len(d.arcs) for d in drivers) if drivers else 0
+        if not same_drivers or width > self.arcs.shape[1]:
+            self.arcs = np.zeros((len(drivers), max(width, 6), 4))
+            changed = range(len(drivers))
+        else:
+            changed = [i for i, (v, w) in enumerate(zip(versions, self._versions, strict=True)) if v != w]
+        grown = False
+        for i in changed:
+            d = drivers[i]
+            self.arcs[i] = 0.0
+            for j, (arc, lane) in enumerate(d.arcs):
+                at = self._where.get(arc)
+                if at is None:
+                    grid, _, xy, normal = d._samples(arc, self.SPACING)
+                    at = self._where[arc] = (self._stored, len(grid))
+                    self._parts.append((grid, xy, normal))
+                    self._stored += len(grid)
+                    grown = True
+                self.arcs[i, j] = (at[0], at[1], arc.length, 1.0 if lane else 0.0)
+        if grown:
+            self.grid = np.concatenate([g for g, _, _ in self._parts])
+            self.xy = np.ascontiguousarray(np.concatenate([xy for _, xy, _ in self._parts]))
+            self.normal = np.ascontiguousarray(np.concatenate([n for _, _, n in self._parts]))
+        self.n_arcs = np.array([len(d.arcs) for d in drivers], dtype=np.int64)
+        self._drivers, self._versions = list(drivers), versions
