@@ -205,14 +205,20 @@ def test_a_node_stuck_in_a_call_still_exits_within_its_bound_after_a_signal(with
 
 
 OTHER_THREAD = """
-import signal, sys, threading, time
+import os, signal, sys, threading, time
 from fmrc import launch
 from fmrc.launch import StopFlag
 launch._WAIT_SLICE_S = {slice_s}
 stop = StopFlag().install()
-threading.Thread(target=time.sleep, args=(60,), daemon=True).start()  # its mask lets SIGTERM in
+
+def other():  # its mask lets SIGTERM in; "ready" once the main thread waits in select(2) (23, or pselect6)
+    while open(f"/proc/self/task/{{os.getpid()}}/syscall").read().split()[0] not in ("23", "270"):
+        time.sleep(0.001)
+    print("ready", flush=True)
+    time.sleep(60)
+
+threading.Thread(target=other, daemon=True).start()
 signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGTERM])  # so the kernel hands SIGTERM to that thread
-print("ready", flush=True)
 print("stopped" if stop.wait(20) else "timed out", flush=True)
 """
 
@@ -223,7 +229,8 @@ def test_a_stop_signal_delivered_to_another_thread_still_ends_the_main_threads_w
     node); Python's handler then waits for the main thread to come back to the interpreter, which
     a bare ``select`` on the flag's pipe never did: a router lived on after its launcher's SIGKILL
     until its watchdog ended it (fresh-clone CI).  With one endless slice, the old wait, the
-    signal is not seen within the bound."""
+    signal is not seen within the bound (the signal is sent once the main thread is in select: one
+    sent while it still ran bytecode would be handled there, as a loaded machine once showed)."""
     proc = subprocess.Popen([sys.executable, "-c", OTHER_THREAD.format(slice_s=slice_s)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:

@@ -248,7 +248,8 @@ def serve_eagent(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from .eagents_node import EAgentNode
 
     name = getattr(args, "name", None)
-    policy_kernels.warm_up()  # now, not at the first state of a lockstep trial
+    if name is None:  # every e-agent here: compiled (see EAgentNode), loaded now, not at a trial's first state
+        policy_kernels.warm_up()
     bus = Bus(bus_config, eagent_node(name))
     node = EAgentNode(bus, name)
     _catch_up(bus, node._on_instance)

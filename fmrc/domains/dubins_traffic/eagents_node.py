@@ -103,7 +103,8 @@ class EAgentNode:
             if not msg.problemjson:
                 return
             self._newest_ns = stamp_ns
-            self._host = EAgentHost(msg.problemjson, self.name)
+            # one e-agent alone is as fast in numpy: its process does not import numba
+            self._host = EAgentHost(msg.problemjson, self.name, compiled=self.name is None)
             if self._host.agents:
                 self.trials += 1
 
