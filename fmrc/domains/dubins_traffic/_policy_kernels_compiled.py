@@ -82,6 +82,7 @@ def decide(rows: np.ndarray, cars: np.ndarray, standing: np.ndarray, name_rank: 
     n = cars.shape[0]
     none = np.zeros(n, dtype=np.bool_)
     waiting_inside = np.zeros(n, dtype=np.bool_)
+    cheb = np.zeros(n)
     ox, oy, r00, r01, r10, r11, net_length, half_width, box_decide, box_rank, box_aim, standing_speed = (
         frame[0], frame[1], frame[2], frame[3], frame[4], frame[5], frame[6], frame[7], frame[8], frame[9],
         frame[10], frame[11])
@@ -100,19 +101,17 @@ def decide(rows: np.ndarray, cars: np.ndarray, standing: np.ndarray, name_rank: 
         stop = max(0.0, 2.0 * (front - box_aim))
         half_length = row[17]
         blocked = False
-        for c in range(n):
-            waiting_inside[c] = False
         for c in range(n):  # 1. the square is free (a car standing in it long excepted)
+            waiting_inside[c] = False
             if c == own:
                 continue
+            # the Chebyshev distance to the vertex in the network's frame (`BoxRule._chebyshev`)
             px, py = cars[c, 0] - ox, cars[c, 1] - oy
             lx = ((px * r00 + py * r10) / net_length - vgx) * net_length
             ly = ((px * r01 + py * r11) / net_length - vgy) * net_length
-            cheb = max(abs(lx), abs(ly))
-            inside = cheb <= half_width
-            if inside and not standing[c]:
-                blocked = True
-                break
+            cheb[c] = max(abs(lx), abs(ly))
+            inside = cheb[c] <= half_width
+            blocked = blocked or (inside and not standing[c])
             waiting_inside[c] = inside and standing[c]
         if blocked:
             out[i, 2] = stop
@@ -120,15 +119,9 @@ def decide(rows: np.ndarray, cars: np.ndarray, standing: np.ndarray, name_rank: 
         if row[13] == 0.0:  # 3. precedence among the cars about to enter (not at an all-way stop)
             rank = math.floor(front / box_rank)
             for c in range(n):
-                if c == own:
-                    continue
-                px, py = cars[c, 0] - ox, cars[c, 1] - oy
-                lx = ((px * r00 + py * r10) / net_length - vgx) * net_length
-                ly = ((px * r01 + py * r11) / net_length - vgy) * net_length
-                cheb = max(abs(lx), abs(ly))
-                if cheb <= half_width:
-                    continue  # in the square: 1.'s business
-                f = cheb - half_width - half_length
+                if c == own or cheb[c] <= half_width:
+                    continue  # (a car in the square is 1.'s business)
+                f = cheb[c] - half_width - half_length
                 if f > box_decide:
                     continue
                 if math.cos(math.atan2(vwy - cars[c, 1], vwx - cars[c, 0]) - cars[c, 2]) <= 0.5:
