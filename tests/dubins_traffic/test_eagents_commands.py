@@ -147,6 +147,27 @@ def test_the_compiled_policies_give_numpys_commands_bit_for_bit_through_jams(con
     assert standing > 500, f"only {standing} commands to stand: no jam to test the waits with"
 
 
+WITHOUT_NUMBA = """
+import logging, sys
+sys.modules["numba"] = None  # as on a machine where numba cannot be installed: its import fails
+logging.basicConfig(level=logging.WARNING)
+sys.path.insert(0, {tests!r})
+from dubins_traffic.test_eagents_commands import play
+print(",".join(play(False, per_car=False)[0][:60]))
+"""
+
+
+def test_without_numba_the_e_agents_play_numpys_path_with_the_same_commands_and_say_so():
+    """No numba (a platform without its wheels): the node's log says the policies run without their
+    compiled part, and the commands are the recorded ones all the same."""
+    import subprocess
+
+    got = subprocess.run([sys.executable, "-c", WITHOUT_NUMBA.format(tests=str(Path(__file__).resolve().parents[1]))],
+                         capture_output=True, text=True, timeout=120, check=True)
+    assert got.stdout.strip().split(",") == recorded()["digests"]["false"][:60]
+    assert "the e-agents' policies run without their compiled part (ModuleNotFoundError" in got.stderr
+
+
 if __name__ == "__main__":
     played = {str(s).lower(): play(s, per_car=False) for s in (False, True)}
     RECORDING.write_text(json.dumps({
