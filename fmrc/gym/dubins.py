@@ -40,10 +40,14 @@ import msgspec
 import numpy as np
 from gymnasium import spaces
 
-from ..domains.dubins_traffic.eagents import EAgent
+from ..domains.dubins_traffic.eagents import EAgent, act_all
 from ..domains.dubins_traffic.instance import EGO, TrialsConfig
+from ..domains.dubins_traffic.lanes import LaneGeometry
 from ..domains.dubins_traffic.messages import twist
 from ..domains.dubins_traffic.monitor import MonitorCore
+from ..domains.dubins_traffic.paths import StandingTracker
+from ..domains.dubins_traffic.policy_kernels import RoutePack
+from ..domains.dubins_traffic.right_of_way import AllWayStop
 from ..domains.dubins_traffic.runner import MaestroCore
 from ..domains.dubins_traffic.score import rule_2016, trial_criteria, weighted_score
 from ..events import TrialDone
@@ -91,8 +95,13 @@ class DubinsTrafficEnv(gym.Env):
         t = self.core.trial
         self.instance = inst = t.instance
         self.cars = list(t.cars)
-        self.agents = {a.name: EAgent(a.name, inst, a.strategy, a.params, seed=trial_seed + k)
-                       for k, a in enumerate(inst.e_agents)}
+        # one geometry and one all-way-stop core for all, as the maestro's e-agents: `act_all` plays them
+        # in one batch (compiled where numba is), the same commands as each agent's own `act`
+        geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
+        stops = AllWayStop(geometry, inst.vehicle.length) if inst.all_way_stop else None
+        self.agents = {a.name: EAgent(a.name, inst, a.strategy, a.params, seed=trial_seed + k, geometry=geometry,
+                                      stops=stops) for k, a in enumerate(inst.e_agents)}
+        self._standing, self._routes = StandingTracker(), RoutePack()
         self.monitor = MonitorCore(inst, self.cars)
         self._goals_xy = inst.rnd.to_world(np.array(inst.goals, dtype=float)).reshape(-1, 2)
         self._score = 0.0
@@ -106,13 +115,13 @@ class DubinsTrafficEnv(gym.Env):
         t = self.core.trial
         a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
         inst = self.instance
-        speeds = t.u.copy()
         now = t.last_stamp_ns
         self.core.handle_velocity(EGO, twist(a[0] * inst.umax, a[1] * inst.omega_max), now)
         elapsed = t.steps * self.period
-        for name, agent in self.agents.items():
-            u, w = agent.act(elapsed, self.cars, t.poses, speeds)
-            self.core.handle_velocity(name, twist(u, w), now, sender=None)
+        agents = list(self.agents.values())
+        for agent, (u, w) in zip(agents, act_all(agents, elapsed, self.cars, t.poses, self._standing, self._routes),
+                                 strict=True):
+            self.core.handle_velocity(agent.name, twist(u, w), now, sender=None)
         events = self.core.step(wall_ns=0)
         u, omega = t.u, t.omega
         labels, new = self.monitor.observe(t.last_stamp_ns, self.cars, t.poses, u)

@@ -32,11 +32,15 @@ def _env_rate(env, steps: int, seed: int) -> float:
 
 
 def _dubins_cores_rate(conf: dict, steps: int, seed: int) -> float:
-    """MaestroCore + EAgent + MonitorCore stepped directly, random ego commands."""
-    from fmrc.domains.dubins_traffic.eagents import EAgent
+    """MaestroCore + the e-agents (one batch, `act_all`, as the environment plays them) + MonitorCore
+    stepped directly, random ego commands."""
+    from fmrc.domains.dubins_traffic.eagents import EAgent, act_all
     from fmrc.domains.dubins_traffic.instance import TrialsConfig
+    from fmrc.domains.dubins_traffic.lanes import LaneGeometry
     from fmrc.domains.dubins_traffic.messages import twist
     from fmrc.domains.dubins_traffic.monitor import MonitorCore
+    from fmrc.domains.dubins_traffic.paths import StandingTracker
+    from fmrc.domains.dubins_traffic.policy_kernels import RoutePack
     from fmrc.domains.dubins_traffic.runner import MaestroCore
     from fmrc.msgs import Mode
 
@@ -48,13 +52,16 @@ def _dubins_cores_rate(conf: dict, steps: int, seed: int) -> float:
         core.handle_mode(int(Mode.START), 1)
         t = core.trial
         inst = t.instance
-        agents = {a.name: EAgent(a.name, inst, a.strategy, a.params, seed=k) for k, a in enumerate(inst.e_agents)}
+        geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
+        agents = [EAgent(a.name, inst, a.strategy, a.params, seed=k, geometry=geometry)
+                  for k, a in enumerate(inst.e_agents)]
+        standing, routes = StandingTracker(), RoutePack()
         monitor = MonitorCore(inst, t.cars)
         while core.trial is not None and done < steps:
-            speeds = t.u.copy()
             core.handle_velocity("ego", twist(*rng.uniform(-1, 1, 2) * [inst.umax, inst.omega_max]), 0)
-            for name, agent in agents.items():
-                core.handle_velocity(name, twist(*agent.act(t.steps * 0.05, t.cars, t.poses, speeds)), 0)
+            for agent, command in zip(agents, act_all(agents, t.steps * 0.05, t.cars, t.poses, standing, routes),
+                                      strict=True):
+                core.handle_velocity(agent.name, twist(*command), 0)
             core.step(wall_ns=0)
             monitor.observe(t.last_stamp_ns, t.cars, t.poses, t.u)
             done += 1
