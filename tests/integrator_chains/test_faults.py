@@ -160,8 +160,9 @@ def test_late_answers_across_trial_boundaries_are_never_applied(session):
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_a_second_controller_is_foreign_and_never_applied(session, clock):
     # the intruder floods while the honest controller plays: on a loaded machine the honest one can
-    # be starved past the fixture's 1 s --lost-after; loss is not what this test is about
-    s = session(trials=2, duration=2, clock=clock, extra=("--lost-after", "5"))
+    # be starved past the fixture's 1 s --lost-after (and once, in a fresh-clone CI run with benchmarks
+    # beside it, past 5 s); loss is not what this test is about: the runner's default, 10 s
+    s = session(trials=2, duration=2, clock=clock, extra=("--lost-after", "10"))
     intruder = s.misbehaving("intruder")
     assert wait_until(lambda: any("identity" in d for d in said(intruder)), timeout=30)
     honest = s.honest()
