@@ -1,8 +1,9 @@
 """``fmrc/DubinsTraffic-v0``: a Dubins-traffic trial as a Gymnasium environment, in one process.
 
 The same pure cores as a session over the bus: the maestro's (``MaestroCore``, lockstep, the ego
-an anonymous controller), the e-agents' policies (``EAgent``), the monitor's (``MonitorCore``)
-and the scorer's criteria (``score.trial_criteria``), so what an agent learns here is judged over
+an anonymous controller), the e-agents' policies (``EAgent``, played in one batch by ``act_all`` as the
+maestro plays them, compiled where numba is: the same commands as each agent's own ``act``), the monitor's
+(``MonitorCore``) and the scorer's criteria (``score.trial_criteria``), so what an agent learns here is judged over
 the bus with the same semantics.  One episode is one trial drawn from the trials configuration
 and the seed; it ends (``truncated``) when the trial's hidden duration has elapsed, as over the
 bus; ``terminated`` is never set (no state ends a trial early).
