@@ -121,7 +121,7 @@ def jam_conf(all_way_stop: bool) -> TrialsConfig:
         "duration_bounds": [1000, 1000], "number_trials": 1, "all_way_stop": all_way_stop})
 
 
-@pytest.mark.skipif(not policy_kernels.available(), reason="numba is not importable here: no compiled policies")
+@pytest.mark.skipif(policy_kernels.kernel() is None, reason="numba is not importable here: no compiled policies")
 @pytest.mark.parametrize("all_way_stop", [False, True])
 @pytest.mark.parametrize("conf", [dense_conf, jam_conf])
 def test_the_compiled_policies_give_numpys_commands_bit_for_bit_through_jams(conf, all_way_stop):

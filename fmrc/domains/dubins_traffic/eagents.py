@@ -185,13 +185,17 @@ class EAgent:
                 u_wanted = min(u_wanted, self.stops.speed_limit(self.name, pose))
         return self.driver.steer(pose, u_wanted, advanced=True)  # (by `_prepare`, for this pose)
 
-    def _box_limit(self, me: int, pose: Any, names: list[str], poses: np.ndarray, standing: np.ndarray) -> float:
+    def _approach(self, pose: Any) -> tuple[float, Any, Any, Any] | None:
+        """`BoxRule.approach` of this car: None when it is not deciding whether to enter a square."""
         driver = self.driver
         if driver.arcs[0][0].length - driver.s - self.box.half_length > BOX_DECIDE + 1e-6:
             # too far from the square ahead to decide (its front's Chebyshev distance to the square
             # is at least the lane left): `approach` would say None (the 1 µm covers rounding)
-            return math.inf
-        approach = self.box.approach(driver, pose)
+            return None
+        return self.box.approach(driver, pose)
+
+    def _box_limit(self, me: int, pose: Any, names: list[str], poses: np.ndarray, standing: np.ndarray) -> float:
+        approach = self._approach(pose)
         if approach is None:
             return math.inf
         rest = np.concatenate((poses[:me], poses[me + 1:]))
@@ -290,11 +294,7 @@ def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndar
         for i in looking:
             a, me = agents[i], own[i]
             free[i] = a.driver.free_ahead(a.free_look, np.concatenate((xy[:me], xy[me + 1:])), a.clearance)
-    still = standing.update(t, names, xy)
-    # the all-way-stop cores' state depends on the states only: told once, before any agent reads it
-    cores = {id(a.stops): a.stops for a in agents if a.stops is not None}
-    for stops in cores.values():
-        stops.observe(t, names, poses)
+    still = _observe(agents, t, names, poses, standing)
     out = []
     for a, (me, pose), f in zip(agents, prepared, free, strict=True):
         out.append(a._decide(t, names, poses, me, pose,
@@ -305,24 +305,30 @@ def act_all(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndar
     return out
 
 
+def _observe(agents: Sequence[EAgent], t: float, names: list[str], poses: np.ndarray,
+             standing: StandingTracker) -> np.ndarray:
+    """Tell the agents' shared trackers of this state, before any agent reads them: who has stood
+    still long (returned, per car) and each all-way-stop core, once (their state depends on the
+    states only)."""
+    still = standing.update(t, names, poses[:, :2])
+    cores = {id(a.stops): a.stops for a in agents if a.stops is not None}
+    for stops in cores.values():
+        stops.observe(t, names, poses)
+    return still
+
+
 def _act_all_compiled(decide: Any, pack: policy_kernels.RoutePack, agents: Sequence[EAgent], t: float,
                       names: list[str], poses: np.ndarray, standing: StandingTracker,
                       prepared: list[tuple[int, Any]]) -> list[tuple[float, float]]:
     """`act_all` after `_prepare`, the free distances and box limits from the compiled kernel
     (`policy_kernels`): the same numbers, the same order of the agents' own decisions."""
-    xy = poses[:, :2]
-    still = standing.update(t, names, xy)
-    cores = {id(a.stops): a.stops for a in agents if a.stops is not None}
-    for stops in cores.values():
-        stops.observe(t, names, poses)
+    still = _observe(agents, t, names, poses, standing)
     pack.update([a.driver for a in agents])
     by_name = {name: k for k, name in enumerate(sorted(names))}  # the tie-break's alphabetical order
     rows = []
     for a, (me, pose) in zip(agents, prepared, strict=True):
         d, box = a.driver, a.box
-        approach = None
-        if d.arcs[0][0].length - d.s - box.half_length <= BOX_DECIDE + 1e-6:  # (as `_box_limit`)
-            approach = box.approach(d, pose)
+        approach = a._approach(pose)
         if approach is None:
             rows.append([me, d.s, d.offset, a.free_look, a.look, a.clearance, a.tight, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                          0.0, 0.0, 0.0, by_name[a.name], box.half_length, box.keep])

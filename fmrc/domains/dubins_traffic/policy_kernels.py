@@ -13,7 +13,7 @@ as there.  The only values computed otherwise are the Chebyshev distances and he
 thresholds; the commands are checked bit for bit against the recordings
 (``tests/dubins_traffic/test_eagents_commands.py`` and the kernel-against-numpy test).
 
-Without numba (`available()` false) `act_all` keeps its numpy path.
+Without numba (`kernel()` None) `act_all` keeps its numpy path.
 """
 
 from __future__ import annotations
@@ -29,17 +29,21 @@ _failed = False
 log = logging.getLogger("fmrc.dubins_traffic.eagent")
 
 
-def available() -> bool:
-    """Whether the compiled kernel can be used (numba importable and the kernel compiled)."""
-    return kernel() is not None
-
-
 def kernel() -> Any:
-    """`decide`, compiled on first use (numba's cache keeps it across processes), or None."""
+    """`decide`, loaded and run once on first use (numba's import, then its cache, or a compilation the
+    first time), or None where numba is missing or its code cannot run here."""
     global _kernel, _failed
     if _kernel is None and not _failed:
         try:
-            _kernel = _compile()
+            from ._policy_kernels_compiled import decide
+
+            # a first call with the types of every real one (C-contiguous float64, int64 route
+            # counts, booleans): numba compiles at the first call, so a failure shows here, not
+            # in a trial
+            decide(np.zeros((1, 19)), np.zeros((2, 3)), np.zeros(2, dtype=bool), np.zeros(2), np.zeros((1, 1, 4)),
+                   np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(12),
+                   np.empty((1, 3)))
+            _kernel = decide
         except Exception as exc:  # no numba, or it cannot compile here: the numpy path stays
             _failed = True
             log.warning("the e-agents' policies run without their compiled part (%s: %s): same commands, slower",
@@ -48,22 +52,10 @@ def kernel() -> Any:
 
 
 def warm_up() -> bool:
-    """Load the compiled kernel now (numba's import, then its cache, or a compilation the first time:
-    about 0.5 s, or 2 s), not at a trial's first state, where it would stall a lockstep trial
-    for that long; called by the nodes that play e-agents when they start.  Whether it is there."""
-    decide = kernel()
-    if decide is None:
-        return False
-    # the types of every real call (C-contiguous float64, int64 route counts, booleans)
-    decide(np.zeros((1, 19)), np.zeros((2, 3)), np.zeros(2, dtype=bool), np.zeros(2), np.zeros((1, 1, 4)),
-           np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(12), np.empty((1, 3)))
-    return True
-
-
-def _compile() -> Any:
-    from ._policy_kernels_compiled import decide
-
-    return decide
+    """`kernel()` now (about 0.5 s, or 2 s the first time on a machine), not at a trial's first state,
+    where it would stall a lockstep trial for that long; called by the nodes that play e-agents when
+    they start.  Whether the compiled kernel is there."""
+    return kernel() is not None
 
 
 class RoutePack:
