@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -237,6 +238,36 @@ def test_messages_on_several_keys_are_handled_in_the_order_they_were_sent(bus_fa
             state.put_bytes(b"{garbage")
     assert wait_until(lambda: len(got) == len(sent), timeout=20)
     assert got == sent
+
+
+def test_subscribe_newest_gives_a_slow_consumer_the_newest_message_never_a_backlog(bus_factory):
+    """subscribe_newest (a controller's odometry): messages that arrive while the handler runs
+    replace each other, so the handler's next message is the newest one; bad ones go to on_error;
+    closing the bus ends the subscription's thread."""
+    a, b = bus_factory("a"), bus_factory("b")
+    handled: list[int] = []
+    bad: list = []
+    first = threading.Event()
+
+    def slow(msg: VectorStamped) -> None:
+        handled.append(msg.header.stamp.sec)
+        if len(handled) == 1:
+            first.set()
+            time.sleep(0.5)
+
+    b.subscribe_newest("/state", VectorStamped, slow, on_error=bad.append, thread_name="newest_test")
+    wait_subscribed(a, "/state")
+    pub = a.publisher("/state")
+    pub.put(VectorStamped(Header(Time(0, 0)), Vector([0.0])))
+    assert first.wait(5.0)
+    for i in range(1, 50):  # all while the handler sleeps on message 0
+        pub.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
+    assert wait_until(lambda: handled[-1:] == [49], timeout=5.0), handled
+    assert handled == [0, 49]
+    a.publisher("/state").put_bytes(b"{garbage")
+    assert wait_until(lambda: len(bad) == 1) and "malformed JSON" in bad[0].reason
+    b.close()
+    assert wait_until(lambda: not any(t.name == "newest_test" for t in threading.enumerate()), timeout=5.0)
 
 
 def test_arrival_stamps_keep_the_senders_order_however_late_the_handler_runs(bus_factory):

@@ -368,6 +368,29 @@ class Bus:
 
         self._keep(self._session.declare_subscriber(self.key(name), zenoh.handlers.Callback(arrived, indirect=False)))
 
+    def subscribe_newest(self, name: str, type_: type[T], on_message: Callable[[T], None],
+                         on_error: Callable[[BadMessage], None] | None = None, thread_name: str = "") -> None:
+        """Call ``on_message`` with the newest message on ``name``, on a thread of this
+        subscription's: a message that arrives while ``on_message`` runs replaces the one waiting
+        (none if it was taken), so a slow consumer (a controller's policy) acts on the newest state,
+        never on a backlog of stale ones.  Zenoh's network thread leaves the sample in a ring of
+        one, without the GIL, and this thread takes it: one handoff where a callback that handed
+        it to a policy's own thread made two (the latency of every state's round trip)."""
+        handler = self._handler(name, type_, on_message, on_error, False)
+        self._subscribed(self.key(name))
+        subscriber = self._session.declare_subscriber(self.key(name), zenoh.handlers.RingChannel(1))
+        self._keep(subscriber)
+
+        def take() -> None:
+            while True:
+                try:
+                    sample = subscriber.recv()  # (waits without the GIL)
+                except Exception:  # undeclared: the bus is closing
+                    return
+                handler(sample)
+
+        threading.Thread(target=take, name=thread_name or f"newest:{name}", daemon=True).start()
+
     def subscribe_in_order(self, subscriptions: list[tuple]) -> None:
         """Subscribe to several keys, ``(name, type, on_message[, on_error])`` each, whose messages
         are handled one at a time on one thread of this call's, in the order they arrived.

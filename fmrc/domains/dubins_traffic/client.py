@@ -7,9 +7,10 @@ and the other cars the pose tracker reports (within the sensing radius), publish
 per odometry message (which lockstep needs), and noticing the end of each trial (an empty
 instance).  It reads no organiser-only key (see docs/protocol.md).
 
-The driver acts on its own thread, always on the newest pose: a driver slower than the period
-answers the latest state instead of working through a backlog of stale ones (under lockstep only
-one state is ever outstanding, so nothing is skipped there).  An odometry message of an ended
+The driver acts on the odometry subscription's own thread (``Bus.subscribe_newest``), always on
+the newest pose: a driver slower than the period answers the latest state instead of working
+through a backlog of stale ones (under lockstep only one state is ever outstanding, so nothing is
+skipped there), and no second thread stands between a pose and its answer.  An odometry message of an ended
 trial (stamped at or before the stamp its empty instance carries) is never answered.  Every wait
 is bounded: when the maestro stops answering its mode service for ``give_up_after`` seconds,
 ``run`` returns.
@@ -26,7 +27,7 @@ from typing import Protocol
 import numpy as np
 
 from ...bus import Bus
-from ...client import Newest, RunnerClient, act_on_newest, ask_start
+from ...client import RunnerClient, ask_start
 from ...msgs import ProblemInstanceJSON
 from .instance import EGO, ProblemInstance
 from .messages import Odometry, TrackedPoses, twist
@@ -55,12 +56,11 @@ class DubinsClient(RunnerClient):
         self._got_instance = threading.Event()
         self._fresh_pose = threading.Event()  # an odometry message newer than the last ended trial
         self._pub = bus.publisher(velocity_key(EGO))
-        self._poses: Newest[Odometry] = Newest()  # the newest pose not yet acted on
-        act_on_newest(self._poses, self._act_on_pose, "driver")
-        # one thread per key (Zenoh's own handoff: a policy holding the GIL never stalls Zenoh's network
-        # thread); across keys the stamps tell trials apart (``_ended_ns``)
+        # one thread per key (a policy holding the GIL never stalls Zenoh's network thread); the
+        # driver acts on the odometry's own thread, on the newest pose; across keys the stamps
+        # tell trials apart (``_ended_ns``)
         bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
-        bus.subscribe(EGO_ODOM, Odometry, self._on_odom)
+        bus.subscribe_newest(EGO_ODOM, Odometry, self._on_odom, thread_name="driver")
         bus.subscribe(TRACKED, TrackedPoses, self._on_tracked)
 
     # -- subscriptions (Zenoh's threads: never block here) ---------------------------
@@ -72,7 +72,6 @@ class DubinsClient(RunnerClient):
         with self._lock:  # the trial is over: its state stamps end at msg.stamp
             self._driver, self._others = None, {}
             self._ended_ns = max(self._ended_ns, msg.stamp.to_ns())
-        self._poses.clear()
         self._trial_over.set()
 
     def _on_tracked(self, msg: TrackedPoses) -> None:
@@ -83,7 +82,7 @@ class DubinsClient(RunnerClient):
     def _on_odom(self, msg: Odometry) -> None:
         if msg.header.stamp.to_ns() > self._ended_ns:
             self._fresh_pose.set()
-        self._poses.put(msg)
+        self._act_on_pose(msg)  # (a policy's exception is logged by the bus; the next pose is acted on)
 
     def _act_on_pose(self, msg: Odometry) -> None:
         with self._lock:
