@@ -317,6 +317,22 @@ def _observe(agents: Sequence[EAgent], t: float, names: list[str], poses: np.nda
     return still
 
 
+def _kernel_constants(agents: Sequence[EAgent], names: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel's rows (`_policy_kernels_compiled.decide`) with only what does not move filled in
+    (each agent's look-ahead, clearances, name rank, half length and keep; not about to enter a
+    square), every car's name rank, and the network's frame, for these agents and these cars."""
+    by_name = {name: k for k, name in enumerate(sorted(names))}  # the tie-break's alphabetical order
+    rows = np.zeros((len(agents), 19))
+    for i, a in enumerate(agents):
+        rows[i, 3:7] = (a.free_look, a.look, a.clearance, a.tight)
+        rows[i, 16:19] = (by_name[a.name], a.box.half_length, a.box.keep)
+    box0, geometry = agents[0].box, agents[0].geometry
+    frame = np.array([box0._origin[0], box0._origin[1], box0._rotation[0, 0], box0._rotation[0, 1],
+                      box0._rotation[1, 0], box0._rotation[1, 1], geometry.network.length, geometry.half_width,
+                      BOX_DECIDE, BOX_RANK, BOX_AIM, STANDING])
+    return rows, np.array([by_name[n] for n in names], dtype=float), frame
+
+
 def _act_all_compiled(decide: Any, pack: policy_kernels.RoutePack, agents: Sequence[EAgent], t: float,
                       names: list[str], poses: np.ndarray, standing: StandingTracker,
                       prepared: list[tuple[int, Any]]) -> list[tuple[float, float]]:
@@ -324,28 +340,23 @@ def _act_all_compiled(decide: Any, pack: policy_kernels.RoutePack, agents: Seque
     (`policy_kernels`): the same numbers, the same order of the agents' own decisions."""
     still = _observe(agents, t, names, poses, standing)
     pack.update([a.driver for a in agents])
-    by_name = {name: k for k, name in enumerate(sorted(names))}  # the tie-break's alphabetical order
-    rows = []
-    for a, (me, pose) in zip(agents, prepared, strict=True):
-        d, box = a.driver, a.box
+    # what stays from state to state (the agents' own constants, the cars' alphabetical ranks, the
+    # network's frame) is kept in `pack`; only the columns that move are filled in here
+    rows, name_rank, frame = pack.constants(agents, names, _kernel_constants)
+    rows[:, 0] = [me for me, _ in prepared]
+    rows[:, 1] = [a.driver.s for a in agents]
+    rows[:, 2] = [a.driver.offset for a in agents]
+    for i, (a, (_, pose)) in enumerate(zip(agents, prepared, strict=True)):
         approach = a._approach(pose)
-        if approach is None:
-            rows.append([me, d.s, d.offset, a.free_look, a.look, a.clearance, a.tight, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                         0.0, 0.0, 0.0, by_name[a.name], box.half_length, box.keep])
-        else:
+        if approach is not None:
+            box = a.box
             front, vertex, lane, turn = approach
             grid, world = box._vertex_at(vertex)
-            rows.append([me, d.s, d.offset, a.free_look, a.look, a.clearance, a.tight, 1.0, front, grid[0], grid[1],
-                         world[0], world[1], 1.0 if vertex in box.stops else 0.0, lane.length, turn.length,
-                         by_name[a.name], box.half_length, box.keep])
-    box0, geometry = agents[0].box, agents[0].geometry
-    frame = np.array([box0._origin[0], box0._origin[1], box0._rotation[0, 0], box0._rotation[0, 1],
-                      box0._rotation[1, 0], box0._rotation[1, 1], geometry.network.length, geometry.half_width,
-                      BOX_DECIDE, BOX_RANK, BOX_AIM, STANDING])
+            rows[i, 7:16] = (1.0, front, grid[0], grid[1], world[0], world[1], 1.0 if vertex in box.stops else 0.0,
+                             lane.length, turn.length)
     got = np.empty((len(agents), 3))
-    decide(np.array(rows), np.ascontiguousarray(poses, dtype=float), still,
-           np.array([by_name[n] for n in names], dtype=float), pack.arcs, pack.n_arcs, pack.grid, pack.xy,
-           pack.normal, frame, got)
+    decide(rows, np.ascontiguousarray(poses, dtype=float), still, name_rank, pack.arcs, pack.n_arcs, pack.grid,
+           pack.xy, pack.normal, frame, got)
     return [a._decide(t, names, poses, me, pose, lambda v=tight: v, free, lambda v=limit: v, batched=True)
             for a, (me, pose), (free, tight, limit) in zip(agents, prepared, got.tolist(), strict=True)]
 

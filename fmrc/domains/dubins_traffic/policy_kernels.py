@@ -78,6 +78,19 @@ class RoutePack:
         self.grid = np.zeros(0)
         self.xy = np.zeros((0, 2))
         self.normal = np.zeros((0, 2))
+        self._constants: tuple[list[Any], tuple[str, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+
+    def constants(self, agents: list[Any], names: list[str], build: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``build(agents, names)`` (the kernel's rows with what does not move filled in, the cars' name
+        ranks, the frame), kept while the agents and the state's cars stay the same; the rows a fresh
+        copy each time (the caller fills them in)."""
+        kept = self._constants
+        key = tuple(names)
+        if kept is None or kept[1] != key or len(kept[0]) != len(agents) or any(
+                a is not b for a, b in zip(agents, kept[0], strict=True)):
+            kept = self._constants = (list(agents), key, build(agents, names))
+        rows, rank, frame = kept[2]
+        return rows.copy(), rank, frame
 
     def update(self, drivers: list[Any]) -> None:
         versions = [d.route_version for d in drivers]
