@@ -96,8 +96,12 @@ class DrivingPolicy:
         names = sorted(others)
         xy = np.array([others[n][:2] for n in names]).reshape(-1, 2)
         self._track_standing(t, others)
-        self._maybe_overtake(t, names, xy)
-        free, _ = free_distance(self.driver.ahead(self.body.length + 1.5), xy, self.clearance)
+        # how close the nearest sensed car is: one farther than a path's reach plus the clearance
+        # cannot be on it (`LaneDriver.reach`; the 1 µm covers rounding), and its points need not be built
+        nearest = float(np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1]).min()) if len(xy) else math.inf
+        self._maybe_overtake(t, names, xy, nearest)
+        free = (self.driver.free_ahead(self.body.length + 1.5, xy, self.clearance)
+                if nearest <= self.driver.reach(self.body.length + 1.5) + self.clearance + 1e-6 else math.inf)
         u_wanted = max(0.0, 2.0 * (free - self.keep))
         sensed = np.array([others[n] for n in names], dtype=float).reshape(-1, 3)
         u_wanted = min(u_wanted, self.box.speed_limit(t, self.driver, EGO, pose, names, sensed))
@@ -113,7 +117,8 @@ class DrivingPolicy:
             if last is None or np.hypot(*(p[:2] - last[1][:2])) > STANDING * 0.5 + 0.02:
                 self._seen[n] = (t, p.copy())
 
-    def _maybe_overtake(self, t: float, names: list[str], xy: np.ndarray) -> None:
+    def _maybe_overtake(self, t: float, names: list[str], xy: np.ndarray, nearest: float) -> None:
+        """`nearest`: the distance from our pose to the nearest sensed car."""
         d = self.driver
         arc, lane = d.arcs[0]
         lane_w = self.geometry.lane_width
@@ -128,7 +133,10 @@ class DrivingPolicy:
             return
         if not lane or not len(names):
             return
-        free, k = free_distance(d.ahead(self.body.length + 1.0, offset=0.0), xy, self.body.width + 0.15)
+        clearance = self.body.width + 0.15
+        if nearest > d.reach(self.body.length + 1.0) + clearance + 1e-6:
+            return  # nobody near enough to be in our lane ahead (the bound of `act`)
+        free, k = free_distance(d.ahead(self.body.length + 1.0, offset=0.0), xy, clearance)
         if k < 0 or free > 1.0:
             return
         name = names[k]
