@@ -775,7 +775,10 @@ from fmrc.bus import Bus, BusConfig
 from fmrc.domains.integrator_chains.messages import VectorStamped
 bus = Bus(BusConfig(connect=[sys.argv[1]]), "gil_hog")
 got = []
-bus.subscribe("state", VectorStamped, got.append)  # what the controller SDKs do
+if sys.argv[3] == "newest":  # the Dubins SDK's odometry: only the newest message is kept for the policy
+    bus.subscribe_newest("state", VectorStamped, got.append)
+else:  # the integrator chains' SDK's states
+    bus.subscribe("state", VectorStamped, got.append)
 big = [random.random() for _ in range(3_000_000)]
 print("ready", flush=True)
 sys.stdin.readline()
@@ -784,25 +787,27 @@ while time.monotonic() - began < 2.0:
     sorted(big)  # one C call that holds the GIL, as a policy's solver may
 print("hogged", round(time.monotonic() - began, 1), flush=True)
 deadline = time.monotonic() + 10
-while len(got) < int(sys.argv[2]) and time.monotonic() < deadline:
+while (not got or got[-1].header.stamp.sec < int(sys.argv[2]) - 1) and time.monotonic() < deadline:
     time.sleep(0.05)
-print("got", len(got), flush=True)
+print("got", len(got), "last", got[-1].header.stamp.sec if got else None, flush=True)
 bus.close()
 """
 
 
+@pytest.mark.parametrize("subscription", ["plain", "newest"])
 def test_a_subscriber_whose_policy_holds_the_gil_for_seconds_keeps_its_link_and_every_message(bus_factory, router,
-                                                                                              tmp_path):
+                                                                                              tmp_path, subscription):
     """fmrc's lease is 1 s: a session whose network thread stalls that long is dropped.  A plain
     subscription (zenoh-python's handoff to a thread of the subscriber's) never needs the GIL on
-    that thread, so a controller busy in a C call for 2 s stays on the bus and misses nothing."""
+    that thread, so a controller busy in a C call for 2 s stays on the bus and misses nothing; nor
+    does `subscribe_newest` (Zenoh's ring of one), whose policy then gets the newest message."""
     count = 100
     pub_bus = bus_factory("gil_test_publisher")
     events: list[tuple[str, bool]] = []
     pub_bus.watch_nodes(lambda node, alive: events.append((node, alive)))
     script = tmp_path / "hog.py"
     script.write_text(GIL_HOG)
-    proc = subprocess.Popen([sys.executable, str(script), router, str(count)], stdin=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, str(script), router, str(count), subscription], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
     try:
         assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
@@ -818,5 +823,7 @@ def test_a_subscriber_whose_policy_holds_the_gil_for_seconds_keeps_its_link_and_
         if proc.poll() is None:
             proc.kill()
     hogged = [float(line.split()[1]) for line in out.splitlines() if line.startswith("hogged ")]
-    assert hogged and hogged[0] >= 2.0 and f"got {count}" in out, (out, err)
+    assert hogged and hogged[0] >= 2.0 and f"last {count - 1}" in out, (out, err)
+    if subscription == "plain":
+        assert f"got {count} " in out, (out, err)
     assert [alive for node, alive in events if node.startswith("gil_hog/")].count(True) == 1, events  # never rejoined
