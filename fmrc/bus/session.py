@@ -242,6 +242,35 @@ class SubscriberWatch:
                 pass
 
 
+class Ring(Generic[T]):
+    """The newest message of a key (`Bus.ring`), taken by the caller: `wait` for the next one, or
+    `newest` without waiting.  Zenoh keeps one sender's messages in order on a link, and its network
+    thread leaves each in the ring before it reads the next, so a message that came before another
+    (on another ring or subscription of this session) is in its ring once the later one is handled:
+    a controller that takes the tracker's ring when it handles a pose sees the measurements that
+    were published before that pose."""
+
+    def __init__(self, decode: Callable[[zenoh.Sample], T | None], subscriber: Any) -> None:
+        self._decode, self._subscriber = decode, subscriber
+
+    def wait(self) -> T | None:
+        """The next message, waiting for it (without the GIL); None for a bad one (reported);
+        BusError once the subscription is gone (the bus closed)."""
+        try:
+            sample = self._subscriber.recv()
+        except Exception as exc:
+            raise BusError(f"the subscription ended: {exc}") from None
+        return self._decode(sample)
+
+    def newest(self) -> T | None:
+        """The message waiting in the ring, taken, or None (none, a bad one, or the bus closed)."""
+        try:
+            sample = self._subscriber.try_recv()
+        except Exception:
+            return None
+        return self._decode(sample) if sample is not None else None
+
+
 class Bus:
     """One Zenoh session of one node, with names resolved in the node's namespace."""
 
@@ -368,28 +397,35 @@ class Bus:
 
         self._keep(self._session.declare_subscriber(self.key(name), zenoh.handlers.Callback(arrived, indirect=False)))
 
+    def ring(self, name: str, type_: type[T], on_error: Callable[[BadMessage], None] | None = None) -> Ring[T]:
+        """The newest message on ``name``, kept for whoever takes it (`Ring`): Zenoh's network thread
+        leaves each sample in a ring of one without the GIL, replacing the one not yet taken."""
+        subscriber = self._session.declare_subscriber(self.key(name), zenoh.handlers.RingChannel(1))
+        self._subscribed(self.key(name))
+        self._keep(subscriber)
+        return Ring(lambda sample: self._decode(name, type_, sample, on_error), subscriber)
+
     def subscribe_newest(self, name: str, type_: type[T], on_message: Callable[[T], None],
-                         on_error: Callable[[BadMessage], None] | None = None, thread_name: str = "") -> None:
+                         on_error: Callable[[BadMessage], None] | None = None, thread_name: str = "") -> Ring[T]:
         """Call ``on_message`` with the newest message on ``name``, on a thread of this
         subscription's: a message that arrives while ``on_message`` runs replaces the one waiting
         (none if it was taken), so a slow consumer (a controller's policy) acts on the newest state,
-        never on a backlog of stale ones.  Zenoh's network thread leaves the sample in a ring of
-        one, without the GIL, and this thread takes it: one handoff where a callback that handed
-        it to a policy's own thread made two (the latency of every state's round trip)."""
-        handler = self._handler(name, type_, on_message, on_error, False)
-        self._subscribed(self.key(name))
-        subscriber = self._session.declare_subscriber(self.key(name), zenoh.handlers.RingChannel(1))
-        self._keep(subscriber)
+        never on a backlog of stale ones.  One handoff, from Zenoh's ring (`ring`) to this thread,
+        where a callback that handed the message to a policy's own thread made two (the latency of
+        every state's round trip)."""
+        ring = self.ring(name, type_, on_error)
 
         def take() -> None:
             while True:
                 try:
-                    sample = subscriber.recv()  # (waits without the GIL)
-                except Exception:  # undeclared: the bus is closing
+                    msg = ring.wait()
+                except BusError:  # undeclared: the bus is closing
                     return
-                handler(sample)
+                if msg is not None:
+                    _guard(on_message, msg)
 
         threading.Thread(target=take, name=thread_name or f"newest:{name}", daemon=True).start()
+        return ring
 
     def subscribe_in_order(self, subscriptions: list[tuple]) -> None:
         """Subscribe to several keys, ``(name, type, on_message[, on_error])`` each, whose messages
@@ -423,28 +459,33 @@ class Bus:
     def _handler(self, name: str, type_: type[T], on_message: Callable[..., None],
                  on_error: Callable[[BadMessage], None] | None, with_sender: bool) -> Callable[..., None]:
         """Decode a sample of key ``name`` and hand it on (see ``subscribe``)."""
-        key = self.key(name)
-
         def callback(sample: zenoh.Sample, *extra: Any) -> None:
-            sender = sender_of(sample.attachment)
-            data = b""  # an oversized payload is not even copied: its size is the reason
-            try:
-                codec.check_size(len(sample.payload))
-                data = sample.payload.to_bytes()
-                msg = codec.decode(data, type_)
-            except codec.DecodeError as exc:
-                bad = BadMessage(str(sample.key_expr), data, str(exc), sender)
-                if on_error is not None:
-                    _guard(on_error, bad)
-                else:
-                    log.warning("%s: dropped bad message on %s: %s", self.node, key, exc)
+            msg = self._decode(name, type_, sample, on_error)
+            if msg is None:
                 return
             if with_sender:
-                _guard(on_message, msg, sender, *extra)
+                _guard(on_message, msg, sender_of(sample.attachment), *extra)
             else:
                 _guard(on_message, msg, *extra)
 
         return callback
+
+    def _decode(self, name: str, type_: type[T], sample: zenoh.Sample,
+                on_error: Callable[[BadMessage], None] | None) -> T | None:
+        """The message of a sample of key ``name``; None for a bad one, which goes to ``on_error``
+        (or the log)."""
+        data = b""  # an oversized payload is not even copied: its size is the reason
+        try:
+            codec.check_size(len(sample.payload))
+            data = sample.payload.to_bytes()
+            return codec.decode(data, type_)
+        except codec.DecodeError as exc:
+            bad = BadMessage(str(sample.key_expr), data, str(exc), sender_of(sample.attachment))
+            if on_error is not None:
+                _guard(on_error, bad)
+            else:
+                log.warning("%s: dropped bad message on %s: %s", self.node, self.key(name), exc)
+            return None
 
     def subscribe_raw(self, name: str, on_bytes: Callable[[bytes], None], direct: bool = False,
                       on_decoded: Callable[[Any, bytes], None] | None = None) -> None:

@@ -152,3 +152,59 @@ def test_a_start_whose_reply_comes_too_late_is_played_all_the_same(bus_factory, 
     instance_pub.put(ProblemInstanceJSON(Time(10, 100_000_000), ""))  # the trial's end
     runner.join(15)
     assert played == [1]
+
+
+class RecordingDriver:
+    def __init__(self) -> None:
+        self.seen: list[tuple[float, float | None]] = []  # (state time, the x the tracker gave car a0)
+
+    def act(self, t, pose, others):
+        self.seen.append((t, float(others["a0"][0]) if "a0" in others else None))
+        return 0.0, 0.0
+
+
+def test_every_state_is_answered_with_the_tracker_measurement_published_just_before_it(bus_factory, tmp_path):
+    """The maestro puts a state's measurements (the tracker's key) before the ego's odometry, on one
+    link: the driver acting on that odometry sees them, not the previous state's (the client takes the
+    tracker's newest message when it acts on a pose, instead of waiting for a subscription thread of
+    its own to run), at every one of 80 lockstep states."""
+    from fmrc.domains.dubins_traffic.messages import (Pose, PoseWithCovariance, TrackedPoses, Twist,
+                                                      TwistWithCovariance, Vector3)
+    from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, TRACKED, velocity_key
+    from fmrc.domains.dubins_traffic.runner import Mode
+    from fmrc.msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON, Time
+
+    maestro = bus_factory("fake_maestro")
+    instance_pub, odom_pub = maestro.publisher(INSTANCE, latched=True), maestro.publisher(EGO_ODOM)
+    tracked_pub = maestro.publisher(TRACKED)
+    commands: list[Twist] = []
+    maestro.subscribe(velocity_key("ego"), Twist, commands.append)
+    started = threading.Event()
+
+    def on_mode(req: ModeRequest) -> ModeReply:
+        if req.mode == Mode.START:
+            started.set()
+            return ModeReply(True)
+        return ModeReply(req.mode == Mode.READY and not started.is_set())
+
+    maestro.serve(MODE, ModeRequest, on_mode)
+    drawn = draw_trial(TrialsConfig.from_dict(json.loads(Path(_conf(tmp_path, 5, 1)).read_text())), 1)
+    instance_pub.put(ProblemInstanceJSON(Time(9, 0), json.dumps(drawn.instance.to_dict())))
+    drivers: list[RecordingDriver] = []
+    client = DubinsClient(bus_factory("sdk_controller"), lambda inst: drivers.append(RecordingDriver()) or drivers[-1],
+                          give_up_after=2.0)
+    runner = threading.Thread(target=lambda: client.run(1), daemon=True)
+    runner.start()
+    assert started.wait(20)
+    states = 80
+    for k in range(1, states + 1):
+        stamp = Time(10 + k, 0)
+        tracked_pub.put(TrackedPoses(Header(stamp), ["ego", "a0"], [Pose.planar(0.0, 0.0, 0.0),
+                                                                   Pose.planar(float(k), 1.0, 0.0)]))
+        odom_pub.put(Odometry(Header(stamp, "odom"), "ego/base_footprint", PoseWithCovariance(Pose.planar(0, 0, 0)),
+                              TwistWithCovariance(Twist(Vector3(), Vector3()))))
+        assert wait_until(lambda k=k: len(commands) >= k, timeout=10), f"state {k} was not answered"
+    instance_pub.put(ProblemInstanceJSON(Time(10 + states + 1, 0), ""))  # the trial's end
+    runner.join(15)
+    (driver,) = drivers
+    assert driver.seen == [(10.0 + k, float(k)) for k in range(1, states + 1)]

@@ -10,8 +10,11 @@ instance).  It reads no organiser-only key (see docs/protocol.md).
 The driver acts on the odometry subscription's own thread (``Bus.subscribe_newest``), always on
 the newest pose: a driver slower than the period answers the latest state instead of working
 through a backlog of stale ones (under lockstep only one state is ever outstanding, so nothing is
-skipped there), and no second thread stands between a pose and its answer.  An odometry message of an ended
-trial (stamped at or before the stamp its empty instance carries) is never answered.  Every wait
+skipped there), and no second thread stands between a pose and its answer.  It takes the pose
+tracker's newest measurement just before it acts, so every state is answered with the measurements
+published before it (the maestro puts them before the state's odometry).  An odometry message of an
+ended trial (stamped at or before the stamp its empty instance carries) is never answered, and a
+measurement of one never used.  Every wait
 is bounded: when the maestro stops answering its mode service for ``give_up_after`` seconds,
 ``run`` returns.
 """
@@ -56,14 +59,17 @@ class DubinsClient(RunnerClient):
         self._got_instance = threading.Event()
         self._fresh_pose = threading.Event()  # an odometry message newer than the last ended trial
         self._pub = bus.publisher(velocity_key(EGO))
-        # one thread per key (a policy holding the GIL never stalls Zenoh's network thread); the
-        # driver acts on the odometry's own thread, on the newest pose; across keys the stamps
-        # tell trials apart (``_ended_ns``)
+        # Zenoh's network thread never needs the GIL (a policy may hold it for long); the driver acts
+        # on the odometry's own thread, on the newest pose, after taking the tracker's newest
+        # measurement: the maestro puts a state's measurements before its odometry, so they are in
+        # their ring by then (`Ring`), and each state is answered with what was published before it
+        # (a subscription of their own ran late and left the driver one measurement behind).  Across
+        # keys the stamps tell trials apart (``_ended_ns``).
         bus.subscribe(INSTANCE, ProblemInstanceJSON, self._on_instance)
+        self._tracked = bus.ring(TRACKED, TrackedPoses)
         bus.subscribe_newest(EGO_ODOM, Odometry, self._on_odom, thread_name="driver")
-        bus.subscribe(TRACKED, TrackedPoses, self._on_tracked)
 
-    # -- subscriptions (Zenoh's threads: never block here) ---------------------------
+    # -- messages ---------------------------------------------------------------------
     def _on_instance(self, msg: ProblemInstanceJSON) -> None:
         if msg.problemjson:
             self._instance = msg
@@ -75,11 +81,16 @@ class DubinsClient(RunnerClient):
         self._trial_over.set()
 
     def _on_tracked(self, msg: TrackedPoses) -> None:
+        if msg.header.stamp.to_ns() <= self._ended_ns:
+            return  # a measurement of an ended trial
         others = {n: np.array(p.xytheta()) for n, p in zip(msg.name, msg.pose, strict=True) if n != EGO}
         with self._lock:
             self._others = others
 
     def _on_odom(self, msg: Odometry) -> None:
+        tracked = self._tracked.newest()
+        if tracked is not None:
+            self._on_tracked(tracked)
         if msg.header.stamp.to_ns() > self._ended_ns:
             self._fresh_pose.set()
         self._act_on_pose(msg)  # (a policy's exception is logged by the bus; the next pose is acted on)
