@@ -168,8 +168,7 @@ def test_every_state_is_answered_with_the_tracker_measurement_published_just_bef
     link: the driver acting on that odometry sees them, not the previous state's (the client takes the
     tracker's newest message when it acts on a pose, instead of waiting for a subscription thread of
     its own to run), at every one of 80 lockstep states."""
-    from fmrc.domains.dubins_traffic.messages import (Pose, PoseWithCovariance, TrackedPoses, Twist,
-                                                      TwistWithCovariance, Vector3)
+    from fmrc.domains.dubins_traffic.messages import Pose, PoseWithCovariance, TrackedPoses, Twist, TwistWithCovariance, Vector3
     from fmrc.domains.dubins_traffic.protocol import INSTANCE, MODE, TRACKED, velocity_key
     from fmrc.domains.dubins_traffic.runner import Mode
     from fmrc.msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON, Time
