@@ -406,7 +406,7 @@ class Bus:
         return Ring(lambda sample: self._decode(name, type_, sample, on_error), subscriber)
 
     def subscribe_newest(self, name: str, type_: type[T], on_message: Callable[[T], None],
-                         on_error: Callable[[BadMessage], None] | None = None, thread_name: str = "") -> Ring[T]:
+                         on_error: Callable[[BadMessage], None] | None = None, thread_name: str = "") -> None:
         """Call ``on_message`` with the newest message on ``name``, on a thread of this
         subscription's: a message that arrives while ``on_message`` runs replaces the one waiting
         (none if it was taken), so a slow consumer (a controller's policy) acts on the newest state,
@@ -425,7 +425,6 @@ class Bus:
                     _guard(on_message, msg)
 
         threading.Thread(target=take, name=thread_name or f"newest:{name}", daemon=True).start()
-        return ring
 
     def subscribe_in_order(self, subscriptions: list[tuple]) -> None:
         """Subscribe to several keys, ``(name, type, on_message[, on_error])`` each, whose messages

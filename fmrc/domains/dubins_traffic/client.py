@@ -14,9 +14,8 @@ skipped there), and no second thread stands between a pose and its answer.  It t
 tracker's newest measurement just before it acts, so every state is answered with the measurements
 published before it (the maestro puts them before the state's odometry).  An odometry message of an
 ended trial (stamped at or before the stamp its empty instance carries) is never answered, and a
-measurement of one never used.  Every wait
-is bounded: when the maestro stops answering its mode service for ``give_up_after`` seconds,
-``run`` returns.
+measurement of one never used.  Every wait is bounded: when the maestro stops answering its mode
+service for ``give_up_after`` seconds, ``run`` returns.
 """
 
 from __future__ import annotations
