@@ -13,12 +13,16 @@ intersections into all-way stops (``right_of_way``) and counts the stops run.
         [--only 11,22] [--jobs 2] [--explain]
 
 ``--only`` plays chosen trials with the seeds they have in the full run; ``--explain`` prints, when
-the ego has stood 10 s, every car near it and the car in its path (who waits for whom).
+the ego has stood 10 s, every car near it and the car in its path (who waits for whom).  Each
+trial's line ends with a digest of its trajectory (every car's command and pose at every step): the
+same digests from two checkouts mean the same driving to the bit.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -141,7 +145,9 @@ def play_trial(k: int, args: argparse.Namespace) -> dict:
         offroad=sum(v["off_road_s"] for c, v in report["cars"].items() if c != "ego" and c not in breakers),
         stops=sum(v.get("stops_run", 0) for c, v in report["cars"].items() if c not in breakers),
         ego_stops=report["ego"].get("stops_run", 0), wall=time.monotonic() - started,
-        knots=watcher.lines if watcher else [])
+        knots=watcher.lines if watcher else [],
+        # every car's command and pose at every step: equal digests in two checkouts, the same driving
+        digest=hashlib.sha256(json.dumps(list(rec["trajectory"])).encode()).hexdigest()[:16])
 
 
 def main() -> int:
@@ -176,7 +182,7 @@ def main() -> int:
             kind = "random" if r["k"] % 2 else "grid  "
             print(f"trial {r['k']:2d} {kind} {r['rows']}x{r['cols']} {r['e_agents']:2d} e-agents: "
                   f"goals {r['visited']}/{r['goals']} coll {r['collisions']} longest standing {r['standing']:5.1f} s "
-                  f"lawful e-agents off road {r['offroad']:.2f} s stops run {r['stops']}  "
+                  f"lawful e-agents off road {r['offroad']:.2f} s stops run {r['stops']} trajectory {r['digest']}  "
                   f"[{r['wall']:.0f} s; {done}/{len(chosen)} done, {elapsed:.0f} s, "
                   f"~{elapsed / done * (len(chosen) - done):.0f} s left]", flush=True)
             for line in r["knots"]:

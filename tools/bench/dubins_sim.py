@@ -16,6 +16,7 @@ without their policies, and the ratio of the rates with and without them.
 
     .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--agents 10] [--baseline DIR [--workers 3]]
                                                [--session [--session-seconds 10] [--rounds 2]]
+    .venv/bin/python tools/bench/dubins_sim.py --phases [--session-seconds 200] [--baseline DIR] [--rounds 2]
 
 With ``--baseline DIR`` (a checkout of other code) the policies', the maestro's and the monitor's in-process cost is also
 measured against DIR's in pairs (`paired_costs`: ``--workers`` processes per checkout on one CPU), and so are the new
@@ -255,16 +256,95 @@ if "dubins-maestro" in sys.argv:
 """
 
 
+# `--phases`: timestamps (one monotonic clock for every process) of each lockstep state's round trip,
+# taken in the maestro (the ego's odometry put, the ego's command handed to the node) and in the
+# controller (the odometry handed to the SDK's code, the driver's start, its command put), written
+# as JSON to $FMRC_BENCH_PHASES/<node>.json; the same method names in this checkout and the code before
+PHASES = r"""
+import atexit, json, os, sys, threading, time
+_cmd = open("/proc/self/cmdline").read().replace("\0", " ")
+_out = os.environ.get("FMRC_BENCH_PHASES")
+_pc = time.perf_counter_ns
+if _out and "dubins-maestro" in _cmd:
+    from fmrc import runner_shell as _rs
+    from fmrc.domains.dubins_traffic import node as _node
+    _rec, _cur = {}, [None]
+    _put = _rs.RunnerShell._put
+    def _put_timed(self, name, msg, _o=_put):
+        _o(self, name, msg)
+        if name == "ego/odom":
+            _cur[0] = msg.header.stamp.to_ns()
+            _rec[_cur[0]] = {"odom_out": _pc()}
+    _rs.RunnerShell._put = _put_timed
+    _vel = _node.MaestroNode._on_velocity
+    def _vel_timed(self, car, msg, *rest, _o=_vel):
+        if car == "ego" and _cur[0] in _rec:
+            _rec[_cur[0]].setdefault("command_in", _pc())
+        _o(self, car, msg, *rest)
+    _node.MaestroNode._on_velocity = _vel_timed
+    atexit.register(lambda: json.dump(_rec, open(os.path.join(_out, "maestro.json"), "w")))
+if _out and "controllers" in _cmd:
+    from fmrc.domains.dubins_traffic import client as _client
+    _rec = {}
+    _odom = _client.DubinsClient._on_odom
+    def _odom_timed(self, msg, _o=_odom):
+        _rec.setdefault(msg.header.stamp.to_ns(), {})["pose_in"] = _pc()
+        _o(self, msg)
+    _client.DubinsClient._on_odom = _odom_timed
+    _act = _client.DubinsClient._act_on_pose
+    def _act_timed(self, msg, _o=_act):
+        r = _rec.setdefault(msg.header.stamp.to_ns(), {})
+        r["driver_start"] = _pc()
+        _o(self, msg)
+        r["command_out"] = _pc()
+    _client.DubinsClient._act_on_pose = _act_timed
+    def _dump():  # the controller is stopped, not ended: written every second
+        while True:
+            time.sleep(1.0)
+            tmp = os.path.join(_out, "controller.tmp")
+            json.dump(dict(_rec), open(tmp, "w"))
+            os.replace(tmp, os.path.join(_out, "controller.json"))
+    threading.Thread(target=_dump, daemon=True).start()
+"""
+
+
+def phases(tree: Path, seconds: int, n_agents: int, controller: str) -> dict[str, float]:
+    """Median µs of each part of a lockstep state's round trip in one session of `tree` (PHASES)."""
+    import statistics
+
+    with tempfile.TemporaryDirectory() as out:
+        os.environ["FMRC_BENCH_PHASES"] = out
+        try:
+            got = session(n_agents, seconds, controller=controller, tree=tree, site=PHASES)
+        finally:
+            del os.environ["FMRC_BENCH_PHASES"]
+        time.sleep(1.5)  # the controller's last write
+        maestro = json.loads((Path(out) / "maestro.json").read_text())
+        ctl = json.loads((Path(out) / "controller.json").read_text())
+    stamps = sorted(k for k in maestro if k in ctl)[200:-50]  # (start-up and the end left out)
+    rows = [{**maestro[k], **ctl[k]} for k in stamps]
+    parts = {"odometry out -> handed to the SDK": ("odom_out", "pose_in"),
+             "handed to the SDK -> the driver starts": ("pose_in", "driver_start"),
+             "the driver starts -> its command is put": ("driver_start", "command_out"),
+             "command put -> handed to the maestro's node": ("command_out", "command_in"),
+             "odometry out -> command in (the round trip)": ("odom_out", "command_in")}
+    out_ = {name: statistics.median((r[b] - r[a]) / 1e3 for r in rows if a in r and b in r)
+            for name, (a, b) in parts.items()}
+    out_["steps/s"] = got["lockstep_steps_per_s"] or 0.0
+    return out_
+
+
 def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str = "maestro",
-            controller: str = "reference", tree: Path = REPO, free_policies: bool = False) -> dict:
+            controller: str = "reference", tree: Path = REPO, free_policies: bool = False, site: str = "") -> dict:
     """One lockstep session of the code in `tree`; its steps/s and every node's CPU seconds (polled
-    until it ends; the e-agents' processes summed).  `free_policies`: see FREE_POLICIES."""
+    until it ends; the e-agents' processes summed).  `free_policies`: see FREE_POLICIES; `site`: other
+    bench-only code every node runs first (its sitecustomize, e.g. PHASES)."""
     import psutil
 
     with tempfile.TemporaryDirectory() as tmp:
         path = str(tree)
-        if free_policies:
-            (Path(tmp) / "sitecustomize.py").write_text(FREE_POLICIES)
+        if free_policies or site:
+            (Path(tmp) / "sitecustomize.py").write_text((FREE_POLICIES if free_policies else "") + site)
             path = f"{tmp}{os.pathsep}{tree}"
         cfg = Path(tmp) / "conf.json"
         cfg.write_text(json.dumps({
@@ -317,7 +397,20 @@ def main() -> int:
     p.add_argument("--baseline", type=Path, help="also measure in process, and run the new way's sessions, with "
                    "the code of this checkout (e.g. `git worktree add /tmp/base HEAD~1`), interleaved, and print "
                    "this / baseline")
+    p.add_argument("--phases", action="store_true", help="only time the parts of each state's round trip in "
+                   "lockstep sessions of --session-seconds (idle ego; this checkout and --baseline, alternating, "
+                   "--rounds rounds) and print their medians")
     args = p.parse_args()
+    if args.phases:
+        trees = [("this", REPO)] + ([("baseline", args.baseline.resolve())] if args.baseline is not None else [])
+        print(f"the parts of a lockstep state's round trip, idle ego, {args.agents} e-agents, "
+              f"{args.session_seconds} s simulated a session (medians, µs):")
+        for r in range(args.rounds):
+            for name, tree in trees if r % 2 == 0 else trees[::-1]:
+                got = phases(tree, args.session_seconds, args.agents, "idle")
+                print(f"  {name:8s} {got.pop('steps/s'):6.0f} steps/s; "
+                      + "; ".join(f"{k} {v:.0f}" for k, v in got.items()), flush=True)
+        return 0
     compiled = policy_kernels.warm_up()  # (its loading is not a step's cost)
     print("in-process step cost (CPU ms per step; share of one core at 20 Hz):")
     for n in (1, 10, 50):
