@@ -295,6 +295,35 @@ def test_arrival_stamps_keep_the_senders_order_however_late_the_handler_runs(bus
     assert handled[-1][1] > served[0]  # the handler ran after the request: a stamp taken there would be later
 
 
+def test_handled_on_the_network_thread_in_the_senders_order_with_its_requests(bus_factory):
+    """subscribe(..., arrival_clock=..., on_network_thread=True): each message is stamped and
+    handled on Zenoh's network thread as it comes off the link, so a request the sender makes after
+    its messages is served only once they are handled (a lockstep runner's commands: no thread
+    handoff, and the stale rule's order for free); without an arrival clock it is refused."""
+    a, b = bus_factory("a"), bus_factory("b")
+    handled: list[tuple[int, int, str]] = []  # (arrival stamp, time handled, thread)
+    served: list[int] = []
+
+    def slow(msg: VectorStamped, arrival: int) -> None:
+        time.sleep(0.05)
+        handled.append((arrival, time.monotonic_ns(), threading.current_thread().name))
+
+    with pytest.raises(ValueError, match="arrival_clock"):
+        b.subscribe("/cmd", VectorStamped, slow, on_network_thread=True)
+    b.subscribe("/cmd", VectorStamped, slow, arrival_clock=time.monotonic_ns, on_network_thread=True)
+    b.serve("/mode_of", ModeRequest, lambda req: (served.append(time.monotonic_ns()), ModeReply(True))[1])
+    wait_subscribed(a, "/cmd")
+    time.sleep(0.3)  # the queryable: Zenoh gives no matching status to wait for
+    pub = a.publisher("/cmd")
+    for i in range(6):
+        pub.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
+    assert a.call("/mode_of", ModeRequest(5), ModeReply, timeout=5.0).result
+    assert len(handled) == 6  # all of them before the request's reply
+    assert all(arrival < done < served[0] for arrival, done, _ in handled)
+    assert not any(name.startswith("arrival:") for _, _, name in handled)  # no thread of the subscription's
+    assert [arrival for arrival, _, _ in handled] == sorted(arrival for arrival, _, _ in handled)
+
+
 def test_namespaces_keep_trials_apart(bus_factory):
     pub1, pub2 = bus_factory("r", "team1"), bus_factory("r", "team2")
     sub1 = bus_factory("c", "team1")

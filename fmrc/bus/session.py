@@ -349,6 +349,7 @@ class Bus:
         with_sender: bool = False,
         arrival_clock: Callable[[], int] | None = None,
         inline_local: bool = False,
+        on_network_thread: bool = False,
     ) -> None:
         """Call ``on_message`` with each decoded message; undecodable ones go to ``on_error``.
 
@@ -362,8 +363,24 @@ class Bus:
         With ``inline_local`` a message this very session put (a relay hosted in the process, such
         as the ROS 2 bridge on a runner's session) is handled on the thread that put it, without
         the handoff to a thread of the subscription's; a remote one as without it.  The putting
-        thread is then the caller of ``on_message``: it must be one that may wait for its locks."""
+        thread is then the caller of ``on_message``: it must be one that may wait for its locks.
+
+        With ``on_network_thread`` (and ``arrival_clock``) each message is handled on Zenoh's network
+        thread itself, in the order of its link, right after its stamp: no handoff to a thread of
+        the subscription's, whose wake-up a lockstep runner pays at every state.  Only for handlers
+        that never wait long: a network thread held for longer than the lease (1 s) loses its links.
+        A lockstep runner's step qualifies: its one wait, a publish blocked by a full queue, gives up
+        after a quarter of a second (``config.BLOCK_WAIT_US``); a flood of messages then waits in
+        the sender's link, not in a queue of ours."""
         handler = self._handler(name, type_, on_message, on_error, with_sender)
+        if on_network_thread:
+            if arrival_clock is None:
+                raise ValueError("on_network_thread needs an arrival_clock")
+            stamped = arrival_clock
+            self._subscribed(self.key(name))
+            self._keep(self._session.declare_subscriber(
+                self.key(name), zenoh.handlers.Callback(lambda sample: handler(sample, stamped()), indirect=False)))
+            return
         if arrival_clock is None:
             if not inline_local:
                 self._subscribed(self.key(name))

@@ -67,15 +67,16 @@ class MaestroNode(RunnerShell):
         # subscriber matches (the latched value stays the newest; the ego's is always put)
         self.unheard_kept = frozenset(k for k in ground_truth_keys(cars) if k != MODEL_STATES)
         for car in cars:
-            # stamped as they come off the link: a command put before its sender's START is stale,
-            # however late the subscriber's thread gets to it
+            # stamped and handled as they come off the link, on Zenoh's network thread: a command put
+            # before its sender's START is stale, and the answer that completes a state steps the
+            # trial without a thread handoff (the step's one wait, a blocked publish, is bounded)
             bus.subscribe(velocity_key(car), Twist,
                           lambda msg, sender, arrival, c=car: self._on_velocity(c, msg, sender, arrival),
                           on_error=lambda bad, c=car: self._on_bad_velocity(c, bad), with_sender=True,
-                          arrival_clock=self.clock.now_ns)
+                          arrival_clock=self.clock.now_ns, on_network_thread=True)
         bus.subscribe(EAGENT_COMMANDS, EAgentCommands, self._on_eagent_commands,
                       on_error=lambda bad: self._on_bad_velocity(EAGENT_COMMANDS, bad), with_sender=True,
-                      arrival_clock=self.clock.now_ns)
+                      arrival_clock=self.clock.now_ns, on_network_thread=True)
         bus.subscribe(REPORT, MonitorReport, self.reports.on_report)
         bus.watch_nodes(self.reports.on_node)
         self._eagents_here, self._tracker_config = eagents_here, tracker
