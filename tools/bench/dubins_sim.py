@@ -12,7 +12,8 @@ and the old way (`--eagents hosted --tracker separate`: both in processes of the
 reference controller as ego and with the idle controller (answers (0, 0) at once: the framework's
 own cost), in the same invocation; the ratios new / old are printed.  Then the new way once more with the
 e-agents only following their lanes (`FREE_POLICIES`, bench only): what the cars cost the framework
-without their policies, and the ratio of the rates with and without them.
+without their policies, and the ratio of the rates with and without them; and with the monitor labelling
+no state (`UNLABELLED`, bench only): what its labelling costs the rate on the same cores.
 
     .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--agents 10] [--baseline DIR [--workers 3]]
                                                [--session [--session-seconds 10] [--rounds 2]]
@@ -255,6 +256,24 @@ if "dubins-maestro" in sys.argv:
     eagents_node.EAgentHost.commands = commands
 """
 
+# `session(unlabelled=True)`: the monitor's core labels a trial's first state and then gives that
+# state's labels for every other (bench only: its report is wrong), so that the session measures
+# what the monitor's labelling, on the same 2 cores, costs the lockstep rate
+UNLABELLED = """
+import sys
+if "dubins-monitor" in sys.argv:
+    from fmrc.domains.dubins_traffic import monitor
+
+    _observe = monitor.MonitorCore.observe
+
+    def observe(self, stamp_ns, names, poses, speeds):
+        if not hasattr(self, "_bench_first"):
+            self._bench_first = _observe(self, stamp_ns, names, poses, speeds)
+        return self._bench_first
+
+    monitor.MonitorCore.observe = observe
+"""
+
 
 # `--phases`: timestamps (one monotonic clock for every process) of each lockstep state's round trip,
 # taken in the maestro (the ego's odometry put, the ego's command handed to the node) and in the
@@ -335,16 +354,18 @@ def phases(tree: Path, seconds: int, n_agents: int, controller: str) -> dict[str
 
 
 def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str = "maestro",
-            controller: str = "reference", tree: Path = REPO, free_policies: bool = False, site: str = "") -> dict:
+            controller: str = "reference", tree: Path = REPO, free_policies: bool = False, site: str = "",
+            unlabelled: bool = False) -> dict:
     """One lockstep session of the code in `tree`; its steps/s and every node's CPU seconds (polled
-    until it ends; the e-agents' processes summed).  `free_policies`: see FREE_POLICIES; `site`: other
-    bench-only code every node runs first (its sitecustomize, e.g. PHASES)."""
+    until it ends; the e-agents' processes summed).  `free_policies`: see FREE_POLICIES; `unlabelled`:
+    see UNLABELLED; `site`: other bench-only code every node runs first (its sitecustomize, e.g. PHASES)."""
     import psutil
 
     with tempfile.TemporaryDirectory() as tmp:
         path = str(tree)
-        if free_policies or site:
-            (Path(tmp) / "sitecustomize.py").write_text((FREE_POLICIES if free_policies else "") + site)
+        site = (FREE_POLICIES if free_policies else "") + (UNLABELLED if unlabelled else "") + site
+        if site:
+            (Path(tmp) / "sitecustomize.py").write_text(site)
             path = f"{tmp}{os.pathsep}{tree}"
         cfg = Path(tmp) / "conf.json"
         cfg.write_text(json.dumps({
@@ -465,6 +486,15 @@ def main() -> int:
                   f"with their policies / without = {rates[controller, 'new'] / max(free, 1e-9):.2f}; CPU ms/step "
                   + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
                   + f"; total {sum(cpu.values()):.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
+        # and with the monitor labelling no state: what its labelling costs the rate on these cores
+        short = session(args.agents, args.session_seconds, controller="idle", unlabelled=True)
+        long = session(args.agents, 3 * args.session_seconds, controller="idle", unlabelled=True)
+        bare = long["lockstep_steps_per_s"] or 0.0
+        cpu = marginal_cpu_ms(short, long)
+        print(f"  ego idle      new, the monitor labelling no state (bench only): {bare:6.0f} steps/s; with its "
+              f"labelling / without = {rates['idle', 'new'] / max(bare, 1e-9):.2f}; CPU ms/step "
+              + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
+              + f"; total {sum(cpu.values()):.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
         if args.baseline is not None:
             print(f"the new way, this checkout against {args.baseline} ({args.rounds} rounds, the order of the two "
                   f"checkouts alternating from round to round):")
