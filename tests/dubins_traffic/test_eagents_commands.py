@@ -147,6 +147,34 @@ def test_the_compiled_policies_give_numpys_commands_bit_for_bit_through_jams(con
     assert standing > 500, f"only {standing} commands to stand: no jam to test the waits with"
 
 
+@pytest.mark.skipif(policy_kernels.kernel() is None, reason="numba is not importable here: no compiled policies")
+def test_the_compiled_standing_tracker_matches_numpys_bit_for_bit():
+    """`StandingTracker.update` compiled against numpy's path: cars creeping by about the 2 cm
+    threshold, standing, leaving and joining, every answer and every kept time and position equal."""
+    from fmrc.domains.dubins_traffic.paths import StandingTracker
+
+    rng = np.random.default_rng(3)
+    compiled, numpy_path = StandingTracker(), StandingTracker(compiled=False)
+    names = [f"c{i}" for i in range(8)]
+    xy = rng.uniform(-5, 5, (8, 2))
+    stood = 0
+    for k in range(3000):
+        if k % 500 == 499:  # a car leaves, another joins (the carry-over path)
+            names = names[1:] + [f"n{k}"]
+            xy = np.vstack([xy[1:], rng.uniform(-5, 5, (1, 2))])
+        step = rng.choice([0.0, 0.0199, 0.02, 0.0201, 0.3], size=(8, 1), p=[0.96, 0.01, 0.01, 0.01, 0.01]) \
+            * rng.choice([-1.0, 1.0], size=(8, 2))
+        xy = xy + step / np.sqrt(2)
+        poses = np.column_stack([xy, np.zeros(8)])  # the trackers get a (N, 3) array's first columns
+        got = compiled.update(k * 0.05, names, poses[:, :2])
+        want = numpy_path.update(k * 0.05, names, poses[:, :2])
+        assert got.tolist() == want.tolist(), k
+        assert compiled._since.tobytes() == numpy_path._since.tobytes()
+        assert compiled._xy.tobytes() == numpy_path._xy.tobytes()
+        stood += int(got.sum())
+    assert stood > 1000  # cars did stand long, and start again
+
+
 WITHOUT_NUMBA = """
 import logging, sys
 sys.modules["numba"] = None  # as on a machine where numba cannot be installed: its import fails

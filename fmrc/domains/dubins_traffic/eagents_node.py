@@ -47,7 +47,7 @@ class EAgentHost:
         geometry = LaneGeometry(inst.rnd, inst.vehicle.width)
         stops = AllWayStop(geometry, inst.vehicle.length) if inst.all_way_stop else None
         self.agents: list[EAgent] = []
-        self._standing = StandingTracker()  # one for all: who stands still depends on the states only
+        self._standing = StandingTracker(compiled)  # one for all: who stands still depends on the states only
         self._routes = RoutePack()  # their routes as the compiled policies read them, kept between states
         self._compiled = compiled
         for spec in inst.e_agents:
@@ -67,7 +67,7 @@ class EAgentHost:
         agents = [a for a in self.agents if a.name in msg.name] if not msg.last else []
         if not agents:
             return [], []
-        poses = np.array([p.xytheta() for p in msg.pose])
+        poses = np.array(msg.rows())
         t = msg.header.stamp.to_seconds()
         return [a.name for a in agents], [twist(*c) for c in act_all(agents, t, msg.name, poses, self._standing,
                                                                         self._routes, self._compiled)]

@@ -89,6 +89,21 @@ class ModelStates(msgspec.Struct, frozen=True):
     twist: list[Twist]
     last: bool = False
 
+    def rows(self) -> list[tuple[float, float, float]]:
+        """Every car's (x, y, theta) as a receiver decodes them (`Pose.xytheta`), the list of the
+        latest state asked kept: the maestro's tracker and e-agents read each state in turn."""
+        global _rows_of
+        kept = _rows_of
+        if kept is not None and kept[0] is self:
+            return kept[1]
+        rows = [p.xytheta() for p in self.pose]
+        _rows_of = (self, rows)
+        return rows
+
+
+# `ModelStates.rows` of the latest state asked (a reference to it, so that its id is not reused)
+_rows_of: tuple[ModelStates, list[tuple[float, float, float]]] | None = None
+
 
 class EAgentCommands(msgspec.Struct, frozen=True):
     """The commands of every e-agent one node hosts, answering the state stamped `header.stamp`:

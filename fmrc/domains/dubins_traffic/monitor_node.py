@@ -127,7 +127,7 @@ class MonitorNode:
             core = ending.core if ending is not None else self._core
             if core is None:
                 return
-            poses = np.array([p.xytheta() for p in msg.pose])
+            poses = np.array(msg.rows())
             speeds = np.array([t.linear.x for t in msg.twist])
             labels, new = core.observe(stamp_ns, list(msg.name), poses, speeds)
             self._labels.put(LabelStamped(msg.header, labels))

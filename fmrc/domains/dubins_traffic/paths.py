@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from . import policy_kernels
 from .lanes import Arc, LaneGeometry
 from .roads import Vertex
 
@@ -347,7 +348,9 @@ class StandingTracker:
     by state (a car not in the previous call starts afresh).  Per car it depends only on that car's
     poses, so the e-agents one process plays share one over every car instead of one each."""
 
-    def __init__(self) -> None:
+    def __init__(self, compiled: bool = True) -> None:
+        """``compiled``: the per-car loop compiled once `policy_kernels` has loaded it (numpy's otherwise)."""
+        self.compiled = compiled
         # the cars of the previous call, the time each last moved and where it was then
         self._names: tuple[str, ...] = ()
         self._since = np.zeros(0)
@@ -362,6 +365,11 @@ class StandingTracker:
             where = np.array([self._xy[known[c]] if c in known else xy[i] for i, c in enumerate(key)],
                              dtype=float).reshape(-1, 2)
             self._names, self._since, self._xy = key, since, where
+        compiled = policy_kernels.loaded_standing() if self.compiled else None
+        if compiled is not None:  # the same comparisons car by car (numpy's calls cost most of the update)
+            out = np.empty(len(key), dtype=bool)
+            compiled(t, np.ascontiguousarray(xy, dtype=float), self._since, self._xy, BOX_PATIENCE, out)
+            return out
         moved = np.hypot(xy[:, 0] - self._xy[:, 0], xy[:, 1] - self._xy[:, 1]) > 0.02
         self._since[moved] = t
         self._xy[moved] = xy[moved]

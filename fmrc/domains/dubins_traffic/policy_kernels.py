@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 _kernel: Any = None
+_standing: Any = None  # `_policy_kernels_compiled.standing_update`, loaded with `_kernel`
 _failed = False
 
 log = logging.getLogger("fmrc.dubins_traffic.eagent")
@@ -32,7 +33,7 @@ log = logging.getLogger("fmrc.dubins_traffic.eagent")
 def kernel() -> Any:
     """`decide`, loaded and run once on first use (numba's import, then its cache, or a compilation the
     first time), or None where numba is missing or its code cannot run here."""
-    global _kernel, _failed
+    global _kernel, _standing, _failed
     if _kernel is None and not _failed:
         try:
             from ._policy_kernels_compiled import decide
@@ -43,12 +44,21 @@ def kernel() -> Any:
             decide(np.zeros((1, 19)), np.zeros((2, 3)), np.zeros(2, dtype=bool), np.zeros(2), np.zeros((1, 1, 4)),
                    np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(12),
                    np.empty((1, 3)))
-            _kernel = decide
+            from ._policy_kernels_compiled import standing_update
+
+            standing_update(0.0, np.zeros((1, 2)), np.zeros(1), np.zeros((1, 2)), 1.5, np.zeros(1, dtype=bool))
+            _kernel, _standing = decide, standing_update
         except Exception as exc:  # no numba, or it cannot compile here: the numpy path stays
             _failed = True
             log.warning("the e-agents' policies run without their compiled part (%s: %s): same commands, slower",
                         type(exc).__name__, exc)
     return _kernel
+
+
+def loaded_standing() -> Any:
+    """`StandingTracker.update`'s compiled loop once `kernel()` has loaded it (None before: a tracker
+    never waits for numba's import, the reference controller's included)."""
+    return _standing
 
 
 def warm_up() -> bool:
@@ -71,8 +81,10 @@ class RoutePack:
         self._drivers: list[Any] = []
         self._versions: list[int] = []
         self._where: dict[Any, tuple[int, int]] = {}  # arc (by value: equal arcs, equal samples) -> (first, count)
-        self._parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._stored = 0  # samples in the store
+        # the store's buffers, grown by doubling (`grid`, `xy`, `normal` are views of their first
+        # `_stored` rows): an arc joins it with one copy of its samples, not a copy of the whole store
+        self._buffers = (np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
         self.arcs = np.zeros((0, 0, 4))
         self.n_arcs = np.zeros(0, dtype=np.int64)
         self.grid = np.zeros(0)
@@ -111,15 +123,25 @@ class RoutePack:
             for j, (arc, lane) in enumerate(d.arcs):
                 at = self._where.get(arc)
                 if at is None:
-                    grid, _, xy, normal = d._samples(arc, self.SPACING)
-                    at = self._where[arc] = (self._stored, len(grid))
-                    self._parts.append((grid, xy, normal))
-                    self._stored += len(grid)
+                    at = self._where[arc] = self._store(*d._samples(arc, self.SPACING))
                     grown = True
                 self.arcs[i, j] = (at[0], at[1], arc.length, 1.0 if lane else 0.0)
         if grown:
-            self.grid = np.concatenate([g for g, _, _ in self._parts])
-            self.xy = np.ascontiguousarray(np.concatenate([xy for _, xy, _ in self._parts]))
-            self.normal = np.ascontiguousarray(np.concatenate([n for _, _, n in self._parts]))
+            n = self._stored
+            self.grid, self.xy, self.normal = (buffer[:n] for buffer in self._buffers)
         self.n_arcs = np.array([len(d.arcs) for d in drivers], dtype=np.int64)
         self._drivers, self._versions = list(drivers), versions
+
+    def _store(self, grid: np.ndarray, _grid_list: list[float], xy: np.ndarray, normal: np.ndarray) -> tuple[int, int]:
+        """Append an arc's samples to the store; (its first row, its count)."""
+        first, count = self._stored, len(grid)
+        grids, xys, normals = self._buffers
+        if first + count > len(grids):
+            capacity = max(2 * len(grids), first + count, 1024)
+            grown = np.zeros(capacity), np.zeros((capacity, 2)), np.zeros((capacity, 2))
+            for old, new in zip(self._buffers, grown, strict=True):
+                new[:first] = old[:first]
+            grids, xys, normals = self._buffers = grown
+        grids[first:first + count], xys[first:first + count], normals[first:first + count] = grid, xy, normal
+        self._stored = first + count
+        return first, count

@@ -56,7 +56,7 @@ class TrackerCore:
 
     def observe_states(self, msg: ModelStates) -> list[TrackedPoses]:
         """`observe` of a state as published (the poses as its receivers decode them)."""
-        rows = [p.xytheta() for p in msg.pose]
+        rows = msg.rows()
         return self._observe(msg.header.stamp.to_ns(), list(msg.name), None, rows)
 
     def _observe(self, stamp_ns: int, names: list[str], poses: np.ndarray | None,
