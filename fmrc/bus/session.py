@@ -377,9 +377,12 @@ class Bus:
             if arrival_clock is None:
                 raise ValueError("on_network_thread needs an arrival_clock")
             stamped = arrival_clock
+
+            def inline(sample: zenoh.Sample) -> None:
+                handler(sample, stamped())
+
             self._subscribed(self.key(name))
-            self._keep(self._session.declare_subscriber(
-                self.key(name), zenoh.handlers.Callback(lambda sample: handler(sample, stamped()), indirect=False)))
+            self._keep(self._session.declare_subscriber(self.key(name), zenoh.handlers.Callback(inline, indirect=False)))
             return
         if arrival_clock is None:
             if not inline_local:
