@@ -301,6 +301,13 @@ if _out and "dubins-maestro" in _cmd:
             _rec[_cur[0]].setdefault("command_in", _pc())
         _o(self, car, msg, *rest)
     _node.MaestroNode._on_velocity = _vel_timed
+    _ea = getattr(_node.MaestroNode, "_answer_for_eagents", None)
+    if _ea is not None:  # the e-agents played in the maestro's process (--eagents maestro)
+        def _ea_timed(self, msg, _o=_ea):
+            _o(self, msg)
+            if _cur[0] in _rec:
+                _rec[_cur[0]]["eagents_done"] = _pc()
+        _node.MaestroNode._answer_for_eagents = _ea_timed
     atexit.register(lambda: json.dump(_rec, open(os.path.join(_out, "maestro.json"), "w")))
 if _out and "controllers" in _cmd:
     from fmrc.domains.dubins_traffic import client as _client
@@ -340,15 +347,20 @@ def phases(tree: Path, seconds: int, n_agents: int, controller: str) -> dict[str
         time.sleep(1.5)  # the controller's last write
         maestro = json.loads((Path(out) / "maestro.json").read_text())
         ctl = json.loads((Path(out) / "controller.json").read_text())
-    stamps = sorted(k for k in maestro if k in ctl)[200:-50]  # (start-up and the end left out)
-    rows = [{**maestro[k], **ctl[k]} for k in stamps]
+    stamps = sorted((k for k in maestro if k in ctl), key=int)[200:-50]  # (start-up and the end left out)
+    following = dict(zip(stamps, stamps[1:], strict=False))
+    # the next state's odometry out, under this state's stamp: the step its command completes
+    rows = [{**maestro[k], **ctl[k], **({"next_odom_out": maestro[following[k]]["odom_out"]} if k in following else {})}
+            for k in stamps]
     parts = {"odometry out -> handed to the SDK": ("odom_out", "pose_in"),
              "handed to the SDK -> the driver starts": ("pose_in", "driver_start"),
              "the driver starts -> its command is put": ("driver_start", "command_out"),
              "command put -> handed to the maestro's node": ("command_out", "command_in"),
-             "odometry out -> command in (the round trip)": ("odom_out", "command_in")}
-    out_ = {name: statistics.median((r[b] - r[a]) / 1e3 for r in rows if a in r and b in r)
-            for name, (a, b) in parts.items()}
+             "odometry out -> command in (the round trip)": ("odom_out", "command_in"),
+             "odometry out -> the e-agents' commands handled (in the maestro's process)": ("odom_out", "eagents_done"),
+             "command in -> the next state's odometry out (the step)": ("command_in", "next_odom_out")}
+    out_ = {name: statistics.median(spans) for name, (a, b) in parts.items()
+            if (spans := [(r[b] - r[a]) / 1e3 for r in rows if a in r and b in r])}
     out_["steps/s"] = got["lockstep_steps_per_s"] or 0.0
     return out_
 
