@@ -47,10 +47,12 @@ def dense_conf(all_way_stop: bool) -> TrialsConfig:
         "duration_bounds": [1000, 1000], "number_trials": 1, "all_way_stop": all_way_stop})
 
 
-def play(all_way_stop: bool, per_car: bool, steps: int = STEPS) -> list[str]:
+def play(all_way_stop: bool, per_car: bool, steps: int = STEPS, planar: bool = False) -> list[str]:
     """Per `CHUNK` steps, the digest of every e-agent's command (exact bits); last (after all `STEPS`),
     the digest of the maestro's rows, violations and rejections.  The ego circles slowly; every 50 steps the batch also
-    holds the `BAD` commands (None: an e-agent's car)."""
+    holds the `BAD` commands (None: an e-agent's car).  `planar`: as the maestro's node plays them, the
+    e-agents' commands as (u, omega) pairs (`EAgentHost.planar`, `MaestroCore.handle_planar`), the bad
+    ones after them in a call of their own."""
     owners = {f"a{i}": IN_PROCESS for i in range(AGENTS)}
     core = MaestroCore(dense_conf(all_way_stop), seed=7, clock="lockstep", owners=owners)
     problemjson = next(e.msg.problemjson for e in core.begin(0) if isinstance(e, Publish) and e.name == INSTANCE)
@@ -61,15 +63,22 @@ def play(all_way_stop: bool, per_car: bool, steps: int = STEPS) -> list[str]:
     digests, h = [], hashlib.sha256()
     for k in range(steps):
         state: ModelStates = next(e.msg for e in events if isinstance(e, Publish) and e.name == MODEL_STATES)
-        names, commands = state_commands(state, agents if per_car else None, host)
+        if planar:
+            names, pairs = host.planar(state)
+            commands = [twist(*c) for c in pairs]
+        else:
+            names, commands = state_commands(state, agents if per_car else None, host)
         h.update(command_bytes(names, commands))
         if k % CHUNK == CHUNK - 1:
             digests.append(h.hexdigest()[:16])
             h = hashlib.sha256()
-        if k % 50 == 7:
-            names = [*names, *(car or names[i % len(names)] for i, (car, _) in enumerate(BAD))]
-            commands = [*commands, *(cmd for _, cmd in BAD)]
-        core.handle_velocities(names, commands, 5, "maestro", 5, in_process=True)
+        bad_names = [car or names[i % len(names)] for i, (car, _) in enumerate(BAD)] if k % 50 == 7 else []
+        bad = [cmd for _, cmd in BAD] if bad_names else []
+        if planar:
+            core.handle_planar(names, pairs, 5, "maestro", 5, in_process=True)
+            core.handle_velocities(bad_names, bad, 5, "maestro", 5, in_process=True)
+        else:
+            core.handle_velocities([*names, *bad_names], [*commands, *bad], 5, "maestro", 5, in_process=True)
         core.handle_velocity("ego", twist(0.2, 0.3), 5, "controller", 5)
         events = core.step(wall_ns=0)
     if steps < STEPS:
@@ -91,6 +100,7 @@ def test_dense_traffic_gives_exactly_what_the_code_before_recorded(all_way_stop)
     reference = play(all_way_stop, per_car=True, steps=PER_CAR_STEPS)
     assert first_difference(reference, want[:len(reference)]) is None, \
         f"per car: first differing chunk {first_difference(reference, want[:len(reference)])}"
+    assert play(all_way_stop, per_car=False, planar=True) == want, "as pairs (the maestro's node's way): differs"
 
 
 if __name__ == "__main__":

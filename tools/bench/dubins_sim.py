@@ -103,7 +103,7 @@ def maestro_cost(n_agents: int, steps: int) -> float:
                                                  and e.name not in unread)]
         for msg in out:
             codec.encode(msg)
-        core.handle_velocities(*host.commands(state), 5, "bench", 5, in_process=True)  # as the maestro's node
+        core.handle_planar(*host.planar(state), 5, "bench", 5, in_process=True)  # as the maestro's node
         core.handle_velocity("ego", twist(0.0, 0.0), 5, "bench", 5)
         events = core.step(wall_ns=0)
     return 1e3 * (time.process_time() - c0) / steps
@@ -130,7 +130,7 @@ def policy_cost(n_agents: int, steps: int, compiled: bool = True) -> float:
 
 # A worker of the paired in-process comparison (`paired_costs`): run with PYTHONPATH at one checkout,
 # it plays the policies and the maestro's step of the bench's trial, chunk by chunk as told on stdin,
-# and prints each chunk's CPU ms; only what both checkouts have (handle_velocities where it exists,
+# and prints each chunk's CPU ms; only what both checkouts have (handle_planar or handle_velocities where it exists,
 # as that checkout's node does).
 _WORKER = r"""
 import sys, time
@@ -169,9 +169,12 @@ for line in sys.stdin:
                                                       and e.name not in unread)]:
             codec.encode(msg)
         c1 = time.process_time()
-        names, commands = host.commands(state)
+        planar = hasattr(host, "planar")  # (as that checkout's node: its commands as pairs, or as messages)
+        names, commands = host.planar(state) if planar else host.commands(state)
         c2 = time.process_time()
-        if hasattr(core, "handle_velocities"):
+        if planar:
+            core.handle_planar(names, commands, 5, "bench", 5, in_process=True)
+        elif hasattr(core, "handle_velocities"):
             core.handle_velocities(names, commands, 5, "bench", 5, in_process=True)
         else:
             for car, cmd in zip(names, commands, strict=True):

@@ -143,7 +143,7 @@ class EAgent:
             ego = names.index(EGO) if EGO in names else -1
         if pose is None:
             pose = poses[me]
-        if ego >= 0:
+        if ego >= 0 and self.strategy == "follower":  # (only a follower's route choice reads it)
             self._ego_xy = poses[ego, :2]
         if not self._started:
             self.driver.reset(poses[me])

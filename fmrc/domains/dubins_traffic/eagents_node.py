@@ -64,13 +64,18 @@ class EAgentHost:
         state: an answer could only reach the next trial, where it would be taken for the answer
         to its first state, and every answer would then lag one state behind; the replayed policy
         does not see it either)."""
+        names, commands = self.planar(msg)
+        return names, [twist(*c) for c in commands]
+
+    def planar(self, msg: ModelStates) -> tuple[list[str], list[tuple[float, float]]]:
+        """`commands`, each as its (u, omega) (the maestro's own e-agents: no message objects)."""
         agents = [a for a in self.agents if a.name in msg.name] if not msg.last else []
         if not agents:
             return [], []
         poses = np.array(msg.rows())
         t = msg.header.stamp.to_seconds()
-        return [a.name for a in agents], [twist(*c) for c in act_all(agents, t, msg.name, poses, self._standing,
-                                                                        self._routes, self._compiled)]
+        return [a.name for a in agents], act_all(agents, t, msg.name, poses, self._standing, self._routes,
+                                                 self._compiled)
 
 
 class EAgentNode:

@@ -115,9 +115,9 @@ class MaestroNode(RunnerShell):
     def _answer_for_eagents(self, msg: ModelStates) -> None:
         """The hosted e-agents' commands answering `msg`, handled as if they had come on their cars'
         keys from this node (called under the shell's lock, right after `msg` went out)."""
-        names, commands = self._eagents.commands(msg) if self._eagents is not None else ([], [])
+        names, commands = self._eagents.planar(msg) if self._eagents is not None else ([], [])
         sender, now = self.bus.sender_id, self.clock.now_ns()
-        super().dispatch(self.core.handle_velocities(names, commands, now, sender, now, in_process=True))
+        super().dispatch(self.core.handle_planar(names, commands, now, sender, now, in_process=True))
 
     def state_stamp(self, ev: Publish) -> Time | None:
         return ev.msg.header.stamp if ev.name == EGO_ODOM else None  # (a state's first message, `dispatch`)

@@ -131,6 +131,8 @@ class _Trial:
         self._indices: dict[str, int] = {}
         for k, car in enumerate(self.cars):
             self._indices.setdefault(car, k)
+        # every car's odometry key and child frame, for every state's messages
+        self.odometry_names = [(odom_key(car), f"{car}/base_footprint") for car in self.cars]
 
     def index(self, car: str) -> int | None:
         return self._indices.get(car)
@@ -296,6 +298,21 @@ class MaestroCore(SimulatedTrials):
         """`handle_velocity` of each (car, command) in turn, the same events and records, in one call
         (the hosted e-agents' commands of a state: the phase, the trial and the time looked up once;
         no command changes them)."""
+        return self._handle_components(cars, [(c.linear.x, c.linear.y, c.linear.z, c.angular.x, c.angular.y,
+                                                c.angular.z) for c in cmds], now_ns, sender, received_ns, in_process)
+
+    def handle_planar(self, cars: Sequence[str], commands: Sequence[tuple[float, float]], now_ns: int,
+                      sender: str | None = None, received_ns: int | None = None,
+                      in_process: bool = False) -> list[Event]:
+        """`handle_velocities` of the commands ``messages.twist(u, omega)`` given as the pairs (u, omega),
+        the same events and records: what the e-agents played in this process answer, without a
+        message object built per command."""
+        return self._handle_components(cars, [(float(u), 0.0, 0.0, 0.0, 0.0, float(w)) for u, w in commands], now_ns,
+                                       sender, received_ns, in_process)
+
+    def _handle_components(self, cars: Sequence[str], cmds: Sequence[tuple[float, float, float, float, float, float]],
+                           now_ns: int, sender: str | None, received_ns: int | None, in_process: bool) -> list[Event]:
+        """`handle_velocities` of the commands' six components (linear x y z, angular x y z)."""
         p = self.phase
         if p is Phase.FINISHED:
             return [Log("debug", f"command of {car} ignored: the run has finished") for car in cars]
@@ -329,24 +346,21 @@ class MaestroCore(SimulatedTrials):
                 continue
             if car == EGO:
                 t.ego_commands += 1
-            lin, ang = cmd.linear, cmd.angular
-            if not (isfinite(lin.x) and isfinite(lin.y) and isfinite(lin.z) and isfinite(ang.x) and isfinite(ang.y)
-                    and isfinite(ang.z)):
-                values = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
-                events += self.reject(car, now_ns, "not_finite", f"command {values} holds NaN or infinity",
+            lx, ly, lz, ax, ay, az = cmd
+            if not (isfinite(lx) and isfinite(ly) and isfinite(lz) and isfinite(ax) and isfinite(ay) and isfinite(az)):
+                events += self.reject(car, now_ns, "not_finite", f"command {list(cmd)} holds NaN or infinity",
                                       sender=sender)
                 continue
             if sim_ns is None:
                 sim_ns = self._sim_now(now_ns)
             # clamp_inputs' clipping on two floats (numpy on scalars cost more than the rest of a command)
-            u = min(max(lin.x, -umax), umax)
-            omega = min(max(ang.z, -omega_max), omega_max)
-            if u != lin.x or omega != ang.z:
-                self._violation(t, car, sim_ns, "input_bounds", [lin.x, ang.z],
+            u = min(max(lx, -umax), umax)
+            omega = min(max(az, -omega_max), omega_max)
+            if u != lx or omega != az:
+                self._violation(t, car, sim_ns, "input_bounds", [lx, az],
                                 [float(u), float(omega)], f"|u| <= {umax}, |omega| <= {omega_max}")
-            if lin.y != 0 or lin.z != 0 or ang.x != 0 or ang.y != 0:
-                values = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
-                self._violation(t, car, sim_ns, "ignored_components", values, [float(u), float(omega)],
+            if ly != 0 or lz != 0 or ax != 0 or ay != 0:
+                self._violation(t, car, sim_ns, "ignored_components", list(cmd), [float(u), float(omega)],
                                 "a unicycle has only linear.x and angular.z")
             t.u[k], t.omega[k], t.last_cmd_ns[k] = float(u), float(omega), sim_ns
             t.answered.add(car)
@@ -472,9 +486,8 @@ class MaestroCore(SimulatedTrials):
                                                                                       strict=True)]
         events: list[Event] = [Publish(MODEL_STATES, ModelStates(header, list(t.cars), poses, twists, last))]
         odom_header = Header(header.stamp, "odom")  # one for every car's odometry (messages are immutable)
-        for car, pose, tw in zip(t.cars, poses, twists, strict=True):
-            events.append(Publish(odom_key(car), Odometry(odom_header, f"{car}/base_footprint",
-                                                          PoseWithCovariance(pose), TwistWithCovariance(tw))))
+        for (key, frame), pose, tw in zip(t.odometry_names, poses, twists, strict=True):
+            events.append(Publish(key, Odometry(odom_header, frame, PoseWithCovariance(pose), TwistWithCovariance(tw))))
         return events
 
     # -- record ------------------------------------------------------------------
