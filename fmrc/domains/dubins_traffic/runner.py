@@ -323,14 +323,17 @@ class MaestroCore(SimulatedTrials):
         sim_ns: int | None = None
         isfinite = math.isfinite  # component by component: a list and map per command cost more (every car, every step)
         events: list[Event] = []
+        # what no command of the call changes, looked up once (ten e-agents' commands every state)
+        overtaken = received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns
+        not_this_trial = p is Phase.READY or overtaken  # (overtaken: by the START)
+        index, held_u, held_omega, held_ns, answered = t.index, t.u, t.omega, t.last_cmd_ns, t.answered
         for car, cmd in zip(cars, cmds, strict=True):
-            k = t.index(car)
+            k = index(car)
             if k is None:
                 events += self.reject(car, now_ns, "not_in_trial", f"{car!r} is not a car of this trial {t.cars}",
                                       sender=sender)
                 continue
-            overtaken = received_ns is not None and t.start_wall_ns is not None and received_ns < t.start_wall_ns
-            if p is Phase.READY or overtaken:  # not a command of this trial (overtaken: by the START)
+            if not_this_trial:
                 if self._answers_ended_trial(sender, received, max(4 * self.period_ns, LATE_ANSWER_WINDOW_NS),
                                              car == EGO):
                     events += record_late_answer(t, f"a command of {car} answering the ended trial: not applied")
@@ -362,8 +365,8 @@ class MaestroCore(SimulatedTrials):
             if ly != 0 or lz != 0 or ax != 0 or ay != 0:
                 self._violation(t, car, sim_ns, "ignored_components", list(cmd), [float(u), float(omega)],
                                 "a unicycle has only linear.x and angular.z")
-            t.u[k], t.omega[k], t.last_cmd_ns[k] = float(u), float(omega), sim_ns
-            t.answered.add(car)
+            held_u[k], held_omega[k], held_ns[k] = float(u), float(omega), sim_ns
+            answered.add(car)
         return events
 
     def _senders(self, t: _Trial) -> set[str | None]:
