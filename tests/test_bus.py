@@ -270,19 +270,11 @@ def test_subscribe_newest_gives_a_slow_consumer_the_newest_message_never_a_backl
     assert wait_until(lambda: not any(t.name == "newest_test" for t in threading.enumerate()), timeout=5.0)
 
 
-def test_arrival_stamps_keep_the_senders_order_however_late_the_handler_runs(bus_factory):
-    """subscribe(..., arrival_clock=...): each message is stamped as it comes off the link, so
-    messages put before a request of the same sender are stamped before the request is handled,
-    although a slow handler takes them long after (what the Dubins maestro's stale rule needs)."""
-    a, b = bus_factory("a"), bus_factory("b")
-    handled: list[tuple[int, int]] = []  # (arrival stamp, time handled)
+def _six_messages_then_a_request(a: Bus, b: Bus, handler, **subscribe) -> list[int]:
+    """`handler` subscribed on b (with `subscribe`'s options) to /cmd and a service /mode_of there;
+    then a puts six messages on /cmd and calls the service once: when b served it (monotonic ns)."""
     served: list[int] = []
-
-    def slow(msg: VectorStamped, arrival: int) -> None:
-        time.sleep(0.05)
-        handled.append((arrival, time.monotonic_ns()))
-
-    b.subscribe("/cmd", VectorStamped, slow, arrival_clock=time.monotonic_ns)
+    b.subscribe("/cmd", VectorStamped, handler, **subscribe)
     b.serve("/mode_of", ModeRequest, lambda req: (served.append(time.monotonic_ns()), ModeReply(True))[1])
     wait_subscribed(a, "/cmd")
     time.sleep(0.3)  # the queryable: Zenoh gives no matching status to wait for
@@ -290,6 +282,21 @@ def test_arrival_stamps_keep_the_senders_order_however_late_the_handler_runs(bus
     for i in range(6):
         pub.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
     assert a.call("/mode_of", ModeRequest(5), ModeReply, timeout=5.0).result
+    return served
+
+
+def test_arrival_stamps_keep_the_senders_order_however_late_the_handler_runs(bus_factory):
+    """subscribe(..., arrival_clock=...): each message is stamped as it comes off the link, so
+    messages put before a request of the same sender are stamped before the request is handled,
+    although a slow handler takes them long after (what the Dubins maestro's stale rule needs)."""
+    a, b = bus_factory("a"), bus_factory("b")
+    handled: list[tuple[int, int]] = []  # (arrival stamp, time handled)
+
+    def slow(msg: VectorStamped, arrival: int) -> None:
+        time.sleep(0.05)
+        handled.append((arrival, time.monotonic_ns()))
+
+    served = _six_messages_then_a_request(a, b, slow, arrival_clock=time.monotonic_ns)
     assert wait_until(lambda: len(handled) == 6, timeout=10)
     assert all(arrival < served[0] for arrival, _ in handled)
     assert handled[-1][1] > served[0]  # the handler ran after the request: a stamp taken there would be later
@@ -302,7 +309,6 @@ def test_handled_on_the_network_thread_in_the_senders_order_with_its_requests(bu
     handoff, and the stale rule's order for free); without an arrival clock it is refused."""
     a, b = bus_factory("a"), bus_factory("b")
     handled: list[tuple[int, int, str]] = []  # (arrival stamp, time handled, thread)
-    served: list[int] = []
 
     def slow(msg: VectorStamped, arrival: int) -> None:
         time.sleep(0.05)
@@ -310,14 +316,7 @@ def test_handled_on_the_network_thread_in_the_senders_order_with_its_requests(bu
 
     with pytest.raises(ValueError, match="arrival_clock"):
         b.subscribe("/cmd", VectorStamped, slow, on_network_thread=True)
-    b.subscribe("/cmd", VectorStamped, slow, arrival_clock=time.monotonic_ns, on_network_thread=True)
-    b.serve("/mode_of", ModeRequest, lambda req: (served.append(time.monotonic_ns()), ModeReply(True))[1])
-    wait_subscribed(a, "/cmd")
-    time.sleep(0.3)  # the queryable: Zenoh gives no matching status to wait for
-    pub = a.publisher("/cmd")
-    for i in range(6):
-        pub.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
-    assert a.call("/mode_of", ModeRequest(5), ModeReply, timeout=5.0).result
+    served = _six_messages_then_a_request(a, b, slow, arrival_clock=time.monotonic_ns, on_network_thread=True)
     assert len(handled) == 6  # all of them before the request's reply
     assert all(arrival < done < served[0] for arrival, done, _ in handled)
     assert not any(name.startswith("arrival:") for _, _, name in handled)  # no thread of the subscription's

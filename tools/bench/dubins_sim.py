@@ -491,25 +491,20 @@ def main() -> int:
         for controller in ("reference", "idle"):
             print(f"  ego {controller}: new / old = {rates[controller, 'new'] / max(rates[controller, 'old'], 1e-9):.2f}"
                   f" (target with 10 e-agents: >= 1000 steps/s)")
-        # the same new-way sessions with the policies taken out: what the cars cost the framework
-        for controller in ("idle", "reference"):
-            short = session(args.agents, args.session_seconds, controller=controller, free_policies=True)
-            long = session(args.agents, 3 * args.session_seconds, controller=controller, free_policies=True)
-            free = long["lockstep_steps_per_s"] or 0.0
+        # the same new-way sessions with the policies taken out (what the cars cost the framework), and
+        # with the monitor labelling no state (what its labelling costs the rate on these cores)
+        swaps = [(controller, "e-agents only following their lanes (no policy)", "their policies",
+                  dict(free_policies=True)) for controller in ("idle", "reference")]
+        swaps.append(("idle", "the monitor labelling no state (bench only)", "its labelling", dict(unlabelled=True)))
+        for controller, what, with_, swap in swaps:
+            short = session(args.agents, args.session_seconds, controller=controller, **swap)
+            long = session(args.agents, 3 * args.session_seconds, controller=controller, **swap)
+            rate = long["lockstep_steps_per_s"] or 0.0
             cpu = marginal_cpu_ms(short, long)
-            print(f"  ego {controller:9s} new, e-agents only following their lanes (no policy): {free:6.0f} steps/s; "
-                  f"with their policies / without = {rates[controller, 'new'] / max(free, 1e-9):.2f}; CPU ms/step "
+            print(f"  ego {controller:9s} new, {what}: {rate:6.0f} steps/s; with {with_} / without = "
+                  f"{rates[controller, 'new'] / max(rate, 1e-9):.2f}; CPU ms/step "
                   + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
                   + f"; total {sum(cpu.values()):.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
-        # and with the monitor labelling no state: what its labelling costs the rate on these cores
-        short = session(args.agents, args.session_seconds, controller="idle", unlabelled=True)
-        long = session(args.agents, 3 * args.session_seconds, controller="idle", unlabelled=True)
-        bare = long["lockstep_steps_per_s"] or 0.0
-        cpu = marginal_cpu_ms(short, long)
-        print(f"  ego idle      new, the monitor labelling no state (bench only): {bare:6.0f} steps/s; with its "
-              f"labelling / without = {rates['idle', 'new'] / max(bare, 1e-9):.2f}; CPU ms/step "
-              + ", ".join(f"{k} {v:.2f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
-              + f"; total {sum(cpu.values()):.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
         if args.baseline is not None:
             print(f"the new way, this checkout against {args.baseline} ({args.rounds} rounds, the order of the two "
                   f"checkouts alternating from round to round):")
