@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -105,6 +105,8 @@ class Location:
     intersection: Vertex | None
     side: Side | None
     wrong_lane: bool
+    # `segment`'s index in the network (-1: none), for the monitor's every state (not compared)
+    segment_index: int = field(default=-1, compare=False, repr=False)
 
 
 class LaneGeometry:
@@ -130,6 +132,7 @@ class LaneGeometry:
         self._seg_length = np.linalg.norm(delta, axis=1)
         self._dir = delta / self._seg_length[:, None]
         self._heading = np.arctan2(self._dir[:, 1], self._dir[:, 0])
+        self.segment_headings: list[float] = self._heading.tolist()  # per segment index, as plain floats
         # the columns of _start and _dir, contiguous: every state's _local works on them
         self._start_x, self._start_y = self._start[:, 0].copy(), self._start[:, 1].copy()
         self._dir_x, self._dir_y = self._dir[:, 0].copy(), self._dir[:, 1].copy()
@@ -278,6 +281,7 @@ class LaneGeometry:
                     intersection=None if in_body else vertices[sq],
                     side=("right" if right[i] else "left") if in_body else None,
                     wrong_lane=in_body and right[i] != forward[i],
+                    segment_index=k,
                 ) if road else Location(False, None, None, None, False)
             out.append(loc)
         return out, s, lat
@@ -307,7 +311,7 @@ class LaneGeometry:
         names = self._label_names
         for car, loc, ks in zip(cars, locations, close, strict=True):
             if loc.segment is not None:
-                key = (car, self._index(loc.segment), True)
+                key = (car, loc.segment_index if loc.segment_index >= 0 else self._index(loc.segment), True)
                 label = names.get(key)
                 if label is None:
                     label = names[key] = f"{car}_{segment_name(loc.segment)}"

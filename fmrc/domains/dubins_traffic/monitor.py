@@ -33,6 +33,7 @@ the states: the status at a state counts for the step that led to it.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -85,6 +86,9 @@ class MonitorCore:
         self.block_distance = block_distance
         self.checker = CollisionChecker(instance.vehicle, len(self.cars))
         self.state = {c: _Car() for c in self.cars}
+        # every car's own labels (every state's: built once)
+        self._own_labels = [{"off_road": f"{c}_off_road", "wrong_lane": f"{c}_wrong_lane", "left": f"{c}_lane_left",
+                             "right": f"{c}_lane_right"} for c in self.cars]
         self.stops = AllWayStop(self.geometry, instance.vehicle.length) if instance.all_way_stop else None
         if self.stops is not None:
             for st in self.state.values():
@@ -123,16 +127,17 @@ class MonitorCore:
         n_moving = sum(moving)
         xytheta = poses.tolist()
         w = geo.vehicle_width
+        headings, own = geo.segment_headings, self._own_labels
         for i, (car, loc) in enumerate(zip(self.cars, locs, strict=True)):
             st = self.state[car]
-            pos = Point(xytheta[i][0], xytheta[i][1], 0.0)
+            x, y, theta = xytheta[i]
             others_move = n_moving - moving[i] > 0
             in_lane: bool | None
             if not loc.on_road:
-                labels.append(f"{car}_off_road")
+                labels.append(own[i]["off_road"])
                 st.off_road_s += dt
                 if not st.off_road:
-                    new.append(Infraction(Header(stamp), "off_road", [car], pos, "centre off every road"))
+                    new.append(Infraction(Header(stamp), "off_road", [car], Point(x, y, 0.0), "centre off every road"))
                 st.off_road = True
                 in_lane = False
             else:
@@ -140,24 +145,25 @@ class MonitorCore:
                 in_lane = st.in_lane
             wrong = False
             if loc.on_road and loc.segment is not None:
-                theta = xytheta[i][2]
-                if moving[i] and abs(geo.axis_cosine(theta, loc.segment)) >= _SIN_DEAD_BAND:
+                k = loc.segment_index if loc.segment_index >= 0 else geo.segment_index(loc.segment)
+                along = math.cos(theta - headings[k])  # `axis_cosine`
+                if moving[i] and abs(along) >= _SIN_DEAD_BAND:
                     st.heading = theta
                 # the direction of travel: its heading when it last moved along a road (a car
                 # turning in place, or standing across the road, keeps the lane it was driving in)
-                forward = geo.travels_forward(theta if st.heading is None else st.heading, loc.segment)
+                heading = theta if st.heading is None else st.heading
+                forward = (along if heading == theta else math.cos(heading - headings[k])) >= 0  # `travels_forward`
                 if loc.side is not None:  # a side only in a segment's body
-                    labels.append(f"{car}_lane_{loc.side}")
-                    k = geo.segment_index(loc.segment)
+                    labels.append(own[i][loc.side])
                     lane_centre = -w if forward else w
                     in_lane = bool(abs(lat_all[i, k] - lane_centre) <= w / 2 + 1e-9)
                     wrong = (loc.side == "right") != forward
             if wrong:
-                labels.append(f"{car}_wrong_lane")
+                labels.append(own[i]["wrong_lane"])
                 if not st.wrong:
                     st.justified = self._blocked(i, loc.segment, poses, speeds, s_all, lat_all)
                     if not st.justified:
-                        new.append(Infraction(Header(stamp), "wrong_lane", [car], pos,
+                        new.append(Infraction(Header(stamp), "wrong_lane", [car], Point(x, y, 0.0),
                                               f"against the traffic on {loc.segment} with its lane free"))
                 elif not st.justified:
                     st.justified = self._blocked(i, loc.segment, poses, speeds, s_all, lat_all)
@@ -171,7 +177,7 @@ class MonitorCore:
                 st.lane_departures += 1
                 if others_move:
                     st.lane_departures_moving += 1
-                    new.append(Infraction(Header(stamp), "lane_departure", [car], pos,
+                    new.append(Infraction(Header(stamp), "lane_departure", [car], Point(x, y, 0.0),
                                           "left its lane while other cars move"))
             st.in_lane = in_lane
         pairs = set(self.checker.colliding_pairs(poses))
