@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from fmrc.domains.dubins_traffic import lanes
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry, parse_label, point_segment_distance
 from fmrc.domains.dubins_traffic.roads import RoadNetwork
 
@@ -186,3 +187,43 @@ def test_square_index_is_the_first_square_whose_chebyshev_distance_is_within_hal
     assert (geo._square_of is None) == (length == 1.25)
     assert (want >= 0).sum() > 400
     assert got.tolist() == want.tolist()
+
+
+@pytest.mark.skipif(not lanes.warm_up(), reason="numba is not importable here: no compiled loop")
+@pytest.mark.parametrize("transform", [(0.0, 0.0, 0.0), (1.3, -2.0, 0.7)])
+def test_the_compiled_locations_are_numpys_bit_for_bit(transform):
+    """`locate_many_local` with its compiled loop against numpy's path: every location, and every
+    along-segment and lateral coordinate to the bit, on random poses and on the edges that decide
+    (a road's sides, its ends' squares, points equally far from several roads beyond their ends)."""
+    net = RoadNetwork.grid(3, 4, 2.0, transform)
+    compiled, numpy_path = LaneGeometry(net, 0.2), LaneGeometry(net, 0.2)
+    numpy_path.compiled = False
+    rng = np.random.default_rng(11)
+    h = compiled.half_width
+    edges = []
+    for x0, y0, x1, y1 in net.segments:  # on and about the edges of every road, in grid units
+        for f in (0.0, 0.5, 1.0):
+            for d in (0.0, h / 2, h, h * (1 + 1e-15), 1.5 * h):
+                gx, gy = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
+                edges += [(gx * 2.0 + d, gy * 2.0), (gx * 2.0, gy * 2.0 - d), (gx * 2.0 - d, gy * 2.0 + d)]
+    local = np.vstack([np.array(edges), rng.uniform(-3, 9, (2000, 2))])
+    world = net.to_world(local / 2.0)
+    poses = np.column_stack([world, rng.uniform(-math.pi, math.pi, len(world))])
+    for chunk in np.array_split(poses, 40):  # states of a few dozen cars
+        got, want = compiled.locate_many_local(chunk), numpy_path.locate_many_local(chunk)
+        assert got[0] == want[0]
+        assert [loc.segment_index for loc in got[0]] == [loc.segment_index for loc in want[0]]
+        assert got[1].tobytes() == want[1].tobytes() and got[2].tobytes() == want[2].tobytes()
+    assert any(not loc.on_road for loc in numpy_path.locate_many(poses))
+
+
+def test_without_numba_the_locations_keep_numpys_path_and_say_so():
+    """No numba (a platform without its wheels): `warm_up` says so and the locations are numpy's."""
+    import subprocess
+    import sys
+
+    code = ("import logging, sys\nsys.modules['numba'] = None\nlogging.basicConfig(level=logging.WARNING)\n"
+            "from fmrc.domains.dubins_traffic import lanes\nprint(lanes.warm_up(), lanes._loaded_locate)")
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert got.stdout.split() == ["False", "None"]
+    assert "lane locations are computed without their compiled loop (ModuleNotFoundError" in got.stderr

@@ -211,8 +211,10 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from ...bus import Bus
+    from . import lanes
     from .monitor_node import MonitorNode
 
+    lanes.warm_up()  # now, not at the first state of a lockstep trial
     bus = Bus(bus_config, "dubins_traffic_monitor")
     node = MonitorNode(bus)
     _catch_up(bus, node._on_instance)

@@ -16,6 +16,7 @@ reference used segment midpoints).
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from collections.abc import Sequence
@@ -32,6 +33,28 @@ if TYPE_CHECKING:
 Side = Literal["right", "left"]
 
 _TIE = 1e-9  # metres: distances closer than this count as equal
+_loaded_locate: Any = None  # `_lanes_compiled.locate` once `warm_up` has loaded it
+_locate_failed = False
+
+
+def warm_up() -> bool:
+    """Load `locate_many_local`'s compiled loop now (numba's import and cache, or a compilation the
+    first time: about a second), not at a trial's first state; called by the monitor's node when it
+    starts (a geometry of any other node keeps numpy's path).  Whether it is there."""
+    global _loaded_locate, _locate_failed
+    if _loaded_locate is None and not _locate_failed:
+        try:
+            from ._lanes_compiled import locate
+
+            locate(np.zeros((1, 2)), *(np.ones(1) for _ in range(5)), 1.0, _TIE, np.empty((1, 1)), np.empty((1, 1)),
+                   np.empty(1, dtype=np.intp), np.empty(1, dtype=bool), np.empty(1, dtype=bool))
+            _loaded_locate = locate
+        except Exception as exc:  # no numba, or it cannot compile here: numpy's path stays
+            _locate_failed = True
+            logging.getLogger("fmrc.dubins_traffic.lanes").warning(
+                "lane locations are computed without their compiled loop (%s: %s): same labels, slower",
+                type(exc).__name__, exc)
+    return _loaded_locate is not None
 
 _LABEL = re.compile(r"^(?P<car>.+)_(?:s((?:_-?\d+){4})|t((?:_-?\d+){2}))$")
 
@@ -122,6 +145,7 @@ class LaneGeometry:
             )
         self.network = network
         self.vehicle_width = float(vehicle_width)
+        self.compiled = True  # `locate_many_local`'s compiled loop once `warm_up` has loaded it (False: numpy's)
         self.lane_width = 2 * self.vehicle_width
         self.road_width = 4 * self.vehicle_width
         self.half_width = 2 * self.vehicle_width
@@ -253,18 +277,26 @@ class LaneGeometry:
         """`locate_many` and the `local_coordinates` (s, lat) of the poses it computed on the way."""
         p = np.asarray(poses, dtype=float).reshape(-1, 3)
         xy = p[:, :2]
-        s, lat = self._local(xy)
         h = self.half_width
-        inside = (s >= -h) & (s <= self._seg_length + h) & (np.abs(lat) <= h)
-        # np.clip(s, 0, length) as clip computes it (minimum of maximum), without its wrapper
-        dist = np.where(inside, np.hypot(s - np.minimum(np.maximum(s, 0.0), self._seg_length), lat), np.inf)
-        # Beyond the ends of several roads a point is equally far from all of them;
-        # take the first in network order so that the choice survives rounding.
-        nearest = (dist <= dist.min(axis=1, keepdims=True) + _TIE).argmax(axis=1)
-        rows = np.arange(len(p))
-        on_road = inside.any(axis=1)
+        compiled = _loaded_locate if self.compiled else None
+        if compiled is not None:  # the same operations car by car (numpy's calls cost most of a state's labelling)
+            n, m = len(p), len(self._seg_length)
+            s, lat = np.empty((n, m)), np.empty((n, m))
+            nearest, on_road, right_of = np.empty(n, dtype=np.intp), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+            compiled(np.ascontiguousarray(xy), self._start_x, self._start_y, self._dir_x, self._dir_y,
+                     self._seg_length, h, _TIE, s, lat, nearest, on_road, right_of)
+            right = right_of.tolist()
+        else:
+            s, lat = self._local(xy)
+            inside = (s >= -h) & (s <= self._seg_length + h) & (np.abs(lat) <= h)
+            # np.clip(s, 0, length) as clip computes it (minimum of maximum), without its wrapper
+            dist = np.where(inside, np.hypot(s - np.minimum(np.maximum(s, 0.0), self._seg_length), lat), np.inf)
+            # Beyond the ends of several roads a point is equally far from all of them;
+            # take the first in network order so that the choice survives rounding.
+            nearest = (dist <= dist.min(axis=1, keepdims=True) + _TIE).argmax(axis=1)
+            on_road = inside.any(axis=1)
+            right = (lat[np.arange(len(p)), nearest] <= 0).tolist()
         square = self._square_index(xy)
-        right = (lat[rows, nearest] <= 0).tolist()
         forward = (np.cos(p[:, 2] - self._heading[nearest]) >= 0).tolist()
         segments, vertices = self.network.segments, self._vertices
         out = []
