@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from fmrc.domains.dubins_traffic import compiled
 from fmrc.domains.dubins_traffic.collision import CarBody, colliding_pairs
 from fmrc.domains.dubins_traffic.dynamics import clamp_inputs, step, wrap_angle
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry, spawn_poses
@@ -116,3 +117,24 @@ def test_spawn_poses_refuse_when_lanes_are_full():
         spawn_poses(geometry, body, 5, 0)
     with pytest.raises(ValueError, match="does not fit"):
         spawn_poses(geometry, CarBody.circle(0.7), 1, 0)
+
+
+@pytest.mark.skipif(not compiled.warm_up("unicycle_step"), reason="numba is not importable here: no compiled loop")
+def test_the_compiled_step_is_numpys_bit_for_bit():
+    """`step` of a state's cars with its compiled loop against numpy's path (the loop not loaded):
+    random poses and inputs, turning in place, standing, zero and negative-zero rates, headings about
+    +-pi, every coordinate to the bit."""
+    rng = np.random.default_rng(5)
+    n = 4000
+    poses = np.column_stack([rng.uniform(-20, 20, (n, 2)), rng.choice([-math.pi, math.pi - 1e-12, 0.0, -0.0, 3.0], n)
+                             + rng.choice([0.0, 1.0], n) * rng.uniform(-math.pi, math.pi, n)])
+    u = rng.choice([0.0, -0.0, 0.5, -1.0], n) * rng.choice([1.0, 0.3], n)
+    omega = rng.choice([0.0, -0.0, 1e-300, 2.0, -3.0], n) * rng.choice([1.0, 0.7], n)
+    for dt in (0.05, 0.1, 0.0):
+        got = step(poses, u, omega, dt)
+        kernel = compiled._loaded.pop("unicycle_step")  # numpy's path while it is not loaded
+        try:
+            want = step(poses, u, omega, dt)
+        finally:
+            compiled._loaded["unicycle_step"] = kernel
+        assert got.tobytes() == want.tobytes(), dt

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fmrc.domains.dubins_traffic import lanes
+from fmrc.domains.dubins_traffic import compiled
 from fmrc.domains.dubins_traffic.lanes import LaneGeometry, parse_label, point_segment_distance
 from fmrc.domains.dubins_traffic.roads import RoadNetwork
 
@@ -189,7 +189,7 @@ def test_square_index_is_the_first_square_whose_chebyshev_distance_is_within_hal
     assert got.tolist() == want.tolist()
 
 
-@pytest.mark.skipif(not lanes.warm_up(), reason="numba is not importable here: no compiled loop")
+@pytest.mark.skipif(not compiled.warm_up("locate"), reason="numba is not importable here: no compiled loop")
 @pytest.mark.parametrize("transform", [(0.0, 0.0, 0.0), (1.3, -2.0, 0.7)])
 def test_the_compiled_locations_are_numpys_bit_for_bit(transform):
     """`locate_many_local` with its compiled loop against numpy's path: every location, and every
@@ -217,13 +217,18 @@ def test_the_compiled_locations_are_numpys_bit_for_bit(transform):
     assert any(not loc.on_road for loc in numpy_path.locate_many(poses))
 
 
-def test_without_numba_the_locations_keep_numpys_path_and_say_so():
-    """No numba (a platform without its wheels): `warm_up` says so and the locations are numpy's."""
+def test_without_numba_the_compiled_loops_keep_numpys_path_and_say_so():
+    """No numba (a platform without its wheels): `compiled.warm_up` says so, nothing is loaded, and
+    the locations and the cars' steps are numpy's."""
     import subprocess
     import sys
 
     code = ("import logging, sys\nsys.modules['numba'] = None\nlogging.basicConfig(level=logging.WARNING)\n"
-            "from fmrc.domains.dubins_traffic import lanes\nprint(lanes.warm_up(), lanes._loaded_locate)")
+            "from fmrc.domains.dubins_traffic import compiled, dynamics, lanes, roads\n"
+            "print(compiled.warm_up('locate', 'unicycle_step'), compiled.loaded('locate'), compiled.loaded('unicycle_step'))\n"
+            "g = lanes.LaneGeometry(roads.RoadNetwork.grid(2, 2, 2.0), 0.2)\n"
+            "print(g.locate((0.3, 0.1, 0.0)).on_road, dynamics.step([[0.0, 0.0, 0.0]], [1.0], [0.0], 0.5).tolist())")
     got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
-    assert got.stdout.split() == ["False", "None"]
-    assert "lane locations are computed without their compiled loop (ModuleNotFoundError" in got.stderr
+    assert got.stdout.split("\n")[:2] == ["False None None", "True [[0.5, 0.0, 0.0]]"]
+    for name in ("locate", "unicycle_step"):
+        assert f"{name} runs without its compiled loop (ModuleNotFoundError" in got.stderr

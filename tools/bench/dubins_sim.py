@@ -39,7 +39,8 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 from fmrc.bus import codec  # noqa: E402
-from fmrc.domains.dubins_traffic import lanes, policy_kernels  # noqa: E402
+from fmrc.domains.dubins_traffic import compiled as loops  # noqa: E402
+from fmrc.domains.dubins_traffic import policy_kernels  # noqa: E402
 from fmrc.domains.dubins_traffic.eagents_node import EAgentHost  # noqa: E402
 from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.messages import twist  # noqa: E402
@@ -148,9 +149,11 @@ try:  # a checkout with compiled policies: loaded before the first chunk, as its
     policy_kernels.warm_up()
 except ImportError:
     pass
-from fmrc.domains.dubins_traffic import lanes
-if hasattr(lanes, "warm_up"):  # a checkout whose monitor's node loads the compiled lane locations
-    lanes.warm_up()
+try:  # a checkout with compiled lane locations and unicycle steps: loaded as its nodes do at start
+    from fmrc.domains.dubins_traffic import compiled
+    compiled.warm_up("locate", "unicycle_step")
+except ImportError:
+    pass
 n = int(sys.argv[1])
 conf = TrialsConfig.from_dict({"version": 0, "problem_domain": "dubins_traffic",
     "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [5, 5]},
@@ -451,7 +454,7 @@ def main() -> int:
                       + "; ".join(f"{k} {v:.0f}" for k, v in got.items()), flush=True)
         return 0
     compiled = policy_kernels.warm_up()  # (its loading is not a step's cost)
-    lanes.warm_up()  # (as the monitor's node does when it starts)
+    loops.warm_up("locate", "unicycle_step")  # (as the monitor's and the maestro's nodes do when they start)
     print("in-process step cost (CPU ms per step; share of one core at 20 Hz):")
     for n in (1, 10, 50):
         r = step_cost(n, args.steps)

@@ -37,7 +37,7 @@ from ...launch import (
 )
 from ...msgs import ProblemInstanceJSON
 from ...results import ResultsWriter, load
-from . import policy_kernels
+from . import compiled, policy_kernels
 from .instance import EGO, PROBLEM_DOMAIN, TrialsConfig, load_instances, load_trialconf
 from .protocol import INSTANCE, SUMMARY
 
@@ -189,6 +189,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     cars = [EGO] + names
     if args.eagents == "maestro" and names:
         policy_kernels.warm_up()  # now, not at the first state of a lockstep trial
+    compiled.warm_up("unicycle_step")
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
         # an e-agent car is driven only by the node of that e-agent (see serve_eagent), or the maestro
@@ -211,10 +212,9 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
 
 def serve_monitor(args: argparse.Namespace, bus_config: BusConfig) -> int:
     from ...bus import Bus
-    from . import lanes
     from .monitor_node import MonitorNode
 
-    lanes.warm_up()  # now, not at the first state of a lockstep trial
+    compiled.warm_up("locate")  # now, not at the first state of a lockstep trial
     bus = Bus(bus_config, "dubins_traffic_monitor")
     node = MonitorNode(bus)
     _catch_up(bus, node._on_instance)

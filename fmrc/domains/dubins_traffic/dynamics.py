@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from . import compiled
+
 _EPS = float(np.finfo(float).eps)  # np.sinc's stand-in for 0
 
 
@@ -36,6 +38,13 @@ def step(poses: Any, u: Any, omega: Any, dt: float) -> np.ndarray:
     p = np.asarray(poses, dtype=float)
     u = np.asarray(u, dtype=float)
     omega = np.asarray(omega, dtype=float)
+    kernel = compiled.loaded("unicycle_step")
+    if kernel is not None and p.ndim == 2 and p.shape[1] == 3 and u.shape == omega.shape == p.shape[:1]:
+        # every car of a state: the same operations car by car (numpy's calls on a few cars cost
+        # most of the maestro's step)
+        out = np.empty(p.shape)
+        kernel(np.ascontiguousarray(p), np.ascontiguousarray(u), np.ascontiguousarray(omega), float(dt), _EPS, out)
+        return out
     x, y, theta = p[..., 0], p[..., 1], p[..., 2]
     half = omega * dt / 2
     mid = theta + half

@@ -16,7 +16,6 @@ reference used segment midpoints).
 
 from __future__ import annotations
 
-import logging
 import math
 import re
 from collections.abc import Sequence
@@ -25,6 +24,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from fmrc.domains.dubins_traffic.compiled import loaded
 from fmrc.domains.dubins_traffic.roads import RoadNetwork, Segment, Vertex, intersection_name, segment_name
 
 if TYPE_CHECKING:
@@ -33,28 +33,6 @@ if TYPE_CHECKING:
 Side = Literal["right", "left"]
 
 _TIE = 1e-9  # metres: distances closer than this count as equal
-_loaded_locate: Any = None  # `_lanes_compiled.locate` once `warm_up` has loaded it
-_locate_failed = False
-
-
-def warm_up() -> bool:
-    """Load `locate_many_local`'s compiled loop now (numba's import and cache, or a compilation the
-    first time: about a second), not at a trial's first state; called by the monitor's node when it
-    starts (a geometry of any other node keeps numpy's path).  Whether it is there."""
-    global _loaded_locate, _locate_failed
-    if _loaded_locate is None and not _locate_failed:
-        try:
-            from ._lanes_compiled import locate
-
-            locate(np.zeros((1, 2)), *(np.ones(1) for _ in range(5)), 1.0, _TIE, np.empty((1, 1)), np.empty((1, 1)),
-                   np.empty(1, dtype=np.intp), np.empty(1, dtype=bool), np.empty(1, dtype=bool))
-            _loaded_locate = locate
-        except Exception as exc:  # no numba, or it cannot compile here: numpy's path stays
-            _locate_failed = True
-            logging.getLogger("fmrc.dubins_traffic.lanes").warning(
-                "lane locations are computed without their compiled loop (%s: %s): same labels, slower",
-                type(exc).__name__, exc)
-    return _loaded_locate is not None
 
 _LABEL = re.compile(r"^(?P<car>.+)_(?:s((?:_-?\d+){4})|t((?:_-?\d+){2}))$")
 
@@ -145,7 +123,7 @@ class LaneGeometry:
             )
         self.network = network
         self.vehicle_width = float(vehicle_width)
-        self.compiled = True  # `locate_many_local`'s compiled loop once `warm_up` has loaded it (False: numpy's)
+        self.compiled = True  # `locate_many_local`'s compiled loop once `compiled.warm_up` loaded it (False: numpy's)
         self.lane_width = 2 * self.vehicle_width
         self.road_width = 4 * self.vehicle_width
         self.half_width = 2 * self.vehicle_width
@@ -278,7 +256,7 @@ class LaneGeometry:
         p = np.asarray(poses, dtype=float).reshape(-1, 3)
         xy = p[:, :2]
         h = self.half_width
-        compiled = _loaded_locate if self.compiled else None
+        compiled = loaded("locate") if self.compiled else None
         if compiled is not None:  # the same operations car by car (numpy's calls cost most of a state's labelling)
             n, m = len(p), len(self._seg_length)
             s, lat = np.empty((n, m)), np.empty((n, m))

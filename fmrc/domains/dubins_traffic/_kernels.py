@@ -1,8 +1,9 @@
-"""The compiled loop of `lanes.LaneGeometry.locate_many_local` (imported only when first needed:
-numba's import costs a fraction of a second; compiled once and kept in numba's cache).  The same
-operations in the same order as numpy's path there, car by car and segment by segment: a
-difference, products and a sum or difference (never fused: numba leaves fast-math off), the C
-library's hypot (numpy's as numba's), comparisons."""
+"""Compiled loops (numba) of the per-state work of the maestro and the monitor, loaded through
+`compiled` (numba's import costs a fraction of a second: only a node that asks for them pays it; each
+is compiled once and kept in numba's cache).  Each does the operations of its numpy path in the same
+order, element by element: differences, products, sums (never fused: numba leaves fast-math off),
+comparisons, and the C library's sin, cos and hypot (numpy's as numba's), so their results are
+numpy's to the bit (tests/dubins_traffic/test_lanes.py and test_dynamics.py compare them)."""
 
 from __future__ import annotations
 
@@ -40,3 +41,20 @@ def locate(xy: np.ndarray, start_x: np.ndarray, start_y: np.ndarray, dir_x: np.n
         while k < m - 1 and not dist[k] <= least + tie:
             k += 1
         nearest[i], on_road[i], right[i] = k, inside_any, lat[i, k] <= 0
+
+
+@njit(cache=True, nogil=True)
+def unicycle_step(poses: np.ndarray, u: np.ndarray, omega: np.ndarray, dt: float, eps: float,
+                  out: np.ndarray) -> None:
+    """`dynamics.step` of N unicycles, poses (N, 3), u and omega (N,), into out (N, 3)."""
+    for i in range(poses.shape[0]):
+        x, y, theta = poses[i, 0], poses[i, 1], poses[i, 2]
+        half = omega[i] * dt / 2
+        mid = theta + half
+        arg = math.pi * (half / math.pi)
+        if arg == 0.0:
+            arg = eps
+        travel = u[i] * dt * (math.sin(arg) / arg)
+        out[i, 0] = x + travel * math.cos(mid)
+        out[i, 1] = y + travel * math.sin(mid)
+        out[i, 2] = (theta + 2 * half + math.pi) % (2 * math.pi) - math.pi
