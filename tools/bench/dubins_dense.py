@@ -38,9 +38,9 @@ from dubins_controller import play  # noqa: E402
 
 from fmrc.controllers.dubins_traffic.driving import DrivingPolicy  # noqa: E402
 from fmrc.domains.dubins_traffic.eagents import EAgent  # noqa: E402
-from fmrc.domains.dubins_traffic.instance import TrialsConfig  # noqa: E402
+from fmrc.domains.dubins_traffic.instance import EGO, TrialsConfig  # noqa: E402
 from fmrc.domains.dubins_traffic.monitor import monitor_record  # noqa: E402
-from fmrc.domains.dubins_traffic.paths import free_distance  # noqa: E402
+from fmrc.domains.dubins_traffic.paths import BOX_AIM, free_distance  # noqa: E402
 from fmrc.domains.dubins_traffic.record import trajectory_poses  # noqa: E402
 from fmrc.domains.dubins_traffic.runner import MaestroCore  # noqa: E402
 from fmrc.domains.dubins_traffic.score import score_trial  # noqa: E402
@@ -111,9 +111,33 @@ class KnotWatcher:
             free, k = free_distance(driver.ahead(look), others, clearance)
             square = geo.intersection_at(xy[i])
             waits = f"waits for {names[k]} ({free:.2f} m ahead)" if k >= 0 else "path free"
+            if i == 0:
+                waits += self._ego_rules(ego, trial.poses[0], others)
             self.lines.append(f"    {car:8s} {what:24s} at ({xy[i, 0]:6.2f}, {xy[i, 1]:6.2f}, {trial.poses[i, 2]:+5.2f}) "
                               f"u {trial.u[i]:.2f} {'square ' + str(square) if square is not None else 'on a road':14s} "
                               f"{waits}")
+
+
+    @staticmethod
+    def _ego_rules(ego: DrivingPolicy, pose: np.ndarray, others: np.ndarray) -> str:
+        """What else holds the ego, read off its rules without changing them: its turn at an all-way
+        stop, and whether the exit of the square ahead has the room "don't block the box" asks for
+        (`BoxRule.limit`'s test, on the true poses)."""
+        said = ""
+        if ego.stops is not None:
+            held = [v for v, car in ego.stops.turn.items() if car == EGO]
+            queued = ego.stops.waiting.get(EGO)
+            said += (f"; holds the turn at stop {held[0]}" if held else
+                     f"; queued at stop {queued[0]}" if queued is not None else "")
+        approach = ego.box.approach(ego.driver, pose)
+        if approach is not None:
+            _, vertex, lane, turn = approach
+            box = ego.box
+            need = lane.length - ego.driver.s + turn.length + box.half_length + box.keep + BOX_AIM
+            room = ego.driver.free_ahead(need + 0.1, others, box.clearance, offset=0.0)
+            said += f"; the exit of square {vertex} " + ("has room" if room >= need else
+                                                          f"is taken ({room:.2f} of {need:.2f} m free)")
+        return said
 
 
 def trial_core(k: int, args: argparse.Namespace) -> MaestroCore:
