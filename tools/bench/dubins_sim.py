@@ -408,7 +408,10 @@ def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str 
             for p in [root, *root.children(recursive=True)]:
                 try:
                     t = p.cpu_times()
-                    cpu[p.pid] = (_node_name(p.cmdline()) if p.pid != proc.pid else "fmrc run", t.user + t.system)
+                    # a node keeps the name it was first seen with: an exiting one's command line reads empty
+                    seen = cpu.get(p.pid, ("fmrc run", 0.0))[0]
+                    name = seen if seen != "fmrc run" or p.pid == proc.pid else _node_name(p.cmdline())
+                    cpu[p.pid] = (name, t.user + t.system)
                 except psutil.Error:
                     pass
             time.sleep(0.1)
