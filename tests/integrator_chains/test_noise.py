@@ -287,9 +287,10 @@ def test_a_noisy_session_over_the_bus_is_judged_on_the_true_output(tmp_path):
     inst["noise"] = {"process": {"kind": "bounded", **box(-0.02, 0.02), "signal": "adversarial"},
                      "sensor": {"kind": "gaussian", "cov": [[1e-6, 0.0], [0.0, 1e-6]]}}
     (tmp_path / "instances.json").write_text(json.dumps([inst]))
-    # the decision is due within the trial's duration, in wall time even in lockstep: 10 s leave a
-    # starting controller room on a loaded machine (4 s once ran out in CI: no decision, no trajectory)
-    (tmp_path / "conf.json").write_text(json.dumps({"version": 0, "duration_bounds": [10, 10]}))
+    # the decision is due within the trial's duration, in wall time even in lockstep (4 s and then 10 s
+    # once ran out in a loaded CI run: no decision, no trajectory; alone it comes 0.05 s after START);
+    # 30 s of lockstep trial are 600 steps, a fraction of a second
+    (tmp_path / "conf.json").write_text(json.dumps({"version": 0, "duration_bounds": [30, 30]}))
     results = tmp_path / "results.json"
     argv = [sys.executable, "-m", "fmrc", "run", "integrator-chains", "--listen", free_tcp_endpoint(),
             "--instances", str(tmp_path / "instances.json"), "--trialconf", str(tmp_path / "conf.json"),
@@ -297,6 +298,9 @@ def test_a_noisy_session_over_the_bus_is_judged_on_the_true_output(tmp_path):
     subprocess.run(argv, timeout=120, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     trial = load(results)["trials"][0]
     why = {k: trial.get(k) for k in ("end_reason", "rejected_input_counts", "rejected_inputs", "steps", "late_answers")}
+    if trial.get("realizable") is not True:  # what the session's processes said, to tell why
+        logs = tmp_path / "results.logs"
+        why["logs"] = {f.name: f.read_text()[-2000:] for f in sorted(logs.glob("*.log"))} if logs.is_dir() else None
     assert trial.get("realizable") is True and trial["noise_seeds"], why
     assert len(trial["measured"]) == len(trial["trajectory"]) + 1 == len(trial["process_noise"]) + 1
     check = check_trial(trial)
