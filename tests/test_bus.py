@@ -343,8 +343,12 @@ def test_latched_topic_answers_late_joiners(bus_factory):
 
     pub.put(ProblemInstanceJSON(Time(5, 6), '{"version": 0}'))
     late = bus_factory("late")
-    msg = late.get_latched("/dynamaestro/probleminstance_JSON", ProblemInstanceJSON)
-    assert msg == ProblemInstanceJSON(Time(5, 6), '{"version": 0}')
+    # the router tells the late session's queries of `a`'s queryable once it has `a`'s declaration: a
+    # moment after `a` declared it, longer on a loaded machine (a query before that has nobody to ask)
+    got: list = []
+    assert wait_until(lambda: got.append(late.get_latched("/dynamaestro/probleminstance_JSON", ProblemInstanceJSON,
+                                                          timeout=0.5)) or got[-1] is not None, timeout=15.0)
+    assert got[-1] == ProblemInstanceJSON(Time(5, 6), '{"version": 0}')
     assert late.get_latched("/nothing/here", ProblemInstanceJSON, timeout=0.5) is None
 
 
