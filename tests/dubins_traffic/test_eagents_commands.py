@@ -19,6 +19,7 @@ import msgspec
 import numpy as np
 import pytest
 
+from fmrc.domains.dubins_traffic import compiled as loops
 from fmrc.domains.dubins_traffic import policy_kernels
 from fmrc.domains.dubins_traffic.eagents import EAgent, agent_seed
 from fmrc.domains.dubins_traffic.eagents_node import EAgentHost
@@ -147,7 +148,7 @@ def test_the_compiled_policies_give_numpys_commands_bit_for_bit_through_jams(con
     assert standing > 500, f"only {standing} commands to stand: no jam to test the waits with"
 
 
-@pytest.mark.skipif(policy_kernels.kernel() is None, reason="numba is not importable here: no compiled policies")
+@pytest.mark.skipif(not loops.warm_up("standing_update"), reason="numba is not importable here: no compiled loop")
 def test_the_compiled_standing_tracker_matches_numpys_bit_for_bit():
     """`StandingTracker.update` compiled against numpy's path: cars creeping by about the 2 cm
     threshold, standing, leaving and joining, every answer and every kept time and position equal."""

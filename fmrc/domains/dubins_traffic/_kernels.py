@@ -1,4 +1,4 @@
-"""Compiled loops (numba) of the per-state work of the maestro and the monitor, loaded through
+"""Compiled loops (numba) of the per-state work of the maestro, its e-agents and the monitor, loaded through
 `compiled` (numba's import costs a fraction of a second: only a node that asks for them pays it; each
 is compiled once and kept in numba's cache).  Each does the operations of its numpy path in the same
 order, element by element: differences, products, sums (never fused: numba leaves fast-math off),
@@ -58,3 +58,17 @@ def unicycle_step(poses: np.ndarray, u: np.ndarray, omega: np.ndarray, dt: float
         out[i, 0] = x + travel * math.cos(mid)
         out[i, 1] = y + travel * math.sin(mid)
         out[i, 2] = (theta + 2 * half + math.pi) % (2 * math.pi) - math.pi
+
+
+@njit(cache=True, nogil=True)
+def standing_update(t: float, xy: np.ndarray, since: np.ndarray, where: np.ndarray, patience: float,
+                    out: np.ndarray) -> None:
+    """`paths.StandingTracker.update` for the same cars as last time, in place: a car that moved
+    more than 2 cm (hypot, the C library's as numpy's) since `where` last moved at `t`; out[i]:
+    whether car i has stood still for `patience` seconds."""
+    for i in range(xy.shape[0]):
+        if np.hypot(xy[i, 0] - where[i, 0], xy[i, 1] - where[i, 1]) > 0.02:
+            since[i] = t
+            where[i, 0] = xy[i, 0]
+            where[i, 1] = xy[i, 1]
+        out[i] = t - since[i] >= patience

@@ -140,16 +140,3 @@ def decide(rows: np.ndarray, cars: np.ndarray, standing: np.ndarray, name_rank: 
                          normal)
         out[i, 2] = math.inf if free >= need else stop
 
-
-@njit(cache=True, nogil=True)
-def standing_update(t: float, xy: np.ndarray, since: np.ndarray, where: np.ndarray, patience: float,
-                    out: np.ndarray) -> None:
-    """`paths.StandingTracker.update` for the same cars as last time, in place: a car that moved
-    more than 2 cm (hypot, the C library's as numpy's) since `where` last moved at `t`; out[i]:
-    whether car i has stood still for `patience` seconds."""
-    for i in range(xy.shape[0]):
-        if np.hypot(xy[i, 0] - where[i, 0], xy[i, 1] - where[i, 1]) > 0.02:
-            since[i] = t
-            where[i, 0] = xy[i, 0]
-            where[i, 1] = xy[i, 1]
-        out[i] = t - since[i] >= patience

@@ -3,7 +3,8 @@
 first state), `loaded(name)` where a loop is used (None until then, or where numba is missing or
 cannot compile here: the numpy path stays, with the same results, and the log says so once).  Each
 loop is run once on example arguments as it loads, so that a failure shows here, not in a trial.
-(The e-agents' policy kernels have their own loader, `policy_kernels`.)"""
+(The e-agents' policy kernel has its own loader, `policy_kernels`, which loads the standing-still
+tracker's loop here with it.)"""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ _EXAMPLES: dict[str, Callable[[], tuple]] = {
     "locate": lambda: (np.zeros((1, 2)), *(np.ones(1) for _ in range(5)), 1.0, 1e-9, np.empty((1, 1)),
                        np.empty((1, 1)), np.empty(1, dtype=np.intp), np.empty(1, dtype=bool), np.empty(1, dtype=bool)),
     "unicycle_step": lambda: (np.zeros((1, 3)), np.zeros(1), np.zeros(1), 0.05, 1e-16, np.empty((1, 3))),
+    "standing_update": lambda: (0.0, np.zeros((1, 2)), np.zeros(1), np.zeros((1, 2)), 1.5, np.empty(1, dtype=bool)),
 }
 _loaded: dict[str, Any] = {}
 _failed: set[str] = set()

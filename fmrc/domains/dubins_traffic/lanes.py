@@ -106,7 +106,7 @@ class Location:
     intersection: Vertex | None
     side: Side | None
     wrong_lane: bool
-    # `segment`'s index in the network (-1: none), for the monitor's every state (not compared)
+    # `segment`'s index in the network (-1: off road), for the monitor's every state (not compared)
     segment_index: int = field(default=-1, compare=False, repr=False)
 
 
@@ -321,7 +321,7 @@ class LaneGeometry:
         names = self._label_names
         for car, loc, ks in zip(cars, locations, close, strict=True):
             if loc.segment is not None:
-                key = (car, loc.segment_index if loc.segment_index >= 0 else self._index(loc.segment), True)
+                key = (car, loc.segment_index, True)
                 label = names.get(key)
                 if label is None:
                     label = names[key] = f"{car}_{segment_name(loc.segment)}"

@@ -145,7 +145,7 @@ class MonitorCore:
                 in_lane = st.in_lane
             wrong = False
             if loc.on_road and loc.segment is not None:
-                k = loc.segment_index if loc.segment_index >= 0 else geo.segment_index(loc.segment)
+                k = loc.segment_index
                 along = math.cos(theta - headings[k])  # `axis_cosine`
                 if moving[i] and abs(along) >= _SIN_DEAD_BAND:
                     st.heading = theta

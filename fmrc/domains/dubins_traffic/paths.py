@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from . import policy_kernels
+from . import compiled as loops
 from .lanes import Arc, LaneGeometry
 from .roads import Vertex
 
@@ -349,7 +349,8 @@ class StandingTracker:
     poses, so the e-agents one process plays share one over every car instead of one each."""
 
     def __init__(self, compiled: bool = True) -> None:
-        """``compiled``: the per-car loop compiled once `policy_kernels` has loaded it (numpy's otherwise)."""
+        """``compiled``: the per-car loop compiled once `compiled.warm_up` has loaded it (with the
+        policies' kernel: a tracker never waits for numba's import; numpy's otherwise)."""
         self.compiled = compiled
         # the cars of the previous call, the time each last moved and where it was then
         self._names: tuple[str, ...] = ()
@@ -365,7 +366,7 @@ class StandingTracker:
             where = np.array([self._xy[known[c]] if c in known else xy[i] for i, c in enumerate(key)],
                              dtype=float).reshape(-1, 2)
             self._names, self._since, self._xy = key, since, where
-        compiled = policy_kernels.loaded_standing() if self.compiled else None
+        compiled = loops.loaded("standing_update") if self.compiled else None
         if compiled is not None:  # the same comparisons car by car (numpy's calls cost most of the update)
             out = np.empty(len(key), dtype=bool)
             compiled(t, np.ascontiguousarray(xy, dtype=float), self._since, self._xy, BOX_PATIENCE, out)

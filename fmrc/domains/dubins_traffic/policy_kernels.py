@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from . import compiled
+
 _kernel: Any = None
-_standing: Any = None  # `_policy_kernels_compiled.standing_update`, loaded with `_kernel`
 _failed = False
 
 log = logging.getLogger("fmrc.dubins_traffic.eagent")
@@ -33,7 +34,7 @@ log = logging.getLogger("fmrc.dubins_traffic.eagent")
 def kernel() -> Any:
     """`decide`, loaded and run once on first use (numba's import, then its cache, or a compilation the
     first time), or None where numba is missing or its code cannot run here."""
-    global _kernel, _standing, _failed
+    global _kernel, _failed
     if _kernel is None and not _failed:
         try:
             from ._policy_kernels_compiled import decide
@@ -44,21 +45,13 @@ def kernel() -> Any:
             decide(np.zeros((1, 19)), np.zeros((2, 3)), np.zeros(2, dtype=bool), np.zeros(2), np.zeros((1, 1, 4)),
                    np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(12),
                    np.empty((1, 3)))
-            from ._policy_kernels_compiled import standing_update
-
-            standing_update(0.0, np.zeros((1, 2)), np.zeros(1), np.zeros((1, 2)), 1.5, np.zeros(1, dtype=bool))
-            _kernel, _standing = decide, standing_update
+            _kernel = decide
+            compiled.warm_up("standing_update")  # the e-agents' standing-still tracker's, with it
         except Exception as exc:  # no numba, or it cannot compile here: the numpy path stays
             _failed = True
             log.warning("the e-agents' policies run without their compiled part (%s: %s): same commands, slower",
                         type(exc).__name__, exc)
     return _kernel
-
-
-def loaded_standing() -> Any:
-    """`StandingTracker.update`'s compiled loop once `kernel()` has loaded it (None before: a tracker
-    never waits for numba's import, the reference controller's included)."""
-    return _standing
 
 
 def warm_up() -> bool:
