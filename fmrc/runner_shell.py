@@ -77,7 +77,8 @@ class RunnerShell:
         self.unheard_kept: frozenset[str] = frozenset()
         self._pubs[self._summary] = bus.publisher(self._summary)
         if self._lockstep:
-            self._pubs[self._clock_key] = bus.publisher(self._clock_key, latched=True)
+            # put just before each state, whose publication (express) carries it along
+            self._pubs[self._clock_key] = bus.publisher(self._clock_key, latched=True, express=False)
         bus.serve(keys["mode"], ModeRequest, lambda req, sender: self._mode(req, sender, CONTROLLER_MODES),
                   on_error=self._on_bad_mode, with_sender=True)
         bus.serve(keys["organiser_mode"], ModeRequest, lambda req, sender: self._mode(req, sender, ORGANISER_MODES),

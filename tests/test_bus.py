@@ -240,6 +240,28 @@ def test_messages_on_several_keys_are_handled_in_the_order_they_were_sent(bus_fa
     assert got == sent
 
 
+def test_a_message_that_is_not_express_keeps_its_place_and_is_not_held_for_a_follower(bus_factory):
+    """``express=False`` (a state's clock and tracker measurements, put just before the state): such
+    messages ride with the next express one and keep the senders' order with it; one that nothing
+    follows is sent all the same (Zenoh's sender is woken for it), not kept for a batch."""
+    a, b = bus_factory("a"), bus_factory("b")
+    got: list[tuple[str, int]] = []
+    b.subscribe_in_order([("/clock_of", VectorStamped, lambda m: got.append(("clock", m.header.stamp.sec))),
+                          ("/state", VectorStamped, lambda m: got.append(("state", m.header.stamp.sec)))])
+    wait_subscribed(a, "/clock_of")
+    wait_subscribed(a, "/state")
+    clock, state = a.publisher("/clock_of", express=False), a.publisher("/state")
+    sent = []
+    for i in range(300):
+        clock.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
+        state.put(VectorStamped(Header(Time(i, 0)), Vector([float(i)])))
+        sent += [("clock", i), ("state", i)]
+    assert wait_until(lambda: len(got) == len(sent), timeout=20)
+    assert got == sent
+    clock.put(VectorStamped(Header(Time(1000, 0)), Vector([0.0])))  # alone: no express message follows
+    assert wait_until(lambda: got[-1:] == [("clock", 1000)], timeout=5)
+
+
 def test_subscribe_newest_gives_a_slow_consumer_the_newest_message_never_a_backlog(bus_factory):
     """subscribe_newest (a controller's odometry): messages that arrive while the handler runs
     replace each other, so the handler's next message is the newest one; bad ones go to on_error;

@@ -109,15 +109,22 @@ def sender_of(attachment: zenoh.ZBytes | None) -> str | None:
 
 
 class Publisher(Generic[T]):
-    def __init__(self, bus: Bus, key: str, latched: bool, sender: str | None = None):
+    def __init__(self, bus: Bus, key: str, latched: bool, sender: str | None = None, express: bool = True):
+        """``express``: each message leaves in a frame of its own, at once.  False suits a message
+        that is put just before an express one to the same subscribers (a state's clock before the
+        state): it rides in that one's frame, so the pair costs one write and one wake-up of each
+        receiver, not two.  It is not held back for it: Zenoh's sender is told of it at once and
+        takes it whenever it runs before the next one is added (batching waits, up to
+        ``transport/link/tx/queue/batching/time_limit``, only while a link is backed up)."""
         self.key = key
         self._sender = (sender or bus.sender_id).encode()
+        self._express = express
         self._pub = bus._session.declare_publisher(
             key,
             encoding=_JSON,
             congestion_control=zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.RELIABLE,
-            express=True,  # no batching: latency matters more than throughput here
+            express=express,
         )
         self._last: bytes | None = None
         self._held: T | None = None  # the latest message, kept unencoded while nobody subscribes
@@ -164,7 +171,8 @@ class Publisher(Generic[T]):
         if self._remote is None:
             self._remote = self._bus._session.declare_publisher(
                 self.key, encoding=_JSON, congestion_control=zenoh.CongestionControl.BLOCK,
-                reliability=zenoh.Reliability.RELIABLE, express=True, allowed_destination=zenoh.Locality.REMOTE)
+                reliability=zenoh.Reliability.RELIABLE, express=self._express,
+                allowed_destination=zenoh.Locality.REMOTE)
         self._remote.put(data, attachment=self._sender)
         for handler in handlers:
             handler(msg, data, self._sender_id)
@@ -335,8 +343,9 @@ class Bus:
         return ros_to_key(name, self.namespace)
 
     # -- topics ------------------------------------------------------------
-    def publisher(self, name: str, latched: bool = False) -> Publisher:
-        pub: Publisher[Any] = Publisher(self, self.key(name), latched)
+    def publisher(self, name: str, latched: bool = False, express: bool = True) -> Publisher:
+        """See ``Publisher`` for ``express``."""
+        pub: Publisher[Any] = Publisher(self, self.key(name), latched, express=express)
         self._keep(pub)
         return pub
 

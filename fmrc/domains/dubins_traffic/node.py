@@ -83,7 +83,8 @@ class MaestroNode(RunnerShell):
         self._eagents: EAgentHost | None = None
         self._tracker: TrackerCore | None = None
         if tracker is not None:
-            self._pubs[TRACKED] = bus.publisher(TRACKED)
+            # put just before the ego's odometry (`dispatch`), whose publication carries it along
+            self._pubs[TRACKED] = bus.publisher(TRACKED, express=False)
 
     def dispatch(self, events: list[Event]) -> None:
         out: list[Event] = []
