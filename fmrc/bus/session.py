@@ -628,6 +628,10 @@ class Bus:
         prefix = ros_to_key(node, self.namespace) + "/"
         return any(n.startswith(prefix) for n in self.alive_nodes(timeout))
 
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
     def speaker(self, node: str) -> Speaker:
         """A second identity on this session (see Speaker); ``close()`` it to withdraw it."""
         speaker = Speaker(self, node)
@@ -683,8 +687,8 @@ class Speaker:
         self._publishers: list[Publisher] = []
         self._token: Any = bus._session.liveliness().declare_token(f"{NODES_PREFIX}/{self.sender_id}")
 
-    def publisher(self, name: str) -> Publisher:
-        pub: Publisher[Any] = Publisher(self.bus, self.bus.key(name), False, sender=self.sender_id)
+    def publisher(self, name: str, latched: bool = False) -> Publisher:
+        pub: Publisher[Any] = Publisher(self.bus, self.bus.key(name), latched, sender=self.sender_id)
         with self._lock:
             self._publishers.append(pub)
         return pub

@@ -96,6 +96,13 @@ def test_lockstep_session_runs_every_node_and_records_and_scores_each_trial(tmp_
     assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
 
 
+def _infractions(t: dict) -> list:
+    """The monitor's infractions of a trial record, their stamps relative to its first state."""
+    start_ns = t["start_time"][0] * 1_000_000_000 + t["start_time"][1]
+    return [{**f, "header": {**f["header"], "stamp": f["header"]["stamp"]["sec"] * 1_000_000_000
+                             + f["header"]["stamp"]["nanosec"] - start_ns}} for f in t["monitor"]["infractions"]]
+
+
 def _relative(messages: list, start_ns: int) -> list:
     """What a controller saw, its stamps made relative to the trial's first state (simulated time
     begins at the START's wall time, which differs between sessions)."""
@@ -110,11 +117,12 @@ def _relative(messages: list, start_ns: int) -> list:
     return out
 
 
-def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path, router, bus_factory):
-    """The same seeded lockstep session, e-agents and tracker in the maestro's process (the
-    default) and in processes of their own (`--eagents hosted --tracker separate`): the same
-    trajectory (every e-agent's commands included), the same monitor labels, and the same messages
-    on every key the ego's controller reads (its odometry, the tracker's poses, the labels)."""
+def test_eagents_tracker_and_monitor_in_the_maestro_change_nothing_anyone_sees(tmp_path, router, bus_factory):
+    """The same seeded lockstep session, e-agents, tracker and monitor in the maestro's process (the
+    default) and in processes of their own (`--eagents hosted --tracker separate --monitor
+    separate`): the same trajectory (every e-agent's commands included), the same monitor report,
+    and the same messages on every key the ego's controller reads (its odometry, the tracker's
+    poses, the labels)."""
     conf = tmp_path / "conf.json"
     conf.write_text(json.dumps({
         "version": 0, "problem_domain": "dubins_traffic",
@@ -141,7 +149,8 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
     for key, type_ in ((EGO_ODOM, Odometry), (TRACKED, TrackedPoses), (LABELS, LabelStamped), (CLOCK, Clock)):
         probe.subscribe(key, type_, lambda msg, key=key: record(key, msg))
     runs = {}
-    for way, options in (("maestro", []), ("own processes", ["--eagents", "hosted", "--tracker", "separate"])):
+    for way, options in (("maestro", []), ("own processes", ["--eagents", "hosted", "--tracker", "separate",
+                                                                       "--monitor", "separate"])):
         results = tmp_path / f"{way}.json"
         out = subprocess.run([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--connect", router,
                               "--trialconf", str(conf), "--seed", "5", "--clock", "lockstep", "--step-budget", "5",
@@ -186,6 +195,7 @@ def test_eagents_and_tracker_in_the_maestro_change_nothing_anyone_sees(tmp_path,
     assert np.array_equal(rows_a[:, 2:], rows_b[:, 2:])  # every car's (u, omega, x, y, theta) at every step
     assert [r[2] for r in a["monitor"]["labels"]] == [r[2] for r in b["monitor"]["labels"]]
     assert a["monitor"]["summary"] == b["monitor"]["summary"]
+    assert _infractions(a) == _infractions(b)
     assert len(seen_a[EGO_ODOM]) == 121 and len(seen_a[TRACKED]) >= 100 and len(seen_a[LABELS]) == 121
     assert len(seen_a[CLOCK]) == 121
     for key in seen_a:

@@ -7,13 +7,15 @@ using under half a core) is 25 ms of CPU per second, i.e. 25 ms per 20 steps:
 1.25 ms per step for both cores, plus what the bus costs.  Bus part: short
 `fmrc run dubins-traffic` sessions in lockstep on a 4x4 grid with wander e-agents; their results give
 lockstep steps/s (target: >= 1000 with 10 e-agents), psutil every node's CPU.  Each is run the new way
-(`--eagents maestro --tracker maestro`, the defaults: e-agents and tracker in the maestro's process)
-and the old way (`--eagents hosted --tracker separate`: both in processes of their own), with the
+(`--eagents maestro --tracker maestro --monitor maestro`, the defaults: e-agents, tracker and monitor in
+the maestro's process) and the old way (`--eagents hosted --tracker separate --monitor separate`: each in
+a process of its own), with the
 reference controller as ego and with the idle controller (answers (0, 0) at once: the framework's
 own cost), in the same invocation; the ratios new / old are printed.  Then the new way once more with the
 e-agents only following their lanes (`FREE_POLICIES`, bench only): what the cars cost the framework
 without their policies, and the ratio of the rates with and without them; and with the monitor labelling
-no state (`UNLABELLED`, bench only): what its labelling costs the rate on the same cores.
+no state (`UNLABELLED`, bench only): what its labelling costs the rate on the same cores; and with the
+monitor alone in a node of its own (`--monitor separate`): what hosting it in the maestro gives.
 
     .venv/bin/python tools/bench/dubins_sim.py [--steps 400] [--agents 10] [--baseline DIR [--workers 3]]
                                                [--session [--session-seconds 10] [--rounds 2]]
@@ -232,7 +234,8 @@ def paired_costs(trees: dict[str, Path], n_agents: int, steps: int, chunk: int =
 
 NODES = ("dubins-maestro", "dubins-eagents", "dubins-eagent", "dubins-monitor", "dubins-tracker", "controllers",
          "router")
-WAYS = {"new": ("maestro", "maestro"), "old": ("hosted", "separate")}  # (--eagents, --tracker)
+# (--eagents, --tracker, --monitor; None: fmrc run's default, the maestro)
+WAYS = {"new": ("maestro", "maestro", None), "old": ("hosted", "separate", "separate")}
 
 
 def _node_name(cmdline: list[str]) -> str:
@@ -270,7 +273,7 @@ if "dubins-maestro" in sys.argv:
 # what the monitor's labelling, on the same 2 cores, costs the lockstep rate
 UNLABELLED = """
 import sys
-if "dubins-monitor" in sys.argv:
+if "dubins-monitor" in sys.argv or "dubins-maestro" in sys.argv:  # (wherever the monitor runs)
     from fmrc.domains.dubins_traffic import monitor
 
     _observe = monitor.MonitorCore.observe
@@ -376,7 +379,7 @@ def phases(tree: Path, seconds: int, n_agents: int, controller: str) -> dict[str
 
 def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str = "maestro",
             controller: str = "reference", tree: Path = REPO, free_policies: bool = False, site: str = "",
-            unlabelled: bool = False) -> dict:
+            unlabelled: bool = False, monitor: str | None = None) -> dict:
     """One lockstep session of the code in `tree`; its steps/s and every node's CPU seconds (polled
     until it ends; the e-agents' processes summed).  `free_policies`: see FREE_POLICIES; `unlabelled`:
     see UNLABELLED; `site`: other bench-only code every node runs first (its sitecustomize, e.g. PHASES)."""
@@ -399,7 +402,8 @@ def session(n_agents: int, seconds: int, eagents: str = "maestro", tracker: str 
 
         proc = subprocess.Popen([sys.executable, "-m", "fmrc", "run", "dubins-traffic", "--listen", free_tcp_endpoint(),
                                  "--trialconf", str(cfg), "--seed", "1", "--clock", "lockstep", "--results",
-                                 str(results), "--eagents", eagents, "--tracker", tracker, "--controller", controller],
+                                 str(results), "--eagents", eagents, "--tracker", tracker, "--controller", controller,
+                                 *(["--monitor", monitor] if monitor else [])],
                                 cwd=tree, env={**os.environ, "PYTHONPATH": path},
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         cpu: dict[int, tuple[str, float]] = {}
@@ -485,13 +489,14 @@ def main() -> int:
               f"{m1 / m0:.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
     if args.session:
         print(f"lockstep sessions over the bus ({args.session_seconds} s and {3 * args.session_seconds} s simulated "
-              f"each, {args.agents} e-agents); new: --eagents maestro --tracker maestro, old: --eagents hosted "
-              f"--tracker separate; CPU ms per step is the long session's minus the short one's:")
+              f"each, {args.agents} e-agents); new: --eagents maestro --tracker maestro --monitor maestro, old: "
+              f"--eagents hosted --tracker separate --monitor separate; CPU ms per step is the long session's minus "
+              f"the short one's:")
         rates = {}
         for controller in ("reference", "idle"):
-            for way, (eagents, tracker) in WAYS.items():
-                short = session(args.agents, args.session_seconds, eagents, tracker, controller)
-                long = session(args.agents, 3 * args.session_seconds, eagents, tracker, controller)
+            for way, (eagents, tracker, monitor) in WAYS.items():
+                short = session(args.agents, args.session_seconds, eagents, tracker, controller, monitor=monitor)
+                long = session(args.agents, 3 * args.session_seconds, eagents, tracker, controller, monitor=monitor)
                 rates[controller, way] = long["lockstep_steps_per_s"] or 0.0
                 cpu = marginal_cpu_ms(short, long)
                 print(f"  ego {controller:9s} {way}: {rates[controller, way]:6.0f} steps/s ({long['steps']} steps, "
@@ -506,6 +511,8 @@ def main() -> int:
         swaps = [(controller, "e-agents only following their lanes (no policy)", "their policies",
                   dict(free_policies=True)) for controller in ("idle", "reference")]
         swaps.append(("idle", "the monitor labelling no state (bench only)", "its labelling", dict(unlabelled=True)))
+        swaps += [(controller, "the monitor a node of its own (--monitor separate)", "it in the maestro",
+                   dict(monitor="separate")) for controller in ("idle", "reference")]
         for controller, what, with_, swap in swaps:
             short = session(args.agents, args.session_seconds, controller=controller, **swap)
             long = session(args.agents, 3 * args.session_seconds, controller=controller, **swap)

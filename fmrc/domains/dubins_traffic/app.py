@@ -1,6 +1,7 @@
 """Command-line entry points of Dubins traffic: every node, a whole session, plotting and scoring.
 
-`fmrc run dubins-traffic` starts a router, the maestro, the monitor, the pose
+`fmrc run dubins-traffic` starts a router, the maestro, the monitor (in the maestro's process,
+``--monitor maestro``, the default, or its own), the pose
 tracker (in the maestro's process, ``--tracker maestro``, the default, or its own), the e-agents
 (in the maestro's process, ``--eagents maestro``, the default; all in one process of their own,
 ``--eagents hosted``; or one process per e-agent, ``--eagents separate``) and the controller,
@@ -49,6 +50,7 @@ log = logging.getLogger("fmrc.dubins_traffic")
 
 EAGENT_HOSTING = ("maestro", "hosted", "separate")
 TRACKER_HOSTING = ("maestro", "separate")
+MONITOR_HOSTING = ("separate", "maestro")
 EAGENTS_NODE = "dubins_eagents"  # the node hosting every e-agent
 CONTROLLERS = {"reference": "fmrc.controllers.dubins_traffic.reference",
                "idle": "fmrc.controllers.dubins_traffic.idle"}  # idle: answers (0, 0) at once
@@ -85,7 +87,9 @@ def e_agent_names(conf: TrialsConfig, args: argparse.Namespace) -> list[str]:
     return names
 
 
-def add_trial_args(p: argparse.ArgumentParser) -> None:
+def add_trial_args(p: argparse.ArgumentParser, monitor: str = "separate") -> None:
+    """The options of trials; ``monitor``: the default of ``--monitor`` (`fmrc run`'s is the maestro;
+    a maestro node started by hand keeps the monitor node beside it)."""
     p.add_argument("--trialconf", help="trials configuration (JSON; the reference's keys plus fmrc's)")
     p.add_argument("--trials", type=int, help="number of trials (overrides number_trials)")
     p.add_argument("--seed", type=int, help="seed of every draw (default: random, recorded)")
@@ -110,6 +114,10 @@ def add_trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tracker", choices=TRACKER_HOSTING, default="maestro",
                    help="maestro: the pose tracker runs in the maestro's process; separate: its own node "
                         "(dubins-tracker)")
+    p.add_argument("--monitor", choices=MONITOR_HOSTING, default=monitor,
+                   help="maestro: the maestro's process runs the monitor on the states it publishes (the same "
+                        "labels, infractions and report, under the monitor's name: no process, no reception of "
+                        "every state); separate: the node dubins-monitor (default: " + monitor + ")")
 
 
 def add_tracker_args(p: argparse.ArgumentParser) -> None:
@@ -177,7 +185,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
         if not getattr(args, opt) >= 0:
             raise ConfigError(f"--{opt.replace('_', '-')} must be >= 0, got {getattr(args, opt)}")
     header = {"problem_domain": PROBLEM_DOMAIN, "trialconf": conf.to_dict(), "seed": seed, "clock": args.clock,
-              "eagents": args.eagents, "tracker": args.tracker,
+              "eagents": args.eagents, "tracker": args.tracker, "monitor": args.monitor,
               "period": args.period, "command_timeout": args.command_timeout, "start_timeout": args.start_timeout,
               "generator": "fmrc " + __version__}
     if args.clock == "lockstep":
@@ -189,7 +197,7 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
     cars = [EGO] + names
     if args.eagents == "maestro" and names:
         policy_kernels.warm_up()  # now, not at the first state of a lockstep trial
-    compiled.warm_up("unicycle_step")
+    compiled.warm_up("unicycle_step", *(("locate",) if args.monitor == "maestro" else ()))
     bus = Bus(bus_config, "dubins_traffic_maestro")
     try:
         # an e-agent car is driven only by the node of that e-agent (see serve_eagent), or the maestro
@@ -201,7 +209,8 @@ def serve_maestro(args: argparse.Namespace, bus_config: BusConfig) -> int:
         node = MaestroNode(bus, core, writer, cars, args.step_budget, monitor_wait=args.monitor_wait,
                            lost_after=args.lost_after, start_timeout=args.start_timeout,
                            eagents_here=args.eagents == "maestro",
-                           tracker=tracker_config(args) if args.tracker == "maestro" else None)
+                           tracker=tracker_config(args) if args.tracker == "maestro" else None,
+                           monitor_here=args.monitor == "maestro")
     except Exception:
         bus.close()
         raise
@@ -279,7 +288,7 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     maestro_argv = ["dubins-maestro", "--clock", args.clock, "--period", str(args.period),
                     "--step-budget", str(args.step_budget), "--command-timeout", str(args.command_timeout),
                     "--lost-after", str(args.lost_after), "--start-timeout", str(args.start_timeout),
-                    "--eagents", args.eagents, "--tracker", args.tracker, *tracker_argv]
+                    "--eagents", args.eagents, "--tracker", args.tracker, "--monitor", args.monitor, *tracker_argv]
     seed = args.seed if args.seed is not None or not teams or args.instances else secrets.randbits(32)  # teams: the same trials
     names = e_agent_names(conf, args)
     for opt, value in (("trialconf", args.trialconf), ("trials", args.trials), ("seed", seed),
@@ -292,7 +301,8 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
     with Session(bus_config, results, SUMMARY, total, teams=teams, secure_dir=args.secure) as session:
         for team in files:
             ns, suffix = (team or None), (f"-{team}" if team else "")
-            session.node(f"monitor{suffix}", ["dubins-monitor"], namespace=ns)
+            if args.monitor == "separate":
+                session.node(f"monitor{suffix}", ["dubins-monitor"], namespace=ns)
             if args.tracker == "separate":
                 session.node(f"tracker{suffix}", ["dubins-tracker", *tracker_argv], namespace=ns)
             if args.eagents == "hosted":
@@ -300,7 +310,8 @@ def run_session(args: argparse.Namespace, bus_config: BusConfig) -> int:
             elif args.eagents == "separate":
                 for name in names:
                     session.node(f"eagent-{name}{suffix}", ["dubins-eagent", name], namespace=ns)
-        helpers = ["dubins_traffic_monitor"] + (["dubins_traffic_tracker"] if args.tracker == "separate" else []) + (
+        helpers = (["dubins_traffic_monitor"] if args.monitor == "separate" else []) + (
+            ["dubins_traffic_tracker"] if args.tracker == "separate" else []) + (
             [EAGENTS_NODE] if args.eagents == "hosted" else [eagent_node(n) for n in names] if args.eagents == "separate"
             else [])
         expected = [f"{team}/{n}" if team else session.watcher.key(n) for team in files for n in helpers]
@@ -364,7 +375,7 @@ def report_json(report: dict) -> bytes:
 
 def register_cli(commands: dict, bus_args) -> None:
     run = commands["run"].add_parser("dubins-traffic", help="traffic network of Dubins cars")
-    add_trial_args(run)
+    add_trial_args(run, monitor="maestro")
     add_tracker_args(run)
     run.add_argument("--controller", default=DEFAULT_CONTROLLER, choices=[*CONTROLLERS, "none", "ros2"],
                      help="controller to start (one per team); 'none' waits for external ones, 'ros2' starts "

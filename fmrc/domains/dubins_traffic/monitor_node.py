@@ -19,7 +19,7 @@ import time
 import msgspec
 import numpy as np
 
-from ...bus import Bus, SubscriberWatch
+from ...bus import Bus, Speaker, SubscriberWatch
 from ...msgs import LabelStamped, ProblemInstanceJSON, Time
 from .instance import ProblemInstance
 from .messages import ModelStates
@@ -45,21 +45,27 @@ class _Finishing:
 class MonitorNode:
     """Labels every state on `loutput`, streams infractions, and reports each trial when it ends."""
 
-    def __init__(self, bus: Bus) -> None:
+    def __init__(self, bus: Bus, speaker: Speaker | None = None) -> None:
+        """``speaker``: the monitor hosted by the maestro (``--monitor maestro``), which publishes as
+        the monitor's identity (`speaker`, with its liveliness token) and hands it every instance and
+        state it publishes itself (`_on_instance`, `_on_states`, in its order); None: its own node,
+        following the trials on the bus."""
         self.bus = bus
         self._lock = threading.Lock()
         self._core: MonitorCore | None = None
         self._stamp: Time | None = None
         self._finishing: list[_Finishing] = []  # ended trials whose last state has not been seen yet
         self.reports = 0
-        self._labels = bus.publisher(LABELS, latched=True)
-        self._infractions = bus.publisher(INFRACTIONS)
-        self._report = bus.publisher(REPORT)
+        out = speaker if speaker is not None else bus
+        self._labels = out.publisher(LABELS, latched=True)
+        self._infractions = out.publisher(INFRACTIONS)
+        self._report = out.publisher(REPORT)
         self._watches: dict[str, SubscriberWatch] = {}
         self._alive: set[str] = set()
         self._ground_truth: list[dict] = []  # of the trial in play
         bus.watch_nodes(self._on_node)
-        follow_trials(bus, self._on_instance, self._on_states)
+        if speaker is None:
+            follow_trials(bus, self._on_instance, self._on_states)
 
     def _on_node(self, node: str, alive: bool) -> None:
         with self._lock:

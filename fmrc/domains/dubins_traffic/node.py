@@ -5,8 +5,10 @@ handled exactly as if it had come on its car's key), and the monitor's report, w
 trial ends the node waits (bounded, on the main thread) for the monitor's report of it, so that
 the record holds the labels and infractions (``monitor_missing`` says why when it is not there).
 
-Optionally it plays the e-agents and the pose tracker itself (``--eagents maestro``,
-``--tracker maestro``, the defaults of ``fmrc run``), on the very messages it publishes: the
+Optionally it plays the e-agents and the pose tracker itself and runs the monitor (``--eagents
+maestro``, ``--tracker maestro``, ``--monitor maestro``, the defaults of ``fmrc run``; the monitor
+speaks as its own node, so its labels, infractions and report look as the node's do, and it labels
+each state after the e-agents have answered it), on the very messages it publishes: the
 tracker's measurements of a state go out just before the state (on the tracker's key, as the
 tracker node would send them), and every e-agent's command answering a state is computed as soon
 as the state is out (while the ego's controller thinks) and handled as if it had come on its car's
@@ -17,6 +19,8 @@ decoded reception and a wake-up per state each, which is what bounded lockstep w
 from __future__ import annotations
 
 import logging
+import threading
+import time
 
 import msgspec
 
@@ -28,6 +32,7 @@ from ...results import ResultsWriter
 from ...runner_shell import RunnerShell
 from .eagents_node import EAgentHost
 from .messages import EAgentCommands, ModelStates, MonitorReport, Twist
+from .monitor_node import MonitorNode
 from .protocol import (
     CLOCK,
     EAGENT_COMMANDS,
@@ -55,10 +60,11 @@ class MaestroNode(RunnerShell):
     def __init__(self, bus: Bus, core: MaestroCore, writer: ResultsWriter, cars: list[str],
                  step_budget: float = 0.2, monitor_wait: float = 10.0, lost_after: float = 10.0,
                  start_timeout: float = 600.0, eagents_here: bool = False,
-                 tracker: TrackerConfig | None = None) -> None:
+                 tracker: TrackerConfig | None = None, monitor_here: bool = False) -> None:
         """``eagents_here``: play every e-agent of each trial in this process (their cars' owners
         must then be ``runner.IN_PROCESS``: no command off the bus drives them); ``tracker``: run
-        the pose tracker here."""
+        the pose tracker here; ``monitor_here``: run the monitor here (`MonitorNode` speaking as
+        the monitor's node, on the very messages this node publishes, after the e-agents)."""
         super().__init__(bus, core, writer, log, latched=[INSTANCE, MODEL_STATES, *map(odom_key, cars)],
                          keys=dict(mode=MODE, organiser_mode=ORGANISER_MODE, clock=CLOCK, summary=SUMMARY),
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
@@ -82,6 +88,11 @@ class MaestroNode(RunnerShell):
         self._eagents_here, self._tracker_config = eagents_here, tracker
         self._eagents: EAgentHost | None = None
         self._tracker: TrackerCore | None = None
+        # the hosted monitor: its own identity and liveliness token, so its report and labels look
+        # as the monitor node's do, and the record waits for its report as for the node's
+        self._monitor = MonitorNode(bus, bus.speaker(MONITOR_NODE)) if monitor_here else None
+        if self._monitor is not None:  # a trial whose last state was not stamped at its end: reported after a wait
+            threading.Thread(target=self._tick_monitor, name="monitor-tick", daemon=True).start()
         if tracker is not None:
             # put just before the ego's odometry (`dispatch`), whose publication carries it along
             self._pubs[TRACKED] = bus.publisher(TRACKED, express=False)
@@ -112,6 +123,31 @@ class MaestroNode(RunnerShell):
                     self._eagents = EAgentHost(ev.msg.problemjson) if ev.msg.problemjson else None
                 elif isinstance(ev, Publish) and ev.name == MODEL_STATES and self._eagents is not None:
                     self._answer_for_eagents(ev.msg)
+        if self._monitor is not None:  # and the monitor, in the order the messages went out
+            for ev in events:
+                if isinstance(ev, Publish) and ev.name in (INSTANCE, MODEL_STATES):
+                    self._to_monitor(ev)
+
+    def _to_monitor(self, ev: Publish) -> None:
+        """Hand the hosted monitor an instance or a state; a fault of the monitor is logged (rate
+        limited) and costs what it would have made of that message, never the trial."""
+        monitor = self._monitor
+        if monitor is None:
+            return
+        try:
+            if ev.name == INSTANCE:
+                monitor._on_instance(ev.msg)
+            else:
+                monitor._on_states(ev.msg)
+        except Exception:
+            text = self._limiter.admit("hosted_monitor", "the hosted monitor failed on a message")
+            if text is not None:
+                log.exception(text)
+
+    def _tick_monitor(self) -> None:
+        while not self.bus.closed and self._monitor is not None:
+            self._monitor.tick()
+            time.sleep(0.2)
 
     def _answer_for_eagents(self, msg: ModelStates) -> None:
         """The hosted e-agents' commands answering `msg`, handled as if they had come on their cars'
