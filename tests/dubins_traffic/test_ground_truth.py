@@ -1,9 +1,11 @@
 """Organiser-only ground truth: the protocol names it, and the monitor records a subscriber to an
-e-agent's odometry (Zenoh's matching status) with the non-organiser nodes alive at the time."""
+e-agent's odometry (Zenoh's matching status) with the non-organiser nodes alive at the time, and
+to the state itself when the maestro runs every helper (nobody of the organiser's reads it then)."""
 
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 
@@ -12,7 +14,13 @@ from fmrc.domains.dubins_traffic.instance import EAgentSpec, ProblemInstance
 from fmrc.domains.dubins_traffic.messages import ModelStates, MonitorReport, Odometry, pose_msgs, twist
 from fmrc.domains.dubins_traffic.monitor_node import MonitorNode
 from fmrc.domains.dubins_traffic.roads import RoadNetwork
-from fmrc.msgs import Header, ProblemInstanceJSON, Time
+from fmrc.domains.dubins_traffic.runner import Mode
+from fmrc.launch import stop_process
+from fmrc.msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON, Time
+from fmrc.results import load
+
+from ..conftest import start
+from ..test_bus import wait_until
 
 
 def test_the_protocol_names_model_states_and_e_agent_odometry_organiser_only_but_not_the_egos():
@@ -108,3 +116,34 @@ def test_a_monitor_two_trials_behind_reports_each_trial_with_all_its_states(bus_
     with got:
         assert got.wait_for(lambda: len(reports) >= 2, timeout=10), reports
     assert {r.instance_stamp.sec: r.steps for r in reports} == steps
+
+
+def test_a_controller_reading_the_state_is_recorded_when_the_maestro_runs_every_helper(router, bus_factory,
+                                                                                       tmp_path):
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 3]},
+        "e-agents": [{"type": "fmrc/wander", "name": "a0"}], "duration_bounds": [1, 1]}))
+    results, log = tmp_path / "results.json", tmp_path / "maestro.log"
+    proc = start([sys.executable, "-m", "fmrc", "node", "dubins-maestro", "--connect", router, "--trials", "1",
+                  "--seed", "3", "--trialconf", str(conf), "--results", str(results), "--monitor", "maestro",
+                  "--eagents", "maestro", "--tracker", "maestro", "--clock", "lockstep", "--step-budget", "0.02",
+                  "--lost-after", "0"], log)
+    try:
+        sneaky = bus_factory("sneaky_controller")
+        sneaky.subscribe(protocol.MODEL_STATES, ModelStates, lambda m: None)
+
+        def start_trial() -> bool:
+            try:
+                return sneaky.call(protocol.MODE, ModeRequest(int(Mode.START)), ModeReply, timeout=3.0).result
+            except Exception:
+                return False
+
+        assert wait_until(start_trial, timeout=20), log.read_text()
+        assert wait_until(lambda: results.exists() and load(results)["trials"], timeout=30), log.read_text()
+        seen = load(results)["trials"][0]["monitor"]["ground_truth_subscribers"]
+        assert [g["key"] for g in seen] == [protocol.MODEL_STATES], seen
+        assert any(n.startswith("sneaky_controller/") for n in seen[0]["non_organiser_nodes_alive"])
+    finally:
+        stop_process(proc, grace=5)

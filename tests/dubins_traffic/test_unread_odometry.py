@@ -1,5 +1,6 @@
-"""The maestro puts an e-agent's odometry only while a subscriber matches its key: a subscriber gets
-every state's, and the latched value of a key nobody reads is still the newest pose."""
+"""The maestro puts the ground truth (an e-agent's odometry, the state) only while a subscriber matches
+its key: a subscriber gets every state's, and the latched value of a key nobody reads is still the
+newest pose."""
 
 from __future__ import annotations
 
@@ -54,5 +55,37 @@ def test_an_e_agents_odometry_reaches_its_subscriber_every_state_and_the_latch_h
         assert latched is not None and latched.header.stamp == states[-1].header.stamp
         assert latched.pose.pose == states[-1].pose[cars.index("a1")]
         assert latched.pose.pose != states[0].pose[cars.index("a1")]  # it drove: the newest, not the first
+    finally:
+        stop_process(proc, grace=5)
+
+
+def test_a_state_nobody_subscribes_to_is_held_and_its_latch_answers_with_the_last_one(router, bus_factory, tmp_path):
+    """With the e-agents, the tracker and the monitor in the maestro (`fmrc run`'s defaults) nobody
+    reads `gazebo/model_states`: it is not put, and a late joiner still gets the trial's last state."""
+    conf = tmp_path / "conf.json"
+    conf.write_text(json.dumps({
+        "version": 0, "problem_domain": "dubins_traffic",
+        "rnd": {"version": 0, "length": 3, "transform": [0, 0, 0], "shape": [2, 3]},
+        "e-agents": [{"type": "fmrc/wander", "name": "a0"}], "duration_bounds": [1, 1]}))
+    results, log = tmp_path / "results.json", tmp_path / "maestro.log"
+    proc = start([sys.executable, "-m", "fmrc", "node", "dubins-maestro", "--connect", router, "--trials", "1",
+                  "--seed", "3", "--trialconf", str(conf), "--results", str(results), "--monitor", "maestro",
+                  "--clock", "lockstep", "--step-budget", "0.02", "--lost-after", "0"], log)
+    try:
+        ctl = bus_factory("test_controller")
+
+        def start_trial() -> bool:
+            try:
+                return ctl.call(MODE, ModeRequest(int(Mode.START)), ModeReply, timeout=3.0).result
+            except Exception:
+                return False
+
+        assert wait_until(start_trial, timeout=20), log.read_text()
+        assert wait_until(lambda: results.exists() and load(results)["trials"], timeout=30), log.read_text()
+        t = load(results)["trials"][0]
+        assert t["monitor"] is not None and t["monitor"]["steps"] == t["steps"] + 1  # the hosted monitor saw every state
+        latched = bus_factory("fmrc_test_late").get_latched(MODEL_STATES, ModelStates)
+        assert latched is not None and latched.last
+        assert [latched.header.stamp.sec, latched.header.stamp.nanosec] == t["trajectory"][-1][:2]
     finally:
         stop_process(proc, grace=5)

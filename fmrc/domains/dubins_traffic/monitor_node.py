@@ -4,9 +4,10 @@ It also watches the organiser-only ground truth keys that no organiser node subs
 e-agent's ``<car>/odom``): when a subscriber comes to match one during a trial, the report's
 ``ground_truth_subscribers`` says which key, when (the trial's simulated time, s after its first
 state) and which non-organiser nodes were alive then.  Zenoh tells whether a subscriber matches, not
-whose it is, so those nodes are the suspects, not a proof; ``gazebo/model_states`` is subscribed
-by the monitor, the tracker and the e-agents themselves, so a controller reading it cannot be told
-apart and is not recorded (access control is what keeps it out).
+whose it is, so those nodes are the suspects, not a proof.  ``gazebo/model_states`` is watched too
+when the maestro runs the monitor, the tracker and the e-agents itself (`fmrc run`'s defaults: no
+organiser node subscribes to it then); otherwise they subscribe to it themselves, a controller
+reading it cannot be told apart and is not recorded (access control is what keeps it out).
 """
 
 from __future__ import annotations
@@ -45,11 +46,12 @@ class _Finishing:
 class MonitorNode:
     """Labels every state on `loutput`, streams infractions, and reports each trial when it ends."""
 
-    def __init__(self, bus: Bus, speaker: Speaker | None = None) -> None:
+    def __init__(self, bus: Bus, speaker: Speaker | None = None, watch_states: bool = False) -> None:
         """``speaker``: the monitor hosted by the maestro (``--monitor maestro``), which publishes as
         the monitor's identity (`speaker`, with its liveliness token) and hands it every instance and
         state it publishes itself (`_on_instance`, `_on_states`, in its order); None: its own node,
-        following the trials on the bus."""
+        following the trials on the bus.  ``watch_states``: watch ``gazebo/model_states`` as well
+        (the maestro says so when no organiser node subscribes to it: every helper in its process)."""
         self.bus = bus
         self._lock = threading.Lock()
         self._core: MonitorCore | None = None
@@ -63,6 +65,7 @@ class MonitorNode:
         self._watches: dict[str, SubscriberWatch] = {}
         self._alive: set[str] = set()
         self._ground_truth: list[dict] = []  # of the trial in play
+        self._watch_states = watch_states
         bus.watch_nodes(self._on_node)
         if speaker is None:
             follow_trials(bus, self._on_instance, self._on_states)
@@ -72,8 +75,8 @@ class MonitorNode:
             (self._alive.add if alive else self._alive.discard)(node)
 
     def _watch_ground_truth(self, cars: list[str]) -> None:
-        """Watch every e-agent's odometry key of this trial (model_states has organiser subscribers)."""
-        keys = [k for k in ground_truth_keys(cars) if k != MODEL_STATES]
+        """Watch every e-agent's odometry key of this trial, and the state when no organiser node reads it."""
+        keys = [k for k in ground_truth_keys(cars) if k != MODEL_STATES or self._watch_states]
         for key in keys:
             if key not in self._watches:
                 self._watches[key] = self.bus.watch_subscribers(key, lambda on, key=key: self._on_match(key, on))

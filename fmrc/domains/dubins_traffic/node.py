@@ -69,9 +69,10 @@ class MaestroNode(RunnerShell):
                          keys=dict(mode=MODE, organiser_mode=ORGANISER_MODE, clock=CLOCK, summary=SUMMARY),
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
         self.reports = MonitorReports(bus.key(MONITOR_NODE) + "/", monitor_wait)
-        # the e-agents' odometry is organiser-only and mostly unread: encoded and put only while a
-        # subscriber matches (the latched value stays the newest; the ego's is always put)
-        self.unheard_kept = frozenset(k for k in ground_truth_keys(cars) if k != MODEL_STATES)
+        # the ground truth (the state, the e-agents' odometry) is organiser-only and, with the e-agents,
+        # tracker and monitor in this process, read by nobody: encoded and put only while a subscriber
+        # matches (the latched value stays the newest; the ego's odometry is always put)
+        self.unheard_kept = frozenset(ground_truth_keys(cars))
         for car in cars:
             # stamped and handled as they come off the link, on Zenoh's network thread: a command put
             # before its sender's START is stale, and the answer that completes a state steps the
@@ -90,7 +91,8 @@ class MaestroNode(RunnerShell):
         self._tracker: TrackerCore | None = None
         # the hosted monitor: its own identity and liveliness token, so its report and labels look
         # as the monitor node's do, and the record waits for its report as for the node's
-        self._monitor = MonitorNode(bus, bus.speaker(MONITOR_NODE)) if monitor_here else None
+        self._monitor = MonitorNode(bus, bus.speaker(MONITOR_NODE), watch_states=eagents_here and tracker is not None
+                                    ) if monitor_here else None
         if self._monitor is not None:  # a trial whose last state was not stamped at its end: reported after a wait
             threading.Thread(target=self._tick_monitor, name="monitor-tick", daemon=True).start()
         if tracker is not None:
