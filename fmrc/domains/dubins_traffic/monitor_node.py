@@ -139,7 +139,8 @@ class MonitorNode:
             poses = np.array(msg.rows())
             speeds = np.array([t.linear.x for t in msg.twist])
             labels, new = core.observe(stamp_ns, list(msg.name), poses, speeds)
-            self._labels.put(LabelStamped(msg.header, labels))
+            # every state's labels, for whoever listens (no bundled controller does): put only then
+            self._labels.put_if_heard(LabelStamped(msg.header, labels))
             for f in new:
                 self._infractions.put(f)
             if ending is not None:

@@ -70,9 +70,10 @@ class MaestroNode(RunnerShell):
                          step_budget=step_budget, lost_after=lost_after, start_timeout=start_timeout)
         self.reports = MonitorReports(bus.key(MONITOR_NODE) + "/", monitor_wait)
         # the ground truth (the state, the e-agents' odometry) is organiser-only and, with the e-agents,
-        # tracker and monitor in this process, read by nobody: encoded and put only while a subscriber
-        # matches (the latched value stays the newest; the ego's odometry is always put)
-        self.unheard_kept = frozenset(ground_truth_keys(cars))
+        # tracker and monitor in this process, read by nobody, nor is the clock by fmrc's controllers:
+        # encoded and put only while a subscriber matches (the latched value stays the newest; the
+        # ego's odometry is always put), as the integrator chains' runner does with its clock
+        self.unheard_kept = frozenset([*ground_truth_keys(cars), CLOCK])
         for car in cars:
             # stamped and handled as they come off the link, on Zenoh's network thread: a command put
             # before its sender's START is stale, and the answer that completes a state steps the
