@@ -342,3 +342,61 @@ def test_a_controller_that_starts_and_never_answers_is_lost_after_the_bounded_st
         assert stats_of(ctl, out)["starts"] == 2
     finally:
         nodes.stop()
+
+
+# run first by the maestro's process (its sitecustomize): the monitor's core fails on the 5th state
+FAILING_MONITOR = """
+import sys
+if "dubins-maestro" in sys.argv:
+    from fmrc.domains.dubins_traffic import monitor
+
+    _observe, _calls = monitor.MonitorCore.observe, [0]
+
+    def observe(self, *args, **kwargs):
+        _calls[0] += 1
+        if _calls[0] == 5:
+            raise RuntimeError("injected fault of the monitor's core")
+        return _observe(self, *args, **kwargs)
+
+    monitor.MonitorCore.observe = observe
+"""
+
+
+def test_a_fault_of_the_monitor_in_the_maestro_is_logged_and_the_trial_plays_on(router, bus_factory, tmp_path):
+    """`--monitor maestro`: a monitor that raises on a state costs that state's labels, not the
+    trial: the maestro logs it, plays the trial to its end, and records the monitor's report of the
+    other states."""
+    import os
+    import subprocess
+
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(FAILING_MONITOR)
+    results, log = tmp_path / "results.json", tmp_path / "maestro.log"
+    repo = Path(__file__).resolve().parents[2]
+    with open(log, "ab") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "fmrc", "node", "dubins-maestro", "--connect", router, "--trials", "1",
+             "--seed", "3", "--trialconf", str(write_conf(tmp_path, 1, e_agents=1)), "--results", str(results),
+             "--monitor", "maestro", "--clock", "lockstep", "--period", str(PERIOD), "--step-budget", "0.02",
+             "--lost-after", "0"],
+            stdin=subprocess.DEVNULL, stdout=out, stderr=out, cwd=repo, start_new_session=True,
+            env={**os.environ, "PYTHONPATH": f"{site}{os.pathsep}{repo}"})
+    try:
+        ctl = bus_factory("test_controller")
+
+        def start_trial() -> bool:
+            try:
+                return ctl.call(MODE, ModeRequest(int(Mode.START)), ModeReply, timeout=3.0).result
+            except BusError:
+                return False
+
+        assert wait_until(start_trial, timeout=20), log.read_text()
+        assert wait_until(lambda: results.exists() and load(results)["trials"], timeout=30), log.read_text()
+        t = load(results)["trials"][0]
+        assert t["end_reason"] == "duration" and t["steps"] == DURATION / PERIOD
+        assert t["monitor"] is not None and t["monitor"]["steps"] == t["steps"]  # every state but the one
+        assert "the hosted monitor failed on a message" in log.read_text()
+        assert "injected fault of the monitor's core" in log.read_text()
+    finally:
+        stop_process(proc, grace=5)
