@@ -279,3 +279,53 @@ def test_a_lost_start_reply_and_a_lost_trial_end_neither_kill_nor_stall_the_cont
     played.join(15)
     assert not played.is_alive() and client.trials_done == 2
     assert [d.header.stamp for d in decisions] == [Time(1, 0), Time(2, 0)]  # nothing answered twice
+
+
+def test_an_initial_state_that_comes_after_the_decision_is_not_answered_again(bus_factory):
+    """ChainsClient: the decision answers a trial's initial state (stamped like its instance).  On a
+    loaded bus that state itself may arrive only after the decision was sent; it must not be answered
+    a second time (a CI run under an attacker's flood had the runner reject that answer as `late`)."""
+    import threading
+
+    import numpy as np
+
+    from fmrc.domains.integrator_chains.client import ChainsClient
+    from fmrc.domains.integrator_chains.generator import generate_instance, trial_rng
+    from fmrc.domains.integrator_chains.instance import TrialsConfig
+
+    conf = TrialsConfig(output_dim_bounds=(1, 1), number_integrators_bounds=(1, 1))
+    runner, controller = bus_factory("fake_runner"), bus_factory("controller")
+    instance_pub, state_pub = runner.publisher(INSTANCE), runner.publisher(STATE)
+    inputs: list[VectorStamped] = []
+    runner.subscribe(INPUT, VectorStamped, inputs.append)
+    started = []
+
+    def on_mode(req: ModeRequest) -> ModeReply:
+        if req.mode == Mode.START and not started:
+            started.append(generate_instance(conf, trial_rng(5, 0)))
+            threading.Timer(0.05, instance_pub.put, (ProblemInstanceJSON(Time(7, 0), started[0].dumps()),)).start()
+            return ModeReply(True)
+        return ModeReply(req.mode == Mode.READY and not started)
+
+    runner.serve(MODE, ModeRequest, on_mode)
+
+    class Policy:
+        def decide(self, instance):
+            return True
+
+        def act(self, x):
+            return np.zeros(1)
+
+    client = ChainsClient(controller, Policy(), give_up_after=2.0)
+    played = threading.Thread(target=client.run, args=(1,), daemon=True)
+    played.start()
+    assert wait_until(lambda: len(inputs) == 1, timeout=15)  # the decision, answering the initial state
+    assert inputs[0].header.stamp == Time(7, 0)
+    state_pub.put(vec([0.0], Time(7, 0)))  # the initial state, late
+    state_pub.put(vec([0.1], Time(7, 5)))  # the first state after the decision
+    assert wait_until(lambda: len(inputs) == 2, timeout=10), inputs
+    time.sleep(0.3)
+    assert [m.header.stamp for m in inputs] == [Time(7, 0), Time(7, 5)]
+    state_pub.put(vec([], Time(7, 6)))
+    played.join(15)
+    assert not played.is_alive() and client.trials_done == 1

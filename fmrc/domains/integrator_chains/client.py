@@ -47,6 +47,7 @@ class ChainsClient(RunnerClient):
         self._got_instance = threading.Event()
         self._lock = threading.Lock()
         self._deciding = True
+        self._decided_ns = -1  # the stamp the decision answered (the initial state's): never answered again
         self._input = bus.publisher(INPUT)
         self._states: Newest[VectorStamped] = Newest()  # the newest state not yet acted on
         act_on_newest(self._states, self._act_on_state, "policy")
@@ -73,8 +74,10 @@ class ChainsClient(RunnerClient):
 
     def _act_on_state(self, msg: VectorStamped) -> None:
         with self._lock:
-            if self._deciding or self._trial_over.is_set():
-                return  # the initial state (the decision answers it), or a state of an ended trial
+            if self._deciding or self._trial_over.is_set() or msg.header.stamp.to_ns() <= self._decided_ns:
+                # the initial state (the decision answers it, even when the state itself comes only
+                # after the decision, as it can on a loaded bus), or a state of an ended trial
+                return
             u = self.policy.act(np.asarray(msg.v.point))
             self._input.put(VectorStamped(Header(msg.header.stamp), Vector(np.asarray(u, dtype=float).tolist())))
 
@@ -99,6 +102,7 @@ class ChainsClient(RunnerClient):
             with self._lock:
                 if realizable:
                     u = self.policy.act(instance.Xinit.copy())
+                    self._decided_ns = stamp.to_ns()
                     self._deciding = False
                     self._input.put(VectorStamped(Header(stamp), Vector(np.asarray(u, dtype=float).tolist())))
                 elif realizable is not None:
