@@ -129,7 +129,7 @@ def serve(bus, tmp_path, core, **kw):
     return node, thread
 
 
-def start(ctl) -> None:
+def wait_ready(ctl) -> None:
     deadline = time.monotonic() + 30
     while True:
         try:  # the runner's service may not have reached this session through the router yet
@@ -139,6 +139,10 @@ def start(ctl) -> None:
             pass
         assert time.monotonic() < deadline
         time.sleep(0.05)
+
+
+def start(ctl) -> None:
+    wait_ready(ctl)
     assert ctl.call(MODE, ModeRequest(int(Mode.START)), ModeReply, timeout=5).result
 
 
@@ -162,6 +166,7 @@ def test_lockstep_steps_on_each_answer_at_once_and_records_are_written_on_the_ma
     poller = threading.Thread(target=poll_ready, args=(ctl, polling), daemon=True)
     try:
         poller.start()
+        wait_ready(ctl)  # (a loaded fresh-clone CI run called before the service had reached this session)
         assert ctl.call(MODE, ModeRequest(int(Mode.RESET)), ModeReply, timeout=5).result is False  # organiser's
         start(ctl)
         thread.join(timeout=60)
