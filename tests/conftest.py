@@ -49,6 +49,24 @@ def start(argv: list[str], log: Path | None = None) -> subprocess.Popen:
                             start_new_session=True)
 
 
+def recorded_trials(path: Path, timeout: float = 30.0) -> list[dict]:
+    """The trials of a results file another process is writing, once it holds one: a read that
+    catches the writer half-way through a trial (not valid JSON yet) is tried again."""
+    import time
+
+    from fmrc.results import ResultsError, load
+
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            trials = load(path)["trials"] if path.exists() else []
+        except ResultsError:
+            trials = []
+        if trials or time.monotonic() > deadline:
+            return trials
+        time.sleep(0.05)
+
+
 def wait_subscribed(bus: Bus, name: str, timeout: float = 15.0) -> None:
     """Wait until ``bus`` knows of a subscriber matching ``name`` (Zenoh's matching status), so that
     what it puts next is not dropped for want of a known subscriber; a fixed sleep is not enough on

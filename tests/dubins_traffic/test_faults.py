@@ -22,7 +22,7 @@ from fmrc.launch import stop_process
 from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 from fmrc.results import load
 
-from ..conftest import start
+from ..conftest import recorded_trials, start
 from ..test_bus import wait_until
 
 CONTROLLER = Path(__file__).with_name("misbehaving_controller.py")
@@ -392,8 +392,9 @@ def test_a_fault_of_the_monitor_in_the_maestro_is_logged_and_the_trial_plays_on(
                 return False
 
         assert wait_until(start_trial, timeout=20), log.read_text()
-        assert wait_until(lambda: results.exists() and load(results)["trials"], timeout=30), log.read_text()
-        t = load(results)["trials"][0]
+        trials = recorded_trials(results)
+        assert trials, log.read_text()
+        t = trials[0]
         assert t["end_reason"] == "duration" and t["steps"] == DURATION / PERIOD
         assert t["monitor"] is not None and t["monitor"]["steps"] == t["steps"]  # every state but the one
         assert "the hosted monitor failed on a message" in log.read_text()

@@ -17,9 +17,8 @@ from fmrc.domains.dubins_traffic.roads import RoadNetwork
 from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.launch import stop_process
 from fmrc.msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON, Time
-from fmrc.results import load
 
-from ..conftest import start
+from ..conftest import recorded_trials, start
 from ..test_bus import wait_until
 
 
@@ -141,8 +140,9 @@ def test_a_controller_reading_the_state_is_recorded_when_the_maestro_runs_every_
                 return False
 
         assert wait_until(start_trial, timeout=20), log.read_text()
-        assert wait_until(lambda: results.exists() and load(results)["trials"], timeout=30), log.read_text()
-        seen = load(results)["trials"][0]["monitor"]["ground_truth_subscribers"]
+        trials = recorded_trials(results)
+        assert trials, log.read_text()
+        seen = trials[0]["monitor"]["ground_truth_subscribers"]
         assert [g["key"] for g in seen] == [protocol.MODEL_STATES], seen
         assert any(n.startswith("sneaky_controller/") for n in seen[0]["non_organiser_nodes_alive"])
     finally:

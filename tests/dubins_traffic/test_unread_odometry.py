@@ -12,9 +12,8 @@ from fmrc.domains.dubins_traffic.protocol import MODE, MODEL_STATES, odom_key
 from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.launch import stop_process
 from fmrc.msgs import ModeReply, ModeRequest
-from fmrc.results import load
 
-from ..conftest import start
+from ..conftest import recorded_trials, start
 from ..test_bus import wait_until
 
 
@@ -45,7 +44,7 @@ def test_an_e_agents_odometry_reaches_its_subscriber_every_state_and_the_latch_h
 
         assert wait_until(start_trial, timeout=20), log.read_text()
         # nobody answers for the ego: every state comes after the 20 ms step budget, 40 of them
-        assert wait_until(lambda: results.exists() and load(results)["trials"], timeout=30), log.read_text()
+        assert recorded_trials(results), log.read_text()
         assert wait_until(lambda: len(states) == 41 and len(read) == 41, timeout=5), (len(states), len(read))
         cars = states[-1].name
         for state, odom in zip(states, read, strict=True):
@@ -81,8 +80,9 @@ def test_a_state_nobody_subscribes_to_is_held_and_its_latch_answers_with_the_las
                 return False
 
         assert wait_until(start_trial, timeout=20), log.read_text()
-        assert wait_until(lambda: results.exists() and load(results)["trials"], timeout=30), log.read_text()
-        t = load(results)["trials"][0]
+        trials = recorded_trials(results)
+        assert trials, log.read_text()
+        t = trials[0]
         assert t["monitor"] is not None and t["monitor"]["steps"] == t["steps"] + 1  # the hosted monitor saw every state
         latched = bus_factory("fmrc_test_late").get_latched(MODEL_STATES, ModelStates)
         assert latched is not None and latched.last
