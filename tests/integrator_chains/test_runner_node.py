@@ -329,3 +329,70 @@ def test_an_initial_state_that_comes_after_the_decision_is_not_answered_again(bu
     state_pub.put(vec([], Time(7, 6)))
     played.join(15)
     assert not played.is_alive() and client.trials_done == 1
+
+
+def test_the_end_of_a_trial_declared_unrealizable_never_ends_the_next_one(bus_factory):
+    """ChainsClient: after "unrealizable" the runner ends the trial at once; the client takes that end
+    (an empty state) before its next START, so an end that is slow to arrive cannot end the next trial
+    (a loaded fresh-clone CI run: the controller stopped answering its next trial, lost after 10 s)."""
+    import threading
+
+    import numpy as np
+
+    from fmrc.domains.integrator_chains.client import ChainsClient
+    from fmrc.domains.integrator_chains.generator import generate_instance, trial_rng
+    from fmrc.domains.integrator_chains.instance import TrialsConfig
+
+    conf = TrialsConfig(output_dim_bounds=(1, 1), number_integrators_bounds=(1, 1))
+    runner, controller = bus_factory("fake_runner"), bus_factory("controller")
+    instance_pub, state_pub = runner.publisher(INSTANCE), runner.publisher(STATE)
+    inputs: list[VectorStamped] = []
+    starts: list[float] = []
+    running = [False]
+    end_put = threading.Event()
+
+    def on_input(m: VectorStamped) -> None:
+        inputs.append(m)
+        if len(inputs) == 1:  # "unrealizable": the trial ends (READY at once), its end message slow to come
+            running[0] = False
+            threading.Timer(0.5, lambda: (state_pub.put(vec([], Time(10, 1))), end_put.set())).start()
+
+    runner.subscribe(INPUT, VectorStamped, on_input)
+
+    def on_mode(req: ModeRequest) -> ModeReply:
+        if req.mode == Mode.START and not running[0]:
+            starts.append(time.monotonic())
+            running[0] = True
+            n = len(starts)
+            inst = generate_instance(conf, trial_rng(5, n))
+            threading.Timer(0.05, instance_pub.put, (ProblemInstanceJSON(Time(10 * n, 0), inst.dumps()),)).start()
+            return ModeReply(True)
+        return ModeReply(req.mode == Mode.READY and not running[0])
+
+    runner.serve(MODE, ModeRequest, on_mode)
+
+    class Policy:
+        def __init__(self) -> None:
+            self.decisions = 0
+
+        def decide(self, instance):
+            self.decisions += 1
+            return self.decisions > 1  # the first trial: unrealizable
+
+        def act(self, x):
+            return np.zeros(1)
+
+    client = ChainsClient(controller, Policy(), give_up_after=2.0)
+    played = threading.Thread(target=client.run, args=(2,), daemon=True)
+    played.start()
+    assert wait_until(lambda: len(inputs) == 2, timeout=15), inputs  # the empty decision, then the second trial's
+    assert inputs[0].v.point == [] and inputs[1].header.stamp == Time(20, 0)
+    assert end_put.wait(5)
+    time.sleep(0.3)  # the first trial's end has reached the client (the old client took it for the second's)
+    state_pub.put(vec([0.1], Time(20, 5)))  # the second trial's first state after its decision: answered
+    assert wait_until(lambda: len(inputs) == 3, timeout=10), inputs
+    assert inputs[2].header.stamp == Time(20, 5)
+    running[0] = False
+    state_pub.put(vec([], Time(20, 6)))
+    played.join(15)
+    assert not played.is_alive() and client.trials_done == 2

@@ -107,7 +107,9 @@ class ChainsClient(RunnerClient):
                     self._input.put(VectorStamped(Header(stamp), Vector(np.asarray(u, dtype=float).tolist())))
                 elif realizable is not None:
                     self._input.put(VectorStamped(Header(stamp), Vector([])))
-            if (realizable or realizable is None) and not self._wait_trial_over():
+            # after "unrealizable" too: the runner ends the trial at once, and its end (an empty state)
+            # must be taken before the next START; one arriving after it would end the next trial
+            if not self._wait_trial_over():
                 break
             self.trials_done += 1
         return self.trials_done
