@@ -43,10 +43,29 @@ def fmrc_in_process(*args: object) -> str:
     return out.getvalue()
 
 
-def start(argv: list[str], log: Path | None = None) -> subprocess.Popen:
+def start(argv: list[str], log: Path | None = None, env: dict[str, str] | None = None) -> subprocess.Popen:
     out = open(log, "ab") if log else subprocess.DEVNULL
     return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out, cwd=REPO,
-                            start_new_session=True)
+                            start_new_session=True, env=env)
+
+
+def start_trial(bus: Bus, mode_key: str, timeout: float = 20.0) -> bool:
+    """Ask START on ``mode_key`` until a runner accepts it (its service may not have reached this
+    session yet, or its trial not be on offer yet); whether one did within ``timeout``."""
+    import time
+
+    from fmrc.bus import BusError
+    from fmrc.msgs import Mode, ModeReply, ModeRequest
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if bus.call(mode_key, ModeRequest(int(Mode.START)), ModeReply, timeout=3.0).result:
+                return True
+        except BusError:
+            pass
+        time.sleep(0.05)
+    return False
 
 
 def recorded_trials(path: Path, timeout: float = 30.0) -> list[dict]:

@@ -22,7 +22,7 @@ from fmrc.launch import stop_process
 from fmrc.msgs import ModeReply, ModeRequest, ProblemInstanceJSON
 from fmrc.results import load
 
-from ..conftest import recorded_trials, start
+from ..conftest import recorded_trials, start, start_trial
 from ..test_bus import wait_until
 
 CONTROLLER = Path(__file__).with_name("misbehaving_controller.py")
@@ -367,31 +367,20 @@ def test_a_fault_of_the_monitor_in_the_maestro_is_logged_and_the_trial_plays_on(
     trial: the maestro logs it, plays the trial to its end, and records the monitor's report of the
     other states."""
     import os
-    import subprocess
 
     site = tmp_path / "site"
     site.mkdir()
     (site / "sitecustomize.py").write_text(FAILING_MONITOR)
     results, log = tmp_path / "results.json", tmp_path / "maestro.log"
     repo = Path(__file__).resolve().parents[2]
-    with open(log, "ab") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "fmrc", "node", "dubins-maestro", "--connect", router, "--trials", "1",
-             "--seed", "3", "--trialconf", str(write_conf(tmp_path, 1, e_agents=1)), "--results", str(results),
-             "--monitor", "maestro", "--clock", "lockstep", "--period", str(PERIOD), "--step-budget", "0.02",
-             "--lost-after", "0"],
-            stdin=subprocess.DEVNULL, stdout=out, stderr=out, cwd=repo, start_new_session=True,
-            env={**os.environ, "PYTHONPATH": f"{site}{os.pathsep}{repo}"})
+    proc = start([sys.executable, "-m", "fmrc", "node", "dubins-maestro", "--connect", router, "--trials", "1",
+                  "--seed", "3", "--trialconf", str(write_conf(tmp_path, 1, e_agents=1)), "--results", str(results),
+                  "--monitor", "maestro", "--clock", "lockstep", "--period", str(PERIOD), "--step-budget", "0.02",
+                  "--lost-after", "0"], log, env={**os.environ, "PYTHONPATH": f"{site}{os.pathsep}{repo}"})
     try:
         ctl = bus_factory("test_controller")
 
-        def start_trial() -> bool:
-            try:
-                return ctl.call(MODE, ModeRequest(int(Mode.START)), ModeReply, timeout=3.0).result
-            except BusError:
-                return False
-
-        assert wait_until(start_trial, timeout=20), log.read_text()
+        assert start_trial(ctl, MODE), log.read_text()
         trials = recorded_trials(results)
         assert trials, log.read_text()
         t = trials[0]

@@ -14,12 +14,10 @@ from fmrc.domains.dubins_traffic.instance import EAgentSpec, ProblemInstance
 from fmrc.domains.dubins_traffic.messages import ModelStates, MonitorReport, Odometry, pose_msgs, twist
 from fmrc.domains.dubins_traffic.monitor_node import MonitorNode
 from fmrc.domains.dubins_traffic.roads import RoadNetwork
-from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.launch import stop_process
-from fmrc.msgs import Header, ModeReply, ModeRequest, ProblemInstanceJSON, Time
+from fmrc.msgs import Header, ProblemInstanceJSON, Time
 
-from ..conftest import recorded_trials, start
-from ..test_bus import wait_until
+from ..conftest import recorded_trials, start, start_trial
 
 
 def test_the_protocol_names_model_states_and_e_agent_odometry_organiser_only_but_not_the_egos():
@@ -133,13 +131,7 @@ def test_a_controller_reading_the_state_is_recorded_when_the_maestro_runs_every_
         sneaky = bus_factory("sneaky_controller")
         sneaky.subscribe(protocol.MODEL_STATES, ModelStates, lambda m: None)
 
-        def start_trial() -> bool:
-            try:
-                return sneaky.call(protocol.MODE, ModeRequest(int(Mode.START)), ModeReply, timeout=3.0).result
-            except Exception:
-                return False
-
-        assert wait_until(start_trial, timeout=20), log.read_text()
+        assert start_trial(sneaky, protocol.MODE), log.read_text()
         trials = recorded_trials(results)
         assert trials, log.read_text()
         seen = trials[0]["monitor"]["ground_truth_subscribers"]

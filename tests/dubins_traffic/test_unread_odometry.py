@@ -9,11 +9,9 @@ import sys
 
 from fmrc.domains.dubins_traffic.messages import ModelStates, Odometry
 from fmrc.domains.dubins_traffic.protocol import MODE, MODEL_STATES, odom_key
-from fmrc.domains.dubins_traffic.runner import Mode
 from fmrc.launch import stop_process
-from fmrc.msgs import ModeReply, ModeRequest
 
-from ..conftest import recorded_trials, start
+from ..conftest import recorded_trials, start, start_trial
 from ..test_bus import wait_until
 
 
@@ -36,13 +34,7 @@ def test_an_e_agents_odometry_reaches_its_subscriber_every_state_and_the_latch_h
         ctl.subscribe(MODEL_STATES, ModelStates, states.append)
         bus_factory("fmrc_test_reader").subscribe(odom_key("a0"), Odometry, read.append)
 
-        def start_trial() -> bool:
-            try:
-                return ctl.call(MODE, ModeRequest(int(Mode.START)), ModeReply, timeout=3.0).result
-            except Exception:
-                return False
-
-        assert wait_until(start_trial, timeout=20), log.read_text()
+        assert start_trial(ctl, MODE), log.read_text()
         # nobody answers for the ego: every state comes after the 20 ms step budget, 40 of them
         assert recorded_trials(results), log.read_text()
         assert wait_until(lambda: len(states) == 41 and len(read) == 41, timeout=5), (len(states), len(read))
@@ -73,13 +65,7 @@ def test_a_state_nobody_subscribes_to_is_held_and_its_latch_answers_with_the_las
     try:
         ctl = bus_factory("test_controller")
 
-        def start_trial() -> bool:
-            try:
-                return ctl.call(MODE, ModeRequest(int(Mode.START)), ModeReply, timeout=3.0).result
-            except Exception:
-                return False
-
-        assert wait_until(start_trial, timeout=20), log.read_text()
+        assert start_trial(ctl, MODE), log.read_text()
         trials = recorded_trials(results)
         assert trials, log.read_text()
         t = trials[0]

@@ -95,7 +95,7 @@ class MaestroNode(RunnerShell):
         self._monitor = MonitorNode(bus, bus.speaker(MONITOR_NODE), watch_states=eagents_here and tracker is not None
                                     ) if monitor_here else None
         if self._monitor is not None:  # a trial whose last state was not stamped at its end: reported after a wait
-            threading.Thread(target=self._tick_monitor, name="monitor-tick", daemon=True).start()
+            threading.Thread(target=self._tick_monitor, args=(self._monitor,), name="monitor-tick", daemon=True).start()
         if tracker is not None:
             # put just before the ego's odometry (`dispatch`), whose publication carries it along
             self._pubs[TRACKED] = bus.publisher(TRACKED, express=False)
@@ -129,14 +129,11 @@ class MaestroNode(RunnerShell):
         if self._monitor is not None:  # and the monitor, in the order the messages went out
             for ev in events:
                 if isinstance(ev, Publish) and ev.name in (INSTANCE, MODEL_STATES):
-                    self._to_monitor(ev)
+                    self._to_monitor(self._monitor, ev)
 
-    def _to_monitor(self, ev: Publish) -> None:
+    def _to_monitor(self, monitor: MonitorNode, ev: Publish) -> None:
         """Hand the hosted monitor an instance or a state; a fault of the monitor is logged (rate
         limited) and costs what it would have made of that message, never the trial."""
-        monitor = self._monitor
-        if monitor is None:
-            return
         try:
             if ev.name == INSTANCE:
                 monitor._on_instance(ev.msg)
@@ -147,9 +144,9 @@ class MaestroNode(RunnerShell):
             if text is not None:
                 log.exception(text)
 
-    def _tick_monitor(self) -> None:
-        while not self.bus.closed and self._monitor is not None:
-            self._monitor.tick()
+    def _tick_monitor(self, monitor: MonitorNode) -> None:
+        while not self.bus.closed:
+            monitor.tick()
             time.sleep(0.2)
 
     def _answer_for_eagents(self, msg: ModelStates) -> None:
